@@ -1,0 +1,537 @@
+"""Failure diagnosis: Algorithm 1 of the paper, with the stability wrapper, for many failures at once.
+
+Algorithm 1 (``diagnoseFailure``) for a failed parameterisation x, preconditions R_q, k_max samples
+per search region, initial standard deviations Σ and expansion ratio r:
+
+* D <- {}; while D is empty: X <- {}; draw k_max samples x' ~ N(x, Σ) one after the other; the
+  relations of x' whose values differ from R_q form C; D <- D ∪ C; X keeps, per parameter (through
+  M), the falsifying update x'_φ - x_φ of smallest magnitude; when D holds two relations of one
+  disjoint group whose diagnosed values are both true, both leave D and their parameter's update
+  leaves X. If D is still empty after k_max samples, Σ <- Σ (1 + r).
+* x_f = x + Σ_k X_k.
+
+The stability wrapper runs it n times and keeps the relations found in more than a fraction α of the
+runs; x_f per parameter is the mean of that parameter's updates over the runs that found them.
+
+How this is computed fast without changing the output distribution
+-----------------------------------------------------------------
+Each relation depends on one parameter and each disjoint group lies on one parameter, so within a
+round Algorithm 1 splits into independent per-parameter processes: the relations of parameter φ
+enter and leave D, and X_φ changes, only through the samples whose φ-coordinate falls outside the
+set where φ's preconditions hold (a union of segments between the relations' breakpoints). The
+φ-coordinates of a round's samples are i.i.d. N(x_φ, Σ_φ), independent across parameters, so per
+run:
+
+1. the first round in which any coordinate falls outside its set is drawn directly from the exact
+   per-round probabilities Π_φ P(inside)^k_max (unproductive rounds are skipped, not simulated);
+2. per parameter, the number N_φ of outside coordinates in that round is drawn from
+   Binomial(k_max, P(outside)), jointly conditioned on at least one N_φ > 0, and split over the
+   outside segments (multinomial);
+3. when all of a parameter's outside coordinates fall in segments that violate the same relations,
+   no conflict can arise: D gains those relations and X_φ is the smallest-magnitude update of the
+   N_φ coordinates, drawn directly as an order statistic of the truncated normal;
+4. otherwise the coordinates are drawn in a random order (a truncated normal per segment) and D
+   and X are updated sample by sample exactly as Algorithm 1 does. If D ends empty, the search
+   continues from the next round.
+
+Everything is vectorized across failures and runs; step 4 loops over the sample index only.
+``tests/test_diagnosis_oracle.py`` checks the result against a plain per-sample implementation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
+
+from .relations import RelationLibrary, axis_segments
+
+#: Failures diagnosed together; bounds memory. Fixed so that results never depend on the machine.
+CHUNK_FAILURES = 64
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """Parameters of the diagnosis search (defaults: the paper's experiment 1).
+
+    Attributes
+    ----------
+    sigma: ``(n_parameters,)`` initial standard deviations of the search region Σ, metres.
+    samples: k_max, samples per search region.
+    expansion: r, the ratio by which Σ grows when a region yields no diagnosis.
+    max_expansions: bound on the number of times Σ grows; a run that reaches it finds nothing.
+    runs: n, repetitions of Algorithm 1 per failure.
+    alpha: α, a relation is accepted when found in more than this fraction of the runs.
+    """
+
+    sigma: tuple[float, ...]
+    samples: int = 200
+    expansion: float = 0.05
+    max_expansions: int = 200
+    runs: int = 50
+    alpha: float = 0.8
+
+    def __post_init__(self) -> None:
+        if len(self.sigma) == 0 or not all(np.isfinite(s) and s > 0 for s in self.sigma):
+            raise ValueError("sigma must be positive and finite")
+        if self.samples < 1:
+            raise ValueError("samples (k_max) must be at least 1")
+        if not (np.isfinite(self.expansion) and self.expansion >= 0):
+            raise ValueError("expansion (r) must be >= 0")
+        if self.max_expansions < 0:
+            raise ValueError("max_expansions must be >= 0")
+        if self.runs < 1:
+            raise ValueError("runs (n) must be at least 1")
+        if not 0 <= self.alpha < 1:
+            raise ValueError("alpha must be in [0, 1)")
+
+    def sigma_per_round(self) -> np.ndarray:
+        """``(max_expansions + 1, n_parameters)``: Σ of each search round, metres."""
+        growth = (1.0 + self.expansion) ** np.arange(self.max_expansions + 1)
+        return growth[:, None] * np.asarray(self.sigma, dtype=float)[None, :]
+
+
+@dataclass(frozen=True)
+class Diagnoses:
+    """Diagnosis of F failures.
+
+    Attributes
+    ----------
+    relations: ``(F, n_relations)`` bool, the accepted diagnoses D.
+    support: ``(F, n_relations)`` fraction of the n runs whose D held each relation.
+    falsifying: ``(F, n_parameters)`` x_f, relative to the box centre, metres.
+    expansions: ``(F,)`` median number of search-region growths the runs needed.
+    exhausted_runs: ``(F,)`` runs that reached ``max_expansions`` without a diagnosis.
+    already_violated: ``(F, n_relations)`` preconditions the failed parameters violate as they stand.
+    """
+
+    relations: np.ndarray
+    support: np.ndarray
+    falsifying: np.ndarray
+    expansions: np.ndarray
+    exhausted_runs: np.ndarray
+    already_violated: np.ndarray
+
+    @property
+    def found(self) -> np.ndarray:
+        """``(F,)`` bool: at least one relation was accepted."""
+        return self.relations.any(axis=1)
+
+
+@dataclass(frozen=True)
+class RunResults:
+    """Outcome of each single run of Algorithm 1: ``(R, ...)`` arrays, R = failures × runs."""
+
+    found: np.ndarray  # (R, n_relations) bool, D at the end of the run
+    updates: np.ndarray  # (R, n_parameters) X summed per parameter; NaN where X has no entry
+    expansions: np.ndarray  # (R,) growths of Σ before D became non-empty
+    exhausted: np.ndarray  # (R,) bool, max_expansions reached without a diagnosis
+
+
+def violated_relations(
+    library: RelationLibrary,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    required: np.ndarray,
+    expected: np.ndarray,
+) -> np.ndarray:
+    """``(N, n_relations)`` bool: preconditions whose value at ``params`` differs from R_q."""
+    values = library.evaluate(params, half_sizes, thresholds)
+    return required & (values != expected)
+
+
+def diagnose_failures(
+    library: RelationLibrary,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    required: np.ndarray,
+    expected: np.ndarray,
+    search: SearchParams,
+    rng: np.random.Generator,
+) -> Diagnoses:
+    """Diagnose failed parameterisations (Algorithm 1 run n times, stability threshold α).
+
+    Parameters
+    ----------
+    library: the action's relations.
+    params: ``(F, n_parameters)`` failed parameters x, relative to the box centre, metres.
+    half_sizes: ``(F, n_parameters)`` half the detected box size, metres.
+    thresholds: relation thresholds, metres.
+    required, expected: ``(F, n_relations)`` bool, the preconditions R_q of each failure's mode
+        (whether each relation is a precondition, and its value).
+    search: search parameters.
+    rng: the only source of randomness.
+    """
+    params = np.asarray(params, dtype=float)
+    n_failures, n_params = params.shape
+    if len(search.sigma) != n_params:
+        raise ValueError(f"sigma has {len(search.sigma)} entries, parameters have {n_params}")
+    n_relations = len(library.relations)
+    half_sizes = np.broadcast_to(np.asarray(half_sizes, dtype=float), params.shape)
+    required = np.broadcast_to(np.asarray(required, dtype=bool), (n_failures, n_relations))
+    expected = np.broadcast_to(np.asarray(expected, dtype=bool), (n_failures, n_relations))
+
+    support = np.zeros((n_failures, n_relations))
+    accepted = np.zeros((n_failures, n_relations), dtype=bool)
+    falsifying = params.copy()
+    expansions = np.zeros(n_failures, dtype=np.int64)
+    exhausted = np.zeros(n_failures, dtype=np.int64)
+    relation_parameter = library.relation_parameters
+    for start in range(0, n_failures, CHUNK_FAILURES):
+        rows = slice(start, min(start + CHUNK_FAILURES, n_failures))
+        runs = run_algorithm_1(
+            library,
+            params[rows],
+            half_sizes[rows],
+            thresholds,
+            required[rows],
+            expected[rows],
+            search,
+            rng,
+        )
+        n_chunk = rows.stop - rows.start
+        found = runs.found.reshape(n_chunk, search.runs, n_relations)
+        updates = runs.updates.reshape(n_chunk, search.runs, n_params)
+        chunk_support = found.mean(axis=1)
+        chunk_accepted = chunk_support > search.alpha
+        for p in range(n_params):
+            on_p = chunk_accepted & (relation_parameter == p)[None, :]
+            # Runs that found any accepted relation of parameter p and kept an update for it.
+            use = np.any(found & on_p[:, None, :], axis=2) & ~np.isnan(updates[:, :, p])
+            count = use.sum(axis=1)
+            total = np.where(use, updates[:, :, p], 0.0).sum(axis=1)
+            mean_update = np.divide(total, count, out=np.zeros(n_chunk), where=count > 0)
+            falsifying[rows, p] = params[rows, p] + mean_update
+        support[rows] = chunk_support
+        accepted[rows] = chunk_accepted
+        by_failure = runs.expansions.reshape(n_chunk, search.runs)
+        expansions[rows] = np.median(by_failure, axis=1).astype(np.int64)
+        exhausted[rows] = runs.exhausted.reshape(n_chunk, search.runs).sum(axis=1)
+
+    return Diagnoses(
+        relations=accepted,
+        support=support,
+        falsifying=falsifying,
+        expansions=expansions,
+        exhausted_runs=exhausted,
+        already_violated=violated_relations(
+            library, params, half_sizes, thresholds, required, expected
+        ),
+    )
+
+
+def _segment_masses(edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray) -> np.ndarray:
+    """Gaussian mass of each segment: ``(F, n_rounds, S)`` for edges ``(F, S + 1)``.
+
+    ``centre`` is ``(F,)`` and ``sigma`` ``(n_rounds,)``. Upper-tail segments are computed from the
+    survival function so that small masses far from the mean keep their precision.
+    """
+    z = (edges[:, None, :] - centre[:, None, None]) / sigma[None, :, None]
+    lo, hi = z[..., :-1], z[..., 1:]
+    return np.where(lo > 0, ndtr(-lo) - ndtr(-hi), ndtr(hi) - ndtr(lo))
+
+
+def _truncated_quantile(lo: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The ``u``-quantile of N(0, 1) restricted to [lo, hi], elementwise.
+
+    Segments mostly above zero are mirrored below it, so the CDF is evaluated where it is small
+    and ``log_ndtr`` / ``ndtri_exp`` keep full precision far in the tails.
+    """
+    mirror = (lo + hi) > 0
+    a = np.where(mirror, -hi, lo)
+    b = np.where(mirror, -lo, hi)
+    u = np.where(mirror, 1.0 - u, u)
+    log_a, log_b = log_ndtr(a), log_ndtr(b)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        ratio = np.exp(log_a - log_b)
+        ratio = np.where(np.isfinite(ratio), ratio, 0.0)
+        z = ndtri_exp(log_b + np.log(ratio + u * (1.0 - ratio)))
+    z = np.clip(np.nan_to_num(z, nan=0.0), a, b)
+    return np.where(mirror, -z, z)
+
+
+def _nearest_of_truncated(
+    lo: np.ndarray, hi: np.ndarray, count: np.ndarray, rng: np.random.Generator
+) -> np.ndarray:
+    """Of ``count`` i.i.d. draws of N(0, 1) restricted to [lo, hi], the one of smallest magnitude.
+
+    Drawn directly: with G the CDF of |Z|, the minimum of ``count`` draws has CDF
+    1 - (1 - G)^count, so G(min) = v = 1 - (1 - u)^(1 / count) for u uniform.
+    """
+    u = rng.random(lo.shape)
+    v = -np.expm1(np.log1p(-u) / count)
+    above = lo >= 0
+    below = hi <= 0
+    one_sided = np.where(above, _truncated_quantile(lo, hi, v), _truncated_quantile(lo, hi, 1 - v))
+    # Segment around zero: |Z| <= t has probability (Φ(min(t, hi)) - Φ(max(-t, lo))) / mass.
+    with np.errstate(invalid="ignore"):
+        mass = ndtr(hi) - ndtr(lo)
+        near = np.minimum(-lo, hi)
+        inner = (1.0 - 2.0 * ndtr(-near)) / mass
+        symmetric = ndtri(0.5 + 0.5 * v * mass)
+        upper_tail = ndtri(v * mass + ndtr(lo))  # beyond the near end, only +t remains
+        lower_tail = -ndtri(ndtr(hi) - v * mass)  # only -t remains
+    sign = np.where(rng.random(lo.shape) < 0.5, -1.0, 1.0)
+    straddling = np.where(
+        v <= inner, sign * symmetric, np.where(hi > -lo, upper_tail, -lower_tail)
+    )
+    straddling = np.clip(np.nan_to_num(straddling, nan=0.0), lo, hi)
+    return np.where(above | below, one_sided, straddling)
+
+
+def _draw_outside_counts(
+    log_inside: np.ndarray, log_inside_from: np.ndarray, k_max: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Per run and parameter, the number of a round's k_max coordinates outside the set.
+
+    ``log_inside`` and ``log_inside_from`` are ``(R, P)``: log P(coordinate inside) and its sum
+    over parameters φ.. P-1. The counts are independent binomials conditioned on not all being
+    zero, drawn parameter by parameter: a count is forced positive with probability
+    P(N_φ > 0) / P(some N_φ.. > 0) while all earlier counts were zero. A positive count is
+    1 + Binomial(k_max - m, q) after its first outside coordinate at truncated-geometric index m.
+    """
+    n_runs, n_params = log_inside.shape
+    counts = np.zeros((n_runs, n_params), dtype=np.int64)
+    must = np.ones(n_runs, dtype=bool)
+    for p in range(n_params):
+        log_in = log_inside[:, p]
+        p_positive = -np.expm1(k_max * log_in)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            forced = p_positive / -np.expm1(k_max * log_inside_from[:, p])
+        chance = np.where(must, np.nan_to_num(forced, nan=1.0), p_positive)
+        positive = rng.random(n_runs) < chance
+        must &= ~positive
+        with np.errstate(divide="ignore", invalid="ignore"):
+            first = np.ceil(np.log1p(-rng.random(n_runs) * p_positive) / log_in)
+        first = np.clip(np.nan_to_num(first, nan=1.0, posinf=k_max), 1, k_max).astype(np.int64)
+        q = np.clip(-np.expm1(log_in), 0.0, 1.0)
+        later = rng.binomial(k_max - first, q)
+        counts[:, p] = np.where(positive, 1 + later, 0)
+    return counts
+
+
+def _pattern_codes(violations: np.ndarray) -> np.ndarray:
+    """Integer code of each segment's violated-relation set: ``(..., S)`` from ``(..., S, n_rel)``."""
+    weights = (1 << np.arange(violations.shape[-1], dtype=np.int64))
+    return violations.astype(np.int64) @ weights
+
+
+def run_algorithm_1(
+    library: RelationLibrary,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    required: np.ndarray,
+    expected: np.ndarray,
+    search: SearchParams,
+    rng: np.random.Generator,
+) -> RunResults:
+    """The n single runs of Algorithm 1 for each of F failures: results for R = F × n runs.
+
+    Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f.
+    """
+    n_failures, n_params = params.shape
+    n_relations = len(library.relations)
+    n_rounds = search.max_expansions + 1
+    k_max = search.samples
+    sigma_rounds = search.sigma_per_round()  # (n_rounds, P)
+
+    # Per parameter: segments, their masses per round, and log P(coordinate inside) per round.
+    segments, masses, codes = [], [], []
+    log_inside = np.zeros((n_failures, n_rounds, n_params))
+    for p in range(n_params):
+        seg = axis_segments(library, p, half_sizes, thresholds, required, expected)
+        mass = _segment_masses(seg.edges, params[:, p], sigma_rounds[:, p])
+        inside = seg.inside[:, None, :]
+        outside_mass = np.where(inside, 0.0, mass).sum(axis=2)
+        inside_mass = np.where(inside, mass, 0.0).sum(axis=2)
+        with np.errstate(divide="ignore"):
+            log_inside[:, :, p] = np.where(
+                outside_mass < 0.5,
+                np.log1p(-np.minimum(outside_mass, 1.0)),
+                np.log(inside_mass),
+            )
+        segments.append(seg)
+        masses.append(np.where(inside, 0.0, mass))  # only outside segments are ever drawn
+        codes.append(_pattern_codes(seg.violations))
+    log_round_ok = k_max * log_inside.sum(axis=2)  # (F, n_rounds): log P(round unproductive)
+    log_inside_from = np.cumsum(log_inside[:, :, ::-1], axis=2)[:, :, ::-1]
+
+    to_parameter = library.relation_parameters[:, None] == np.arange(n_params)[None, :]
+    groups = library.group_matrix().astype(np.int8)  # (n_groups, n_rel)
+
+    n_total = n_failures * search.runs
+    failure_of = np.repeat(np.arange(n_failures), search.runs)
+    found = np.zeros((n_total, n_relations), dtype=bool)
+    updates = np.full((n_total, n_params), np.nan)
+    expansions = np.full(n_total, search.max_expansions, dtype=np.int64)
+    exhausted = np.zeros(n_total, dtype=bool)
+    next_round = np.zeros(n_total, dtype=np.int64)
+    active = np.ones(n_total, dtype=bool)
+    round_index = np.arange(n_rounds)
+
+    while np.any(active):
+        runs = np.flatnonzero(active)
+        f = failure_of[runs]
+        # 1. The first productive round at or after next_round: P(rounds i..j all unproductive)
+        #    is exp(sum of log_round_ok over i..j).
+        later = round_index[None, :] >= next_round[runs, None]
+        unproductive_through = np.where(later, log_round_ok[f], 0.0).cumsum(axis=1)
+        log_u = np.log1p(-rng.random(len(runs)))
+        hit = later & (unproductive_through < log_u[:, None])
+        has_round = hit.any(axis=1)
+        exhausted[runs[~has_round]] = True
+        active[runs[~has_round]] = False
+        runs, f = runs[has_round], f[has_round]
+        if len(runs) == 0:
+            break
+        rounds = hit[has_round].argmax(axis=1)
+
+        # 2. Outside coordinates per parameter, split over the outside segments.
+        counts = _draw_outside_counts(
+            log_inside[f, rounds], log_inside_from[f, rounds], k_max, rng
+        )
+        d_set = np.zeros((len(runs), n_relations), dtype=bool)
+        x_set = np.full((len(runs), n_params), np.nan)
+        sequences = []  # (run, segment, parameter) of coordinates that need step 4
+        for p in range(n_params):
+            with_p = np.flatnonzero(counts[:, p] > 0)
+            if len(with_p) == 0:
+                continue
+            fp, rp = f[with_p], rounds[with_p]
+            weights = masses[p][fp, rp]
+            total = weights.sum(axis=1, keepdims=True)
+            pvals = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
+            # Underflowed rows: spread evenly over the outside segments.
+            outside = ~segments[p].inside[fp]
+            pvals = np.where(total > 0, pvals, outside / outside.sum(axis=1, keepdims=True))
+            per_segment = rng.multinomial(counts[with_p, p], pvals)
+            code = codes[p][fp]
+            occupied = per_segment > 0
+            big = np.iinfo(np.int64).max
+            lowest = np.where(occupied, code, big).min(axis=1)
+            highest = np.where(occupied, code, -1).max(axis=1)
+            single = lowest == highest
+
+            # 3. One violation pattern: no conflict possible, X_φ is the nearest coordinate.
+            rows = with_p[single]
+            if len(rows):
+                occ = occupied[single]
+                r_idx, s_idx = np.nonzero(occ)
+                fr = f[rows][r_idx]
+                sigma = sigma_rounds[rounds[rows][r_idx], p]
+                edges = segments[p].edges[fr]
+                lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
+                hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
+                nearest = sigma * _nearest_of_truncated(
+                    lo, hi, per_segment[single][r_idx, s_idx], rng
+                )
+                best = np.full(occ.shape, np.inf)
+                best[r_idx, s_idx] = nearest
+                pick = np.argmin(np.abs(best), axis=1)
+                x_set[rows, p] = best[np.arange(len(rows)), pick]
+                d_set[rows] |= segments[p].violations[f[rows], pick]
+            # 4. Several patterns: the coordinates in a random order, for the exact updates.
+            rows = with_p[~single]
+            if len(rows):
+                r_idx, s_idx = np.nonzero(per_segment[~single])
+                reps = per_segment[~single][r_idx, s_idx]
+                sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
+
+        if sequences:
+            _replay_sequences(
+                sequences, rng, f, rounds, params, sigma_rounds, segments,
+                d_set, x_set, to_parameter, groups, ~expected,
+            )  # fmt: skip
+
+        done = d_set.any(axis=1)
+        found[runs[done]] = d_set[done]
+        updates[runs[done]] = x_set[done]
+        expansions[runs[done]] = rounds[done]
+        active[runs[done]] = False
+        retry = runs[~done]
+        next_round[retry] = rounds[~done] + 1
+        over = retry[next_round[retry] >= n_rounds]
+        exhausted[over] = True
+        active[over] = False
+
+    return RunResults(found=found, updates=updates, expansions=expansions, exhausted=exhausted)
+
+
+def _replay_sequences(
+    sequences, rng, f, rounds, params, sigma_rounds, segments,
+    d_set, x_set, to_parameter, groups, diagnosed_true,
+) -> None:  # fmt: skip
+    """Step 4: Algorithm 1's updates of D and X, coordinate by coordinate, in place.
+
+    ``sequences`` lists, per parameter, the (run, segment) of each outside coordinate. Parameters
+    are independent, so each run's coordinates are replayed parameter after parameter, in a random
+    order within a parameter.
+    """
+    run = np.concatenate([s[0] for s in sequences])
+    segment = np.concatenate([s[1] for s in sequences])
+    parameter = np.concatenate([np.full(len(s[0]), s[2]) for s in sequences])
+    # Random order within (run, parameter): sort by run, then parameter, then a random key.
+    order = np.lexsort((rng.random(len(run)), parameter, run))
+    run, segment, parameter = run[order], segment[order], parameter[order]
+    fr = f[run]
+    sigma = sigma_rounds[rounds[run], parameter]
+    centre = params[fr, parameter]
+    lo = np.empty(len(run))
+    hi = np.empty(len(run))
+    violations = np.zeros((len(run), d_set.shape[1]), dtype=bool)
+    for p in np.unique(parameter):
+        at = parameter == p
+        edges = segments[p].edges[fr[at]]
+        idx = np.arange(at.sum())
+        lo[at] = edges[idx, segment[at]]
+        hi[at] = edges[idx, segment[at] + 1]
+        violations[at] = segments[p].violations[fr[at], segment[at]]
+    delta = sigma * _truncated_quantile((lo - centre) / sigma, (hi - centre) / sigma,
+                                        rng.random(len(run)))  # fmt: skip
+
+    # Lay the coordinates out per run, runs with the longest sequences first, so that the runs
+    # still going at step t are a prefix.
+    unique_runs, start, length = np.unique(run, return_index=True, return_counts=True)
+    position = np.arange(len(run)) - np.repeat(start, length)
+    by_length = np.argsort(-length, kind="stable")
+    rank = np.empty_like(by_length)
+    rank[by_length] = np.arange(len(by_length))
+    slot = np.repeat(rank, length)
+    unique_runs, length = unique_runs[by_length], length[by_length]
+    width = int(length[0])
+    padded_c = np.zeros((len(unique_runs), width, d_set.shape[1]), dtype=bool)
+    padded_c[slot, position] = violations
+    padded_delta = np.zeros((len(unique_runs), width))
+    padded_delta[slot, position] = delta
+    padded_param = np.zeros((len(unique_runs), width), dtype=np.int64)
+    padded_param[slot, position] = parameter
+
+    d_local = d_set[unique_runs]
+    x_local = x_set[unique_runs]
+    true_value = diagnosed_true[f[unique_runs]]
+    still = np.searchsorted(-length, -np.arange(width), side="right")
+    for t in range(width):
+        live = int(still[t])
+        c = padded_c[:live, t]
+        d_now = d_local[:live]
+        d_now |= c
+        x_now = x_local[:live]
+        p_t = padded_param[:live, t]
+        step = padded_delta[:live, t]
+        rows = np.arange(live)
+        current = x_now[rows, p_t]
+        better = ~(np.abs(step) >= np.abs(current))  # NaN (no entry yet) counts as worse
+        x_now[rows[better], p_t[better]] = step[better]
+        true_now = d_now & true_value[:live]
+        clash = (true_now.astype(np.int8) @ groups.T) >= 2
+        if clash.any():
+            removed = (clash.astype(np.int8) @ groups > 0) & true_now
+            d_now &= ~removed
+            x_now[removed @ to_parameter] = np.nan
+    d_set[unique_runs] = d_local
+    x_set[unique_runs] = x_local

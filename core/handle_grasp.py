@@ -1,0 +1,82 @@
+"""The handle-grasp relation library (the one the paper uses).
+
+Parameters are the gripper position relative to the detected handle box centre, metres, in the robot
+base frame: x forward (towards the drawer), y left, z up. ``eps`` (0.05 m) is the distance that makes
+the gripper "far" in front of the handle and the tolerance of the ``centered_along_*`` relations.
+"""
+
+from __future__ import annotations
+
+from .relations import Bound, Relation, RelationLibrary
+
+X, Y, Z = 0, 1, 2
+
+
+def _centered(parameter: int, axis: str) -> Relation:
+    # Within eps of the centre and inside the box on that axis.
+    return Relation(
+        name=f"centered_along_{axis}",
+        parameter=parameter,
+        bounds=(
+            Bound(">", "centre", "eps", -1.0),
+            Bound("<", "centre", "eps", +1.0),
+            Bound(">=", "min"),
+            Bound("<=", "max"),
+        ),
+        phrase=f"centred on the handle along {axis}",
+    )
+
+
+HANDLE_GRASP = RelationLibrary(
+    action="grasp_handle",
+    parameter_names=("x", "y", "z"),
+    relations=(
+        Relation("in_front_of_x", X, (Bound("<", "min"),), "in front of the handle"),
+        Relation(
+            "far_in_front_of_x",
+            X,
+            (Bound("<", "min", "eps", -1.0),),
+            "too far in front of the handle to reach it",
+        ),
+        Relation("behind_x", X, (Bound(">", "max"),), "behind the handle, inside the drawer"),
+        Relation("in_front_of_y", Y, (Bound("<", "min"),), "to the right of the handle"),
+        Relation("behind_y", Y, (Bound(">", "max"),), "to the left of the handle"),
+        Relation("above", Z, (Bound(">", "max"),), "above the handle"),
+        Relation("below", Z, (Bound("<", "min"),), "below the handle"),
+        _centered(X, "x"),
+        _centered(Y, "y"),
+        _centered(Z, "z"),
+    ),
+    disjoint_groups=(
+        ("in_front_of_x", "behind_x", "centered_along_x"),
+        ("far_in_front_of_x", "behind_x", "centered_along_x"),
+        ("in_front_of_y", "behind_y", "centered_along_y"),
+        ("above", "below", "centered_along_z"),
+    ),
+    default_thresholds={"eps": 0.05},
+)
+
+#: Ground-truth cause categories (Table I of the paper) and the relations that explain each.
+CAUSE_RELATIONS: dict[str, tuple[str, ...]] = {
+    "too_far": ("far_in_front_of_x",),
+    "collision": ("in_front_of_x", "centered_along_x"),
+    "too_left": ("behind_y",),
+    "too_right": ("in_front_of_y",),
+    "too_high": ("above", "centered_along_z"),
+    "too_low": ("below", "centered_along_z"),
+}
+
+#: The preconditions the paper's operator set by hand for the drawer-handle experiments.
+PAPER_PRECONDITIONS: dict[str, bool] = {
+    "in_front_of_x": True,
+    "far_in_front_of_x": False,
+    "behind_x": False,
+    "in_front_of_y": False,
+    "behind_y": False,
+    "above": False,
+    "below": False,
+    "centered_along_x": False,
+    "centered_along_z": True,
+}
+
+LIBRARIES: dict[str, RelationLibrary] = {HANDLE_GRASP.action: HANDLE_GRASP}

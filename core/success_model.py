@@ -1,0 +1,89 @@
+"""The success model F: Gaussian-process regression on 0/1 outcomes over the action parameters."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+#: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
+INITIAL_CONSTANT, CONSTANT_BOUNDS = 1.0, (0.1, 100.0)
+INITIAL_LENGTH_SCALE, LENGTH_SCALE_BOUNDS = 1.0, (1e-2, 1e2)
+
+#: Added to the kernel diagonal. Larger than scikit-learn's 1e-10 so that repeated parameters with
+#: different outcomes (common in robot logs) keep the kernel matrix positive definite.
+DEFAULT_JITTER = 1e-6
+
+
+@dataclass(frozen=True)
+class SuccessModel:
+    """A fitted GP success model, fully described by its hyperparameters and training set.
+
+    Attributes
+    ----------
+    constant: kernel amplitude (constant kernel value), dimensionless.
+    length_scale: RBF length scale, metres.
+    jitter: value added to the kernel diagonal (scikit-learn's ``alpha``).
+    train_params: ``(N, n_parameters)`` training inputs, metres (relative to the box centre).
+    train_success: ``(N,)`` training labels in {0, 1}.
+    """
+
+    constant: float
+    length_scale: float
+    jitter: float
+    train_params: np.ndarray = field(repr=False)
+    train_success: np.ndarray = field(repr=False)
+
+    @cached_property
+    def _regressor(self) -> GaussianProcessRegressor:
+        # Hyperparameters fixed and no optimizer: refitting on the stored training set reproduces
+        # the fitted model exactly, so a saved model reloads to identical predictions.
+        kernel = ConstantKernel(self.constant, "fixed") * RBF(self.length_scale, "fixed")
+        regressor = GaussianProcessRegressor(kernel=kernel, alpha=self.jitter, optimizer=None)
+        return regressor.fit(self.train_params, self.train_success)
+
+    def predict(self, params: np.ndarray) -> np.ndarray:
+        """Predicted success F(x) in [0, 1] for ``(M, n_parameters)`` parameters: ``(M,)``."""
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        if params.shape[0] == 0:
+            return np.zeros(0)
+        return np.clip(self._regressor.predict(params), 0.0, 1.0)
+
+    def predict_std(self, params: np.ndarray) -> np.ndarray:
+        """Predictive standard deviation of F at ``(M, n_parameters)`` parameters: ``(M,)``."""
+        params = np.atleast_2d(np.asarray(params, dtype=float))
+        if params.shape[0] == 0:
+            return np.zeros(0)
+        _, std = self._regressor.predict(params, return_std=True)
+        return std
+
+
+def fit_success_model(
+    params: np.ndarray, success: np.ndarray, jitter: float = DEFAULT_JITTER
+) -> SuccessModel:
+    """Fit F on ``(N, n_parameters)`` parameters and ``(N,)`` 0/1 outcomes.
+
+    The hyperparameters are fitted by scikit-learn's deterministic L-BFGS-B maximisation of the
+    marginal likelihood from the published initial values (no random restarts).
+    """
+    params = np.asarray(params, dtype=float)
+    success = np.asarray(success, dtype=float)
+    if params.ndim != 2 or params.shape[0] != success.shape[0]:
+        raise ValueError("params must be (N, d) and success (N,)")
+    if params.shape[0] < 2:
+        raise ValueError("a success model needs at least two experiences")
+    kernel = ConstantKernel(INITIAL_CONSTANT, CONSTANT_BOUNDS) * RBF(
+        INITIAL_LENGTH_SCALE, LENGTH_SCALE_BOUNDS
+    )
+    regressor = GaussianProcessRegressor(kernel=kernel, alpha=jitter).fit(params, success)
+    fitted = regressor.kernel_
+    return SuccessModel(
+        constant=float(fitted.k1.constant_value),
+        length_scale=float(fitted.k2.length_scale),
+        jitter=float(jitter),
+        train_params=params.copy(),
+        train_success=success.copy(),
+    )

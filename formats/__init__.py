@@ -1,0 +1,1 @@
+"""execmodel.formats."""
