@@ -1,2 +1,289 @@
-def main():
-    print("hi")
+"""The ``execmodel`` command line: parse, call formats -> core -> formats, report."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from execmodel.core.correction import CorrectionParams, correct_failures
+from execmodel.core.diagnosis import SearchParams, diagnose_failures
+from execmodel.core.handle_grasp import HANDLE_GRASP
+from execmodel.core import world
+from execmodel.core.model import learn_model, retrain_model
+from execmodel.formats.errors import InputError
+from execmodel.formats.experiences import experiences_to_table, write_parquet
+from execmodel.formats.logs import read_logs
+from execmodel.formats.model_file import provenance, read_model, write_model
+
+from . import report
+from .common import (
+    check_output_path,
+    diagnose_table_columns,
+    failure_arrays,
+    load_diagnoses_for,
+    parse_preconditions,
+    simulated_experiences,
+    synthetic_experiences,
+    write_diagnoses,
+    write_synthetic,
+)
+
+app = typer.Typer(
+    name="execmodel",
+    help="Diagnose failed robot grasps and correct them, from recorded logs.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or folders.")]
+ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
+Seed = Annotated[int, typer.Option(help="Seed of the random generator.")]
+
+#: Simulated sessions start at 2026-01-05T09:00:00Z, so the same seed gives the same bytes.
+SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
+
+
+def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions):
+    try:
+        return SearchParams(
+            sigma=tuple(sigma_ratio * s for s in model.sigma_anchor),
+            samples=samples,
+            expansion=expansion,
+            max_expansions=max_expansions,
+            runs=runs,
+            alpha=alpha,
+        )
+    except ValueError as error:
+        raise InputError(None, str(error)) from None
+
+
+def _emit_json(enabled: bool, summary: dict) -> None:
+    if enabled:
+        sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
+
+
+@app.command()
+def simulate(
+    output: Annotated[Path, typer.Option("--output", "-o", help="Experience log to write.")],
+    episodes: Annotated[int, typer.Option(help="Number of grasp attempts.")] = 100,
+    seed: Seed = 0,
+    as_json: JsonFlag = False,
+) -> None:
+    """Simulate HSR-like drawer-handle grasps with the paper's random policy (experiment 1)."""
+    check_output_path(output, [], (".parquet",))
+    if episodes < 1:
+        raise InputError(None, "--episodes must be at least 1")
+    rng = np.random.default_rng(seed)
+    handles = world.sample_handles(episodes, rng)
+    commanded = world.random_policy(handles.detected_boxes, rng)
+    outcomes = world.execute_grasps(handles.true_boxes, commanded, rng)
+    experiences = simulated_experiences(
+        handles.detected_boxes, commanded, outcomes.success, outcomes.failure_relations,
+        start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9,
+    )  # fmt: skip
+    write_parquet(experiences_to_table(experiences), output)
+    failures = int((~outcomes.success).sum())
+    report.console.print(f"Simulated {episodes} attempts, {failures} failures. Wrote {output}")
+    _emit_json(as_json, {"episodes": episodes, "failures": failures, "output": str(output)})
+
+
+@app.command()
+def learn(
+    logs: Logs,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
+    preconditions: Annotated[
+        str | None,
+        typer.Option(help="Replace the learned preconditions: name=0|1,... or a TOML file."),
+    ] = None,
+    as_json: JsonFlag = False,
+) -> None:
+    """Learn an execution model (preconditions + success model) from labelled experiences."""
+    experiences, files = read_logs(logs)
+    check_output_path(output, files, (".json",))
+    labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
+    if len(labelled) < 2:
+        raise InputError(files[0], "fewer than two labelled experiences to learn from")
+    given = parse_preconditions(preconditions, HANDLE_GRASP)
+    params, half = failure_arrays(labelled)
+    model = learn_model(
+        HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
+    )
+    write_model(output, model, provenance(files, "learn"))
+    report.learned(model, len(labelled), int(labelled.success.sum()), output)
+    _emit_json(
+        as_json,
+        {
+            "experiences": len(labelled),
+            "successes": int(labelled.success.sum()),
+            "preconditions": {
+                mode: {k: int(v) for k, v in pre.values.items()}
+                for mode, pre in model.preconditions.items()
+            }
+            if len(model.preconditions) > 1
+            else {k: int(v) for k, v in model.preconditions_for("").values.items()},
+            "model": str(output),
+        },
+    )
+
+
+@app.command()
+def diagnose(
+    logs: Logs,
+    model_path: ModelOption,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Diagnoses file to write.")],
+    runs: Annotated[int, typer.Option(help="n: repetitions of the search per failure.")] = 50,
+    alpha: Annotated[float, typer.Option(help="α: keep relations found in more runs.")] = 0.8,
+    samples: Annotated[int, typer.Option(help="k_max: samples per search region.")] = 200,
+    sigma_ratio: Annotated[float, typer.Option(help="Σ as a multiple of the anchor.")] = 1.0,
+    expansion: Annotated[float, typer.Option(help="r: search-region growth ratio.")] = 0.05,
+    max_expansions: Annotated[int, typer.Option(help="Bound on region growths.")] = 200,
+    seed: Seed = 0,
+    as_json: JsonFlag = False,
+) -> None:
+    """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
+    model_file = read_model(model_path)
+    experiences, files = read_logs(logs)
+    check_output_path(output, [*files, model_path], (".parquet",))
+    search = _search_params(
+        model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
+    )
+    failures = experiences.take(experiences.failed & ~experiences.synthetic)
+    params, half = failure_arrays(failures)
+    required, expected = model_file.model.precondition_masks(failures.mode.tolist())
+    with report.progress("Diagnosing", len(failures)) as advance:
+        diagnoses = diagnose_failures(
+            HANDLE_GRASP, params, half, model_file.model.thresholds, required, expected,
+            search, np.random.default_rng(seed), progress=advance,
+        )  # fmt: skip
+    columns = diagnose_table_columns(
+        failures, diagnoses, expected, model_file, search, seed
+    )
+    write_diagnoses(output, columns)
+    report.diagnosed(failures, diagnoses, columns, output)
+    _emit_json(
+        as_json,
+        {
+            "failures": len(failures),
+            "diagnosed": int(diagnoses.found.sum()),
+            "output": str(output),
+        },
+    )
+
+
+@app.command()
+def correct(
+    logs: Logs,
+    model_path: ModelOption,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Synthetic experiences to write.")],
+    diagnoses_path: Annotated[
+        Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.")
+    ] = None,
+    kappa: Annotated[float, typer.Option(help="κ: gamma shape of the corrections.")] = 2.0,
+    candidates: Annotated[int, typer.Option(help="s_max: candidates per failure.")] = 10,
+    seed: Seed = 0,
+    as_json: JsonFlag = False,
+) -> None:
+    """Propose corrected parameters for failed attempts (Algorithm 2)."""
+    model_file = read_model(model_path)
+    model = model_file.model
+    experiences, files = read_logs(logs)
+    inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
+    check_output_path(output, inputs, (".parquet",))
+    try:
+        correction = CorrectionParams(kappa=kappa, candidates=candidates)
+    except ValueError as error:
+        raise InputError(None, str(error)) from None
+    failures = experiences.take(experiences.failed & ~experiences.synthetic)
+    params, half = failure_arrays(failures)
+    required, expected = model.precondition_masks(failures.mode.tolist())
+    rng = np.random.default_rng(seed)
+    if diagnoses_path is not None:
+        diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, HANDLE_GRASP)
+    else:
+        search = _search_params(model, 50, 0.8, 200, 1.0, 0.05, 200)
+        with report.progress("Diagnosing", len(failures)) as advance:
+            result = diagnose_failures(
+                HANDLE_GRASP, params, half, model.thresholds, required, expected, search, rng,
+                progress=advance,
+            )  # fmt: skip
+        diagnosed, falsifying = result.relations, result.falsifying
+    corrections = correct_failures(
+        HANDLE_GRASP, params, half, model.thresholds, required, expected,
+        diagnosed, falsifying, model.success_model.predict, correction, rng,
+    )  # fmt: skip
+    synthetic, predicted = synthetic_experiences(failures, corrections)
+    write_synthetic(output, synthetic, predicted)
+    report.corrected(failures, corrections, output)
+    _emit_json(
+        as_json,
+        {
+            "failures": len(failures),
+            "corrected": int(corrections.ok.sum()),
+            "output": str(output),
+        },
+    )
+
+
+@app.command()
+def retrain(
+    logs: Logs,
+    model_path: ModelOption,
+    output: Annotated[Path, typer.Option("--output", "-o", help="New model file to write.")],
+    only_corrections: Annotated[
+        bool, typer.Option(help="Learn F only from failures and their corrections.")
+    ] = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
+    model_file = read_model(model_path)
+    experiences, files = read_logs(logs)
+    check_output_path(output, [*files, model_path], (".json",))
+    synthetic = experiences.take(experiences.synthetic)
+    if len(synthetic) == 0:
+        raise InputError(files[0], "no synthetic experiences (write them with `correct`)")
+    corrected_ids = set(synthetic.source_episode_id.tolist())
+    failed = experiences.take(
+        experiences.failed
+        & ~experiences.synthetic
+        & np.isin(experiences.episode_id, list(corrected_ids))
+    )
+    failed_params, _ = failure_arrays(failed)
+    synthetic_params, _ = failure_arrays(synthetic)
+    model = retrain_model(model_file.model, failed_params, synthetic_params, only_corrections)
+    origin = provenance([*files, model_path], "retrain" + (" --only-corrections" * only_corrections))
+    write_model(output, model, origin)
+    report.retrained(model, len(failed), len(synthetic), output)
+    _emit_json(
+        as_json,
+        {
+            "failed": len(failed),
+            "synthetic": len(synthetic),
+            "training_experiences": len(model.success_model.train_success),
+            "model": str(output),
+        },
+    )
+
+
+def main() -> None:
+    """Console entry point: bad input exits 2 with one line; anything else unexpected exits 1.
+
+    Usage errors are typer's own (exit 2, with the usage line).
+    """
+    try:
+        app()
+    except InputError as error:
+        typer.echo(f"execmodel: error: {error}", err=True)
+        sys.exit(2)
+    except Exception as error:  # noqa: BLE001 - the one place that turns bugs into exit 1
+        typer.echo(f"execmodel: internal error: {type(error).__name__}: {error}", err=True)
+        sys.exit(1)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

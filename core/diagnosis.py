@@ -40,7 +40,7 @@ Everything is vectorized across failures and runs; step 4 loops over the sample 
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -152,6 +152,7 @@ def diagnose_failures(
     expected: np.ndarray,
     search: SearchParams,
     rng: np.random.Generator,
+    progress: Callable[[int], None] | None = None,
 ) -> Diagnoses:
     """Diagnose failed parameterisations (Algorithm 1 run n times, stability threshold α).
 
@@ -165,6 +166,7 @@ def diagnose_failures(
         (whether each relation is a precondition, and its value).
     search: search parameters.
     rng: the only source of randomness.
+    progress: called with the number of failures done after each chunk (for progress bars).
     """
     params = np.asarray(params, dtype=float)
     n_failures, n_params = params.shape
@@ -211,6 +213,8 @@ def diagnose_failures(
         by_failure = runs.expansions.reshape(n_chunk, search.runs)
         expansions[rows] = np.median(by_failure, axis=1).astype(np.int64)
         exhausted[rows] = runs.exhausted.reshape(n_chunk, search.runs).sum(axis=1)
+        if progress is not None:
+            progress(n_chunk)
 
     return Diagnoses(
         relations=accepted,

@@ -5,7 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from functools import cached_property
 
+import warnings
+
 import numpy as np
+from sklearn.exceptions import ConvergenceWarning
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel
 
@@ -78,7 +81,10 @@ def fit_success_model(
     kernel = ConstantKernel(INITIAL_CONSTANT, CONSTANT_BOUNDS) * RBF(
         INITIAL_LENGTH_SCALE, LENGTH_SCALE_BOUNDS
     )
-    regressor = GaussianProcessRegressor(kernel=kernel, alpha=jitter).fit(params, success)
+    with warnings.catch_warnings():
+        # A length scale at its bound is a legitimate optimum for sharp 0/1 boundaries.
+        warnings.simplefilter("ignore", ConvergenceWarning)
+        regressor = GaussianProcessRegressor(kernel=kernel, alpha=jitter).fit(params, success)
     fitted = regressor.kernel_
     return SuccessModel(
         constant=float(fitted.k1.constant_value),

@@ -1,0 +1,214 @@
+"""Glue shared by the subcommands: experience arrays, option parsing, output tables."""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from execmodel.core.correction import Corrections
+from execmodel.core.diagnosis import Diagnoses, SearchParams
+from execmodel.core.explain import explain_diagnosis
+from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
+from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
+from execmodel.formats.diagnoses import diagnoses_table, read_diagnoses
+from execmodel.formats.errors import InputError
+from execmodel.formats.experiences import Experiences, experiences_to_table, write_parquet
+from execmodel.formats.inputs import check_output
+from execmodel.formats.model_file import ModelFile
+
+check_output_path = check_output
+
+
+def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
+    """``(params, half_sizes)``: gripper relative to the box centre, and half box sizes (N, 3)."""
+    return experiences.gripper - centres_of(experiences.boxes), half_sizes_of(experiences.boxes)
+
+
+def parse_preconditions(
+    text: str | None, library: RelationLibrary
+) -> dict[str, PreconditionSet] | None:
+    """``name=0|1,...`` or a TOML file (``[preconditions]`` table, or ``[preconditions.MODE]``)."""
+    if text is None:
+        return None
+    path = Path(text)
+    if text.endswith(".toml") or path.is_file():
+        try:
+            document = tomllib.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+            raise InputError(path, f"cannot read preconditions: {error}") from None
+        table = document.get("preconditions", document)
+        if table and all(isinstance(v, dict) for v in table.values()):
+            modes = {mode: _check(values, library, path) for mode, values in table.items()}
+        else:
+            modes = {DEFAULT_MODE: _check(table, library, path)}
+        return {mode: PreconditionSet(values) for mode, values in modes.items()}
+    values: dict[str, object] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or value.strip() not in ("0", "1"):
+            raise InputError(None, f"--preconditions: expected name=0|1, found {item!r}")
+        values[name.strip()] = value.strip() == "1"
+    return {DEFAULT_MODE: PreconditionSet(_check(values, library, None))}
+
+
+def _check(values: dict, library: RelationLibrary, path: Path | None) -> dict[str, bool]:
+    checked = {}
+    for name, value in values.items():
+        if name not in library.names:
+            raise InputError(path, f"--preconditions: unknown relation {name!r}")
+        if isinstance(value, bool) or value in (0, 1):
+            checked[name] = bool(value)
+        else:
+            raise InputError(path, f"--preconditions: {name} must be 0 or 1, found {value!r}")
+    return checked
+
+
+def diagnose_table_columns(
+    failures: Experiences,
+    diagnoses: Diagnoses,
+    expected: np.ndarray,
+    model_file: ModelFile,
+    search: SearchParams,
+    seed: int,
+) -> dict[str, list]:
+    """Columns of the diagnoses table (SPEC), x_f made absolute (robot base frame)."""
+    library = model_file.model.library
+    names = library.names
+    centres = centres_of(failures.boxes)
+    absolute = diagnoses.falsifying + centres
+    n = len(failures)
+    relations, support, standing, explanation = [], [], [], []
+    for i in range(n):
+        picked = np.flatnonzero(diagnoses.relations[i])
+        relations.append([names[j] for j in picked])
+        support.append([float(diagnoses.support[i, j]) for j in picked])
+        standing.append([names[j] for j in np.flatnonzero(diagnoses.already_violated[i])])
+        explanation.append(
+            explain_diagnosis(
+                library,
+                diagnoses.relations[i],
+                expected[i],
+                diagnoses.already_violated[i],
+                int(diagnoses.expansions[i]),
+            )
+        )
+    constant = {
+        "model_id": model_file.model_id,
+        "runs": search.runs,
+        "alpha": search.alpha,
+        "samples": search.samples,
+        "sigma_x": search.sigma[0],
+        "sigma_y": search.sigma[1],
+        "sigma_z": search.sigma[2],
+        "expansion": search.expansion,
+        "max_expansions": search.max_expansions,
+        "seed": seed,
+    }
+    return {
+        "episode_id": failures.episode_id.tolist(),
+        "stamp": failures.stamp,
+        "relations": relations,
+        "support": support,
+        "falsifying_x": absolute[:, 0].tolist(),
+        "falsifying_y": absolute[:, 1].tolist(),
+        "falsifying_z": absolute[:, 2].tolist(),
+        "expansions": diagnoses.expansions.tolist(),
+        "exhausted_runs": diagnoses.exhausted_runs.tolist(),
+        "already_violated": standing,
+        "explanation": explanation,
+        **{name: [value] * n for name, value in constant.items()},
+    }
+
+
+def write_diagnoses(target: Path, columns: dict[str, list]) -> None:
+    write_parquet(diagnoses_table(columns), target)
+
+
+def load_diagnoses_for(
+    path: Path, failures: Experiences, library: RelationLibrary
+) -> tuple[np.ndarray, np.ndarray]:
+    """D and x_f (relative to the box centre) of each failure, from a diagnoses file.
+
+    Every failure must have a row; relation names must belong to the library.
+    """
+    records = read_diagnoses(path)
+    row_of = {eid: i for i, eid in enumerate(records.episode_id.tolist())}
+    diagnosed = np.zeros((len(failures), len(library.relations)), dtype=bool)
+    falsifying = np.zeros((len(failures), library.n_parameters))
+    centres = centres_of(failures.boxes)
+    for i, eid in enumerate(failures.episode_id.tolist()):
+        if eid not in row_of:
+            raise InputError(path, f"no diagnosis for failed episode {eid!r}")
+        row = row_of[eid]
+        for name in records.relations[row]:
+            if name not in library.names:
+                raise InputError(path, f"row {row}: unknown relation {name!r}")
+            diagnosed[i, library.index(name)] = True
+        falsifying[i] = records.falsifying[row] - centres[i]
+    return diagnosed, falsifying
+
+
+def synthetic_experiences(
+    failures: Experiences, corrections: Corrections
+) -> tuple[Experiences, np.ndarray]:
+    """The corrected experiences (SPEC): success true, synthetic, linked to their failure."""
+    ok = corrections.ok
+    rows = failures.take(ok)
+    centres = centres_of(rows.boxes)
+    n = len(rows)
+    synthetic = Experiences(
+        episode_id=np.array([f"{eid}/corrected" for eid in rows.episode_id], dtype=object),
+        stamp=rows.stamp,
+        action=rows.action,
+        object_type=rows.object_type,
+        gripper=corrections.corrected[ok] + centres,
+        boxes=rows.boxes,
+        success=np.ones(n, dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=rows.mode,
+        failure_relations=(None,) * n,
+        synthetic=np.ones(n, dtype=bool),
+        source_episode_id=rows.episode_id.copy(),
+        source=rows.source,
+    )
+    return synthetic, corrections.predicted_success[ok]
+
+
+def write_synthetic(target: Path, synthetic: Experiences, predicted: np.ndarray) -> None:
+    write_parquet(experiences_to_table(synthetic, {"predicted_success": predicted}), target)
+
+
+def as_list(values: Sequence) -> list:
+    return list(values)
+
+
+def simulated_experiences(
+    detected_boxes: np.ndarray,
+    commanded: np.ndarray,
+    success: np.ndarray,
+    failure_relations: Sequence[tuple[str, ...]],
+    start_ns: int,
+    period_ns: int,
+    prefix: str = "sim",
+) -> Experiences:
+    """Experience rows for simulated attempts, one every ``period_ns`` from ``start_ns``."""
+    n = len(success)
+    return Experiences(
+        episode_id=np.array([f"{prefix}-{i:05d}" for i in range(n)], dtype=object),
+        stamp=(start_ns + period_ns * np.arange(n, dtype=np.int64)).astype("datetime64[ns]"),
+        action=np.full(n, "grasp_handle", dtype=object),
+        object_type=np.full(n, "DrawerHandle", dtype=object),
+        gripper=np.asarray(commanded, dtype=float),
+        boxes=np.asarray(detected_boxes, dtype=float),
+        success=np.asarray(success, dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=np.full(n, "", dtype=object),
+        failure_relations=tuple(
+            None if s else tuple(r) for s, r in zip(success, failure_relations, strict=True)
+        ),
+        synthetic=np.zeros(n, dtype=bool),
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, "", dtype=object),
+    )

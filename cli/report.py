@@ -1,0 +1,91 @@
+"""Human-readable reports on stderr: rich tables, and a progress bar only on a terminal."""
+
+from __future__ import annotations
+
+import contextlib
+from collections import Counter
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+from execmodel.core.correction import Corrections
+from execmodel.core.diagnosis import Diagnoses
+from execmodel.core.model import ExecutionModel
+from execmodel.formats.experiences import Experiences
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+from rich.table import Table
+
+console = Console(stderr=True, highlight=False)
+
+
+@contextlib.contextmanager
+def progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
+    """A progress bar on an interactive terminal; nothing in pipelines and cron jobs."""
+    if not console.is_terminal or total == 0:
+        yield lambda done: None
+        return
+    columns = (f"[bold]{label}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+    with Progress(*columns, console=console, transient=True) as bar:
+        task = bar.add_task(label, total=total)
+        yield lambda done: bar.advance(task, done)
+
+
+def learned(model: ExecutionModel, n: int, successes: int, output: Path) -> None:
+    table = Table(title=f"Preconditions learned from {n} experiences ({successes} successes)")
+    table.add_column("mode")
+    table.add_column("relation")
+    table.add_column("required value", justify="right")
+    for mode, pre in sorted(model.preconditions.items()):
+        for name, value in pre.values.items():
+            table.add_row(mode or "(default)", name, "1" if value else "0")
+    console.print(table)
+    f = model.success_model
+    console.print(
+        f"Success model: GP, constant × RBF (constant {f.constant:.3g}, "
+        f"length scale {f.length_scale:.3g} m); Σ anchor "
+        + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
+        + f" mm. Wrote {output}"
+    )
+
+
+def diagnosed(
+    failures: Experiences, diagnoses: Diagnoses, columns: dict, output: Path
+) -> None:
+    n = len(failures)
+    found = int(diagnoses.found.sum())
+    counts = Counter(name for names in columns["relations"] for name in names)
+    table = Table(title=f"Diagnoses of {n} failed attempts ({found} diagnosed)")
+    table.add_column("relation")
+    table.add_column("failures", justify="right")
+    for name, count in counts.most_common():
+        table.add_row(name, str(count))
+    console.print(table)
+    shown = min(n, 10)
+    if shown:
+        detail = Table(title=f"First {shown} failures")
+        detail.add_column("episode")
+        detail.add_column("explanation")
+        for i in range(shown):
+            detail.add_row(str(columns["episode_id"][i]), columns["explanation"][i])
+        console.print(detail)
+    console.print(f"Wrote {output}")
+
+
+def corrected(failures: Experiences, corrections: Corrections, output: Path) -> None:
+    reasons = Counter(r for r in corrections.reason if r)
+    table = Table(title=f"Corrections of {len(failures)} failed attempts")
+    table.add_column("outcome")
+    table.add_column("failures", justify="right")
+    table.add_row("corrected", str(int(corrections.ok.sum())))
+    for reason, count in reasons.most_common():
+        table.add_row(f"not corrected: {reason}", str(count))
+    console.print(table)
+    console.print(f"Wrote {output}")
+
+
+def retrained(model: ExecutionModel, failed: int, synthetic: int, output: Path) -> None:
+    f = model.success_model
+    console.print(
+        f"Retrained the success model on {len(f.train_success)} experiences "
+        f"({failed} failures as 0, {synthetic} corrections as 1). Wrote {output}"
+    )

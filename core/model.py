@@ -1,0 +1,134 @@
+"""The execution model: relational preconditions per mode plus the success model F."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .handle_grasp import LIBRARIES
+from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
+from .relations import RelationLibrary
+from .success_model import SuccessModel, fit_success_model
+
+#: Σ anchor: this fraction of the mean detected box size, per axis (the paper's 10%).
+SIGMA_ANCHOR_FRACTION = 0.1
+
+
+@dataclass(frozen=True)
+class ExecutionModel:
+    """A parameterised execution model M = (R, F) of one action.
+
+    Attributes
+    ----------
+    action: the relation library's action name (e.g. ``"grasp_handle"``).
+    thresholds: relation thresholds, metres.
+    preconditions: mode q -> R_q.
+    success_model: F, on parameters relative to the box centre.
+    sigma_anchor: ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
+    """
+
+    action: str
+    thresholds: Mapping[str, float]
+    preconditions: Mapping[str, PreconditionSet]
+    success_model: SuccessModel
+    sigma_anchor: tuple[float, ...]
+
+    @property
+    def library(self) -> RelationLibrary:
+        return LIBRARIES[self.action]
+
+    def precondition_masks(self, modes: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """``(required, expected)``, each ``(N, n_relations)`` bool, for the modes of N rows.
+
+        A mode the model has not seen falls back to the default mode's preconditions when there
+        is one; otherwise it is an error.
+        """
+        n_rel = len(self.library.relations)
+        required = np.zeros((len(modes), n_rel), dtype=bool)
+        expected = np.zeros((len(modes), n_rel), dtype=bool)
+        cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for i, mode in enumerate(modes):
+            if mode not in cache:
+                cache[mode] = self.preconditions_for(mode).masks(self.library)
+            required[i], expected[i] = cache[mode]
+        return required, expected
+
+    def preconditions_for(self, mode: str) -> PreconditionSet:
+        if mode in self.preconditions:
+            return self.preconditions[mode]
+        if len(self.preconditions) == 1:
+            return next(iter(self.preconditions.values()))
+        if DEFAULT_MODE in self.preconditions:
+            return self.preconditions[DEFAULT_MODE]
+        raise KeyError(f"the model has no preconditions for mode {mode!r}")
+
+
+def sigma_anchor(half_sizes: np.ndarray) -> tuple[float, ...]:
+    """Σ anchor: 10% of the mean box size over the data, per axis (metres)."""
+    sizes = 2.0 * np.asarray(half_sizes, dtype=float)
+    return tuple(float(v) for v in SIGMA_ANCHOR_FRACTION * sizes.mean(axis=0))
+
+
+def learn_model(
+    library: RelationLibrary,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    success: np.ndarray,
+    modes: Sequence[str],
+    thresholds: Mapping[str, float] | None = None,
+    preconditions: Mapping[str, PreconditionSet] | None = None,
+) -> ExecutionModel:
+    """Learn an execution model from labelled experiences.
+
+    Parameters
+    ----------
+    params: ``(N, P)`` parameters relative to the box centre, metres.
+    half_sizes: ``(N, P)`` half box sizes, metres.
+    success: ``(N,)`` bool outcomes.
+    modes: ``(N,)`` modes.
+    thresholds: relation thresholds (library defaults where absent).
+    preconditions: given preconditions, replacing the learned ones (the operator's hand-set R).
+    """
+    values = library.thresholds(thresholds)
+    if preconditions is None:
+        relation_values = library.evaluate(params, half_sizes, values)
+        preconditions = learn_preconditions(library, relation_values, success, modes)
+    return ExecutionModel(
+        action=library.action,
+        thresholds=values,
+        preconditions=dict(preconditions),
+        success_model=fit_success_model(params, np.asarray(success, dtype=float)),
+        sigma_anchor=sigma_anchor(half_sizes),
+    )
+
+
+def retrain_model(
+    model: ExecutionModel,
+    failed_params: np.ndarray,
+    synthetic_params: np.ndarray,
+    only_corrections: bool = False,
+) -> ExecutionModel:
+    """A new model whose F is refitted: failed experiences labelled 0, synthetic ones 1.
+
+    The old model's training experiences are kept unless ``only_corrections``; the preconditions,
+    thresholds and Σ anchor are kept from the old model.
+    """
+    n_params = len(model.sigma_anchor)
+    failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
+    synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
+    parts_x = [failed_params, synthetic_params]
+    parts_y = [np.zeros(len(failed_params)), np.ones(len(synthetic_params))]
+    if not only_corrections:
+        parts_x.insert(0, model.success_model.train_params)
+        parts_y.insert(0, model.success_model.train_success)
+    return ExecutionModel(
+        action=model.action,
+        thresholds=dict(model.thresholds),
+        preconditions=dict(model.preconditions),
+        success_model=fit_success_model(
+            np.concatenate(parts_x), np.concatenate(parts_y), jitter=model.success_model.jitter
+        ),
+        sigma_anchor=model.sigma_anchor,
+    )

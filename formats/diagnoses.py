@@ -1,0 +1,78 @@
+"""Diagnosis tables (Parquet, one row per diagnosed failure)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .errors import InputError
+
+FALSIFYING_COLUMNS = ("falsifying_x", "falsifying_y", "falsifying_z")
+
+SCHEMA = pa.schema(
+    [
+        pa.field("episode_id", pa.string(), nullable=False),
+        pa.field("stamp", pa.timestamp("ns", tz="UTC"), nullable=False),
+        pa.field("relations", pa.list_(pa.string()), nullable=False),
+        pa.field("support", pa.list_(pa.float64()), nullable=False),
+        *[pa.field(name, pa.float64(), nullable=False) for name in FALSIFYING_COLUMNS],
+        pa.field("expansions", pa.int64(), nullable=False),
+        pa.field("exhausted_runs", pa.int64(), nullable=False),
+        pa.field("already_violated", pa.list_(pa.string()), nullable=False),
+        pa.field("explanation", pa.string(), nullable=False),
+        pa.field("model_id", pa.string(), nullable=False),
+        pa.field("runs", pa.int64(), nullable=False),
+        pa.field("alpha", pa.float64(), nullable=False),
+        pa.field("samples", pa.int64(), nullable=False),
+        pa.field("sigma_x", pa.float64(), nullable=False),
+        pa.field("sigma_y", pa.float64(), nullable=False),
+        pa.field("sigma_z", pa.float64(), nullable=False),
+        pa.field("expansion", pa.float64(), nullable=False),
+        pa.field("max_expansions", pa.int64(), nullable=False),
+        pa.field("seed", pa.int64(), nullable=False),
+    ]
+)
+
+
+@dataclass(frozen=True)
+class DiagnosisRecords:
+    """Diagnoses as read back: ``(F,)`` arrays keyed by episode."""
+
+    episode_id: np.ndarray
+    relations: tuple[tuple[str, ...], ...]
+    support: tuple[tuple[float, ...], ...]
+    falsifying: np.ndarray  # (F, 3) absolute, metres
+    source: str
+
+
+def diagnoses_table(columns: dict[str, list]) -> pa.Table:
+    """Build the diagnosis table from column lists in the SCHEMA's names."""
+    return pa.table({f.name: pa.array(columns[f.name], f.type) for f in SCHEMA}, schema=SCHEMA)
+
+
+def read_diagnoses(path: str | Path) -> DiagnosisRecords:
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as error:
+        raise InputError(path, f"not a readable Parquet diagnoses table ({error})") from None
+    for name in ("episode_id", "relations", "support", *FALSIFYING_COLUMNS):
+        if name not in table.column_names:
+            raise InputError(path, f"column {name!r}: missing (not a diagnoses table?)")
+    falsifying = np.column_stack(
+        [table.column(n).to_numpy(zero_copy_only=False).astype(float) for n in FALSIFYING_COLUMNS]
+    )
+    if not np.all(np.isfinite(falsifying)):
+        row = int(np.flatnonzero(~np.isfinite(falsifying).all(axis=1))[0])
+        raise InputError(path, f"falsifying point, row {row}: NaN or infinite value")
+    return DiagnosisRecords(
+        episode_id=np.array(table.column("episode_id").to_pylist(), dtype=object),
+        relations=tuple(tuple(r or ()) for r in table.column("relations").to_pylist()),
+        support=tuple(tuple(s or ()) for s in table.column("support").to_pylist()),
+        falsifying=falsifying,
+        source=str(path),
+    )

@@ -1,0 +1,298 @@
+"""Experience tables (Parquet, one row per action attempt): schema, validated reading, writing."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from .atomic import atomic_output
+from .errors import InputError
+
+GRIPPER_COLUMNS = ("gripper_x", "gripper_y", "gripper_z")
+BOX_COLUMNS = (
+    "handle_min_x",
+    "handle_min_y",
+    "handle_min_z",
+    "handle_max_x",
+    "handle_max_y",
+    "handle_max_z",
+)
+
+#: The SPEC schema, in column order. Extra columns in a file are kept out of the way and ignored.
+SCHEMA = pa.schema(
+    [
+        pa.field("episode_id", pa.string(), nullable=False),
+        pa.field("stamp", pa.timestamp("ns", tz="UTC"), nullable=False),
+        pa.field("action", pa.string(), nullable=False),
+        pa.field("object_type", pa.string(), nullable=False),
+        *[pa.field(name, pa.float64(), nullable=False) for name in GRIPPER_COLUMNS],
+        *[pa.field(name, pa.float64(), nullable=False) for name in BOX_COLUMNS],
+        pa.field("success", pa.bool_()),
+        pa.field("mode", pa.string()),
+        pa.field("failure_relations", pa.list_(pa.string())),
+        pa.field("synthetic", pa.bool_(), nullable=False),
+        pa.field("source_episode_id", pa.string()),
+    ]
+)
+
+#: Columns a file may omit; they are read as null (``synthetic`` as false).
+OPTIONAL_COLUMNS = ("mode", "failure_relations", "synthetic", "source_episode_id")
+
+
+@dataclass(frozen=True)
+class Experiences:
+    """N grasp attempts, as numpy arrays.
+
+    Attributes
+    ----------
+    episode_id, action, object_type: ``(N,)`` str.
+    stamp: ``(N,)`` datetime64[ns], UTC.
+    gripper: ``(N, 3)`` commanded gripper position, metres, robot base frame.
+    boxes: ``(N, 6)`` detected handle box (min_x, min_y, min_z, max_x, max_y, max_z), metres.
+    success: ``(N,)`` bool; meaningful where ``labelled``.
+    labelled: ``(N,)`` bool, the outcome is known.
+    mode: ``(N,)`` str, "" where the row has none.
+    failure_relations: per row, the ground-truth relation names, or None where not annotated.
+    synthetic: ``(N,)`` bool.
+    source_episode_id: ``(N,)`` object, str or None.
+    source: ``(N,)`` str, the file each row was read from.
+    """
+
+    episode_id: np.ndarray
+    stamp: np.ndarray
+    action: np.ndarray
+    object_type: np.ndarray
+    gripper: np.ndarray
+    boxes: np.ndarray
+    success: np.ndarray
+    labelled: np.ndarray
+    mode: np.ndarray
+    failure_relations: tuple[tuple[str, ...] | None, ...]
+    synthetic: np.ndarray
+    source_episode_id: np.ndarray
+    source: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.episode_id)
+
+    def take(self, rows: np.ndarray) -> Experiences:
+        """The rows selected by an index or boolean array."""
+        rows = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
+        return Experiences(
+            **{
+                name: (
+                    tuple(value[i] for i in rows)
+                    if isinstance(value, tuple)
+                    else value[rows]
+                )
+                for name, value in self.__dict__.items()
+            }
+        )
+
+    @property
+    def failed(self) -> np.ndarray:
+        """``(N,)`` bool: labelled failures."""
+        return self.labelled & ~self.success
+
+
+def concatenate(parts: Sequence[Experiences]) -> Experiences:
+    """Rows of several tables, in order; an episode id seen twice is an error naming its file."""
+    if len(parts) == 1:
+        merged = parts[0]
+    else:
+        fields = {}
+        for name, value in parts[0].__dict__.items():
+            if isinstance(value, tuple):
+                fields[name] = tuple(v for part in parts for v in getattr(part, name))
+            else:
+                fields[name] = np.concatenate([getattr(part, name) for part in parts])
+        merged = Experiences(**fields)
+    ids, first = np.unique(merged.episode_id, return_index=True)
+    if len(ids) != len(merged):
+        seen = np.zeros(len(merged), dtype=bool)
+        seen[first] = True
+        row = int(np.flatnonzero(~seen)[0])
+        raise InputError(
+            merged.source[row], f"duplicate episode_id {merged.episode_id[row]!r}"
+        )
+    return merged
+
+
+def _fail(path: Path, column: str, row: int | None, problem: str) -> InputError:
+    where = f"column {column!r}" + ("" if row is None else f", row {row}")
+    return InputError(path, f"{where}: {problem}")
+
+
+def _is_string(kind: pa.DataType) -> bool:
+    return pa.types.is_string(kind) or pa.types.is_large_string(kind)
+
+
+def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
+    expected = SCHEMA.field(name)
+    if name not in table.column_names:
+        raise _fail(path, name, None, "missing")
+    column = table.column(name)
+    kind = column.type
+    ok = {
+        "string": _is_string(kind),
+        "timestamp": pa.types.is_timestamp(kind),
+        "double": pa.types.is_floating(kind),
+        "bool": pa.types.is_boolean(kind) or pa.types.is_null(kind),
+    }
+    family = (
+        "timestamp" if pa.types.is_timestamp(expected.type)
+        else "string" if _is_string(expected.type)
+        else "double" if pa.types.is_floating(expected.type)
+        else "bool" if pa.types.is_boolean(expected.type)
+        else "list"
+    )  # fmt: skip
+    if family == "list":
+        if not (pa.types.is_list(kind) or pa.types.is_large_list(kind) or pa.types.is_null(kind)):
+            raise _fail(path, name, None, f"expected list<string>, found {kind}")
+        if not pa.types.is_null(kind) and not _is_string(kind.value_type):
+            raise _fail(path, name, None, f"expected list<string>, found {kind}")
+    elif not ok[family]:
+        raise _fail(path, name, None, f"expected {expected.type}, found {kind}")
+    if not expected.nullable and column.null_count:
+        row = int(np.flatnonzero(column.is_null().to_numpy(zero_copy_only=False))[0])
+        raise _fail(path, name, row, "null in a required column")
+    return column
+
+
+def _optional(table: pa.Table, path: Path, name: str, length: int) -> pa.ChunkedArray | None:
+    if name in table.column_names:
+        return _column(table, path, name)
+    return None
+
+
+def read_parquet_experiences(path: Path) -> Experiences:
+    """Read and validate one Parquet experience table."""
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as error:
+        raise InputError(path, f"not a readable Parquet file ({error})") from None
+    return experiences_from_table(table, path)
+
+
+def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
+    """Validate an Arrow table in the experience schema and turn it into :class:`Experiences`."""
+    n = table.num_rows
+    episode_id = _column(table, path, "episode_id").to_numpy(zero_copy_only=False).astype(object)
+    stamp_column = _column(table, path, "stamp")
+    stamp_type = stamp_column.type
+    if stamp_type.tz is None:
+        raise _fail(path, "stamp", None, "timestamps must carry a time zone (UTC)")
+    stamp = pc.cast(stamp_column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
+    stamp = stamp.astype("datetime64[ns]")
+    action = _column(table, path, "action").to_numpy(zero_copy_only=False).astype(object)
+    object_type = _column(table, path, "object_type").to_numpy(zero_copy_only=False).astype(object)
+
+    def floats(names: Sequence[str]) -> np.ndarray:
+        out = np.empty((n, len(names)))
+        for j, name in enumerate(names):
+            out[:, j] = _column(table, path, name).to_numpy(zero_copy_only=False).astype(float)
+            bad = ~np.isfinite(out[:, j])
+            if bad.any():
+                raise _fail(path, name, int(np.flatnonzero(bad)[0]), "NaN or infinite value")
+        return out
+
+    gripper = floats(GRIPPER_COLUMNS)
+    boxes = floats(BOX_COLUMNS)
+    inverted = boxes[:, :3] > boxes[:, 3:]
+    if inverted.any():
+        row, axis = (int(v[0]) for v in np.nonzero(inverted))
+        raise _fail(path, BOX_COLUMNS[axis], row, f"box min > max along {'xyz'[axis]}")
+
+    success_column = _column(table, path, "success")
+    labelled = ~success_column.is_null().to_numpy(zero_copy_only=False)
+    success = pc.fill_null(pc.cast(success_column, pa.bool_()), False).to_numpy(
+        zero_copy_only=False
+    )
+
+    mode_column = _optional(table, path, "mode", n)
+    mode = (
+        np.full(n, "", dtype=object)
+        if mode_column is None
+        else np.array([m or "" for m in mode_column.to_pylist()], dtype=object)
+    )
+    relations_column = _optional(table, path, "failure_relations", n)
+    relations: tuple[tuple[str, ...] | None, ...] = (
+        (None,) * n
+        if relations_column is None
+        else tuple(None if r is None else tuple(r) for r in relations_column.to_pylist())
+    )
+    synthetic_column = _optional(table, path, "synthetic", n)
+    synthetic = (
+        np.zeros(n, dtype=bool)
+        if synthetic_column is None
+        else pc.fill_null(pc.cast(synthetic_column, pa.bool_()), False).to_numpy(
+            zero_copy_only=False
+        )
+    )
+    source_column = _optional(table, path, "source_episode_id", n)
+    source_episode = (
+        np.full(n, None, dtype=object)
+        if source_column is None
+        else np.array(source_column.to_pylist(), dtype=object)
+    )
+    return concatenate(
+        [
+            Experiences(
+                episode_id=episode_id,
+                stamp=stamp,
+                action=action,
+                object_type=object_type,
+                gripper=gripper,
+                boxes=boxes,
+                success=np.asarray(success, dtype=bool),
+                labelled=labelled,
+                mode=mode,
+                failure_relations=relations,
+                synthetic=np.asarray(synthetic, dtype=bool),
+                source_episode_id=source_episode,
+                source=np.full(n, str(path), dtype=object),
+            )
+        ]
+    )
+
+
+def experiences_to_table(
+    experiences: Experiences, extra: dict[str, np.ndarray] | None = None
+) -> pa.Table:
+    """An Arrow table in the SPEC schema (plus ``extra`` float64 columns, e.g. predicted_success)."""
+    e = experiences
+    columns = {
+        "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
+        "stamp": pa.array(e.stamp.astype("datetime64[ns]"), pa.timestamp("ns", tz="UTC")),
+        "action": pa.array(e.action.tolist(), pa.string()),
+        "object_type": pa.array(e.object_type.tolist(), pa.string()),
+        **{n: pa.array(e.gripper[:, j], pa.float64()) for j, n in enumerate(GRIPPER_COLUMNS)},
+        **{n: pa.array(e.boxes[:, j], pa.float64()) for j, n in enumerate(BOX_COLUMNS)},
+        "success": pa.array(
+            [bool(s) if lab else None for s, lab in zip(e.success, e.labelled, strict=True)],
+            pa.bool_(),
+        ),
+        "mode": pa.array([m or None for m in e.mode.tolist()], pa.string()),
+        "failure_relations": pa.array(
+            [None if r is None else list(r) for r in e.failure_relations], pa.list_(pa.string())
+        ),
+        "synthetic": pa.array(e.synthetic.tolist(), pa.bool_()),
+        "source_episode_id": pa.array(e.source_episode_id.tolist(), pa.string()),
+    }
+    fields = list(SCHEMA)
+    for name, values in (extra or {}).items():
+        columns[name] = pa.array(np.asarray(values, dtype=float), pa.float64())
+        fields.append(pa.field(name, pa.float64()))
+    return pa.table(columns, schema=pa.schema(fields))
+
+
+def write_parquet(table: pa.Table, target: str | Path) -> None:
+    """Write an Arrow table to Parquet atomically (temporary file beside it, then rename)."""
+    with atomic_output(target) as temporary:
+        pq.write_table(table, temporary)
