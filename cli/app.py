@@ -9,10 +9,10 @@ from typing import Annotated
 
 import numpy as np
 import typer
+from execmodel.core import world
 from execmodel.core.correction import CorrectionParams, correct_failures
 from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.handle_grasp import HANDLE_GRASP
-from execmodel.core import world
 from execmodel.core.model import learn_model, retrain_model
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
@@ -256,7 +256,8 @@ def retrain(
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
     model = retrain_model(model_file.model, failed_params, synthetic_params, only_corrections)
-    origin = provenance([*files, model_path], "retrain" + (" --only-corrections" * only_corrections))
+    command = "retrain --only-corrections" if only_corrections else "retrain"
+    origin = provenance([*files, model_path], command)
     write_model(output, model, origin)
     report.retrained(model, len(failed), len(synthetic), output)
     _emit_json(

@@ -1,4 +1,4 @@
-"""Failure diagnosis: Algorithm 1 of the paper, with the stability wrapper, for many failures at once.
+"""Failure diagnosis: Algorithm 1 of the paper with its stability wrapper, many failures at once.
 
 Algorithm 1 (``diagnoseFailure``) for a failed parameterisation x, preconditions R_q, k_max samples
 per search region, initial standard deviations Σ and expansion ratio r:
@@ -104,7 +104,8 @@ class Diagnoses:
     falsifying: ``(F, n_parameters)`` x_f, relative to the box centre, metres.
     expansions: ``(F,)`` median number of search-region growths the runs needed.
     exhausted_runs: ``(F,)`` runs that reached ``max_expansions`` without a diagnosis.
-    already_violated: ``(F, n_relations)`` preconditions the failed parameters violate as they stand.
+    already_violated: ``(F, n_relations)`` preconditions the failed parameters violate as
+        they stand.
     """
 
     relations: np.ndarray
@@ -319,7 +320,8 @@ def _draw_outside_counts(
 
 
 def _pattern_codes(violations: np.ndarray) -> np.ndarray:
-    """Integer code of each segment's violated-relation set: ``(..., S)`` from ``(..., S, n_rel)``."""
+    """Integer code of each segment's violated-relation set, ``(..., S)``, from
+    ``(..., S, n_rel)`` bool."""
     weights = (1 << np.arange(violations.shape[-1], dtype=np.int64))
     return violations.astype(np.int64) @ weights
 

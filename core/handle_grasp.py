@@ -1,8 +1,9 @@
 """The handle-grasp relation library (the one the paper uses).
 
-Parameters are the gripper position relative to the detected handle box centre, metres, in the robot
-base frame: x forward (towards the drawer), y left, z up. ``eps`` (0.05 m) is the distance that makes
-the gripper "far" in front of the handle and the tolerance of the ``centered_along_*`` relations.
+Parameters are the gripper position relative to the detected handle box centre, metres, in the
+robot base frame: x forward (towards the drawer), y left, z up. ``eps`` (0.05 m) is the distance
+that makes the gripper "far" in front of the handle and the tolerance of the ``centered_along_*``
+relations.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import entropy
+from scipy.special import entr
 
 from .relations import RelationLibrary
 
@@ -40,7 +40,8 @@ def relation_entropy(values: np.ndarray) -> np.ndarray:
     if values.shape[0] == 0:
         return np.zeros(values.shape[1])
     p_true = values.mean(axis=0)
-    return entropy(np.stack([p_true, 1.0 - p_true]), base=2, axis=0)
+    # entr(p) = -p ln p; scipy.special is cheap to import, unlike scipy.stats.
+    return (entr(p_true) + entr(1.0 - p_true)) / np.log(2.0)
 
 
 def learn_preconditions(

@@ -1,14 +1,15 @@
 """Relations over action parameters, declared as data.
 
-A relation library describes, for one action, the qualitative relations the execution model reasons
-with. Every relation depends on exactly one action parameter (the paper's mapping M: relation ->
-parameter) and is a conjunction of half-line conditions on that parameter, each bound being an anchor
-of the object's bounding box (its min, max or centre on the relation's axis) plus a signed threshold.
+A relation library describes, for one action, the qualitative relations the execution model
+reasons with. Every relation depends on exactly one action parameter (the paper's mapping M:
+relation -> parameter) and is a conjunction of half-line conditions on that parameter, each bound
+being an anchor of the object's bounding box (its min, max or centre on the relation's axis) plus
+a signed threshold.
 
 Parameters are the gripper position relative to the box centre, so the anchors are box-relative:
-``min = -size/2``, ``centre = 0``, ``max = +size/2`` on each axis. Because each relation constrains a
-single axis, the set of parameters that satisfies a precondition set is a product of per-axis sets;
-:func:`axis_segments` exposes that structure for the fast diagnosis search.
+``min = -size/2``, ``centre = 0``, ``max = +size/2`` on each axis. Because each relation
+constrains a single axis, the set of parameters that satisfies a precondition set is a product of
+per-axis sets; :func:`axis_segments` exposes that structure for the fast diagnosis search.
 """
 
 from __future__ import annotations
@@ -186,7 +187,10 @@ class RelationLibrary:
 
 
 def half_sizes_of(boxes: np.ndarray) -> np.ndarray:
-    """``(N, 3)`` half box sizes from ``(N, 6)`` boxes ordered (min_x, min_y, min_z, max_x, max_y, max_z)."""
+    """``(N, 3)`` half box sizes from ``(N, 6)`` boxes.
+
+    Boxes are ordered (min_x, min_y, min_z, max_x, max_y, max_z).
+    """
     boxes = np.asarray(boxes, dtype=float)
     return (boxes[:, 3:] - boxes[:, :3]) / 2.0
 

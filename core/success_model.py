@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from functools import cached_property
 
-import warnings
-
 import numpy as np
-from sklearn.exceptions import ConvergenceWarning
-from sklearn.gaussian_process import GaussianProcessRegressor
-from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+# scikit-learn is imported where a GP is built, not at module import: it costs about half a
+# second, and commands that never evaluate F (diagnose) should not pay for it.
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
 INITIAL_CONSTANT, CONSTANT_BOUNDS = 1.0, (0.1, 100.0)
@@ -41,7 +40,10 @@ class SuccessModel:
     train_success: np.ndarray = field(repr=False)
 
     @cached_property
-    def _regressor(self) -> GaussianProcessRegressor:
+    def _regressor(self):  # sklearn.gaussian_process.GaussianProcessRegressor
+        from sklearn.gaussian_process import GaussianProcessRegressor
+        from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
         # Hyperparameters fixed and no optimizer: refitting on the stored training set reproduces
         # the fitted model exactly, so a saved model reloads to identical predictions.
         kernel = ConstantKernel(self.constant, "fixed") * RBF(self.length_scale, "fixed")
@@ -72,6 +74,10 @@ def fit_success_model(
     The hyperparameters are fitted by scikit-learn's deterministic L-BFGS-B maximisation of the
     marginal likelihood from the published initial values (no random restarts).
     """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     if params.ndim != 2 or params.shape[0] != success.shape[0]:

@@ -265,7 +265,7 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
 def experiences_to_table(
     experiences: Experiences, extra: dict[str, np.ndarray] | None = None
 ) -> pa.Table:
-    """An Arrow table in the SPEC schema (plus ``extra`` float64 columns, e.g. predicted_success)."""
+    """An Arrow table in the SPEC schema, plus ``extra`` float64 columns (predicted_success)."""
     e = experiences
     columns = {
         "episode_id": pa.array(e.episode_id.tolist(), pa.string()),

@@ -1,10 +1,9 @@
-"""Core science on hand-computed cases: relations, entropy learning, diagnosis, correction, model."""
+"""Core science on hand-computed cases: relations, entropy, diagnosis, correction, model."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from execmodel.core.correction import NO_DIAGNOSIS, CorrectionParams, correct_failures
 from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
