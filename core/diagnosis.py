@@ -520,7 +520,7 @@ def _replay_sequences(
     d_local = d_set[unique_runs]
     x_local = x_set[unique_runs]
     true_value = diagnosed_true[f[unique_runs]]
-    still = np.searchsorted(-length, -np.arange(width), side="right")
+    still = np.searchsorted(-length, -np.arange(width), side="left")  # runs with length > t
     for t in range(width):
         live = int(still[t])
         c = padded_c[:live, t]

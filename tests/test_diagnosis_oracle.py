@@ -235,6 +235,7 @@ class Scenario:
     max_expansions: int = 200
     runs: int = 1000
     required: tuple[bool, ...] = field(default=tuple(REQUIRED.tolist()))
+    half: tuple[float, float, float] = tuple(HALF.tolist())
 
     def search(self, runs: int | None = None) -> SearchParams:
         return SearchParams(
@@ -250,6 +251,10 @@ class Scenario:
         return np.array(self.x, dtype=float)
 
     @property
+    def half_sizes(self) -> np.ndarray:
+        return np.array(self.half, dtype=float)
+
+    @property
     def required_mask(self) -> np.ndarray:
         return np.array(self.required, dtype=bool)
 
@@ -263,6 +268,10 @@ SCENARIOS: dict[str, Scenario] = {
     "below": Scenario(x=(CENTRED_X, 0.0, -HALF[2] - 0.02)),
     # 3. Inside, but 5 mm from the front face, 1 cm from the left end, 2 mm from the top.
     "near_edges": Scenario(x=(FRONT - 0.005, HALF[1] - 0.01, HALF[2] - 0.002)),
+    # ... and the same on a smaller box (8 mm from its front face, 5 mm from its right end).
+    "small_box_near_edges": Scenario(
+        x=(-0.01 - 0.008, -0.04 + 0.005, 0.0), half=(0.01, 0.04, 0.008), runs=600
+    ),
     "near_edges_k10": Scenario(x=(FRONT - 0.005, HALF[1] - 0.01, HALF[2] - 0.002), samples=10),
     # 4. Comfortably inside with half the anchor Σ: about 20-28 expansions.
     "comfortable": Scenario(x=(CENTRED_X, 0.0, 0.0), sigma=(0.0015, 0.006, 0.001), runs=600),
@@ -288,7 +297,7 @@ SCENARIOS: dict[str, Scenario] = {
 }
 
 #: Scenarios with the same search parameters, diagnosed together as several failures.
-BATCH = ("far_in_front", "below", "near_edges")
+BATCH = ("far_in_front", "below", "near_edges", "small_box_near_edges")
 
 
 def _seed(name: str, salt: int) -> int:
@@ -303,7 +312,14 @@ def oracle_of(
 ) -> RunResults:
     s = SCENARIOS[name]
     return oracle_runs(
-        s.params, HALF, s.required_mask, EXPECTED, s.search(), s.runs, _seed(name, salt), options
+        s.params,
+        s.half_sizes,
+        s.required_mask,
+        EXPECTED,
+        s.search(),
+        s.runs,
+        _seed(name, salt),
+        options,
     )
 
 
@@ -313,7 +329,7 @@ def fast_of(name: str) -> RunResults:
     return run_algorithm_1(
         LIBRARY,
         s.params[None, :],
-        HALF[None, :],
+        s.half_sizes[None, :],
         THRESHOLDS,
         s.required_mask[None, :],
         EXPECTED[None, :],
@@ -390,7 +406,8 @@ def compare_runs(fast: RunResults, oracle: RunResults) -> list[str]:
             f"{oracle.expansions.mean():.2f} (z = {z:.1f})"
         )
     if np.ptp(np.concatenate([fast.expansions, oracle.expansions])) > 0:
-        p = ks_2samp(fast.expansions, oracle.expansions).pvalue
+        # Discrete values: the asymptotic KS test is conservative with ties.
+        p = ks_2samp(fast.expansions, oracle.expansions, method="asymp").pvalue
         if p < P_MIN:
             problems.append(f"expansions distribution differs (KS p = {p:.2g})")
     for p_idx, pname in enumerate(LIBRARY.parameter_names):
@@ -431,7 +448,7 @@ def test_batched_failures_match_oracle() -> None:
     fast = run_algorithm_1(
         LIBRARY,
         np.stack([s.params for s in scenarios]),
-        np.tile(HALF, (len(scenarios), 1)),
+        np.stack([s.half_sizes for s in scenarios]),
         THRESHOLDS,
         np.stack([s.required_mask for s in scenarios]),
         np.tile(EXPECTED, (len(scenarios), 1)),
@@ -448,26 +465,36 @@ def test_batched_failures_match_oracle() -> None:
     assert not problems, "; ".join(problems)
 
 
-def test_scenario_expectations() -> None:
-    """What the scenarios are meant to exercise actually happens (in the oracle)."""
-    far = oracle_of("far_in_front")
-    assert far.found[:, LIBRARY.index("far_in_front_of_x")].all()
-    below = oracle_of("below")
-    assert below.found[:, [LIBRARY.index("below"), LIBRARY.index("centered_along_z")]].all()
-    edges = oracle_of("near_edges")
+@pytest.mark.parametrize("source", ["oracle", "fast"])
+def test_scenario_expectations(source: str) -> None:
+    """What the scenarios are meant to exercise actually happens (in both implementations)."""
+
+    def runs(name: str) -> RunResults:
+        return oracle_of(name) if source == "oracle" else fast_of(name)
+
+    def column(name: str) -> int:
+        return LIBRARY.index(name)
+
+    assert runs("far_in_front").found[:, column("far_in_front_of_x")].all()
+    assert runs("below").found[:, [column("below"), column("centered_along_z")]].all()
+    edges = runs("near_edges")
     assert (~np.isnan(edges.updates)).mean(axis=0).min() > 0.9  # all three axes contribute
-    comfortable = oracle_of("comfortable")
+    comfortable = runs("comfortable")
     assert comfortable.expansions.mean() > 10 and not comfortable.exhausted.any()
-    bounded = oracle_of("comfortable_bounded")
-    assert 0.1 < bounded.exhausted.mean() < 0.9
-    assert oracle_of("nothing_required").exhausted.all()
-    z = oracle_of("conflict_z")
-    assert z.found[:, LIBRARY.index("centered_along_z")].all()
-    above_or_below = z.found[:, [LIBRARY.index("above"), LIBRARY.index("below")]]
-    assert 0.2 < 1 - above_or_below.any(axis=1).mean() < 0.6  # both removed, often
-    y = oracle_of("conflict_y")
-    assert 0.2 < (y.expansions > 0).mean() < 0.6  # D emptied by conflicts: next round
-    assert (oracle_of("conflict_y_k2").expansions > 0).mean() > 0.2
+    assert 0.1 < runs("comfortable_bounded").exhausted.mean() < 0.9
+    nothing = runs("nothing_required")
+    assert nothing.exhausted.all() and (nothing.expansions == 5).all()
+    assert not nothing.found.any() and np.isnan(nothing.updates).all()
+    # Conflicts on z: centered_along_z (diagnosed false) always stays; above and below are
+    # often both removed (a Markov chain over {none, above, below}: about 1/3 of the time).
+    z = runs("conflict_z")
+    assert z.found[:, column("centered_along_z")].all()
+    assert not (z.found[:, column("above")] & z.found[:, column("below")]).any()
+    neither = 1 - z.found[:, [column("above"), column("below")]].any(axis=1).mean()
+    assert 0.2 < neither < 0.5
+    # Conflicts on y can empty D: the search continues with the next round.
+    assert 0.2 < (runs("conflict_y").expansions > 0).mean() < 0.5
+    assert (runs("conflict_y_k2").expansions > 0).mean() > 0.2
 
 
 AGGREGATED = ("near_edges_k10", "conflict_z_near_front", "mixed_k5")
@@ -492,7 +519,7 @@ def test_diagnose_failures_matches_oracle(name: str) -> None:
     fast = diagnose_failures(
         LIBRARY,
         np.tile(s.params, (AGG_FAILURES, 1)),
-        HALF,
+        s.half_sizes,
         THRESHOLDS,
         s.required_mask,
         EXPECTED,
