@@ -12,8 +12,10 @@ import typer
 from execmodel.core import world
 from execmodel.core.correction import CorrectionParams, correct_failures
 from execmodel.core.diagnosis import SearchParams, diagnose_failures
+from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model
+from execmodel.formats.diagnoses import read_diagnoses
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
 from execmodel.formats.logs import read_logs
@@ -23,12 +25,17 @@ from . import report
 from .common import (
     check_output_path,
     diagnose_table_columns,
+    evaluation_summary,
     failure_arrays,
     load_diagnoses_for,
     parse_preconditions,
+    proposal_experiences,
+    propose_grasps,
+    read_handles,
     simulated_experiences,
     synthetic_experiences,
     write_diagnoses,
+    write_experience_log,
     write_synthetic,
 )
 
@@ -60,7 +67,12 @@ def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expa
             alpha=alpha,
         )
     except ValueError as error:
-        raise InputError(None, str(error)) from None
+        # SearchParams names its fields; say which option that is.
+        message = str(error).replace("sigma", "--sigma-ratio: sigma", 1)
+        option = message.split()[0]
+        if option in ("samples", "expansion", "max_expansions", "runs", "alpha"):
+            message = "--" + message.replace("_", "-", 1)
+        raise InputError(None, message) from None
 
 
 def _emit_json(enabled: bool, summary: dict) -> None:
@@ -70,27 +82,109 @@ def _emit_json(enabled: bool, summary: dict) -> None:
 
 @app.command()
 def simulate(
-    output: Annotated[Path, typer.Option("--output", "-o", help="Experience log to write.")],
+    outputs: Annotated[
+        list[Path],
+        typer.Option("--output", "-o", help="Log to write (.parquet or .mcap); may repeat."),
+    ],
     episodes: Annotated[int, typer.Option(help="Number of grasp attempts.")] = 100,
     seed: Seed = 0,
+    policy: Annotated[
+        str, typer.Option(help="'random' (the paper's experiment 1) or a model file to execute.")
+    ] = "random",
+    handles_seed: Annotated[
+        int | None, typer.Option(help="Seed of the handles alone (same handles, other policy).")
+    ] = None,
     as_json: JsonFlag = False,
 ) -> None:
-    """Simulate HSR-like drawer-handle grasps with the paper's random policy (experiment 1)."""
-    check_output_path(output, [], (".parquet",))
+    """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure."""
     if episodes < 1:
         raise InputError(None, "--episodes must be at least 1")
-    rng = np.random.default_rng(seed)
-    handles = world.sample_handles(episodes, rng)
-    commanded = world.random_policy(handles.detected_boxes, rng)
+    model_path = None if policy == "random" else Path(policy)
+    inputs = [] if model_path is None else [model_path]
+    for output in outputs:
+        check_output_path(output, inputs, (".parquet", ".mcap"))
+    model = None if model_path is None else read_model(model_path).model
+    handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
+    rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
+    handles = world.sample_handles(episodes, handle_rng)
+    if model is None:
+        commanded = world.random_policy(handles.detected_boxes, rng)
+        sampled = np.ones(episodes, dtype=bool)
+    else:
+        commanded, sampled = propose_grasps(model, handles.detected_boxes, rng)
     outcomes = world.execute_grasps(handles.true_boxes, commanded, rng)
+    others = world.other_handles_in_view(handles.detected_boxes, handle_rng)
     experiences = simulated_experiences(
         handles.detected_boxes, commanded, outcomes.success, outcomes.failure_relations,
         start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9,
-    )  # fmt: skip
-    write_parquet(experiences_to_table(experiences), output)
-    failures = int((~outcomes.success).sum())
-    report.console.print(f"Simulated {episodes} attempts, {failures} failures. Wrote {output}")
-    _emit_json(as_json, {"episodes": episodes, "failures": failures, "output": str(output)})
+    ).take(sampled)  # fmt: skip
+    others = [o for o, kept in zip(others, sampled, strict=True) if kept]
+    for output in outputs:
+        write_experience_log(output, experiences, others)
+    n = len(experiences)
+    failures = int((~experiences.success).sum())
+    report.simulated(n, failures, episodes - n, outputs)
+    _emit_json(
+        as_json,
+        {
+            "episodes": n,
+            "failures": failures,
+            "successes": n - failures,
+            "no_proposal": episodes - n,
+            "outputs": [str(o) for o in outputs],
+        },
+    )
+
+
+@app.command()
+def sample(
+    model_path: ModelOption,
+    handles_path: Annotated[
+        Path, typer.Option("--handles", help="Table with the six handle_* columns.")
+    ],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Proposals to write.")],
+    seed: Seed = 0,
+    as_json: JsonFlag = False,
+) -> None:
+    """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
+    model = read_model(model_path).model
+    check_output_path(output, [model_path, handles_path], (".parquet",))
+    handles = read_handles(handles_path)
+    commanded, accepted = propose_grasps(
+        model, handles.boxes, np.random.default_rng(seed), modes=handles.mode
+    )
+    proposals = proposal_experiences(handles, commanded, accepted)
+    write_parquet(experiences_to_table(proposals), output)
+    report.sampled(len(handles), int(accepted.sum()), output)
+    _emit_json(
+        as_json, {"handles": len(handles), "proposals": int(accepted.sum()), "output": str(output)}
+    )
+
+
+@app.command()
+def evaluate(
+    diagnoses_path: Annotated[Path, typer.Argument(help="Diagnoses file.")],
+    truth: Annotated[
+        list[Path], typer.Option("--truth", help="Logs with the ground-truth annotations.")
+    ],
+    as_json: JsonFlag = False,
+) -> None:
+    """The paper's accounting: ground-truth relations, correctly identified, false positives."""
+    experiences, _ = read_logs(truth)
+    records = read_diagnoses(diagnoses_path)
+    annotated = {
+        eid: rels
+        for eid, rels, failed in zip(
+            experiences.episode_id, experiences.failure_relations, experiences.failed, strict=True
+        )
+        if failed and rels is not None
+    }
+    if not annotated:
+        raise InputError(truth[0], "no annotated failures (failure_relations) in the truth logs")
+    found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
+    result = evaluate_diagnoses(annotated, found)
+    report.evaluated(result)
+    _emit_json(as_json, evaluation_summary(result))
 
 
 @app.command()
@@ -198,7 +292,7 @@ def correct(
     try:
         correction = CorrectionParams(kappa=kappa, candidates=candidates)
     except ValueError as error:
-        raise InputError(None, str(error)) from None
+        raise InputError(None, f"--{error}") from None
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     params, half = failure_arrays(failures)
     required, expected = model.precondition_masks(failures.mode.tolist())

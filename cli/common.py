@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -9,16 +10,26 @@ from pathlib import Path
 import numpy as np
 from execmodel.core.correction import Corrections
 from execmodel.core.diagnosis import Diagnoses, SearchParams
+from execmodel.core.evaluation import Evaluation
 from execmodel.core.explain import explain_diagnosis
+from execmodel.core.model import ExecutionModel
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
+from execmodel.core.sampling import sample_parameters
 from execmodel.formats.diagnoses import diagnoses_table, read_diagnoses
 from execmodel.formats.errors import InputError
-from execmodel.formats.experiences import Experiences, experiences_to_table, write_parquet
+from execmodel.formats.experiences import (
+    Experiences,
+    experiences_to_table,
+    read_handle_table,
+    write_parquet,
+)
 from execmodel.formats.inputs import check_output
+from execmodel.formats.mcap_session import write_session_mcap
 from execmodel.formats.model_file import ModelFile
 
 check_output_path = check_output
+read_handles = read_handle_table
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
@@ -180,10 +191,6 @@ def write_synthetic(target: Path, synthetic: Experiences, predicted: np.ndarray)
     write_parquet(experiences_to_table(synthetic, {"predicted_success": predicted}), target)
 
 
-def as_list(values: Sequence) -> list:
-    return list(values)
-
-
 def simulated_experiences(
     detected_boxes: np.ndarray,
     commanded: np.ndarray,
@@ -212,3 +219,67 @@ def simulated_experiences(
         source_episode_id=np.full(n, None, dtype=object),
         source=np.full(n, "", dtype=object),
     )
+
+
+def propose_grasps(
+    model: ExecutionModel,
+    boxes: np.ndarray,
+    rng: np.random.Generator,
+    modes: Sequence[str] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grasps the model proposes for detected boxes: absolute ``(N, 3)`` and accepted ``(N,)``."""
+    half = half_sizes_of(boxes)
+    modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
+    required, expected = model.precondition_masks(modes)
+    try:
+        proposals = sample_parameters(
+            model.library, model.success_model, half, model.thresholds, required, expected, rng
+        )
+    except ValueError as error:
+        raise InputError(None, f"cannot sample from the model: {error}") from None
+    return proposals.params + centres_of(boxes), proposals.accepted
+
+
+def proposal_experiences(
+    handles: Experiences, commanded: np.ndarray, accepted: np.ndarray
+) -> Experiences:
+    """Proposed grasps in the experience schema, outcome unknown, one per accepted handle."""
+    rows = handles.take(accepted)
+    return dataclasses.replace(rows, gripper=commanded[accepted])
+
+
+def write_experience_log(
+    target: Path, experiences: Experiences, other_boxes: list[np.ndarray] | None = None
+) -> None:
+    """Experiences as Parquet, or as a ROS 2 MCAP recording, by the target's ending."""
+    if target.suffix.lower() == ".mcap":
+        write_session_mcap(target, experiences, other_boxes)
+    else:
+        write_parquet(experiences_to_table(experiences), target)
+
+
+def evaluation_summary(result: Evaluation) -> dict:
+    """The ``evaluate --json`` summary."""
+
+    def number(value: float) -> float | None:
+        return None if value != value else round(value, 6)  # NaN -> null
+
+    return {
+        "failures": result.failures,
+        "ground_truth": result.ground_truth,
+        "correct": result.correct,
+        "false_positives": result.false_positives,
+        "recall": number(result.recall),
+        "precision": number(result.precision),
+        "missing_diagnoses": result.missing,
+        "by_category": {
+            cause: {
+                "failures": c.failures,
+                "ground_truth": c.ground_truth,
+                "correct": c.correct,
+                "recall": number(c.recall),
+            }
+            for cause, c in result.by_category.items()
+        },
+        "false_positives_by_relation": dict(result.false_positives_by_relation),
+    }

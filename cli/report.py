@@ -9,6 +9,7 @@ from pathlib import Path
 
 from execmodel.core.correction import Corrections
 from execmodel.core.diagnosis import Diagnoses
+from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.formats.experiences import Experiences
 from rich.console import Console
@@ -89,3 +90,42 @@ def retrained(model: ExecutionModel, failed: int, synthetic: int, output: Path) 
         f"Retrained the success model on {len(f.train_success)} experiences "
         f"({failed} failures as 0, {synthetic} corrections as 1). Wrote {output}"
     )
+
+
+def simulated(n: int, failures: int, no_proposal: int, outputs: list[Path]) -> None:
+    line = f"Simulated {n} attempts, {failures} failures"
+    if no_proposal:
+        line += f" ({no_proposal} handles got no proposal from the model)"
+    console.print(line + ". Wrote " + ", ".join(str(o) for o in outputs))
+
+
+def sampled(handles: int, proposals: int, output: Path) -> None:
+    console.print(f"Proposed grasps for {proposals} of {handles} handles. Wrote {output}")
+
+
+def evaluated(result: Evaluation) -> None:
+    table = Table(title=f"Diagnoses against ground truth ({result.failures} failures)")
+    for name, justify in (("cause", "left"), ("failures", "right"), ("ground truth", "right"),
+                          ("correct", "right"), ("recall", "right")):  # fmt: skip
+        table.add_column(name, justify=justify)
+    for cause, counts in result.by_category.items():
+        table.add_row(
+            cause.replace("_", " "), str(counts.failures), str(counts.ground_truth),
+            str(counts.correct), _percent(counts.recall),
+        )  # fmt: skip
+    table.add_row(
+        "[bold]all relations", "", str(result.ground_truth), str(result.correct),
+        _percent(result.recall), end_section=True,
+    )  # fmt: skip
+    console.print(table)
+    fps = ", ".join(f"{k} {v}" for k, v in result.false_positives_by_relation.items())
+    console.print(
+        f"False positives: {result.false_positives} (precision {_percent(result.precision)})"
+        + (f": {fps}" if fps else "")
+    )
+    if result.missing:
+        console.print(f"[yellow]{result.missing} annotated failures have no diagnosis row")
+
+
+def _percent(value: float) -> str:
+    return "–" if value != value else f"{100 * value:.1f}%"

@@ -33,6 +33,7 @@ __all__ = [
     "WorldParams",
     "execute_grasps",
     "nominal_grasp",
+    "other_handles_in_view",
     "random_policy",
     "sample_handles",
 ]
@@ -349,3 +350,22 @@ def execute_grasps(
         causes=tuple(_CAUSE_TABLE[codes]),
         failure_relations=tuple(_RELATION_TABLE[codes]),
     )
+
+
+def other_handles_in_view(
+    detected_boxes: np.ndarray, rng: np.random.Generator, rate: float = 0.15
+) -> list[np.ndarray]:
+    """Detections of other handles in view (the drawer above or below), per episode.
+
+    With probability ``rate`` an episode also sees a second handle, on the drawer above: 15–30 cm
+    higher and 2–8 cm farther away, so the target stays the handle nearest the robot. Returns,
+    per episode, a ``(k, 6)`` array of boxes (k = 0 or 1).
+    """
+    boxes = _as_boxes(detected_boxes)
+    n = boxes.shape[0]
+    seen = rng.random(n) < rate
+    lift = rng.uniform(0.15, 0.30, n)
+    farther = rng.uniform(0.02, 0.08, n)
+    shift = np.column_stack([farther, np.zeros(n), lift])
+    other = boxes + np.hstack([shift, shift])
+    return [other[i : i + 1] if seen[i] else np.zeros((0, 6)) for i in range(n)]

@@ -139,6 +139,10 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
         raise _fail(path, name, None, "missing")
     column = table.column(name)
     kind = column.type
+    if pa.types.is_dictionary(kind) and _is_string(kind.value_type):
+        # Categorical strings (pandas "category"): the values are what matters.
+        column = column.cast(kind.value_type)
+        kind = column.type
     ok = {
         "string": _is_string(kind),
         "timestamp": pa.types.is_timestamp(kind),
@@ -165,10 +169,31 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
     return column
 
 
-def _optional(table: pa.Table, path: Path, name: str, length: int) -> pa.ChunkedArray | None:
+def _optional(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray | None:
     if name in table.column_names:
         return _column(table, path, name)
     return None
+
+
+def _finite_floats(table: pa.Table, path: Path, names: Sequence[str]) -> np.ndarray:
+    """``(N, len(names))`` float columns; NaN or inf is an error naming column and row."""
+    out = np.empty((table.num_rows, len(names)))
+    for j, name in enumerate(names):
+        out[:, j] = _column(table, path, name).to_numpy(zero_copy_only=False).astype(float)
+        bad = ~np.isfinite(out[:, j])
+        if bad.any():
+            raise _fail(path, name, int(np.flatnonzero(bad)[0]), "NaN or infinite value")
+    return out
+
+
+def _boxes(table: pa.Table, path: Path) -> np.ndarray:
+    """``(N, 6)`` handle boxes, finite and with min <= max on every axis."""
+    boxes = _finite_floats(table, path, BOX_COLUMNS)
+    inverted = boxes[:, :3] > boxes[:, 3:]
+    if inverted.any():
+        row, axis = (int(v[0]) for v in np.nonzero(inverted))
+        raise _fail(path, BOX_COLUMNS[axis], row, f"box min > max along {'xyz'[axis]}")
+    return boxes
 
 
 def read_parquet_experiences(path: Path) -> Experiences:
@@ -184,30 +209,12 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
     """Validate an Arrow table in the experience schema and turn it into :class:`Experiences`."""
     n = table.num_rows
     episode_id = _column(table, path, "episode_id").to_numpy(zero_copy_only=False).astype(object)
-    stamp_column = _column(table, path, "stamp")
-    stamp_type = stamp_column.type
-    if stamp_type.tz is None:
-        raise _fail(path, "stamp", None, "timestamps must carry a time zone (UTC)")
-    stamp = pc.cast(stamp_column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
-    stamp = stamp.astype("datetime64[ns]")
+    stamp = stamps_of(table, path)
     action = _column(table, path, "action").to_numpy(zero_copy_only=False).astype(object)
     object_type = _column(table, path, "object_type").to_numpy(zero_copy_only=False).astype(object)
 
-    def floats(names: Sequence[str]) -> np.ndarray:
-        out = np.empty((n, len(names)))
-        for j, name in enumerate(names):
-            out[:, j] = _column(table, path, name).to_numpy(zero_copy_only=False).astype(float)
-            bad = ~np.isfinite(out[:, j])
-            if bad.any():
-                raise _fail(path, name, int(np.flatnonzero(bad)[0]), "NaN or infinite value")
-        return out
-
-    gripper = floats(GRIPPER_COLUMNS)
-    boxes = floats(BOX_COLUMNS)
-    inverted = boxes[:, :3] > boxes[:, 3:]
-    if inverted.any():
-        row, axis = (int(v[0]) for v in np.nonzero(inverted))
-        raise _fail(path, BOX_COLUMNS[axis], row, f"box min > max along {'xyz'[axis]}")
+    gripper = _finite_floats(table, path, GRIPPER_COLUMNS)
+    boxes = _boxes(table, path)
 
     success_column = _column(table, path, "success")
     labelled = ~success_column.is_null().to_numpy(zero_copy_only=False)
@@ -215,19 +222,19 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
         zero_copy_only=False
     )
 
-    mode_column = _optional(table, path, "mode", n)
+    mode_column = _optional(table, path, "mode")
     mode = (
         np.full(n, "", dtype=object)
         if mode_column is None
         else np.array([m or "" for m in mode_column.to_pylist()], dtype=object)
     )
-    relations_column = _optional(table, path, "failure_relations", n)
+    relations_column = _optional(table, path, "failure_relations")
     relations: tuple[tuple[str, ...] | None, ...] = (
         (None,) * n
         if relations_column is None
         else tuple(None if r is None else tuple(r) for r in relations_column.to_pylist())
     )
-    synthetic_column = _optional(table, path, "synthetic", n)
+    synthetic_column = _optional(table, path, "synthetic")
     synthetic = (
         np.zeros(n, dtype=bool)
         if synthetic_column is None
@@ -235,7 +242,7 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
             zero_copy_only=False
         )
     )
-    source_column = _optional(table, path, "source_episode_id", n)
+    source_column = _optional(table, path, "source_episode_id")
     source_episode = (
         np.full(n, None, dtype=object)
         if source_column is None
@@ -296,3 +303,58 @@ def write_parquet(table: pa.Table, target: str | Path) -> None:
     """Write an Arrow table to Parquet atomically (temporary file beside it, then rename)."""
     with atomic_output(target) as temporary:
         pq.write_table(table, temporary)
+
+
+def read_handle_table(path: str | Path) -> Experiences:
+    """Detected handles from any Parquet table with the six ``handle_*`` columns.
+
+    ``episode_id``, ``stamp``, ``mode``, ``action`` and ``object_type`` are used when present;
+    rows get ids ``handle-<row>`` otherwise. The gripper is left at zero and nothing is labelled.
+    """
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except (pa.ArrowException, OSError) as error:
+        raise InputError(path, f"not a readable Parquet file ({error})") from None
+    n = table.num_rows
+    boxes = _boxes(table, path)
+
+    def strings(name: str, default: str) -> np.ndarray:
+        if name not in table.column_names:
+            return np.array([default.format(i=i) for i in range(n)], dtype=object)
+        values = _column(table, path, name).to_pylist()
+        return np.array([default.format(i=i) if v is None else v for i, v in enumerate(values)],
+                        dtype=object)  # fmt: skip
+
+    if "stamp" in table.column_names:
+        stamp = stamps_of(table, path)
+    else:
+        stamp = np.zeros(n, dtype="datetime64[ns]")
+    return concatenate(
+        [
+            Experiences(
+                episode_id=strings("episode_id", "handle-{i}"),
+                stamp=stamp,
+                action=strings("action", "grasp_handle"),
+                object_type=strings("object_type", "DrawerHandle"),
+                gripper=np.zeros((n, 3)),
+                boxes=boxes,
+                success=np.zeros(n, dtype=bool),
+                labelled=np.zeros(n, dtype=bool),
+                mode=strings("mode", ""),
+                failure_relations=(None,) * n,
+                synthetic=np.zeros(n, dtype=bool),
+                source_episode_id=np.full(n, None, dtype=object),
+                source=np.full(n, str(path), dtype=object),
+            )
+        ]
+    )
+
+
+def stamps_of(table: pa.Table, path: Path) -> np.ndarray:
+    """The ``stamp`` column as datetime64[ns] UTC, validated."""
+    column = _column(table, path, "stamp")
+    if column.type.tz is None:
+        raise _fail(path, "stamp", None, "timestamps must carry a time zone (UTC)")
+    stamp = pc.cast(column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
+    return stamp.astype("datetime64[ns]")

@@ -108,44 +108,68 @@ def write_model(target: str | Path, model: ExecutionModel, origin: Mapping[str, 
     return hashlib.sha256(data).hexdigest()
 
 
-class _Reader:
-    """Typed access to a JSON document; every problem names the file and the key."""
+_KIND_NAMES = {int: "an integer", str: "a string", list: "a list", dict: "an object"}
 
-    def __init__(self, path: Path) -> None:
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+class _Reader:
+    """Typed access to one JSON object; every problem names the file and the dotted key."""
+
+    def __init__(self, path: Path, document: Mapping[str, Any], prefix: str = "") -> None:
         self.path = path
+        self.document = document
+        self.prefix = prefix
 
     def fail(self, key: str, problem: str) -> InputError:
-        return InputError(self.path, f"model key {key!r}: {problem}")
+        return InputError(self.path, f"model key {self.prefix + key!r}: {problem}")
 
-    def get(self, document: Mapping[str, Any], key: str, kind: type | tuple[type, ...]) -> Any:
-        if key not in document:
+    def child(self, key: str) -> _Reader:
+        return _Reader(self.path, self.get(key, dict), f"{self.prefix}{key}.")
+
+    def get(self, key: str, kind: type) -> Any:
+        if key not in self.document:
             raise self.fail(key, "missing")
-        value = document[key]
-        if isinstance(value, bool) and kind in (int, float, (int, float)):
-            raise self.fail(key, f"expected a number, found {value!r}")
-        if not isinstance(value, kind):
-            raise self.fail(key, f"expected {getattr(kind, '__name__', kind)}, found {value!r}")
+        value = self.document[key]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            expected = _KIND_NAMES.get(kind, kind.__name__)
+            raise self.fail(key, f"expected {expected}, found {value!r:.40}")
         return value
 
-    def number(self, document: Mapping[str, Any], key: str, positive: bool = False) -> float:
-        value = float(self.get(document, key, (int, float)))
-        if not math.isfinite(value) or (positive and value <= 0):
-            raise self.fail(key, f"expected a {'positive ' if positive else ''}finite number")
-        return value
-
-    def matrix(self, document: Mapping[str, Any], key: str, columns: int | None) -> np.ndarray:
-        value = self.get(document, key, list)
+    def number(self, key: str, positive: bool = False) -> float:
+        if key not in self.document:
+            raise self.fail(key, "missing")
+        value = self.document[key]
+        if not _is_number(value):
+            raise self.fail(key, f"expected a number, found {value!r:.40}")
         try:
-            array = np.array(value, dtype=float)
-        except (TypeError, ValueError):
-            raise self.fail(key, "expected numbers") from None
-        if columns is not None and (array.ndim != 2 or array.shape[1] != columns):
+            number = float(value)
+        except OverflowError:
+            number = math.inf
+        if not math.isfinite(number) or (positive and number <= 0):
+            raise self.fail(key, f"expected a {'positive ' if positive else ''}finite number")
+        return number
+
+    def numbers(self, key: str, columns: int | None) -> np.ndarray:
+        """A list of numbers (``columns`` None) or of rows of ``columns`` numbers."""
+        value = self.get(key, list)
+        rows = value if columns is not None else [value]
+        shape_ok = all(
+            isinstance(row, list) and (columns is None or len(row) == columns) for row in rows
+        )
+        if not shape_ok:
             raise self.fail(key, f"expected rows of {columns} numbers")
-        if columns is None and array.ndim != 1:
-            raise self.fail(key, "expected a list of numbers")
+        if not all(_is_number(v) for row in rows for v in row):
+            raise self.fail(key, "expected numbers only")
+        try:
+            array = np.array(value, dtype=float).reshape(-1, columns or len(value))
+        except OverflowError:
+            raise self.fail(key, "number out of range") from None
         if not np.all(np.isfinite(array)):
             raise self.fail(key, "NaN or infinite value")
-        return array
+        return array if columns is not None else array.reshape(-1)
 
 
 def read_model(path: str | Path) -> ModelFile:
@@ -157,31 +181,33 @@ def read_model(path: str | Path) -> ModelFile:
         raise InputError(path, f"cannot read the model: {error.strerror}") from None
     try:
         document = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError):
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         raise InputError(path, "not a model file (not JSON)") from None
-    reader = _Reader(path)
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise InputError(path, f"not a model file (no \"format\": \"{FORMAT}\")")
-    file_version = reader.get(document, "version", int)
+    reader = _Reader(path, document)
+    file_version = reader.get("version", int)
     if file_version != FORMAT_VERSION:
         raise reader.fail("version", f"unsupported version {file_version}")
-    action = reader.get(document, "action", str)
+    action = reader.get("action", str)
     if action not in LIBRARIES:
         raise reader.fail("action", f"unknown action {action!r}")
     library = LIBRARIES[action]
     n_params = library.n_parameters
-    if reader.get(document, "parameter_names", list) != list(library.parameter_names):
+    if reader.get("parameter_names", list) != list(library.parameter_names):
         raise reader.fail("parameter_names", f"expected {list(library.parameter_names)}")
 
-    thresholds_doc = reader.get(document, "thresholds", dict)
-    thresholds = {k: reader.number(thresholds_doc, k) for k in thresholds_doc}
+    threshold_reader = reader.child("thresholds")
+    thresholds = {
+        k: threshold_reader.number(k, positive=True) for k in threshold_reader.document
+    }
     try:
         thresholds = library.thresholds(thresholds)
     except KeyError as error:
         raise reader.fail("thresholds", str(error)) from None
 
     preconditions: dict[str, PreconditionSet] = {}
-    for mode, values in reader.get(document, "preconditions", dict).items():
+    for mode, values in reader.get("preconditions", dict).items():
         if not isinstance(values, dict):
             raise reader.fail("preconditions", f"mode {mode!r}: expected an object")
         for name, value in values.items():
@@ -189,21 +215,23 @@ def read_model(path: str | Path) -> ModelFile:
                 raise reader.fail("preconditions", f"mode {mode!r}: bad entry {name!r}: {value!r}")
         preconditions[mode] = PreconditionSet(dict(values))
 
-    anchor = reader.matrix(document, "sigma_anchor", None)
+    anchor = reader.numbers("sigma_anchor", None)
     if anchor.shape != (n_params,) or np.any(anchor <= 0):
         raise reader.fail("sigma_anchor", f"expected {n_params} positive numbers")
 
-    gp = reader.get(document, "success_model", dict)
-    if gp.get("kernel") != "constant * rbf":
-        raise reader.fail("success_model.kernel", "expected \"constant * rbf\"")
-    train_params = reader.matrix(gp, "train_params", n_params)
-    train_success = reader.matrix(gp, "train_success", None)
-    if len(train_success) != len(train_params):
-        raise reader.fail("success_model.train_success", "length differs from train_params")
+    gp = reader.child("success_model")
+    if gp.document.get("kernel") != "constant * rbf":
+        raise gp.fail("kernel", "expected \"constant * rbf\"")
+    train_params = gp.numbers("train_params", n_params)
+    train_success = gp.numbers("train_success", None)
+    if len(train_success) != len(train_params) or len(train_params) < 2:
+        raise gp.fail("train_success", "expected one label per training row (at least two)")
+    if not np.all((train_success == 0) | (train_success == 1)):
+        raise gp.fail("train_success", "labels must be 0 or 1")
     success_model = SuccessModel(
-        constant=reader.number(gp, "constant", positive=True),
-        length_scale=reader.number(gp, "length_scale", positive=True),
-        jitter=reader.number(gp, "jitter", positive=True),
+        constant=gp.number("constant", positive=True),
+        length_scale=gp.number("length_scale", positive=True),
+        jitter=gp.number("jitter", positive=True),
         train_params=train_params,
         train_success=train_success,
     )

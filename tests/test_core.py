@@ -308,3 +308,13 @@ def test_learn_and_retrain_model() -> None:
     only = retrain_model(model, params[~success][:3], params[success][:2], only_corrections=True)
     assert only.success_model.train_success.tolist() == [0, 0, 0, 1, 1]
     assert only.preconditions == model.preconditions
+
+
+def test_given_preconditions_replace_the_learned_ones() -> None:
+    params = np.array([[-0.04, 0.0, 0.0], [-0.03, 0.01, 0.0], [-0.09, 0.0, 0.0]])
+    given = {"": PreconditionSet({"above": True})}
+    model = learn_model(
+        HANDLE_GRASP, params, np.tile(HALF, (3, 1)), np.array([True, True, False]), [""] * 3,
+        preconditions=given,
+    )  # fmt: skip
+    assert model.preconditions == given

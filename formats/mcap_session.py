@@ -1,0 +1,112 @@
+"""Writing a grasp session as a ROS 2 recording (MCAP, CDR), the way ``ros2 bag record -s mcap``
+records the HSR's topics: profile ``ros2``, one ``ros2msg`` schema per message type with its
+dependencies embedded, CDR-encoded messages, log times from the robot's clock.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from mcap_ros2.writer import Writer
+
+from .atomic import atomic_output
+from .experiences import Experiences
+from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .ros2_messages import DETECTIONS_TYPE, POSE_TYPE, STRING_TYPE, ros2msg_schema
+
+#: Offsets of an attempt's messages from its start (the detection), nanoseconds.
+GOAL_DELAY_NS = 500_000_000
+OUTCOME_DELAY_NS = 6_000_000_000
+ANNOTATION_DELAY_NS = 6_100_000_000
+
+
+def _time(ns: int) -> dict:
+    return {"sec": int(ns // 1_000_000_000), "nanosec": int(ns % 1_000_000_000)}
+
+
+def _header(ns: int, frame: str) -> dict:
+    return {"stamp": _time(ns), "frame_id": frame}
+
+
+def _pose(position) -> dict:
+    x, y, z = (float(v) for v in position)
+    return {
+        "position": {"x": x, "y": y, "z": z},
+        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+    }
+
+
+def _detection(box: np.ndarray, ns: int, frame: str, index: int, object_type: str) -> dict:
+    centre = (box[:3] + box[3:]) / 2
+    size = box[3:] - box[:3]
+    return {
+        "header": _header(ns, frame),
+        "results": [
+            {
+                "hypothesis": {"class_id": object_type, "score": 1.0},
+                "pose": {"pose": _pose(centre), "covariance": [0.0] * 36},
+            }
+        ],
+        "bbox": {
+            "center": _pose(centre),
+            "size": {"x": float(size[0]), "y": float(size[1]), "z": float(size[2])},
+        },
+        "id": f"handle-{index}",
+    }
+
+
+def write_session_mcap(
+    target: str | Path,
+    experiences: Experiences,
+    other_boxes: list[np.ndarray] | None = None,
+    profile: TopicProfile = HSR_HANDLE_GRASP,
+) -> None:
+    """Write attempts as a ROS 2 MCAP recording, atomically.
+
+    Per attempt, at its ``stamp``: a detection array (the attempt's handle first, then any
+    ``other_boxes[i]`` rows, other handles in view), the goal pose, the outcome, and for failures
+    with ground truth the annotation (a JSON list of relation names).
+    """
+    frame = profile.frame
+    with atomic_output(target) as temporary, open(temporary, "wb") as stream:
+        writer = Writer(stream)
+        detections = writer.register_msgdef(DETECTIONS_TYPE, ros2msg_schema(DETECTIONS_TYPE))
+        pose = writer.register_msgdef(POSE_TYPE, ros2msg_schema(POSE_TYPE))
+        string = writer.register_msgdef(STRING_TYPE, ros2msg_schema(STRING_TYPE))
+        stamps = experiences.stamp.astype("datetime64[ns]").astype(np.int64)
+        for i in range(len(experiences)):
+            start = int(stamps[i])
+            boxes = [experiences.boxes[i]]
+            if other_boxes is not None:
+                boxes.extend(other_boxes[i])
+            message = {
+                "header": _header(start, frame),
+                "detections": [
+                    _detection(b, start, frame, k, str(experiences.object_type[i]))
+                    for k, b in enumerate(boxes)
+                ],
+            }
+            writer.write_message(profile.detections_topic, detections, message, log_time=start)
+            goal_time = start + GOAL_DELAY_NS
+            writer.write_message(
+                profile.goal_topic,
+                pose,
+                {"header": _header(goal_time, frame), "pose": _pose(experiences.gripper[i])},
+                log_time=goal_time,
+            )
+            if experiences.labelled[i]:
+                succeeded = experiences.success[i]
+                outcome = profile.success_string if succeeded else profile.failure_string
+                writer.write_message(
+                    profile.outcome_topic, string, {"data": outcome},
+                    log_time=start + OUTCOME_DELAY_NS,
+                )  # fmt: skip
+            relations = experiences.failure_relations[i]
+            if relations is not None:
+                writer.write_message(
+                    profile.annotation_topic, string, {"data": json.dumps(list(relations))},
+                    log_time=start + ANNOTATION_DELAY_NS,
+                )  # fmt: skip
+        writer.finish()
