@@ -116,7 +116,7 @@ def simulate(
     others = world.other_handles_in_view(handles.detected_boxes, handle_rng)
     experiences = simulated_experiences(
         handles.detected_boxes, commanded, outcomes.success, outcomes.failure_relations,
-        start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9,
+        start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9, prefix=outputs[0].stem,
     ).take(sampled)  # fmt: skip
     others = [o for o, kept in zip(others, sampled, strict=True) if kept]
     for output in outputs:

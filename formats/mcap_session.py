@@ -16,8 +16,8 @@ from .experiences import Experiences
 from .profile import HSR_HANDLE_GRASP, TopicProfile
 from .ros2_messages import DETECTIONS_TYPE, POSE_TYPE, STRING_TYPE, ros2msg_schema
 
-#: Offsets of an attempt's messages from its start (the detection), nanoseconds.
-GOAL_DELAY_NS = 500_000_000
+#: Offsets of an attempt's messages from its start (the goal pose, the attempt's ``stamp``), ns.
+DETECTION_LEAD_NS = 500_000_000  # the detection comes half a second before the goal
 OUTCOME_DELAY_NS = 6_000_000_000
 ANNOTATION_DELAY_NS = 6_100_000_000
 
@@ -65,9 +65,10 @@ def write_session_mcap(
 ) -> None:
     """Write attempts as a ROS 2 MCAP recording, atomically.
 
-    Per attempt, at its ``stamp``: a detection array (the attempt's handle first, then any
-    ``other_boxes[i]`` rows, other handles in view), the goal pose, the outcome, and for failures
-    with ground truth the annotation (a JSON list of relation names).
+    Per attempt: a detection array half a second before its ``stamp`` (the attempt's handle
+    first, then any ``other_boxes[i]`` rows, other handles in view), the goal pose at ``stamp``,
+    the outcome, and for failures with ground truth the annotation (a JSON list of relation
+    names).
     """
     frame = profile.frame
     with atomic_output(target) as temporary, open(temporary, "wb") as stream:
@@ -78,23 +79,23 @@ def write_session_mcap(
         stamps = experiences.stamp.astype("datetime64[ns]").astype(np.int64)
         for i in range(len(experiences)):
             start = int(stamps[i])
+            seen = start - DETECTION_LEAD_NS
             boxes = [experiences.boxes[i]]
             if other_boxes is not None:
                 boxes.extend(other_boxes[i])
             message = {
-                "header": _header(start, frame),
+                "header": _header(seen, frame),
                 "detections": [
-                    _detection(b, start, frame, k, str(experiences.object_type[i]))
+                    _detection(b, seen, frame, k, str(experiences.object_type[i]))
                     for k, b in enumerate(boxes)
                 ],
             }
-            writer.write_message(profile.detections_topic, detections, message, log_time=start)
-            goal_time = start + GOAL_DELAY_NS
+            writer.write_message(profile.detections_topic, detections, message, log_time=seen)
             writer.write_message(
                 profile.goal_topic,
                 pose,
-                {"header": _header(goal_time, frame), "pose": _pose(experiences.gripper[i])},
-                log_time=goal_time,
+                {"header": _header(start, frame), "pose": _pose(experiences.gripper[i])},
+                log_time=start,
             )
             if experiences.labelled[i]:
                 succeeded = experiences.success[i]

@@ -467,15 +467,15 @@ def _case_box_inverted(folder: Path) -> Case:
 
 
 def _case_duplicate_in_file(folder: Path) -> Case:
-    _bad_log(folder, lambda t: _replace(t, "episode_id", 9, "sim-00002"))
+    _bad_log(folder, lambda t: _replace(t, "episode_id", 9, "s-00002"))
     args = ("learn", "bad.parquet", "-o", "out.json")
-    return Case(args, ("bad.parquet", "sim-00002"), "out.json")
+    return Case(args, ("bad.parquet", "s-00002"), "out.json")
 
 
 def _case_duplicate_across_files(folder: Path) -> Case:
     _rewrite(folder / "s.parquet", folder / "again.parquet", lambda t: t.slice(40, 5))
     args = ("learn", "s.parquet", "again.parquet", "-o", "out.json")
-    return Case(args, ("again.parquet", "sim-00040"), "out.json")
+    return Case(args, ("again.parquet", "s-00040"), "out.json")
 
 
 def _case_model_not_json(folder: Path) -> Case:
