@@ -18,7 +18,6 @@ from execmodel.core.model import learn_model, retrain_model
 from execmodel.formats.diagnoses import read_diagnoses
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
-from execmodel.formats.logs import read_logs
 from execmodel.formats.model_file import provenance, read_model, write_model
 
 from . import report
@@ -28,6 +27,7 @@ from .common import (
     evaluation_summary,
     failure_arrays,
     load_diagnoses_for,
+    load_logs,
     parse_preconditions,
     proposal_experiences,
     propose_grasps,
@@ -51,6 +51,13 @@ Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or fold
 ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
 Seed = Annotated[int, typer.Option(help="Seed of the random generator.")]
+ProfileOption = Annotated[
+    Path | None,
+    typer.Option("--profile", help="Topic profile (TOML) for MCAP logs; default hsr-handle-grasp."),
+]
+SalvageFlag = Annotated[
+    bool, typer.Option("--salvage", help="Read what is intact in damaged MCAP files.")
+]
 
 #: Simulated sessions start at 2026-01-05T09:00:00Z, so the same seed gives the same bytes.
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
@@ -167,10 +174,12 @@ def evaluate(
     truth: Annotated[
         list[Path], typer.Option("--truth", help="Logs with the ground-truth annotations.")
     ],
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """The paper's accounting: ground-truth relations, correctly identified, false positives."""
-    experiences, _ = read_logs(truth)
+    experiences, _ = load_logs(truth, profile, salvage)
     records = read_diagnoses(diagnoses_path)
     annotated = {
         eid: rels
@@ -188,6 +197,34 @@ def evaluate(
 
 
 @app.command()
+def extract(
+    logs: Logs,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Experience table to write.")],
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """Robot logs (MCAP, rosbag2 folders, Parquet) to one experience table (Parquet)."""
+    experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
+    check_output_path(output, files, (".parquet",))
+    write_parquet(experiences_to_table(experiences), output)
+    report.extracted(len(experiences), output)
+    _emit_json(
+        as_json,
+        {
+            "experiences": len(experiences),
+            "failures": int(experiences.failed.sum()),
+            "skipped_without_outcome": sum(r.skipped_without_outcome for r in reports),
+            "skipped_without_detection": sum(r.skipped_without_detection for r in reports),
+            "skipped_unknown_outcome": sum(r.skipped_unknown_outcome for r in reports),
+            "salvaged": [r.salvage for r in reports if r.salvage],
+            "files": [str(f) for f in files],
+            "output": str(output),
+        },
+    )
+
+
+@app.command()
 def learn(
     logs: Logs,
     output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
@@ -195,10 +232,12 @@ def learn(
         str | None,
         typer.Option(help="Replace the learned preconditions: name=0|1,... or a TOML file."),
     ] = None,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences."""
-    experiences, files = read_logs(logs)
+    experiences, files = load_logs(logs, profile, salvage)
     check_output_path(output, files, (".json",))
     labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
     if len(labelled) < 2:
@@ -238,11 +277,13 @@ def diagnose(
     expansion: Annotated[float, typer.Option(help="r: search-region growth ratio.")] = 0.05,
     max_expansions: Annotated[int, typer.Option(help="Bound on region growths.")] = 200,
     seed: Seed = 0,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
     model_file = read_model(model_path)
-    experiences, files = read_logs(logs)
+    experiences, files = load_logs(logs, profile, salvage)
     check_output_path(output, [*files, model_path], (".parquet",))
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
@@ -281,12 +322,14 @@ def correct(
     kappa: Annotated[float, typer.Option(help="κ: gamma shape of the corrections.")] = 2.0,
     candidates: Annotated[int, typer.Option(help="s_max: candidates per failure.")] = 10,
     seed: Seed = 0,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Propose corrected parameters for failed attempts (Algorithm 2)."""
     model_file = read_model(model_path)
     model = model_file.model
-    experiences, files = read_logs(logs)
+    experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     check_output_path(output, inputs, (".parquet",))
     try:
@@ -332,11 +375,13 @@ def retrain(
     only_corrections: Annotated[
         bool, typer.Option(help="Learn F only from failures and their corrections.")
     ] = False,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
     model_file = read_model(model_path)
-    experiences, files = read_logs(logs)
+    experiences, files = load_logs(logs, profile, salvage)
     check_output_path(output, [*files, model_path], (".json",))
     synthetic = experiences.take(experiences.synthetic)
     if len(synthetic) == 0:

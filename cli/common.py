@@ -25,8 +25,12 @@ from execmodel.formats.experiences import (
     write_parquet,
 )
 from execmodel.formats.inputs import check_output
+from execmodel.formats.logs import read_logs
 from execmodel.formats.mcap_session import write_session_mcap
 from execmodel.formats.model_file import ModelFile
+from execmodel.formats.profile import HSR_HANDLE_GRASP, read_profile
+
+from . import report
 
 check_output_path = check_output
 read_handles = read_handle_table
@@ -283,3 +287,21 @@ def evaluation_summary(result: Evaluation) -> dict:
         },
         "false_positives_by_relation": dict(result.false_positives_by_relation),
     }
+
+
+def load_logs(
+    logs: Sequence[Path],
+    profile_path: Path | None,
+    salvage: bool,
+    with_reports: bool = False,
+):
+    """Experiences from LOG... (Parquet and MCAP) with a profile; reports what was skipped.
+
+    Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
+    """
+    profile = HSR_HANDLE_GRASP if profile_path is None else read_profile(profile_path)
+    experiences, files, reports = read_logs(logs, profile, salvage)
+    report.extraction(reports)
+    if with_reports:
+        return experiences, files, reports
+    return experiences, files

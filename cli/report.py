@@ -12,6 +12,7 @@ from execmodel.core.diagnosis import Diagnoses
 from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.formats.experiences import Experiences
+from execmodel.formats.mcap_reader import ExtractionReport
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
@@ -129,3 +130,22 @@ def evaluated(result: Evaluation) -> None:
 
 def _percent(value: float) -> str:
     return "–" if value != value else f"{100 * value:.1f}%"
+
+
+def extraction(reports: list[ExtractionReport]) -> None:
+    """What reading the robot recordings skipped, one line per recording that skipped anything."""
+    for r in reports:
+        skipped = [
+            (r.skipped_without_outcome, "goals without an outcome"),
+            (r.skipped_without_detection, "goals without a detection before them"),
+            (r.skipped_unknown_outcome, "goals with an unknown outcome string"),
+        ]
+        parts = [f"{n} {what}" for n, what in skipped if n]
+        if parts:
+            console.print(f"[yellow]{r.source}: skipped " + ", ".join(parts))
+        if r.salvage:
+            console.print(f"[yellow]{r.source}: salvaged: {r.salvage}")
+
+
+def extracted(n: int, output: Path) -> None:
+    console.print(f"Extracted {n} experiences. Wrote {output}")

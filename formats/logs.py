@@ -1,23 +1,42 @@
-"""Reading experiences from any mix of logs: Parquet tables (and, later, MCAP recordings)."""
+"""Reading experiences from any mix of logs: Parquet tables and MCAP recordings."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
 
-from .errors import InputError
 from .experiences import Experiences, concatenate, read_parquet_experiences
 from .inputs import expand_inputs, sniff_format
+from .mcap_reader import ExtractionReport, iter_recordings, read_mcap_experiences
+from .profile import HSR_HANDLE_GRASP, TopicProfile
 
 
-def read_logs(paths: Iterable[str | Path]) -> tuple[Experiences, list[Path]]:
-    """All experiences in the given files and folders, and the files they came from."""
+def read_logs(
+    paths: Iterable[str | Path],
+    profile: TopicProfile = HSR_HANDLE_GRASP,
+    salvage: bool = False,
+) -> tuple[Experiences, list[Path], list[ExtractionReport]]:
+    """All experiences in the given files and folders, the files read, and per-recording reports.
+
+    Parquet tables are read as they are; MCAP recordings through ``profile`` (a rosbag2 folder's
+    files together). Rows keep the order of the files.
+    """
     files = expand_inputs(paths)
-    parts = []
+    parts: list[Experiences] = []
+    reports: list[ExtractionReport] = []
+    recordings = [p for p in files if sniff_format(p) == "mcap"]
+    grouped = {tuple(group): name for group, name in iter_recordings(recordings)}
+    done: set[Path] = set()
     for path in files:
-        kind = sniff_format(path)
-        if kind == "parquet":
+        if path in done:
+            continue
+        if path not in recordings:
             parts.append(read_parquet_experiences(path))
-        else:
-            raise InputError(path, "MCAP recordings are not supported by this version yet")
-    return concatenate(parts), files
+            done.add(path)
+            continue
+        group, name = next((g, n) for g, n in grouped.items() if path in g)
+        experiences, report = read_mcap_experiences(list(group), name, profile, salvage)
+        parts.append(experiences)
+        reports.append(report)
+        done.update(group)
+    return concatenate(parts), files, reports

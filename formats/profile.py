@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import tomllib
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+
+from .errors import InputError
 
 
 @dataclass(frozen=True)
@@ -25,3 +29,21 @@ class TopicProfile:
 
 
 HSR_HANDLE_GRASP = TopicProfile()
+
+
+def read_profile(path: str | Path) -> TopicProfile:
+    """A user profile from TOML: the default profile's fields, at top level or under [profile]."""
+    path = Path(path)
+    try:
+        document = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise InputError(path, f"cannot read the profile: {error}") from None
+    values = document.get("profile", document)
+    known = {f.name for f in fields(TopicProfile)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise InputError(path, f"unknown profile keys {unknown}; known: {sorted(known)}")
+    for key, value in values.items():
+        if not isinstance(value, str) or not value:
+            raise InputError(path, f"profile key {key!r} must be a non-empty string")
+    return replace(HSR_HANDLE_GRASP, **{"name": path.stem, **values})

@@ -1,0 +1,288 @@
+"""Reading grasp experiences from robot recordings (MCAP) through a topic profile.
+
+Encodings: ROS 2 (``cdr`` / ``ros2msg``, as ``ros2 bag record -s mcap`` writes), ROS 1 (``ros1`` /
+``ros1msg``, as ``mcap convert`` writes from a ``.bag``) and JSON (``json`` / ``jsonschema``),
+decoded by the mcap library's ROS decoder packages from the schemas embedded in the file. Only
+the profile's topics are decoded, through the file's chunk index where it has one, so camera
+images on other topics are never decoded and memory stays bounded by the chunk size.
+
+Segmentation (SPEC): an attempt is one goal pose, the last detection at or before it, and the
+first outcome after it and before the next goal; the annotation, if any, likewise. The handle used
+is the detected box nearest the robot (smallest norm of its centre).
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import json
+import struct
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.decoder import DecoderFactory
+from mcap.exceptions import McapError
+from mcap.reader import NonSeekingReader, make_reader
+from mcap.records import Schema
+from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
+from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+
+from .errors import InputError
+from .experiences import Experiences, concatenate
+from .profile import HSR_HANDLE_GRASP, TopicProfile
+
+
+class _JsonDecoderFactory(DecoderFactory):
+    """Decodes ``json`` messages (schema ``jsonschema`` or none) into plain dicts."""
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None):
+        if message_encoding != "json":
+            return None
+        return lambda data: json.loads(data)
+
+
+DECODERS = (Ros2DecoderFactory(), Ros1DecoderFactory(), _JsonDecoderFactory())
+
+
+@dataclass(frozen=True)
+class ExtractionReport:
+    """What reading one recording found and skipped."""
+
+    source: str
+    goals: int = 0
+    skipped_without_outcome: int = 0
+    skipped_without_detection: int = 0
+    skipped_unknown_outcome: int = 0
+    salvage: str = ""  # what --salvage could not read, "" when the file was intact
+    notes: list[str] = field(default_factory=list)
+
+
+def _get(message: Any, path: str) -> Any:
+    """A field by dotted path, from decoded ROS objects or JSON dicts alike."""
+    value = message
+    for name in path.split("."):
+        value = value[name] if isinstance(value, dict) else getattr(value, name)
+    return value
+
+
+def _vector(message: Any, path: str) -> tuple[float, float, float]:
+    v = _get(message, path)
+    return (float(_get(v, "x")), float(_get(v, "y")), float(_get(v, "z")))
+
+
+@dataclass
+class _Stream:
+    """Decoded messages of one topic, in log-time order."""
+
+    times: list[int] = field(default_factory=list)
+    messages: list[Any] = field(default_factory=list)
+
+    def add(self, time: int, message: Any) -> None:
+        self.times.append(time)
+        self.messages.append(message)
+
+    def sort(self) -> None:
+        order = sorted(range(len(self.times)), key=self.times.__getitem__)
+        self.times = [self.times[i] for i in order]
+        self.messages = [self.messages[i] for i in order]
+
+    def last_at_or_before(self, time: int) -> int | None:
+        i = bisect.bisect_right(self.times, time) - 1
+        return i if i >= 0 else None
+
+    def first_in(self, start: int, end: int) -> int | None:
+        """First message with start <= time < end."""
+        i = bisect.bisect_left(self.times, start)
+        return i if i < len(self.times) and self.times[i] < end else None
+
+
+_DAMAGE = (McapError, EOFError, struct.error, ValueError, KeyError, IndexError, OSError)
+
+
+def _decoded(path: Path, topics: list[str], salvage: bool) -> tuple[list, str]:
+    """``[(topic, log_time, decoded)]`` of the given topics, and what salvage skipped."""
+    out: list[tuple[str, int, Any]] = []
+    with open(path, "rb") as stream:
+        try:
+            reader = make_reader(stream, validate_crcs=True, decoder_factories=DECODERS)
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                topics=topics, log_time_order=False
+            ):
+                out.append((channel.topic, message.log_time, decoded))
+            return out, ""
+        except _DAMAGE as error:
+            if not salvage:
+                problem = f"truncated or corrupt MCAP ({_describe(error)})"
+                raise InputError(path, problem + "; --salvage reads what is intact") from None
+            first_error = _describe(error)
+        except Exception as error:  # a schema that does not decode, an unknown encoding
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
+        # Salvage: read the file from the start, record by record, up to the damage.
+        out = []
+        stream.seek(0)
+        salvaged = ""
+        try:
+            reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=DECODERS)
+            for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+                out.append((channel.topic, message.log_time, decoded))
+        except _DAMAGE as error:
+            salvaged = f"stopped at the damage ({_describe(error)}) after {len(out)} messages"
+        except Exception as error:  # noqa: BLE001
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
+        return out, salvaged or f"read all messages in order ({first_error})"
+
+
+def _describe(error: BaseException) -> str:
+    text = str(error).strip().splitlines()[0] if str(error).strip() else ""
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def read_mcap_experiences(
+    files: Sequence[Path],
+    name: str,
+    profile: TopicProfile = HSR_HANDLE_GRASP,
+    salvage: bool = False,
+) -> tuple[Experiences, ExtractionReport]:
+    """Experiences of one recording: an .mcap file, or the .mcap files of one rosbag2 folder.
+
+    ``name`` prefixes the episode ids (``<name>-<goal index>``); errors name the offending file.
+    """
+    topics = [
+        profile.detections_topic,
+        profile.goal_topic,
+        profile.outcome_topic,
+        profile.annotation_topic,
+    ]
+    streams = {topic: _Stream() for topic in topics}
+    origin: dict[str, Path] = {}
+    salvage_notes = []
+    for path in files:
+        decoded, salvaged = _decoded(path, topics, salvage)
+        if salvaged:
+            salvage_notes.append(f"{path.name}: {salvaged}")
+        for topic, time, message in decoded:
+            streams[topic].add(time, message)
+            origin.setdefault(topic, path)
+    for stream in streams.values():
+        stream.sort()
+    source = files[0] if len(files) == 1 else files[0].parent
+
+    goals = streams[profile.goal_topic]
+    detections = streams[profile.detections_topic]
+    outcomes = streams[profile.outcome_topic]
+    annotations = streams[profile.annotation_topic]
+    if not goals.times:
+        raise InputError(source, f"no messages on the goal topic {profile.goal_topic}")
+
+    rows: dict[str, list] = {k: [] for k in ("id", "stamp", "gripper", "box", "success", "rel")}
+    without_outcome = without_detection = unknown_outcome = 0
+    never = np.iinfo(np.int64).max
+    for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
+        _check_frame(origin[profile.goal_topic], profile.goal_topic, goal, profile.frame)
+        next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
+        seen = detections.last_at_or_before(time)
+        if seen is None:
+            without_detection += 1
+            continue
+        array = detections.messages[seen]
+        _check_frame(
+            origin[profile.detections_topic], profile.detections_topic, array, profile.frame
+        )
+        box = _nearest_box(array)
+        if box is None:
+            without_detection += 1
+            continue
+        outcome_at = outcomes.first_in(time, next_goal)
+        if outcome_at is None:
+            without_outcome += 1
+            continue
+        outcome = str(_get(outcomes.messages[outcome_at], "data")).strip()
+        if outcome not in (profile.success_string, profile.failure_string):
+            unknown_outcome += 1
+            continue
+        note_at = annotations.first_in(time, next_goal)
+        relations = None
+        if note_at is not None:
+            relations = _relations(
+                origin[profile.annotation_topic], annotations.times[note_at],
+                _get(annotations.messages[note_at], "data"),
+            )  # fmt: skip
+        rows["id"].append(f"{name}-{index:05d}")
+        rows["stamp"].append(time)
+        rows["gripper"].append(_vector(goal, "pose.position"))
+        rows["box"].append(box)
+        rows["success"].append(outcome == profile.success_string)
+        rows["rel"].append(relations)
+
+    n = len(rows["id"])
+    experiences = Experiences(
+        episode_id=np.array(rows["id"], dtype=object),
+        stamp=np.array(rows["stamp"], dtype=np.int64).astype("datetime64[ns]"),
+        action=np.full(n, profile.action, dtype=object),
+        object_type=np.full(n, profile.object_type, dtype=object),
+        gripper=np.array(rows["gripper"], dtype=float).reshape(n, 3),
+        boxes=np.array(rows["box"], dtype=float).reshape(n, 6),
+        success=np.array(rows["success"], dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=np.full(n, "", dtype=object),
+        failure_relations=tuple(rows["rel"]),
+        synthetic=np.zeros(n, dtype=bool),
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, str(source), dtype=object),
+    )
+    report = ExtractionReport(
+        source=str(source),
+        goals=len(goals.times),
+        skipped_without_outcome=without_outcome,
+        skipped_without_detection=without_detection,
+        skipped_unknown_outcome=unknown_outcome,
+        salvage="; ".join(salvage_notes),
+    )
+    return concatenate([experiences]), report
+
+
+def _check_frame(path: Path, topic: str, message: Any, frame: str) -> None:
+    found = str(_get(message, "header.frame_id"))
+    if found != frame:
+        raise InputError(
+            path, f"frame mismatch on {topic}: {found!r}, but the profile expects {frame!r}"
+        )
+
+
+def _nearest_box(array: Any) -> tuple[float, ...] | None:
+    """(min xyz, max xyz) of the detected box whose centre is nearest the robot, or None."""
+    best, best_norm = None, np.inf
+    for detection in _get(array, "detections"):
+        centre = np.array(_vector(detection, "bbox.center.position"))
+        size = np.array(_vector(detection, "bbox.size"))
+        norm = float(np.linalg.norm(centre))
+        if norm < best_norm:
+            best, best_norm = (centre, size), norm
+    if best is None:
+        return None
+    centre, size = best
+    return (*(centre - size / 2), *(centre + size / 2))
+
+
+def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
+    with contextlib.suppress(TypeError, ValueError):
+        value = json.loads(text)
+        if isinstance(value, list) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+    raise InputError(path, f"annotation at log time {time}: not a JSON list of relation names")
+
+
+def iter_recordings(paths: Sequence[Path]) -> Iterator[tuple[list[Path], str]]:
+    """Group MCAP files into recordings: a rosbag2 folder's files form one, others one each."""
+    bags: dict[Path, list[Path]] = {}
+    for path in paths:
+        folder = path.parent
+        if (folder / "metadata.yaml").is_file():
+            bags.setdefault(folder, []).append(path)
+        else:
+            yield [path], path.stem
+    for folder, files in bags.items():
+        yield sorted(files), folder.name
