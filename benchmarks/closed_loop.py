@@ -10,19 +10,12 @@ For each seed: learn a model from a random-policy session of --train attempts, t
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-
-def execmodel(*args: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-m", "execmodel.cli.app", *args, "--json"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    return json.loads(out.stdout)
+sys.path.insert(0, str(Path(__file__).parent))
+from _cli import execmodel  # noqa: E402
 
 
 def main() -> None:

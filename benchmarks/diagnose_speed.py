@@ -10,25 +10,13 @@ failure on this project's machines.
 from __future__ import annotations
 
 import argparse
-import json
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-PAPER = (
-    "in_front_of_x=1,far_in_front_of_x=0,behind_x=0,in_front_of_y=0,behind_y=0,"
-    "above=0,below=0,centered_along_x=0,centered_along_z=1"
-)
-
-
-def execmodel(*args: str) -> dict:
-    out = subprocess.run(
-        [sys.executable, "-m", "execmodel.cli.app", *args, "--json"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
-    return json.loads(out.stdout)
+sys.path.insert(0, str(Path(__file__).parent))
+from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
 
 
 def main() -> None:
@@ -42,7 +30,8 @@ def main() -> None:
         # About 86% of random-policy attempts fail; simulate enough for the requested failures.
         episodes = int(args.failures / 0.8)
         sim = execmodel("simulate", "-o", str(log), "--episodes", str(episodes), "--seed", "1")
-        execmodel("learn", str(log), "-o", str(work / "model.json"), "--preconditions", PAPER)
+        model = str(work / "model.json")
+        execmodel("learn", str(log), "-o", model, "--preconditions", PAPER_PRECONDITIONS)
         times = []
         for _ in range(args.repeat):
             start = time.perf_counter()

@@ -10,23 +10,14 @@ compare with the ground-truth relations: recall = correct / ground truth, and fa
 from __future__ import annotations
 
 import argparse
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 import pyarrow.parquet as pq
 
-PAPER = (
-    "in_front_of_x=1,far_in_front_of_x=0,behind_x=0,in_front_of_y=0,behind_y=0,"
-    "above=0,below=0,centered_along_x=0,centered_along_z=1"
-)
-
-
-def execmodel(*args: str) -> None:
-    subprocess.run(
-        [sys.executable, "-m", "execmodel.cli.app", *args], check=True, capture_output=True
-    )
+sys.path.insert(0, str(Path(__file__).parent))
+from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
 
 
 def score(log: Path, diagnoses: Path) -> tuple[int, int, int, int]:
@@ -60,7 +51,7 @@ def main() -> None:
             log, model, out = work / "s.parquet", work / "m.json", work / "d.parquet"
             execmodel("simulate", "-o", str(log), "--episodes", str(args.episodes),
                       "--seed", str(seed))  # fmt: skip
-            execmodel("learn", str(log), "-o", str(model), "--preconditions", PAPER)
+            execmodel("learn", str(log), "-o", str(model), "--preconditions", PAPER_PRECONDITIONS)
             execmodel("diagnose", str(log), "-m", str(model), "-o", str(out))
             failures, ground, correct, fp = score(log, out)
             print(f"{seed:4d}  {failures:8d}  {ground:12d}  {correct:7d}  "

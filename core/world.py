@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import handle_grasp
+
 __all__ = [
     "CAUSES",
     "CAUSE_RELATIONS",
@@ -40,31 +42,13 @@ __all__ = [
 
 #: Ground-truth failure causes (Table I of the paper), in the paper's order, mapped to the
 #: relations a person labelling the failure would name (SPEC, "Ground-truth causes").
-CAUSE_RELATIONS: dict[str, tuple[str, ...]] = {
-    "too_far": ("far_in_front_of_x",),
-    "collision": ("in_front_of_x", "centered_along_x"),
-    "too_left": ("behind_y",),
-    "too_right": ("in_front_of_y",),
-    "too_high": ("above", "centered_along_z"),
-    "too_low": ("below", "centered_along_z"),
-}
+CAUSE_RELATIONS = handle_grasp.CAUSE_RELATIONS
 
 #: The cause names, in the order they are reported.
 CAUSES: tuple[str, ...] = tuple(CAUSE_RELATIONS)
 
 #: Canonical order of relation names in :attr:`GraspOutcomes.failure_relations`.
-RELATION_ORDER: tuple[str, ...] = (
-    "in_front_of_x",
-    "far_in_front_of_x",
-    "behind_x",
-    "in_front_of_y",
-    "behind_y",
-    "above",
-    "below",
-    "centered_along_x",
-    "centered_along_y",
-    "centered_along_z",
-)
+RELATION_ORDER: tuple[str, ...] = handle_grasp.HANDLE_GRASP.names
 
 #: How far in front of the detected front face :func:`random_policy` may put the palm, metres.
 RANDOM_APPROACH_RANGE: float = 0.11
