@@ -24,15 +24,21 @@ from typing import Any
 
 import numpy as np
 from mcap.decoder import DecoderFactory
-from mcap.exceptions import McapError
+from mcap.exceptions import DecoderNotFoundError, McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap.records import Schema
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
+from mcap_ros1.decoder import McapROS1DecodeError
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
+from mcap_ros2.decoder import McapROS2DecodeError
 
 from .errors import InputError
 from .experiences import Experiences, concatenate
 from .profile import HSR_HANDLE_GRASP, TopicProfile
+
+
+class JsonDecodeError(McapError):
+    """A ``json`` message whose payload is not JSON."""
 
 
 class _JsonDecoderFactory(DecoderFactory):
@@ -41,7 +47,14 @@ class _JsonDecoderFactory(DecoderFactory):
     def decoder_for(self, message_encoding: str, schema: Schema | None):
         if message_encoding != "json":
             return None
-        return lambda data: json.loads(data)
+
+        def decode(data: bytes) -> Any:
+            try:
+                return json.loads(data)
+            except (UnicodeDecodeError, json.JSONDecodeError) as error:
+                raise JsonDecodeError(f"a json message is not JSON ({error})") from None
+
+        return decode
 
 
 DECODERS = (Ros2DecoderFactory(), Ros1DecoderFactory(), _JsonDecoderFactory())
@@ -100,6 +113,8 @@ class _Stream:
 
 
 _DAMAGE = (McapError, EOFError, struct.error, ValueError, KeyError, IndexError, OSError)
+#: Errors of messages that are intact but cannot be decoded (checked before damage).
+_UNDECODABLE = (DecoderNotFoundError, McapROS1DecodeError, McapROS2DecodeError, JsonDecodeError)
 
 
 def _decoded(path: Path, topics: list[str], salvage: bool) -> tuple[list, str]:
@@ -113,6 +128,8 @@ def _decoded(path: Path, topics: list[str], salvage: bool) -> tuple[list, str]:
             ):
                 out.append((channel.topic, message.log_time, decoded))
             return out, ""
+        except _UNDECODABLE as error:
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
         except _DAMAGE as error:
             if not salvage:
                 problem = f"truncated or corrupt MCAP ({_describe(error)})"
@@ -128,6 +145,8 @@ def _decoded(path: Path, topics: list[str], salvage: bool) -> tuple[list, str]:
             reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=DECODERS)
             for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
                 out.append((channel.topic, message.log_time, decoded))
+        except _UNDECODABLE as error:
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
         except _DAMAGE as error:
             salvaged = f"stopped at the damage ({_describe(error)}) after {len(out)} messages"
         except Exception as error:  # noqa: BLE001
