@@ -15,9 +15,9 @@ from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model
-from execmodel.formats.diagnoses import read_diagnoses
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
+from execmodel.formats.logs import read_diagnoses_file
 from execmodel.formats.model_file import provenance, read_model, write_model
 
 from . import report
@@ -32,8 +32,8 @@ from .common import (
     proposal_experiences,
     propose_grasps,
     read_handles,
+    resolve_profile,
     simulated_experiences,
-    synthetic_experiences,
     write_diagnoses,
     write_experience_log,
     write_synthetic,
@@ -180,7 +180,7 @@ def evaluate(
 ) -> None:
     """The paper's accounting: ground-truth relations, correctly identified, false positives."""
     experiences, _ = load_logs(truth, profile, salvage)
-    records = read_diagnoses(diagnoses_path)
+    records = read_diagnoses_file(diagnoses_path)
     annotated = {
         eid: rels
         for eid, rels, failed in zip(
@@ -284,7 +284,7 @@ def diagnose(
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
-    check_output_path(output, [*files, model_path], (".parquet",))
+    check_output_path(output, [*files, model_path], (".parquet", ".mcap"))
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
@@ -299,7 +299,7 @@ def diagnose(
     columns = diagnose_table_columns(
         failures, diagnoses, expected, model_file, search, seed
     )
-    write_diagnoses(output, columns)
+    write_diagnoses(output, columns, failures, resolve_profile(profile).frame)
     report.diagnosed(failures, diagnoses, columns, output)
     _emit_json(
         as_json,
@@ -331,7 +331,7 @@ def correct(
     model = model_file.model
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
-    check_output_path(output, inputs, (".parquet",))
+    check_output_path(output, inputs, (".parquet", ".mcap"))
     try:
         correction = CorrectionParams(kappa=kappa, candidates=candidates)
     except ValueError as error:
@@ -354,8 +354,9 @@ def correct(
         HANDLE_GRASP, params, half, model.thresholds, required, expected,
         diagnosed, falsifying, model.success_model.predict, correction, rng,
     )  # fmt: skip
-    synthetic, predicted = synthetic_experiences(failures, corrections)
-    write_synthetic(output, synthetic, predicted)
+    write_synthetic(
+        output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame
+    )
     report.corrected(failures, corrections, output)
     _emit_json(
         as_json,

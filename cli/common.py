@@ -16,7 +16,7 @@ from execmodel.core.model import ExecutionModel
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
 from execmodel.core.sampling import sample_parameters
-from execmodel.formats.diagnoses import diagnoses_table, read_diagnoses
+from execmodel.formats.diagnoses import diagnoses_table
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import (
     Experiences,
@@ -25,10 +25,15 @@ from execmodel.formats.experiences import (
     write_parquet,
 )
 from execmodel.formats.inputs import check_output
-from execmodel.formats.logs import read_logs
+from execmodel.formats.logs import read_diagnoses_file, read_logs
+from execmodel.formats.mcap_results import (
+    AttemptScene,
+    write_diagnoses_mcap,
+    write_experiences_mcap,
+)
 from execmodel.formats.mcap_session import write_session_mcap
 from execmodel.formats.model_file import ModelFile
-from execmodel.formats.profile import HSR_HANDLE_GRASP, read_profile
+from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profile
 
 from . import report
 
@@ -137,8 +142,41 @@ def diagnose_table_columns(
     }
 
 
-def write_diagnoses(target: Path, columns: dict[str, list]) -> None:
-    write_parquet(diagnoses_table(columns), target)
+def write_diagnoses(
+    target: Path, columns: dict[str, list], failures: Experiences, frame: str
+) -> None:
+    """The diagnoses table as Parquet, or as MCAP with one 3D scene per failed attempt."""
+    table = diagnoses_table(columns)
+    if target.suffix.lower() != ".mcap":
+        write_parquet(table, target)
+        return
+    falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
+    scenes = [
+        _scene(failures, i, frame, falsifying[i] if columns["relations"][i] else None, None,
+               columns["explanation"][i])  # fmt: skip
+        for i in range(len(failures))
+    ]
+    write_diagnoses_mcap(target, table, scenes)
+
+
+def _scene(
+    failures: Experiences,
+    i: int,
+    frame: str,
+    falsifying: np.ndarray | None,
+    corrected: np.ndarray | None,
+    label: str,
+) -> AttemptScene:
+    return AttemptScene(
+        episode_id=str(failures.episode_id[i]),
+        stamp_ns=int(failures.stamp[i].astype("datetime64[ns]").astype(np.int64)),
+        frame=frame,
+        box=failures.boxes[i],
+        failed=failures.gripper[i],
+        falsifying=falsifying,
+        corrected=corrected,
+        label=label,
+    )
 
 
 def load_diagnoses_for(
@@ -148,7 +186,7 @@ def load_diagnoses_for(
 
     Every failure must have a row; relation names must belong to the library.
     """
-    records = read_diagnoses(path)
+    records = read_diagnoses_file(path)
     row_of = {eid: i for i, eid in enumerate(records.episode_id.tolist())}
     diagnosed = np.zeros((len(failures), len(library.relations)), dtype=bool)
     falsifying = np.zeros((len(failures), library.n_parameters))
@@ -191,8 +229,39 @@ def synthetic_experiences(
     return synthetic, corrections.predicted_success[ok]
 
 
-def write_synthetic(target: Path, synthetic: Experiences, predicted: np.ndarray) -> None:
-    write_parquet(experiences_to_table(synthetic, {"predicted_success": predicted}), target)
+def write_synthetic(
+    target: Path,
+    failures: Experiences,
+    corrections: Corrections,
+    diagnosed: np.ndarray,
+    falsifying: np.ndarray,
+    frame: str,
+) -> int:
+    """Synthetic experiences as Parquet, or as MCAP with a 3D scene per failed attempt.
+
+    ``falsifying`` is x_f relative to the box centre. Returns the number of rows written.
+    """
+    synthetic, predicted = synthetic_experiences(failures, corrections)
+    table = experiences_to_table(synthetic, {"predicted_success": predicted})
+    if target.suffix.lower() != ".mcap":
+        write_parquet(table, target)
+        return len(synthetic)
+    centres = centres_of(failures.boxes)
+    scenes = []
+    for i in range(len(failures)):
+        found = bool(np.any(diagnosed[i]))
+        ok = corrections.reason[i] == ""
+        label = (
+            f"corrected: F = {corrections.predicted_success[i]:.2f}"
+            if ok
+            else f"not corrected: {corrections.reason[i]}"
+        )
+        scenes.append(
+            _scene(failures, i, frame, falsifying[i] + centres[i] if found else None,
+                   corrections.corrected[i] + centres[i] if ok else None, label)  # fmt: skip
+        )
+    write_experiences_mcap(target, table, scenes)
+    return len(synthetic)
 
 
 def simulated_experiences(
@@ -289,6 +358,11 @@ def evaluation_summary(result: Evaluation) -> dict:
     }
 
 
+def resolve_profile(profile_path: Path | None) -> TopicProfile:
+    """The built-in hsr-handle-grasp profile, or the user's TOML profile."""
+    return HSR_HANDLE_GRASP if profile_path is None else read_profile(profile_path)
+
+
 def load_logs(
     logs: Sequence[Path],
     profile_path: Path | None,
@@ -299,7 +373,7 @@ def load_logs(
 
     Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
     """
-    profile = HSR_HANDLE_GRASP if profile_path is None else read_profile(profile_path)
+    profile = resolve_profile(profile_path)
     experiences, files, reports = read_logs(logs, profile, salvage)
     report.extraction(reports)
     if with_reports:

@@ -139,6 +139,10 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
         raise _fail(path, name, None, "missing")
     column = table.column(name)
     kind = column.type
+    if pa.types.is_null(kind) and expected.nullable:
+        # An all-null column (JSON rows without the key, pandas' all-None object column).
+        column = column.cast(expected.type)
+        kind = column.type
     if pa.types.is_dictionary(kind) and _is_string(kind.value_type):
         # Categorical strings (pandas "category"): the values are what matters.
         column = column.cast(kind.value_type)

@@ -305,3 +305,15 @@ def iter_recordings(paths: Sequence[Path]) -> Iterator[tuple[list[Path], str]]:
             yield [path], path.stem
     for folder, files in bags.items():
         yield sorted(files), folder.name
+
+
+def mcap_topics(path: Path) -> set[str] | None:
+    """The topics listed in an MCAP file's summary, or None when it has no readable summary."""
+    try:
+        with open(path, "rb") as stream:
+            summary = make_reader(stream).get_summary()
+    except _DAMAGE:
+        return None
+    if summary is None:
+        return None
+    return {channel.topic for channel in summary.channels.values()}
