@@ -217,6 +217,7 @@ def extract(
             "skipped_without_outcome": sum(r.skipped_without_outcome for r in reports),
             "skipped_without_detection": sum(r.skipped_without_detection for r in reports),
             "skipped_unknown_outcome": sum(r.skipped_unknown_outcome for r in reports),
+            "skipped_damaged": sum(r.skipped_damaged for r in reports),
             "salvaged": [r.salvage for r in reports if r.salvage],
             "files": [str(f) for f in files],
             "output": str(output),

@@ -139,6 +139,7 @@ def extraction(reports: list[ExtractionReport]) -> None:
             (r.skipped_without_outcome, "goals without an outcome"),
             (r.skipped_without_detection, "goals without a detection before them"),
             (r.skipped_unknown_outcome, "goals with an unknown outcome string"),
+            (r.skipped_damaged, "attempts in damaged chunks"),
         ]
         parts = [f"{n} {what}" for n, what in skipped if n]
         if parts:

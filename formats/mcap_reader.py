@@ -23,10 +23,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import zstandard
+from mcap.data_stream import ReadDataStream
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import DecoderNotFoundError, McapError
-from mcap.reader import NonSeekingReader, make_reader
-from mcap.records import Schema
+from mcap.reader import NonSeekingReader, breakup_chunk, make_reader
+from mcap.records import Chunk, Message, MessageIndex, Schema
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros1.decoder import McapROS1DecodeError
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -57,7 +59,36 @@ class _JsonDecoderFactory(DecoderFactory):
         return decode
 
 
-DECODERS = (Ros2DecoderFactory(), Ros1DecoderFactory(), _JsonDecoderFactory())
+_ZSTD_FRAME = b"\x28\xb5\x2f\xfd"
+
+
+class _MessageCompressed(DecoderFactory):
+    """A decoder factory that first undoes rosbag2's per-message zstd compression.
+
+    ``ros2 bag record --compression-mode message`` stores each CDR payload as a zstd frame; a CDR
+    payload itself starts with its encapsulation header (00 00/01 ...), never with zstd's magic.
+    """
+
+    def __init__(self, inner: DecoderFactory) -> None:
+        self._inner = inner
+
+    def decoder_for(self, message_encoding: str, schema: Schema | None):
+        decode = self._inner.decoder_for(message_encoding, schema)
+        if decode is None:
+            return None
+
+        def decompress_then_decode(data: bytes) -> Any:
+            if data[:4] == _ZSTD_FRAME:
+                data = zstandard.ZstdDecompressor().decompressobj().decompress(data)
+            return decode(data)
+
+        return decompress_then_decode
+
+
+def _decoders() -> list[DecoderFactory]:
+    """Fresh decoder factories for one file: the ROS factories cache their decoders by schema
+    id, and schema ids belong to a file."""
+    return [_MessageCompressed(Ros2DecoderFactory()), Ros1DecoderFactory(), _JsonDecoderFactory()]
 
 
 @dataclass(frozen=True)
@@ -69,6 +100,7 @@ class ExtractionReport:
     skipped_without_outcome: int = 0
     skipped_without_detection: int = 0
     skipped_unknown_outcome: int = 0
+    skipped_damaged: int = 0  # attempts whose messages sat in a damaged chunk (--salvage)
     salvage: str = ""  # what --salvage could not read, "" when the file was intact
     notes: list[str] = field(default_factory=list)
 
@@ -118,40 +150,108 @@ _UNDECODABLE = (DecoderNotFoundError, McapROS1DecodeError, McapROS2DecodeError, 
 
 
 def _decoded(path: Path, topics: list[str], salvage: bool) -> tuple[list, str]:
-    """``[(topic, log_time, decoded)]`` of the given topics, and what salvage skipped."""
-    out: list[tuple[str, int, Any]] = []
+    """``[(topic, log_time, decoded)]`` of the given topics, and what salvage had to skip."""
     with open(path, "rb") as stream:
         try:
-            reader = make_reader(stream, validate_crcs=True, decoder_factories=DECODERS)
-            for _, channel, message, decoded in reader.iter_decoded_messages(
-                topics=topics, log_time_order=False
-            ):
-                out.append((channel.topic, message.log_time, decoded))
-            return out, ""
+            reader = make_reader(stream, validate_crcs=True, decoder_factories=_decoders())
+            messages = reader.iter_decoded_messages(topics=topics, log_time_order=False)
+            return [(c.topic, m.log_time, d) for _, c, m, d in messages], ""
         except _UNDECODABLE as error:
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
         except _DAMAGE as error:
             if not salvage:
                 problem = f"truncated or corrupt MCAP ({_describe(error)})"
                 raise InputError(path, problem + "; --salvage reads what is intact") from None
-            first_error = _describe(error)
-        except Exception as error:  # a schema that does not decode, an unknown encoding
+        except Exception as error:  # a schema that does not parse, say
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
-        # Salvage: read the file from the start, record by record, up to the damage.
-        out = []
+        return _salvage(stream, path, topics)
+
+
+def _salvage(stream, path: Path, topics: list[str]) -> tuple[list, str]:
+    """What is intact in a damaged file.
+
+    With a readable summary, every indexed chunk is read on its own and damaged chunks are
+    skipped; without one (a truncated file), records are read in order up to the damage.
+    """
+    try:
         stream.seek(0)
-        salvaged = ""
+        summary = make_reader(stream).get_summary()
+    except _DAMAGE:
+        summary = None
+    if summary is None or not summary.chunk_indexes:
+        out: list[tuple[str, int, Any]] = []
+        stream.seek(0)
         try:
-            reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=DECODERS)
-            for _, channel, message, decoded in reader.iter_decoded_messages(topics=topics):
+            reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=_decoders())
+            for _, channel, message, decoded in reader.iter_decoded_messages(
+                topics=topics, log_time_order=False
+            ):
                 out.append((channel.topic, message.log_time, decoded))
         except _UNDECODABLE as error:
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
         except _DAMAGE as error:
-            salvaged = f"stopped at the damage ({_describe(error)}) after {len(out)} messages"
-        except Exception as error:  # noqa: BLE001
+            return out, f"read {len(out)} messages up to the damage ({_describe(error)})"
+        return out, ""
+
+    wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
+    factories = _decoders()
+    decoders: dict[int, Any] = {}
+    out, skipped = [], []
+    for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+        if not any(cid in wanted for cid in index.message_index_offsets):
+            continue
+        try:
+            stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and record length
+            chunk = Chunk.read(ReadDataStream(stream))
+            batch = []
+            for record in breakup_chunk(chunk, validate_crc=True):
+                if isinstance(record, Message) and record.channel_id in wanted:
+                    channel = wanted[record.channel_id]
+                    if record.channel_id not in decoders:
+                        decoders[record.channel_id] = _decoder_for(
+                            path, factories, channel, summary.schemas.get(channel.schema_id)
+                        )
+                    decoded = decoders[record.channel_id](record.data)
+                    batch.append((channel.topic, record.log_time, decoded))
+            out.extend(batch)
+        except _UNDECODABLE as error:
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
-        return out, salvaged or f"read all messages in order ({first_error})"
+        except (*_DAMAGE, zstandard.ZstdError, RuntimeError) as error:
+            skipped.append(f"byte {index.chunk_start_offset} ({_describe(error)})")
+            out.extend(_lost_messages(stream, index, wanted))
+    if not skipped:
+        return out, ""
+    return out, f"skipped {len(skipped)} damaged chunk(s): " + "; ".join(skipped)
+
+
+#: Stands for a message of a damaged chunk: its time is known from the chunk's message index.
+LOST = object()
+
+
+def _lost_messages(stream, index, wanted) -> list[tuple[str, int, Any]]:
+    """Placeholders for the wanted messages of a damaged chunk, from its message index records
+    (written after the chunk), so that attempts keep their goal numbers and no attempt is paired
+    with the wrong detection or outcome."""
+    lost = []
+    for channel_id, offset in index.message_index_offsets.items():
+        if channel_id not in wanted:
+            continue
+        try:
+            stream.seek(offset + 1 + 8)
+            entries = MessageIndex.read(ReadDataStream(stream)).records
+        except (*_DAMAGE, RuntimeError):
+            continue
+        lost.extend((wanted[channel_id].topic, log_time, LOST) for log_time, _ in entries)
+    return lost
+
+
+def _decoder_for(path: Path, factories, channel, schema):
+    for factory in factories:
+        decoder = factory.decoder_for(channel.message_encoding, schema)
+        if decoder is not None:
+            return decoder
+    encoding = channel.message_encoding
+    raise InputError(path, f"cannot decode: no decoder for message encoding {encoding!r}")
 
 
 def _describe(error: BaseException) -> str:
@@ -197,12 +297,20 @@ def read_mcap_experiences(
         raise InputError(source, f"no messages on the goal topic {profile.goal_topic}")
 
     rows: dict[str, list] = {k: [] for k in ("id", "stamp", "gripper", "box", "success", "rel")}
-    without_outcome = without_detection = unknown_outcome = 0
+    without_outcome = without_detection = unknown_outcome = damaged = 0
     never = np.iinfo(np.int64).max
     for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
-        _check_frame(origin[profile.goal_topic], profile.goal_topic, goal, profile.frame)
         next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
         seen = detections.last_at_or_before(time)
+        outcome_at = outcomes.first_in(time, next_goal)
+        note_at = annotations.first_in(time, next_goal)
+        if any(
+            at is not None and stream.messages[at] is LOST
+            for stream, at in ((detections, seen), (outcomes, outcome_at), (annotations, note_at))
+        ) or goal is LOST:
+            damaged += 1
+            continue
+        _check_frame(origin[profile.goal_topic], profile.goal_topic, goal, profile.frame)
         if seen is None:
             without_detection += 1
             continue
@@ -214,7 +322,6 @@ def read_mcap_experiences(
         if box is None:
             without_detection += 1
             continue
-        outcome_at = outcomes.first_in(time, next_goal)
         if outcome_at is None:
             without_outcome += 1
             continue
@@ -222,7 +329,6 @@ def read_mcap_experiences(
         if outcome not in (profile.success_string, profile.failure_string):
             unknown_outcome += 1
             continue
-        note_at = annotations.first_in(time, next_goal)
         relations = None
         if note_at is not None:
             relations = _relations(
@@ -258,6 +364,7 @@ def read_mcap_experiences(
         skipped_without_outcome=without_outcome,
         skipped_without_detection=without_detection,
         skipped_unknown_outcome=unknown_outcome,
+        skipped_damaged=damaged,
         salvage="; ".join(salvage_notes),
     )
     return concatenate([experiences]), report
