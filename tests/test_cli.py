@@ -13,19 +13,17 @@ import math
 import os
 import shutil
 import subprocess
-import sys
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
+from cli_runner import Job, job, only_json_line, run_all, run_cli
 from execmodel.formats.experiences import read_parquet_experiences
-
-CLI = [sys.executable, "-m", "execmodel.cli.app"]
 
 #: The relation library of the handle grasp (SPEC "Handle-grasp relations"), written out here so
 #: the tests do not take the product's word for it.
@@ -58,43 +56,15 @@ RUNS = "10"
 ALPHA = 0.8  # the default of --alpha
 SOURCE_DATE_EPOCH = "1767603600"
 
-#: Environment variables that change what the tool prints or stamps; the tests set them explicitly.
-_CONTROLLED = ("SOURCE_DATE_EPOCH", "FORCE_COLOR", "NO_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")
 
 
-@dataclass(frozen=True)
-class Job:
-    args: tuple[str, ...]
-    env: dict[str, str] = field(default_factory=dict)
 
 
-def job(*args: str, **env: str) -> Job:
-    return Job(tuple(args), dict(env))
 
 
-def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k not in _CONTROLLED}
-    env.update(command.env)
-    return subprocess.run(
-        [*CLI, *command.args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
-    )
 
 
-def run_all(cwd: Path, jobs: dict[str, Job]) -> dict[str, subprocess.CompletedProcess[str]]:
-    """Run independent commands concurrently (they only share read-only inputs)."""
-    workers = min(8, max(2, os.cpu_count() or 2))
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {name: pool.submit(run_cli, cwd, command) for name, command in jobs.items()}
-        return {name: future.result() for name, future in futures.items()}
 
-
-def only_json_line(result: subprocess.CompletedProcess[str]) -> dict:
-    """The command succeeded and its stdout is exactly one JSON object on one line."""
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.endswith("\n") and result.stdout.count("\n") == 1, result.stdout
-    summary = json.loads(result.stdout)
-    assert isinstance(summary, dict)
-    return summary
 
 
 def digest(path: Path) -> str:

@@ -9,10 +9,7 @@ the profile and encodings. Commands of one stage run concurrently to save import
 from __future__ import annotations
 
 import json
-import os
 import subprocess
-import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,12 +17,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_runner import bad_input, job, only_json_line, run_all
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.formats.model_file import read_model
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-
-CLI = [sys.executable, "-m", "execmodel.cli.app"]
 
 DETECTIONS = "/handle_detector/detections"
 GOAL = "/grasp_handle/goal_pose"
@@ -59,45 +55,15 @@ PAPER_PRECONDITIONS = (
 HANDLES_SEED, POLICY_SEED, CLOSED_LOOP_EPISODES = "23", "24", "500"
 
 
-@dataclass(frozen=True)
-class Job:
-    args: tuple[str, ...]
-    env: dict[str, str] = field(default_factory=dict)
 
 
-def job(*args: str) -> Job:
-    return Job(tuple(args))
 
 
-def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
-    env = {k: v for k, v in os.environ.items() if k not in ("FORCE_COLOR", "SOURCE_DATE_EPOCH")}
-    env.update(command.env)
-    return subprocess.run(
-        [*CLI, *command.args], cwd=cwd, env=env, capture_output=True, text=True, timeout=300
-    )
 
 
-def run_all(cwd: Path, jobs: dict[str, Job]) -> dict[str, subprocess.CompletedProcess[str]]:
-    workers = min(8, max(2, os.cpu_count() or 2))
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        futures = {name: pool.submit(run_cli, cwd, command) for name, command in jobs.items()}
-        return {name: future.result() for name, future in futures.items()}
 
 
-def only_json_line(result: subprocess.CompletedProcess[str]) -> dict:
-    assert result.returncode == 0, result.stderr
-    assert result.stdout.endswith("\n") and result.stdout.count("\n") == 1, result.stdout
-    return json.loads(result.stdout)
 
-
-def bad_input(result: subprocess.CompletedProcess[str]) -> str:
-    """Exit 2, nothing on stdout, exactly one line on stderr, no traceback; returns the line."""
-    assert result.returncode == 2, (result.returncode, result.stderr)
-    assert result.stdout == ""
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1, result.stderr
-    assert "Traceback" not in result.stderr
-    return lines[0]
 
 
 # ---------------------------------------------------------------------------------------------
