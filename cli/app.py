@@ -11,7 +11,7 @@ import numpy as np
 import typer
 from execmodel.core import world
 from execmodel.core.correction import CorrectionParams, correct_failures
-from execmodel.core.diagnosis import SearchParams, diagnose_failures
+from execmodel.core.diagnosis import SearchParams
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model
@@ -26,6 +26,7 @@ from .common import (
     diagnose_table_columns,
     evaluation_summary,
     failure_arrays,
+    failure_batch,
     load_diagnoses_for,
     load_logs,
     parse_preconditions,
@@ -33,6 +34,7 @@ from .common import (
     propose_grasps,
     read_handles,
     resolve_profile,
+    run_diagnosis,
     simulated_experiences,
     write_diagnoses,
     write_experience_log,
@@ -289,16 +291,11 @@ def diagnose(
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
-    failures = experiences.take(experiences.failed & ~experiences.synthetic)
-    params, half = failure_arrays(failures)
-    required, expected = model_file.model.precondition_masks(failures.mode.tolist())
-    with report.progress("Diagnosing", len(failures)) as advance:
-        diagnoses = diagnose_failures(
-            HANDLE_GRASP, params, half, model_file.model.thresholds, required, expected,
-            search, np.random.default_rng(seed), progress=advance,
-        )  # fmt: skip
+    batch = failure_batch(experiences, model_file.model)
+    failures = batch.failures
+    diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
     columns = diagnose_table_columns(
-        failures, diagnoses, expected, model_file, search, seed
+        failures, diagnoses, batch.expected, model_file, search, seed
     )
     write_diagnoses(output, columns, failures, resolve_profile(profile).frame)
     report.diagnosed(failures, diagnoses, columns, output)
@@ -337,23 +334,19 @@ def correct(
         correction = CorrectionParams(kappa=kappa, candidates=candidates)
     except ValueError as error:
         raise InputError(None, f"--{error}") from None
-    failures = experiences.take(experiences.failed & ~experiences.synthetic)
-    params, half = failure_arrays(failures)
-    required, expected = model.precondition_masks(failures.mode.tolist())
+    batch = failure_batch(experiences, model)
+    failures = batch.failures
     rng = np.random.default_rng(seed)
     if diagnoses_path is not None:
-        diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, HANDLE_GRASP)
+        diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, model.library)
     else:
-        search = _search_params(model, 50, 0.8, 200, 1.0, 0.05, 200)
-        with report.progress("Diagnosing", len(failures)) as advance:
-            result = diagnose_failures(
-                HANDLE_GRASP, params, half, model.thresholds, required, expected, search, rng,
-                progress=advance,
-            )  # fmt: skip
+        # The paper's settings (SearchParams' defaults) with Σ at the model's anchor.
+        search = SearchParams(sigma=tuple(model.sigma_anchor))
+        result = run_diagnosis(model, batch, search, rng)
         diagnosed, falsifying = result.relations, result.falsifying
     corrections = correct_failures(
-        HANDLE_GRASP, params, half, model.thresholds, required, expected,
-        diagnosed, falsifying, model.success_model.predict, correction, rng,
+        model.library, batch.params, batch.half_sizes, model.thresholds, batch.required,
+        batch.expected, diagnosed, falsifying, model.success_model.predict, correction, rng,
     )  # fmt: skip
     write_synthetic(
         output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame

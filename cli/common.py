@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from execmodel.core.correction import Corrections
-from execmodel.core.diagnosis import Diagnoses, SearchParams
+from execmodel.core.diagnosis import Diagnoses, SearchParams, diagnose_failures
 from execmodel.core.evaluation import Evaluation
 from execmodel.core.explain import explain_diagnosis
 from execmodel.core.model import ExecutionModel
@@ -39,6 +39,35 @@ from . import report
 
 check_output_path = check_output
 read_handles = read_handle_table
+
+
+@dataclasses.dataclass(frozen=True)
+class FailureBatch:
+    """The labelled, non-synthetic failures of the logs, as the core functions take them."""
+
+    failures: Experiences
+    params: np.ndarray  # (F, 3) gripper relative to the box centre, metres
+    half_sizes: np.ndarray  # (F, 3)
+    required: np.ndarray  # (F, n_relations) preconditions of each failure's mode
+    expected: np.ndarray
+
+
+def failure_batch(experiences: Experiences, model: ExecutionModel) -> FailureBatch:
+    failures = experiences.take(experiences.failed & ~experiences.synthetic)
+    params, half = failure_arrays(failures)
+    required, expected = model.precondition_masks(failures.mode.tolist())
+    return FailureBatch(failures, params, half, required, expected)
+
+
+def run_diagnosis(
+    model: ExecutionModel, batch: FailureBatch, search: SearchParams, rng: np.random.Generator
+) -> Diagnoses:
+    """Algorithm 1 on every failure, with a progress bar on a terminal."""
+    with report.progress("Diagnosing", len(batch.failures)) as advance:
+        return diagnose_failures(
+            model.library, batch.params, batch.half_sizes, model.thresholds,
+            batch.required, batch.expected, search, rng, progress=advance,
+        )  # fmt: skip
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
