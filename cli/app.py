@@ -251,7 +251,9 @@ def learn(
         HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
     )
     write_model(output, model, provenance(files, "learn"))
-    report.learned(model, len(labelled), int(labelled.success.sum()), output)
+    report.learned(
+        model, len(labelled), int(labelled.success.sum()), output, given=given is not None
+    )
     _emit_json(
         as_json,
         {

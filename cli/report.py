@@ -32,8 +32,12 @@ def progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
         yield lambda done: bar.advance(task, done)
 
 
-def learned(model: ExecutionModel, n: int, successes: int, output: Path) -> None:
-    table = Table(title=f"Preconditions learned from {n} experiences ({successes} successes)")
+def learned(
+    model: ExecutionModel, n: int, successes: int, output: Path, given: bool = False
+) -> None:
+    origin = "given (--preconditions)" if given else "learned"
+    title = f"Preconditions {origin}; F from {n} experiences ({successes} successes)"
+    table = Table(title=title)
     table.add_column("mode")
     table.add_column("relation")
     table.add_column("required value", justify="right")
