@@ -15,6 +15,7 @@ from execmodel.core.diagnosis import SearchParams
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model
+from execmodel.core.preconditions import DEFAULT_MODE
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
 from execmodel.formats.logs import read_diagnoses_file
@@ -29,6 +30,7 @@ from .common import (
     failure_batch,
     load_diagnoses_for,
     load_logs,
+    of_action,
     parse_preconditions,
     proposal_experiences,
     propose_grasps,
@@ -52,7 +54,7 @@ app = typer.Typer(
 Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or folders.")]
 ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
-Seed = Annotated[int, typer.Option(help="Seed of the random generator.")]
+Seed = Annotated[int, typer.Option(min=0, help="Seed of the random generator.")]
 ProfileOption = Annotated[
     Path | None,
     typer.Option("--profile", help="Topic profile (TOML) for MCAP logs; default hsr-handle-grasp."),
@@ -101,7 +103,8 @@ def simulate(
         str, typer.Option(help="'random' (the paper's experiment 1) or a model file to execute.")
     ] = "random",
     handles_seed: Annotated[
-        int | None, typer.Option(help="Seed of the handles alone (same handles, other policy).")
+        int | None,
+        typer.Option(min=0, help="Seed of the handles alone (same handles, other policy)."),
     ] = None,
     as_json: JsonFlag = False,
 ) -> None:
@@ -242,9 +245,16 @@ def learn(
     """Learn an execution model (preconditions + success model) from labelled experiences."""
     experiences, files = load_logs(logs, profile, salvage)
     check_output_path(output, files, (".json",))
+    experiences = of_action(experiences, HANDLE_GRASP.action)
     labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
     if len(labelled) < 2:
         raise InputError(files[0], "fewer than two labelled experiences to learn from")
+    if not labelled.success.any():
+        raise InputError(files[0], "no successful experience: preconditions and F need some")
+    flat = np.flatnonzero(np.any(labelled.boxes[:, 3:] - labelled.boxes[:, :3] <= 0, axis=0))
+    if len(flat):
+        axes = ", ".join("xyz"[a] for a in flat)
+        raise InputError(files[0], f"every box has zero size along {axes}: Σ anchor would be 0")
     given = parse_preconditions(preconditions, HANDLE_GRASP)
     params, half = failure_arrays(labelled)
     model = learn_model(
@@ -254,17 +264,18 @@ def learn(
     report.learned(
         model, len(labelled), int(labelled.success.sum()), output, given=given is not None
     )
+    main_set = model.preconditions.get(DEFAULT_MODE, next(iter(model.preconditions.values())))
     _emit_json(
         as_json,
         {
             "experiences": len(labelled),
             "successes": int(labelled.success.sum()),
-            "preconditions": {
+            # The set of experiences without a mode (or the only set), and every set by mode.
+            "preconditions": {k: int(v) for k, v in main_set.values.items()},
+            "preconditions_by_mode": {
                 mode: {k: int(v) for k, v in pre.values.items()}
                 for mode, pre in model.preconditions.items()
-            }
-            if len(model.preconditions) > 1
-            else {k: int(v) for k, v in model.preconditions_for("").values.items()},
+            },
             "model": str(output),
         },
     )
@@ -293,7 +304,7 @@ def diagnose(
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
-    batch = failure_batch(experiences, model_file.model)
+    batch = failure_batch(of_action(experiences, model_file.model.action), model_file.model)
     failures = batch.failures
     diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
     columns = diagnose_table_columns(
@@ -336,7 +347,7 @@ def correct(
         correction = CorrectionParams(kappa=kappa, candidates=candidates)
     except ValueError as error:
         raise InputError(None, f"--{error}") from None
-    batch = failure_batch(experiences, model)
+    batch = failure_batch(of_action(experiences, model.action), model)
     failures = batch.failures
     rng = np.random.default_rng(seed)
     if diagnoses_path is not None:
@@ -379,6 +390,7 @@ def retrain(
     """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
+    experiences = of_action(experiences, model_file.model.action)
     check_output_path(output, [*files, model_path], (".json",))
     synthetic = experiences.take(experiences.synthetic)
     if len(synthetic) == 0:
@@ -416,6 +428,10 @@ def main() -> None:
         app()
     except InputError as error:
         typer.echo(f"execmodel: error: {error}", err=True)
+        sys.exit(2)
+    except OSError as error:  # the machine's answer about a file: full disk, permissions
+        where = f"{error.filename}: " if error.filename else ""
+        typer.echo(f"execmodel: error: {where}{error.strerror or error}", err=True)
         sys.exit(2)
     except Exception as error:  # noqa: BLE001 - the one place that turns bugs into exit 1
         typer.echo(f"execmodel: internal error: {type(error).__name__}: {error}", err=True)

@@ -53,10 +53,33 @@ class FailureBatch:
 
 
 def failure_batch(experiences: Experiences, model: ExecutionModel) -> FailureBatch:
+    """The model's action's labelled, non-synthetic failures."""
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     params, half = failure_arrays(failures)
-    required, expected = model.precondition_masks(failures.mode.tolist())
+    required, expected = precondition_masks(model, failures.mode.tolist())
     return FailureBatch(failures, params, half, required, expected)
+
+
+def precondition_masks(
+    model: ExecutionModel, modes: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The model's R_q for each row's mode; a mode it cannot serve is bad input."""
+    try:
+        return model.precondition_masks(modes)
+    except KeyError as error:
+        raise InputError(None, error.args[0]) from None
+
+
+def of_action(experiences: Experiences, action: str) -> Experiences:
+    """The rows of one action; other actions' rows are reported and left out."""
+    mine = experiences.action == action
+    others = sorted(set(experiences.action[~mine].tolist()))
+    if others:
+        report.console.print(
+            f"[yellow]Left out {int((~mine).sum())} rows of other actions ({', '.join(others)}); "
+            f"this model is for {action}"
+        )
+    return experiences.take(mine)
 
 
 def run_diagnosis(
@@ -332,7 +355,7 @@ def propose_grasps(
     """Grasps the model proposes for detected boxes: absolute ``(N, 3)`` and accepted ``(N,)``."""
     half = half_sizes_of(boxes)
     modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
-    required, expected = model.precondition_masks(modes)
+    required, expected = precondition_masks(model, modes)
     try:
         proposals = sample_parameters(
             model.library, model.success_model, half, model.thresholds, required, expected, rng

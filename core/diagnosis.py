@@ -48,8 +48,14 @@ from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .relations import RelationLibrary, axis_segments
 
-#: Failures diagnosed together; bounds memory. Fixed so that results never depend on the machine.
-CHUNK_FAILURES = 64
+#: Runs (failures × n) computed together; bounds memory. A fixed number, so that results never
+#: depend on the machine.
+CHUNK_RUNS = 3200
+
+#: Bounds on the search parameters that keep one chunk's arrays within a few hundred MB.
+MAX_SAMPLES = 100_000
+MAX_EXPANSIONS = 10_000
+MAX_RUNS = 100_000
 
 
 @dataclass(frozen=True)
@@ -76,20 +82,22 @@ class SearchParams:
     def __post_init__(self) -> None:
         if len(self.sigma) == 0 or not all(np.isfinite(s) and s > 0 for s in self.sigma):
             raise ValueError("sigma must be positive and finite")
-        if self.samples < 1:
-            raise ValueError("samples (k_max) must be at least 1")
-        if not (np.isfinite(self.expansion) and self.expansion >= 0):
-            raise ValueError("expansion (r) must be >= 0")
-        if self.max_expansions < 0:
-            raise ValueError("max_expansions must be >= 0")
-        if self.runs < 1:
-            raise ValueError("runs (n) must be at least 1")
+        if not 1 <= self.samples <= MAX_SAMPLES:
+            raise ValueError(f"samples (k_max) must be in [1, {MAX_SAMPLES}]")
+        if not (np.isfinite(self.expansion) and 0 <= self.expansion <= 10):
+            raise ValueError("expansion (r) must be in [0, 10]")
+        if not 0 <= self.max_expansions <= MAX_EXPANSIONS:
+            raise ValueError(f"max_expansions must be in [0, {MAX_EXPANSIONS}]")
+        if not 1 <= self.runs <= MAX_RUNS:
+            raise ValueError(f"runs (n) must be in [1, {MAX_RUNS}]")
         if not 0 <= self.alpha < 1:
             raise ValueError("alpha must be in [0, 1)")
 
     def sigma_per_round(self) -> np.ndarray:
         """``(max_expansions + 1, n_parameters)``: Σ of each search round, metres."""
-        growth = (1.0 + self.expansion) ** np.arange(self.max_expansions + 1)
+        # In log space, capped: (1 + r)^i overflows for large r and i.
+        log_growth = np.arange(self.max_expansions + 1) * np.log1p(self.expansion)
+        growth = np.exp(np.minimum(log_growth, 600.0))
         return growth[:, None] * np.asarray(self.sigma, dtype=float)[None, :]
 
 
@@ -184,8 +192,9 @@ def diagnose_failures(
     expansions = np.zeros(n_failures, dtype=np.int64)
     exhausted = np.zeros(n_failures, dtype=np.int64)
     relation_parameter = library.relation_parameters
-    for start in range(0, n_failures, CHUNK_FAILURES):
-        rows = slice(start, min(start + CHUNK_FAILURES, n_failures))
+    chunk = max(1, CHUNK_RUNS // search.runs)  # failures per chunk
+    for start in range(0, n_failures, chunk):
+        rows = slice(start, min(start + chunk, n_failures))
         runs = run_algorithm_1(
             library,
             params[rows],

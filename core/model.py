@@ -42,8 +42,8 @@ class ExecutionModel:
     def precondition_masks(self, modes: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
         """``(required, expected)``, each ``(N, n_relations)`` bool, for the modes of N rows.
 
-        A mode the model has not seen falls back to the default mode's preconditions when there
-        is one; otherwise it is an error.
+        A mode the model has not seen falls back to the default mode's preconditions (those of
+        experiences without a mode) when the model has them; otherwise it is a KeyError.
         """
         n_rel = len(self.library.relations)
         required = np.zeros((len(modes), n_rel), dtype=bool)
@@ -56,13 +56,13 @@ class ExecutionModel:
         return required, expected
 
     def preconditions_for(self, mode: str) -> PreconditionSet:
+        """R_q of mode q, or of the default mode for a mode the model has not seen."""
         if mode in self.preconditions:
             return self.preconditions[mode]
-        if len(self.preconditions) == 1:
-            return next(iter(self.preconditions.values()))
         if DEFAULT_MODE in self.preconditions:
             return self.preconditions[DEFAULT_MODE]
-        raise KeyError(f"the model has no preconditions for mode {mode!r}")
+        known = ", ".join(repr(m) for m in sorted(self.preconditions)) or "none"
+        raise KeyError(f"the model has no preconditions for mode {mode!r} (it has {known})")
 
 
 def sigma_anchor(half_sizes: np.ndarray) -> tuple[float, ...]:
@@ -112,17 +112,22 @@ def retrain_model(
 ) -> ExecutionModel:
     """A new model whose F is refitted: failed experiences labelled 0, synthetic ones 1.
 
-    The old model's training experiences are kept unless ``only_corrections``; the preconditions,
-    thresholds and Σ anchor are kept from the old model.
+    The old model's training experiences are kept unless ``only_corrections``; a failed
+    experience that is already among them (the same parameters) is not added a second time. The
+    preconditions, thresholds and Σ anchor are kept from the old model.
     """
     n_params = len(model.sigma_anchor)
     failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
     synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
+    old_x, old_y = model.success_model.train_params, model.success_model.train_success
+    if not only_corrections:
+        known = (failed_params[:, None, :] == old_x[None, :, :]).all(axis=2).any(axis=1)
+        failed_params = failed_params[~known]
     parts_x = [failed_params, synthetic_params]
     parts_y = [np.zeros(len(failed_params)), np.ones(len(synthetic_params))]
     if not only_corrections:
-        parts_x.insert(0, model.success_model.train_params)
-        parts_y.insert(0, model.success_model.train_success)
+        parts_x.insert(0, old_x)
+        parts_y.insert(0, old_y)
     return ExecutionModel(
         action=model.action,
         thresholds=dict(model.thresholds),

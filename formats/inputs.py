@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -31,24 +32,59 @@ def sniff_format(path: Path) -> str:
 
 
 def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
-    """Files named directly, plus the log files found (recursively, sorted) in named folders."""
+    """Files named directly, plus the log files found (recursively, sorted) in named folders.
+
+    A file reached twice (named twice, or also inside a named folder) is read once. Inside
+    folders, diagnoses tables that ``execmodel diagnose`` wrote there are passed over, so that a
+    folder of daily logs can hold its own results.
+    """
     found: list[Path] = []
+    seen: set[Path] = set()
+
+    def add(path: Path) -> None:
+        key = path.resolve()
+        if key not in seen:
+            seen.add(key)
+            found.append(path)
+
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
             inside = sorted(
                 p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in LOG_SUFFIXES
             )
-            if not inside:
+            logs = [p for p in inside if not _is_diagnoses_file(p)]
+            if not logs:
                 raise InputError(path, "the folder holds no .parquet or .mcap log")
-            found.extend(inside)
+            for p in logs:
+                add(p)
         elif path.exists():
-            found.append(path)
+            add(path)
         else:
             raise InputError(path, "no such file or folder")
     if not found:
         raise InputError(None, "no input logs given")
     return found
+
+
+def _is_diagnoses_file(path: Path) -> bool:
+    """A table or MCAP file of diagnoses (not experiences), recognised by its columns/topics."""
+    try:
+        kind = sniff_format(path)
+    except InputError:
+        return False
+    if kind == "parquet":
+        import pyarrow.parquet as pq
+
+        try:
+            names = set(pq.read_schema(path).names)
+        except Exception:  # noqa: BLE001 - unreadable files are reported when read
+            return False
+        return {"relations", "support", "falsifying_x"} <= names and "gripper_x" not in names
+    from .mcap_reader import mcap_topics
+
+    topics = mcap_topics(path) or set()
+    return "/execmodel/diagnoses" in topics
 
 
 def check_output(target: str | Path, inputs: Sequence[Path], suffixes: Sequence[str]) -> Path:
@@ -59,6 +95,8 @@ def check_output(target: str | Path, inputs: Sequence[Path], suffixes: Sequence[
     folder = target.parent if str(target.parent) else Path(".")
     if not folder.is_dir():
         raise InputError(target, f"output folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(target, f"output folder {folder} is not writable")
     if target.exists():
         for path in inputs:
             if path.exists() and target.samefile(path):

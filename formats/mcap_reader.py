@@ -105,17 +105,31 @@ class ExtractionReport:
     notes: list[str] = field(default_factory=list)
 
 
+class FieldError(Exception):
+    """A message lacks a field the profile needs, or holds a non-finite number there."""
+
+
 def _get(message: Any, path: str) -> Any:
     """A field by dotted path, from decoded ROS objects or JSON dicts alike."""
     value = message
     for name in path.split("."):
-        value = value[name] if isinstance(value, dict) else getattr(value, name)
+        try:
+            value = value[name] if isinstance(value, dict) else getattr(value, name)
+        except (KeyError, AttributeError, TypeError):
+            raise FieldError(f"no field {path!r}") from None
     return value
 
 
 def _vector(message: Any, path: str) -> tuple[float, float, float]:
+    """The (x, y, z) of a Point or Vector3 field, finite."""
     v = _get(message, path)
-    return (float(_get(v, "x")), float(_get(v, "y")), float(_get(v, "z")))
+    try:
+        values = tuple(float(_get(v, axis)) for axis in "xyz")
+    except (TypeError, ValueError):
+        raise FieldError(f"field {path!r} is not numeric") from None
+    if not all(np.isfinite(values)):
+        raise FieldError(f"field {path!r} holds NaN or infinity")
+    return values  # type: ignore[return-value]
 
 
 @dataclass
@@ -297,7 +311,8 @@ def read_mcap_experiences(
         raise InputError(source, f"no messages on the goal topic {profile.goal_topic}")
 
     rows: dict[str, list] = {k: [] for k in ("id", "stamp", "gripper", "box", "success", "rel")}
-    without_outcome = without_detection = unknown_outcome = damaged = 0
+    skipped = dict.fromkeys(("outcome", "detection", "unknown"), 0)
+    damaged = 0
     never = np.iinfo(np.int64).max
     for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
         next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
@@ -310,36 +325,20 @@ def read_mcap_experiences(
         ) or goal is LOST:
             damaged += 1
             continue
-        _check_frame(origin[profile.goal_topic], profile.goal_topic, goal, profile.frame)
-        if seen is None:
-            without_detection += 1
-            continue
-        array = detections.messages[seen]
-        _check_frame(
-            origin[profile.detections_topic], profile.detections_topic, array, profile.frame
-        )
-        box = _nearest_box(array)
-        if box is None:
-            without_detection += 1
-            continue
-        if outcome_at is None:
-            without_outcome += 1
-            continue
-        outcome = str(_get(outcomes.messages[outcome_at], "data")).strip()
-        if outcome not in (profile.success_string, profile.failure_string):
-            unknown_outcome += 1
-            continue
-        relations = None
-        if note_at is not None:
-            relations = _relations(
-                origin[profile.annotation_topic], annotations.times[note_at],
-                _get(annotations.messages[note_at], "data"),
+        try:
+            attempt = _attempt(
+                profile, origin, goal, time, detections, seen, outcomes, outcome_at,
+                annotations, note_at,
             )  # fmt: skip
+        except _Skip as skip:
+            skipped[skip.reason] += 1
+            continue
+        gripper, box, success, relations = attempt
         rows["id"].append(f"{name}-{index:05d}")
         rows["stamp"].append(time)
-        rows["gripper"].append(_vector(goal, "pose.position"))
+        rows["gripper"].append(gripper)
         rows["box"].append(box)
-        rows["success"].append(outcome == profile.success_string)
+        rows["success"].append(success)
         rows["rel"].append(relations)
 
     n = len(rows["id"])
@@ -361,13 +360,60 @@ def read_mcap_experiences(
     report = ExtractionReport(
         source=str(source),
         goals=len(goals.times),
-        skipped_without_outcome=without_outcome,
-        skipped_without_detection=without_detection,
-        skipped_unknown_outcome=unknown_outcome,
+        skipped_without_outcome=skipped["outcome"],
+        skipped_without_detection=skipped["detection"],
+        skipped_unknown_outcome=skipped["unknown"],
         skipped_damaged=damaged,
         salvage="; ".join(salvage_notes),
     )
     return concatenate([experiences]), report
+
+
+class _Skip(Exception):
+    """An attempt that cannot be formed; ``reason`` is the counter it goes to."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
+def _attempt(
+    profile: TopicProfile, origin: dict[str, Path], goal: Any, time: int,
+    detections: _Stream, seen: int | None, outcomes: _Stream, outcome_at: int | None,
+    annotations: _Stream, note_at: int | None,
+) -> tuple[tuple[float, ...], tuple[float, ...], bool, tuple[str, ...] | None]:  # fmt: skip
+    """(gripper, box, success, relations) of the attempt of one goal.
+
+    Raises :class:`_Skip` for an attempt without a detection or outcome, and InputError naming
+    the file, topic and log time for a message that is wrong (frame, fields, values).
+    """
+    topic = profile.goal_topic
+    at = time
+    try:
+        _check_frame(origin[topic], topic, goal, profile.frame)
+        gripper = _vector(goal, "pose.position")
+        if seen is None:
+            raise _Skip("detection")
+        topic, at = profile.detections_topic, detections.times[seen]
+        array = detections.messages[seen]
+        _check_frame(origin[topic], topic, array, profile.frame)
+        box = _nearest_box(array)
+        if box is None:
+            raise _Skip("detection")
+        if outcome_at is None:
+            raise _Skip("outcome")
+        topic, at = profile.outcome_topic, outcomes.times[outcome_at]
+        outcome = str(_get(outcomes.messages[outcome_at], "data")).strip()
+        if outcome not in (profile.success_string, profile.failure_string):
+            raise _Skip("unknown")
+        relations = None
+        if note_at is not None:
+            topic, at = profile.annotation_topic, annotations.times[note_at]
+            relations = _relations(
+                origin[topic], at, _get(annotations.messages[note_at], "data")
+            )
+    except FieldError as error:
+        raise InputError(origin[topic], f"{topic} at log time {at}: {error}") from None
+    return gripper, box, outcome == profile.success_string, relations
 
 
 def _check_frame(path: Path, topic: str, message: Any, frame: str) -> None:
@@ -390,6 +436,8 @@ def _nearest_box(array: Any) -> tuple[float, ...] | None:
     if best is None:
         return None
     centre, size = best
+    if np.any(size < 0):
+        raise FieldError("a detected box has a negative size")
     return (*(centre - size / 2), *(centre + size / 2))
 
 
@@ -402,16 +450,37 @@ def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
 
 
 def iter_recordings(paths: Sequence[Path]) -> Iterator[tuple[list[Path], str]]:
-    """Group MCAP files into recordings: a rosbag2 folder's files form one, others one each."""
-    bags: dict[Path, list[Path]] = {}
+    """Group MCAP files into recordings, each with a name for its episode ids.
+
+    A rosbag2 folder's files form one recording named after the folder; any other file is one
+    recording named after its stem. Where two recordings would share a name (the same file name
+    in two daily folders), parent folders are prefixed until the names differ.
+    """
+    groups: dict[Path, list[Path]] = {}
     for path in paths:
         folder = path.parent
-        if (folder / "metadata.yaml").is_file():
-            bags.setdefault(folder, []).append(path)
-        else:
-            yield [path], path.stem
-    for folder, files in bags.items():
-        yield sorted(files), folder.name
+        key = folder if (folder / "metadata.yaml").is_file() else path
+        groups.setdefault(key, []).append(path)
+    keys = list(groups)
+    depth = {key: 1 for key in keys}
+
+    def name(key: Path) -> str:
+        parts = key.with_suffix("").parts if key.is_file() else key.parts
+        return "/".join(parts[-depth[key] :])
+
+    while True:
+        names = [name(key) for key in keys]
+        clashes = {n for n in names if names.count(n) > 1}
+        grown = False
+        for key, n in zip(keys, names, strict=True):
+            parts = key.with_suffix("").parts if key.is_file() else key.parts
+            if n in clashes and depth[key] < len(parts):
+                depth[key] += 1
+                grown = True
+        if not clashes or not grown:
+            break
+    for key in keys:
+        yield sorted(groups[key]), name(key)
 
 
 def mcap_topics(path: Path) -> set[str] | None:

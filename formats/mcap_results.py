@@ -493,9 +493,14 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
         row["stamp"] = int(stamp["sec"]) * 1_000_000_000 + int(stamp["nsec"])
         rows.append(row)
     names = list(dict.fromkeys([f.name for f in EXPERIENCE_SCHEMA] + [k for r in rows for k in r]))
-    columns = {name: [r.get(name) for r in rows] for name in names}
-    columns["stamp"] = pa.array(columns["stamp"], pa.int64()).cast(pa.timestamp("ns", tz="UTC"))
+    types = {f.name: f.type for f in EXPERIENCE_SCHEMA}
+    types["stamp"] = pa.int64()
     try:
+        # The schema's types where known, so that an empty or all-null column keeps its type.
+        columns = {
+            name: pa.array([r.get(name) for r in rows], types.get(name)) for name in names
+        }
+        columns["stamp"] = columns["stamp"].cast(pa.timestamp("ns", tz="UTC"))
         table = pa.table(columns)
     except (pa.ArrowException, TypeError, ValueError) as error:
         problem = f"{EXPERIENCES_TOPIC}: inconsistent fields ({_one_line(error)})"

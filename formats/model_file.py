@@ -164,7 +164,7 @@ class _Reader:
         if not all(_is_number(v) for row in rows for v in row):
             raise self.fail(key, "expected numbers only")
         try:
-            array = np.array(value, dtype=float).reshape(-1, columns or len(value))
+            array = np.array(value, dtype=float).reshape(-1, columns or max(len(value), 1))
         except OverflowError:
             raise self.fail(key, "number out of range") from None
         if not np.all(np.isfinite(array)):

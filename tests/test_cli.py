@@ -294,7 +294,12 @@ def test_retrain_training_set_sizes(pipeline: Pipeline) -> None:
     for summary in (full, only):
         assert (summary["failed"], summary["synthetic"]) == (failed, synthetic)
     assert only["training_experiences"] == failed + synthetic
-    assert full["training_experiences"] == old_size + failed + synthetic
+    # The corrected failures come from the model's own training logs: they are already in its
+    # training set (labelled 0) and are not added a second time.
+    assert full["training_experiences"] == old_size + synthetic
+    assert sum(1 for y in pipeline.model("r.json")["success_model"]["train_success"] if y) == (
+        sum(1 for y in old["success_model"]["train_success"] if y) + synthetic
+    )
 
     only_labels = pipeline.model("r_only.json")["success_model"]["train_success"]
     assert sorted(only_labels) == [0.0] * failed + [1.0] * synthetic

@@ -304,7 +304,10 @@ def test_learn_and_retrain_model() -> None:
     assert model.sigma_anchor == pytest.approx(sigma_anchor(half))
     assert model.sigma_anchor == pytest.approx(SIGMA)
     new = retrain_model(model, params[~success][:3], params[success][:2])
-    assert len(new.success_model.train_success) == 40 + 5
+    # The three failures are already in the training set: only the two corrections are added.
+    assert len(new.success_model.train_success) == 40 + 2
+    unseen = np.array([[-0.05, 0.0, 0.0]])
+    assert len(retrain_model(model, unseen, params[success][:2]).success_model.train_success) == 43
     only = retrain_model(model, params[~success][:3], params[success][:2], only_corrections=True)
     assert only.success_model.train_success.tolist() == [0, 0, 0, 1, 1]
     assert only.preconditions == model.preconditions
