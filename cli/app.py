@@ -16,15 +16,22 @@ from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model
 from execmodel.core.preconditions import DEFAULT_MODE
+from execmodel.formats.diagnoses import diagnosis_columns
 from execmodel.formats.errors import InputError
-from execmodel.formats.experiences import experiences_to_table, write_parquet
+from execmodel.formats.experiences import (
+    experiences_to_table,
+    proposal_experiences,
+    read_handle_table,
+    simulated_experiences,
+    write_parquet,
+)
+from execmodel.formats.inputs import check_output
 from execmodel.formats.logs import read_diagnoses_file
 from execmodel.formats.model_file import provenance, read_model, write_model
+from execmodel.formats.outputs import write_session_output
 
 from . import report
 from .common import (
-    check_output_path,
-    diagnose_table_columns,
     evaluation_summary,
     failure_arrays,
     failure_batch,
@@ -32,14 +39,10 @@ from .common import (
     load_logs,
     of_action,
     parse_preconditions,
-    proposal_experiences,
     propose_grasps,
-    read_handles,
     resolve_profile,
     run_diagnosis,
-    simulated_experiences,
     write_diagnoses,
-    write_experience_log,
     write_synthetic,
 )
 
@@ -67,6 +70,17 @@ SalvageFlag = Annotated[
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
 
 
+#: SearchParams' fields and the options that set them.
+SEARCH_OPTIONS = {
+    "sigma": "--sigma-ratio",
+    "samples": "--samples",
+    "expansion": "--expansion",
+    "max_expansions": "--max-expansions",
+    "runs": "--runs",
+    "alpha": "--alpha",
+}
+
+
 def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions):
     try:
         return SearchParams(
@@ -78,12 +92,10 @@ def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expa
             alpha=alpha,
         )
     except ValueError as error:
-        # SearchParams names its fields; say which option that is.
-        message = str(error).replace("sigma", "--sigma-ratio: sigma", 1)
-        option = message.split()[0]
-        if option in ("samples", "expansion", "max_expansions", "runs", "alpha"):
-            message = "--" + message.replace("_", "-", 1)
-        raise InputError(None, message) from None
+        # SearchParams' messages start with the field's name; say which option sets it.
+        message = str(error)
+        option = SEARCH_OPTIONS.get(message.split()[0], "")
+        raise InputError(None, f"{option}: {message}" if option else message) from None
 
 
 def _emit_json(enabled: bool, summary: dict) -> None:
@@ -114,7 +126,7 @@ def simulate(
     model_path = None if policy == "random" else Path(policy)
     inputs = [] if model_path is None else [model_path]
     for output in outputs:
-        check_output_path(output, inputs, (".parquet", ".mcap"))
+        check_output(output, inputs, (".parquet", ".mcap"))
     model = None if model_path is None else read_model(model_path).model
     handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
     rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
@@ -132,7 +144,7 @@ def simulate(
     ).take(sampled)  # fmt: skip
     others = [o for o, kept in zip(others, sampled, strict=True) if kept]
     for output in outputs:
-        write_experience_log(output, experiences, others)
+        write_session_output(output, experiences, others)
     n = len(experiences)
     failures = int((~experiences.success).sum())
     report.simulated(n, failures, episodes - n, outputs)
@@ -160,8 +172,8 @@ def sample(
 ) -> None:
     """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
     model = read_model(model_path).model
-    check_output_path(output, [model_path, handles_path], (".parquet",))
-    handles = read_handles(handles_path)
+    check_output(output, [model_path, handles_path], (".parquet",))
+    handles = read_handle_table(handles_path)
     commanded, accepted = propose_grasps(
         model, handles.boxes, np.random.default_rng(seed), modes=handles.mode
     )
@@ -211,7 +223,7 @@ def extract(
 ) -> None:
     """Robot logs (MCAP, rosbag2 folders, Parquet) to one experience table (Parquet)."""
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
-    check_output_path(output, files, (".parquet",))
+    check_output(output, files, (".parquet",))
     write_parquet(experiences_to_table(experiences), output)
     report.extracted(len(experiences), output)
     _emit_json(
@@ -244,7 +256,7 @@ def learn(
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences."""
     experiences, files = load_logs(logs, profile, salvage)
-    check_output_path(output, files, (".json",))
+    check_output(output, files, (".json",))
     experiences = of_action(experiences, HANDLE_GRASP.action)
     labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
     if len(labelled) < 2:
@@ -300,14 +312,14 @@ def diagnose(
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
-    check_output_path(output, [*files, model_path], (".parquet", ".mcap"))
+    check_output(output, [*files, model_path], (".parquet", ".mcap"))
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
     batch = failure_batch(of_action(experiences, model_file.model.action), model_file.model)
     failures = batch.failures
     diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
-    columns = diagnose_table_columns(
+    columns = diagnosis_columns(
         failures, diagnoses, batch.expected, model_file, search, seed
     )
     write_diagnoses(output, columns, failures, resolve_profile(profile).frame)
@@ -342,7 +354,7 @@ def correct(
     model = model_file.model
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
-    check_output_path(output, inputs, (".parquet", ".mcap"))
+    check_output(output, inputs, (".parquet", ".mcap"))
     try:
         correction = CorrectionParams(kappa=kappa, candidates=candidates)
     except ValueError as error:
@@ -391,7 +403,7 @@ def retrain(
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
     experiences = of_action(experiences, model_file.model.action)
-    check_output_path(output, [*files, model_path], (".json",))
+    check_output(output, [*files, model_path], (".json",))
     synthetic = experiences.take(experiences.synthetic)
     if len(synthetic) == 0:
         raise InputError(files[0], "no synthetic experiences (write them with `correct`)")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import numpy as np
 from execmodel.core.correction import Corrections
 from execmodel.core.diagnosis import Diagnoses, SearchParams, diagnose_failures
 from execmodel.core.evaluation import Evaluation
-from execmodel.core.explain import explain_diagnosis
 from execmodel.core.model import ExecutionModel
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
@@ -21,24 +19,15 @@ from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import (
     Experiences,
     experiences_to_table,
-    read_handle_table,
-    write_parquet,
+    synthetic_experiences,
 )
-from execmodel.formats.inputs import check_output
 from execmodel.formats.logs import read_diagnoses_file, read_logs
-from execmodel.formats.mcap_results import (
-    AttemptScene,
-    write_diagnoses_mcap,
-    write_experiences_mcap,
-)
-from execmodel.formats.mcap_session import write_session_mcap
-from execmodel.formats.model_file import ModelFile
+from execmodel.formats.mcap_results import AttemptScene
+from execmodel.formats.outputs import is_mcap, write_diagnoses_output, write_synthetic_output
+from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
 from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profile
 
 from . import report
-
-check_output_path = check_output
-read_handles = read_handle_table
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,97 +90,19 @@ def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
 def parse_preconditions(
     text: str | None, library: RelationLibrary
 ) -> dict[str, PreconditionSet] | None:
-    """``name=0|1,...`` or a TOML file (``[preconditions]`` table, or ``[preconditions.MODE]``)."""
+    """``--preconditions``: ``name=0|1,...``, or a TOML file (see formats.preconditions_file)."""
     if text is None:
         return None
     path = Path(text)
     if text.endswith(".toml") or path.is_file():
-        try:
-            document = tomllib.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-            raise InputError(path, f"cannot read preconditions: {error}") from None
-        table = document.get("preconditions", document)
-        if table and all(isinstance(v, dict) for v in table.values()):
-            modes = {mode: _check(values, library, path) for mode, values in table.items()}
-        else:
-            modes = {DEFAULT_MODE: _check(table, library, path)}
-        return {mode: PreconditionSet(values) for mode, values in modes.items()}
+        return read_preconditions_toml(path, library)
     values: dict[str, object] = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
         name, sep, value = item.partition("=")
         if not sep or value.strip() not in ("0", "1"):
             raise InputError(None, f"--preconditions: expected name=0|1, found {item!r}")
         values[name.strip()] = value.strip() == "1"
-    return {DEFAULT_MODE: PreconditionSet(_check(values, library, None))}
-
-
-def _check(values: dict, library: RelationLibrary, path: Path | None) -> dict[str, bool]:
-    checked = {}
-    for name, value in values.items():
-        if name not in library.names:
-            raise InputError(path, f"--preconditions: unknown relation {name!r}")
-        if isinstance(value, bool) or value in (0, 1):
-            checked[name] = bool(value)
-        else:
-            raise InputError(path, f"--preconditions: {name} must be 0 or 1, found {value!r}")
-    return checked
-
-
-def diagnose_table_columns(
-    failures: Experiences,
-    diagnoses: Diagnoses,
-    expected: np.ndarray,
-    model_file: ModelFile,
-    search: SearchParams,
-    seed: int,
-) -> dict[str, list]:
-    """Columns of the diagnoses table (SPEC), x_f made absolute (robot base frame)."""
-    library = model_file.model.library
-    names = library.names
-    centres = centres_of(failures.boxes)
-    absolute = diagnoses.falsifying + centres
-    n = len(failures)
-    relations, support, standing, explanation = [], [], [], []
-    for i in range(n):
-        picked = np.flatnonzero(diagnoses.relations[i])
-        relations.append([names[j] for j in picked])
-        support.append([float(diagnoses.support[i, j]) for j in picked])
-        standing.append([names[j] for j in np.flatnonzero(diagnoses.already_violated[i])])
-        explanation.append(
-            explain_diagnosis(
-                library,
-                diagnoses.relations[i],
-                expected[i],
-                diagnoses.already_violated[i],
-                int(diagnoses.expansions[i]),
-            )
-        )
-    constant = {
-        "model_id": model_file.model_id,
-        "runs": search.runs,
-        "alpha": search.alpha,
-        "samples": search.samples,
-        "sigma_x": search.sigma[0],
-        "sigma_y": search.sigma[1],
-        "sigma_z": search.sigma[2],
-        "expansion": search.expansion,
-        "max_expansions": search.max_expansions,
-        "seed": seed,
-    }
-    return {
-        "episode_id": failures.episode_id.tolist(),
-        "stamp": failures.stamp,
-        "relations": relations,
-        "support": support,
-        "falsifying_x": absolute[:, 0].tolist(),
-        "falsifying_y": absolute[:, 1].tolist(),
-        "falsifying_z": absolute[:, 2].tolist(),
-        "expansions": diagnoses.expansions.tolist(),
-        "exhausted_runs": diagnoses.exhausted_runs.tolist(),
-        "already_violated": standing,
-        "explanation": explanation,
-        **{name: [value] * n for name, value in constant.items()},
-    }
+    return {DEFAULT_MODE: PreconditionSet(checked_preconditions(values, library, None))}
 
 
 def write_diagnoses(
@@ -199,8 +110,8 @@ def write_diagnoses(
 ) -> None:
     """The diagnoses table as Parquet, or as MCAP with one 3D scene per failed attempt."""
     table = diagnoses_table(columns)
-    if target.suffix.lower() != ".mcap":
-        write_parquet(table, target)
+    if not is_mcap(target):
+        write_diagnoses_output(target, table, ())
         return
     falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
     scenes = [
@@ -208,7 +119,7 @@ def write_diagnoses(
                columns["explanation"][i])  # fmt: skip
         for i in range(len(failures))
     ]
-    write_diagnoses_mcap(target, table, scenes)
+    write_diagnoses_output(target, table, scenes)
 
 
 def _scene(
@@ -255,32 +166,6 @@ def load_diagnoses_for(
     return diagnosed, falsifying
 
 
-def synthetic_experiences(
-    failures: Experiences, corrections: Corrections
-) -> tuple[Experiences, np.ndarray]:
-    """The corrected experiences (SPEC): success true, synthetic, linked to their failure."""
-    ok = corrections.ok
-    rows = failures.take(ok)
-    centres = centres_of(rows.boxes)
-    n = len(rows)
-    synthetic = Experiences(
-        episode_id=np.array([f"{eid}/corrected" for eid in rows.episode_id], dtype=object),
-        stamp=rows.stamp,
-        action=rows.action,
-        object_type=rows.object_type,
-        gripper=corrections.corrected[ok] + centres,
-        boxes=rows.boxes,
-        success=np.ones(n, dtype=bool),
-        labelled=np.ones(n, dtype=bool),
-        mode=rows.mode,
-        failure_relations=(None,) * n,
-        synthetic=np.ones(n, dtype=bool),
-        source_episode_id=rows.episode_id.copy(),
-        source=rows.source,
-    )
-    return synthetic, corrections.predicted_success[ok]
-
-
 def write_synthetic(
     target: Path,
     failures: Experiences,
@@ -288,17 +173,20 @@ def write_synthetic(
     diagnosed: np.ndarray,
     falsifying: np.ndarray,
     frame: str,
-) -> int:
+) -> None:
     """Synthetic experiences as Parquet, or as MCAP with a 3D scene per failed attempt.
 
-    ``falsifying`` is x_f relative to the box centre. Returns the number of rows written.
+    ``falsifying`` is x_f relative to the box centre.
     """
-    synthetic, predicted = synthetic_experiences(failures, corrections)
-    table = experiences_to_table(synthetic, {"predicted_success": predicted})
-    if target.suffix.lower() != ".mcap":
-        write_parquet(table, target)
-        return len(synthetic)
     centres = centres_of(failures.boxes)
+    ok = corrections.ok
+    synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
+    table = experiences_to_table(
+        synthetic, {"predicted_success": corrections.predicted_success[ok]}
+    )
+    if not is_mcap(target):
+        write_synthetic_output(target, table, ())
+        return
     scenes = []
     for i in range(len(failures)):
         found = bool(np.any(diagnosed[i]))
@@ -312,38 +200,7 @@ def write_synthetic(
             _scene(failures, i, frame, falsifying[i] + centres[i] if found else None,
                    corrections.corrected[i] + centres[i] if ok else None, label)  # fmt: skip
         )
-    write_experiences_mcap(target, table, scenes)
-    return len(synthetic)
-
-
-def simulated_experiences(
-    detected_boxes: np.ndarray,
-    commanded: np.ndarray,
-    success: np.ndarray,
-    failure_relations: Sequence[tuple[str, ...]],
-    start_ns: int,
-    period_ns: int,
-    prefix: str = "sim",
-) -> Experiences:
-    """Experience rows for simulated attempts, one every ``period_ns`` from ``start_ns``."""
-    n = len(success)
-    return Experiences(
-        episode_id=np.array([f"{prefix}-{i:05d}" for i in range(n)], dtype=object),
-        stamp=(start_ns + period_ns * np.arange(n, dtype=np.int64)).astype("datetime64[ns]"),
-        action=np.full(n, "grasp_handle", dtype=object),
-        object_type=np.full(n, "DrawerHandle", dtype=object),
-        gripper=np.asarray(commanded, dtype=float),
-        boxes=np.asarray(detected_boxes, dtype=float),
-        success=np.asarray(success, dtype=bool),
-        labelled=np.ones(n, dtype=bool),
-        mode=np.full(n, "", dtype=object),
-        failure_relations=tuple(
-            None if s else tuple(r) for s, r in zip(success, failure_relations, strict=True)
-        ),
-        synthetic=np.zeros(n, dtype=bool),
-        source_episode_id=np.full(n, None, dtype=object),
-        source=np.full(n, "", dtype=object),
-    )
+    write_synthetic_output(target, table, scenes)
 
 
 def propose_grasps(
@@ -363,24 +220,6 @@ def propose_grasps(
     except ValueError as error:
         raise InputError(None, f"cannot sample from the model: {error}") from None
     return proposals.params + centres_of(boxes), proposals.accepted
-
-
-def proposal_experiences(
-    handles: Experiences, commanded: np.ndarray, accepted: np.ndarray
-) -> Experiences:
-    """Proposed grasps in the experience schema, outcome unknown, one per accepted handle."""
-    rows = handles.take(accepted)
-    return dataclasses.replace(rows, gripper=commanded[accepted])
-
-
-def write_experience_log(
-    target: Path, experiences: Experiences, other_boxes: list[np.ndarray] | None = None
-) -> None:
-    """Experiences as Parquet, or as a ROS 2 MCAP recording, by the target's ending."""
-    if target.suffix.lower() == ".mcap":
-        write_session_mcap(target, experiences, other_boxes)
-    else:
-        write_parquet(experiences_to_table(experiences), target)
 
 
 def evaluation_summary(result: Evaluation) -> dict:

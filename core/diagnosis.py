@@ -134,7 +134,7 @@ class RunResults:
     """Outcome of each single run of Algorithm 1: ``(R, ...)`` arrays, R = failures × runs."""
 
     found: np.ndarray  # (R, n_relations) bool, D at the end of the run
-    updates: np.ndarray  # (R, n_parameters) X summed per parameter; NaN where X has no entry
+    updates: np.ndarray  # (R, n_parameters) X: the smallest update per parameter; NaN if none
     expansions: np.ndarray  # (R,) growths of Σ before D became non-empty
     exhausted: np.ndarray  # (R,) bool, max_expansions reached without a diagnosis
 

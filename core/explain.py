@@ -19,18 +19,26 @@ def explain_diagnosis(
     expected: np.ndarray,
     already_violated: np.ndarray,
     expansions: int,
+    support: np.ndarray | None = None,
+    alpha: float = 0.8,
 ) -> str:
     """The explanation of one failure.
 
     ``diagnosed``, ``expected`` and ``already_violated`` are ``(n_relations,)`` bool: D, the
     precondition values of the failure's mode, and the preconditions the grasp violated as
-    commanded.
+    commanded; ``support`` the fraction of runs that found each relation, α the threshold.
     """
     names = library.names
     picked = np.flatnonzero(diagnosed)
     if len(picked) == 0:
+        if support is not None and np.max(support, initial=0.0) > 0:
+            best = int(np.argmax(support))
+            return (
+                f"No diagnosis: no violation was found in more than {alpha:.0%} of the runs "
+                f"(most often {names[best]}, in {support[best]:.0%})."
+            )
         return (
-            "No diagnosis: no precondition violation was found consistently near the grasp "
+            "No diagnosis: no precondition violation was found near the grasp "
             f"(search region grown {expansions} times)."
         )
     # A diagnosed relation has the opposite of its precondition value.

@@ -8,8 +8,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+from execmodel.core.diagnosis import Diagnoses, SearchParams
+from execmodel.core.explain import explain_diagnosis
+from execmodel.core.relations import centres_of
 
 from .errors import InputError
+from .experiences import Experiences
+from .model_file import ModelFile
 
 FALSIFYING_COLUMNS = ("falsifying_x", "falsifying_y", "falsifying_z")
 
@@ -76,3 +81,62 @@ def read_diagnoses(path: str | Path) -> DiagnosisRecords:
         falsifying=falsifying,
         source=str(path),
     )
+
+
+def diagnosis_columns(
+    failures: Experiences,
+    diagnoses: Diagnoses,
+    expected: np.ndarray,
+    model_file: ModelFile,
+    search: SearchParams,
+    seed: int,
+) -> dict[str, list]:
+    """Columns of the diagnoses table (SPEC), x_f made absolute (robot base frame)."""
+    library = model_file.model.library
+    names = library.names
+    centres = centres_of(failures.boxes)
+    absolute = diagnoses.falsifying + centres
+    n = len(failures)
+    relations, support, standing, explanation = [], [], [], []
+    for i in range(n):
+        picked = np.flatnonzero(diagnoses.relations[i])
+        relations.append([names[j] for j in picked])
+        support.append([float(diagnoses.support[i, j]) for j in picked])
+        standing.append([names[j] for j in np.flatnonzero(diagnoses.already_violated[i])])
+        explanation.append(
+            explain_diagnosis(
+                library,
+                diagnoses.relations[i],
+                expected[i],
+                diagnoses.already_violated[i],
+                int(diagnoses.expansions[i]),
+                diagnoses.support[i],
+                search.alpha,
+            )
+        )
+    constant = {
+        "model_id": model_file.model_id,
+        "runs": search.runs,
+        "alpha": search.alpha,
+        "samples": search.samples,
+        "sigma_x": search.sigma[0],
+        "sigma_y": search.sigma[1],
+        "sigma_z": search.sigma[2],
+        "expansion": search.expansion,
+        "max_expansions": search.max_expansions,
+        "seed": seed,
+    }
+    return {
+        "episode_id": failures.episode_id.tolist(),
+        "stamp": failures.stamp,
+        "relations": relations,
+        "support": support,
+        "falsifying_x": absolute[:, 0].tolist(),
+        "falsifying_y": absolute[:, 1].tolist(),
+        "falsifying_z": absolute[:, 2].tolist(),
+        "expansions": diagnoses.expansions.tolist(),
+        "exhausted_runs": diagnoses.exhausted_runs.tolist(),
+        "already_violated": standing,
+        "explanation": explanation,
+        **{name: [value] * n for name, value in constant.items()},
+    }

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -362,3 +362,69 @@ def stamps_of(table: pa.Table, path: Path) -> np.ndarray:
         raise _fail(path, "stamp", None, "timestamps must carry a time zone (UTC)")
     stamp = pc.cast(column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
     return stamp.astype("datetime64[ns]")
+
+
+def synthetic_experiences(
+    failures: Experiences, corrected: np.ndarray, ok: np.ndarray
+) -> Experiences:
+    """The corrected experiences (SPEC): success true, synthetic, linked to their failure.
+
+    ``corrected`` is ``(F, 3)`` absolute corrected grippers; ``ok`` marks the failures that have
+    a correction.
+    """
+    rows = failures.take(ok)
+    n = len(rows)
+    synthetic = Experiences(
+        episode_id=np.array([f"{eid}/corrected" for eid in rows.episode_id], dtype=object),
+        stamp=rows.stamp,
+        action=rows.action,
+        object_type=rows.object_type,
+        gripper=np.asarray(corrected)[ok],
+        boxes=rows.boxes,
+        success=np.ones(n, dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=rows.mode,
+        failure_relations=(None,) * n,
+        synthetic=np.ones(n, dtype=bool),
+        source_episode_id=rows.episode_id.copy(),
+        source=rows.source,
+    )
+    return synthetic
+
+
+def simulated_experiences(
+    detected_boxes: np.ndarray,
+    commanded: np.ndarray,
+    success: np.ndarray,
+    failure_relations: Sequence[tuple[str, ...]],
+    start_ns: int,
+    period_ns: int,
+    prefix: str = "sim",
+) -> Experiences:
+    """Experience rows for simulated attempts, one every ``period_ns`` from ``start_ns``."""
+    n = len(success)
+    return Experiences(
+        episode_id=np.array([f"{prefix}-{i:05d}" for i in range(n)], dtype=object),
+        stamp=(start_ns + period_ns * np.arange(n, dtype=np.int64)).astype("datetime64[ns]"),
+        action=np.full(n, "grasp_handle", dtype=object),
+        object_type=np.full(n, "DrawerHandle", dtype=object),
+        gripper=np.asarray(commanded, dtype=float),
+        boxes=np.asarray(detected_boxes, dtype=float),
+        success=np.asarray(success, dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=np.full(n, "", dtype=object),
+        failure_relations=tuple(
+            None if s else tuple(r) for s, r in zip(success, failure_relations, strict=True)
+        ),
+        synthetic=np.zeros(n, dtype=bool),
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, "", dtype=object),
+    )
+
+
+def proposal_experiences(
+    handles: Experiences, commanded: np.ndarray, accepted: np.ndarray
+) -> Experiences:
+    """Proposed grasps in the experience schema, outcome unknown, one per accepted handle."""
+    rows = handles.take(accepted)
+    return replace(rows, gripper=commanded[accepted])

@@ -102,7 +102,6 @@ class ExtractionReport:
     skipped_unknown_outcome: int = 0
     skipped_damaged: int = 0  # attempts whose messages sat in a damaged chunk (--salvage)
     salvage: str = ""  # what --salvage could not read, "" when the file was intact
-    notes: list[str] = field(default_factory=list)
 
 
 class FieldError(Exception):
