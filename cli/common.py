@@ -45,24 +45,33 @@ def failure_batch(experiences: Experiences, model: ExecutionModel) -> FailureBat
     """The model's action's labelled, non-synthetic failures."""
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     params, half = failure_arrays(failures)
-    required, expected = precondition_masks(model, failures.mode.tolist())
+    required, expected = precondition_masks(model, failures.mode.tolist(), failures.source)
     return FailureBatch(failures, params, half, required, expected)
 
 
 def precondition_masks(
-    model: ExecutionModel, modes: Sequence[str]
+    model: ExecutionModel, modes: Sequence[str], sources: Sequence[str] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The model's R_q for each row's mode; a mode it cannot serve is bad input."""
-    try:
-        return model.precondition_masks(modes)
-    except KeyError as error:
-        raise InputError(None, error.args[0]) from None
+    """The model's R_q for each row's mode; a mode it cannot serve is bad input in that row's
+    file."""
+    modes = list(modes)
+    for mode in dict.fromkeys(modes):
+        try:
+            model.preconditions_for(mode)
+        except KeyError as error:
+            where = None if sources is None else sources[modes.index(mode)]
+            raise InputError(where, error.args[0]) from None
+    return model.precondition_masks(modes)
 
 
 def of_action(experiences: Experiences, action: str) -> Experiences:
     """The rows of one action; other actions' rows are reported and left out."""
     mine = experiences.action == action
     others = sorted(set(experiences.action[~mine].tolist()))
+    if others and not mine.any():
+        raise InputError(
+            experiences.source[0], f"no {action} attempts (the logs hold {', '.join(others)})"
+        )
     if others:
         report.console.print(
             f"[yellow]Left out {int((~mine).sum())} rows of other actions ({', '.join(others)}); "

@@ -122,10 +122,11 @@ def _get(message: Any, path: str) -> Any:
 def _vector(message: Any, path: str) -> tuple[float, float, float]:
     """The (x, y, z) of a Point or Vector3 field, finite."""
     v = _get(message, path)
-    try:
-        values = tuple(float(_get(v, axis)) for axis in "xyz")
-    except (TypeError, ValueError):
-        raise FieldError(f"field {path!r} is not numeric") from None
+    raw = [_get(v, axis) for axis in "xyz"]
+    # Numbers only: a JSON string or boolean is not a coordinate (float() would take both).
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw):
+        raise FieldError(f"field {path!r} is not numeric")
+    values = tuple(float(x) for x in raw)
     if not all(np.isfinite(values)):
         raise FieldError(f"field {path!r} holds NaN or infinity")
     return values  # type: ignore[return-value]
