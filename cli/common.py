@@ -23,7 +23,7 @@ from execmodel.formats.experiences import (
 )
 from execmodel.formats.logs import read_diagnoses_file, read_logs
 from execmodel.formats.mcap_results import AttemptScene
-from execmodel.formats.outputs import is_mcap, write_diagnoses_output, write_synthetic_output
+from execmodel.formats.outputs import write_diagnoses_output, write_synthetic_output
 from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
 from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profile
 
@@ -117,11 +117,9 @@ def parse_preconditions(
 def write_diagnoses(
     target: Path, columns: dict[str, list], failures: Experiences, frame: str
 ) -> None:
-    """The diagnoses table as Parquet, or as MCAP with one 3D scene per failed attempt."""
+    """The diagnoses table as Parquet, or as MCAP with one 3D scene per failed attempt (the
+    scenes are cheap to build, and the output module decides whether they are written)."""
     table = diagnoses_table(columns)
-    if not is_mcap(target):
-        write_diagnoses_output(target, table, ())
-        return
     falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
     scenes = [
         _scene(failures, i, frame, falsifying[i] if columns["relations"][i] else None, None,
@@ -193,21 +191,17 @@ def write_synthetic(
     table = experiences_to_table(
         synthetic, {"predicted_success": corrections.predicted_success[ok]}
     )
-    if not is_mcap(target):
-        write_synthetic_output(target, table, ())
-        return
     scenes = []
     for i in range(len(failures)):
         found = bool(np.any(diagnosed[i]))
-        ok = corrections.reason[i] == ""
         label = (
             f"corrected: F = {corrections.predicted_success[i]:.2f}"
-            if ok
+            if ok[i]
             else f"not corrected: {corrections.reason[i]}"
         )
         scenes.append(
             _scene(failures, i, frame, falsifying[i] + centres[i] if found else None,
-                   corrections.corrected[i] + centres[i] if ok else None, label)  # fmt: skip
+                   corrections.corrected[i] + centres[i] if ok[i] else None, label)  # fmt: skip
         )
     write_synthetic_output(target, table, scenes)
 

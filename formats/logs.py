@@ -30,7 +30,8 @@ def read_logs(
     mcaps = [p for p in files if sniff_format(p) == "mcap"]
     ours = {p for p in mcaps if EXPERIENCES_TOPIC in (mcap_topics(p) or set())}
     recordings = [p for p in mcaps if p not in ours]
-    grouped = {tuple(group): name for group, name in iter_recordings(recordings)}
+    # Each recording file -> its recording (all files of a rosbag2 folder) and name.
+    recording_of = {p: (g, n) for g, n in iter_recordings(recordings) for p in g}
     done: set[Path] = set()
     for path in files:
         if path in done:
@@ -43,8 +44,8 @@ def read_logs(
             parts.append(read_parquet_experiences(path))
             done.add(path)
             continue
-        group, name = next((g, n) for g, n in grouped.items() if path in g)
-        experiences, report = read_mcap_experiences(list(group), name, profile, salvage)
+        group, name = recording_of[path]
+        experiences, report = read_mcap_experiences(group, name, profile, salvage)
         parts.append(experiences)
         reports.append(report)
         done.update(group)
