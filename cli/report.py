@@ -12,7 +12,7 @@ from execmodel.core.diagnosis import Diagnoses
 from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.formats.experiences import Experiences
-from execmodel.formats.mcap_reader import ExtractionReport
+from execmodel.formats.recording import ExtractionReport
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
@@ -54,9 +54,7 @@ def learned(
     )
 
 
-def diagnosed(
-    failures: Experiences, diagnoses: Diagnoses, columns: dict, output: Path
-) -> None:
+def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output: Path) -> None:
     n = len(failures)
     found = int(diagnoses.found.sum())
     counts = Counter(name for names in columns["relations"] for name in names)

@@ -86,11 +86,7 @@ class Experiences:
         rows = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
         return Experiences(
             **{
-                name: (
-                    tuple(value[i] for i in rows)
-                    if isinstance(value, tuple)
-                    else value[rows]
-                )
+                name: (tuple(value[i] for i in rows) if isinstance(value, tuple) else value[rows])
                 for name, value in self.__dict__.items()
             }
         )
@@ -118,9 +114,7 @@ def concatenate(parts: Sequence[Experiences]) -> Experiences:
         seen = np.zeros(len(merged), dtype=bool)
         seen[first] = True
         row = int(np.flatnonzero(~seen)[0])
-        raise InputError(
-            merged.source[row], f"duplicate episode_id {merged.episode_id[row]!r}"
-        )
+        raise InputError(merged.source[row], f"duplicate episode_id {merged.episode_id[row]!r}")
     return merged
 
 

@@ -8,31 +8,57 @@ from pathlib import Path
 
 from .errors import InputError
 
-PARQUET_MAGIC = b"PAR1"
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+#: Leading bytes of each format we read.
+MAGIC = {
+    "parquet": b"PAR1",
+    "mcap": b"\x89MCAP0\r\n",
+    "rosbag1": b"#ROSBAG V2.0\n",
+    "rosbag1-old": b"#ROSBAG V",  # v1.1 and v1.2, from before ROS C Turtle
+    "sqlite3": b"SQLite format 3\x00",
+    "zstd": b"\x28\xb5\x2f\xfd",  # a compressed storage file of a rosbag2 folder
+}
 
-#: File endings looked for inside folders.
-LOG_SUFFIXES = (".parquet", ".mcap")
+#: File endings looked for inside folders; ``.zstd`` only inside rosbag2 folders.
+LOG_SUFFIXES = (".parquet", ".mcap", ".bag", ".db3", ".zstd")
+
+
+def is_bag_folder(folder: Path) -> bool:
+    """A rosbag2 folder: its ``metadata.yaml`` lists the storage files beside it."""
+    return (folder / "metadata.yaml").is_file()
 
 
 def sniff_format(path: Path) -> str:
-    """``"parquet"`` or ``"mcap"``, from the file's first bytes (never from its name)."""
+    """The format of a file from its first bytes (never from its name): one of ``MAGIC``'s
+    keys. A ROS 1 bag older than v2.0 and a file that is not a log are InputError."""
     try:
+        if not path.is_file():
+            raise InputError(path, "not a regular file (a pipe, a device or a socket?)")
         with open(path, "rb") as stream:
-            head = stream.read(8)
+            head = stream.read(16)
     except OSError as error:
         raise InputError(path, f"cannot read: {error.strerror}") from None
-    if head.startswith(PARQUET_MAGIC):
-        return "parquet"
-    if head.startswith(MCAP_MAGIC):
-        return "mcap"
+    for kind, magic in MAGIC.items():
+        if head.startswith(magic):
+            if kind == "rosbag1-old":
+                version = head[len(magic) :].split(b"\n")[0].decode("ascii", "replace")
+                raise InputError(
+                    path,
+                    f"ROS 1 bag v{version} is not supported, only v2.0: rewrite it with "
+                    f"`rosbag filter {path} out.bag True`",
+                )
+            if kind == "zstd" and not is_bag_folder(path.parent):
+                break
+            return kind
     if not head:
         raise InputError(path, "the file is empty")
-    raise InputError(path, "not a Parquet or MCAP file (unknown leading bytes)")
+    raise InputError(path, "not a Parquet, MCAP, ROS 1 bag or rosbag2 file (unknown leading bytes)")
 
 
 def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
     """Files named directly, plus the log files found (recursively, sorted) in named folders.
+
+    A rosbag2 folder contributes its storage files (``.db3``, ``.mcap``, or ``.zstd`` when
+    compressed per file); they are read together as one recording.
 
     A file reached twice (named twice, or also inside a named folder) is read once. Inside
     folders, diagnoses tables that ``execmodel diagnose`` wrote there are passed over, so that a
@@ -51,11 +77,17 @@ def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
         path = Path(raw)
         if path.is_dir():
             inside = sorted(
-                p for p in path.rglob("*") if p.is_file() and p.suffix.lower() in LOG_SUFFIXES
+                p
+                for p in path.rglob("*")
+                if p.is_file()
+                and p.suffix.lower() in LOG_SUFFIXES
+                and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent))
             )
             logs = [p for p in inside if not _is_diagnoses_file(p)]
             if not logs:
-                raise InputError(path, "the folder holds no .parquet or .mcap log")
+                raise InputError(
+                    path, "the folder holds no log (.parquet, .mcap, .bag or rosbag2 folder)"
+                )
             for p in logs:
                 add(p)
         elif path.exists():
@@ -81,6 +113,8 @@ def _is_diagnoses_file(path: Path) -> bool:
         except Exception:  # noqa: BLE001 - unreadable files are reported when read
             return False
         return {"relations", "support", "falsifying_x"} <= names and "gripper_x" not in names
+    if kind != "mcap":
+        return False
     from .mcap_reader import mcap_topics
 
     topics = mcap_topics(path) or set()

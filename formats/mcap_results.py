@@ -497,9 +497,7 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
     types["stamp"] = pa.int64()
     try:
         # The schema's types where known, so that an empty or all-null column keeps its type.
-        columns = {
-            name: pa.array([r.get(name) for r in rows], types.get(name)) for name in names
-        }
+        columns = {name: pa.array([r.get(name) for r in rows], types.get(name)) for name in names}
         columns["stamp"] = columns["stamp"].cast(pa.timestamp("ns", tz="UTC"))
         table = pa.table(columns)
     except (pa.ArrowException, TypeError, ValueError) as error:

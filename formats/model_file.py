@@ -44,9 +44,7 @@ def sha256_of(path: str | Path) -> str:
 def creation_time() -> str:
     """Now, in UTC ISO 8601; ``SOURCE_DATE_EPOCH`` pins it, for byte-identical model files."""
     pinned = os.environ.get("SOURCE_DATE_EPOCH")
-    moment = (
-        dt.datetime.fromtimestamp(int(pinned), dt.UTC) if pinned else dt.datetime.now(dt.UTC)
-    )
+    moment = dt.datetime.fromtimestamp(int(pinned), dt.UTC) if pinned else dt.datetime.now(dt.UTC)
     return moment.replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
@@ -184,7 +182,7 @@ def read_model(path: str | Path) -> ModelFile:
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         raise InputError(path, "not a model file (not JSON)") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
-        raise InputError(path, f"not a model file (no \"format\": \"{FORMAT}\")")
+        raise InputError(path, f'not a model file (no "format": "{FORMAT}")')
     reader = _Reader(path, document)
     file_version = reader.get("version", int)
     if file_version != FORMAT_VERSION:
@@ -198,9 +196,7 @@ def read_model(path: str | Path) -> ModelFile:
         raise reader.fail("parameter_names", f"expected {list(library.parameter_names)}")
 
     threshold_reader = reader.child("thresholds")
-    thresholds = {
-        k: threshold_reader.number(k, positive=True) for k in threshold_reader.document
-    }
+    thresholds = {k: threshold_reader.number(k, positive=True) for k in threshold_reader.document}
     try:
         thresholds = library.thresholds(thresholds)
     except KeyError as error:
@@ -221,7 +217,7 @@ def read_model(path: str | Path) -> ModelFile:
 
     gp = reader.child("success_model")
     if gp.document.get("kernel") != "constant * rbf":
-        raise gp.fail("kernel", "expected \"constant * rbf\"")
+        raise gp.fail("kernel", 'expected "constant * rbf"')
     train_params = gp.numbers("train_params", n_params)
     train_success = gp.numbers("train_success", None)
     if len(train_success) != len(train_params) or len(train_params) < 2:

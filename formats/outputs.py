@@ -25,9 +25,7 @@ def write_diagnoses_output(target: Path, table: pa.Table, scenes: Sequence[Attem
         write_parquet(table, target)
 
 
-def write_synthetic_output(
-    target: Path, table: pa.Table, scenes: Sequence[AttemptScene]
-) -> None:
+def write_synthetic_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
     """Synthetic experiences as Parquet, or as MCAP with its 3D scenes."""
     if is_mcap(target):
         write_experiences_mcap(target, table, scenes)

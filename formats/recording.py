@@ -1,0 +1,472 @@
+"""Grasp experiences from a robot recording, whatever its container (MCAP, ROS 1 bag, rosbag2).
+
+A container reader (:mod:`.mcap_reader`, :mod:`.rosbag_reader`) implements :class:`Recording`:
+it delivers the decoded messages of the topics asked for. This module turns those messages into
+experiences through a topic profile:
+
+- **Segmentation.** An attempt is one goal pose, the last detection array at or before it (by
+  log time), and the first outcome after it and before the next goal; the annotation, if any,
+  likewise. Goals without a detection or outcome are skipped and counted.
+- **Frames.** A goal or detection whose ``header.frame_id`` is not the profile's frame is moved
+  into it through the recording's own ``/tf`` and ``/tf_static`` at the message's header stamp
+  (a zero stamp means the log time), see :mod:`.transforms`. Transforms are read in a second
+  pass, only when some message needs them, and only the samples around the needed stamps are
+  kept.
+- **Boxes.** A detected box (a centre pose and a size, so an oriented box in its frame) becomes
+  the axis-aligned box of its eight corners in the profile frame; the handle used is the box
+  whose centre is nearest the robot (the profile frame's origin), decided after the transform.
+"""
+
+from __future__ import annotations
+
+import bisect
+import contextlib
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .experiences import Experiences, concatenate
+from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .transforms import TransformBuffer, TransformCollector, normalise_frame, quaternions
+
+#: ``sink(topic, log_time_ns, decoded_message)``: where a recording delivers its messages.
+Sink = Callable[[str, int, Any], None]
+
+#: Stands for a message of a damaged chunk (``--salvage``): its time is known, its content not.
+LOST = object()
+
+
+class Recording(ABC):
+    """One recording: a file, or the files of one bag folder, read as a whole.
+
+    ``source`` names it in reports and errors; ``name`` prefixes its episode ids.
+    """
+
+    source: Path
+    name: str
+
+    @abstractmethod
+    def read(self, topics: Sequence[str], sink: Sink, salvage: bool) -> str:
+        """Deliver every message of ``topics`` to ``sink`` (in any order).
+
+        Returns what ``salvage`` had to skip ("" when nothing). Raises InputError.
+        """
+
+    @abstractmethod
+    def topic_types(self) -> dict[str, str]:
+        """Every topic of the recording with its message type."""
+
+    def file_of(self, topic: str) -> Path:
+        """The file to name in an error about a message on ``topic``."""
+        return self.source
+
+
+@dataclass(frozen=True)
+class ExtractionReport:
+    """What reading one recording found and skipped."""
+
+    source: str
+    goals: int = 0
+    skipped_without_outcome: int = 0
+    skipped_without_detection: int = 0
+    skipped_unknown_outcome: int = 0
+    skipped_damaged: int = 0  # attempts whose messages sat in a damaged chunk (--salvage)
+    skipped_untransformable: int = 0  # attempts whose frames had no transform (--salvage)
+    salvage: str = ""  # what --salvage could not read, "" when the file was intact
+
+
+class FieldError(Exception):
+    """A message lacks a field the profile needs, or holds a non-finite number there."""
+
+
+def get_field(message: Any, path: str) -> Any:
+    """A field by dotted path, from decoded ROS objects or JSON dicts alike."""
+    value = message
+    for name in path.split("."):
+        try:
+            value = value[name] if isinstance(value, dict) else getattr(value, name)
+        except (KeyError, AttributeError, TypeError):
+            raise FieldError(f"no field {path!r}") from None
+    return value
+
+
+def _numbers(message: Any, path: str, axes: str) -> tuple[float, ...]:
+    """The named components of a field (``xyz`` of a Point, ``xyzw`` of a Quaternion), finite."""
+    v = get_field(message, path)
+    raw = [get_field(v, axis) for axis in axes]
+    # Numbers only: a JSON string or boolean is not a coordinate (float() would take both).
+    if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw):
+        raise FieldError(f"field {path!r} is not numeric")
+    values = tuple(float(x) for x in raw)
+    if not all(np.isfinite(values)):
+        raise FieldError(f"field {path!r} holds NaN or infinity")
+    return values
+
+
+def vector(message: Any, path: str) -> tuple[float, float, float]:
+    return _numbers(message, path, "xyz")  # type: ignore[return-value]
+
+
+def quaternion(message: Any, path: str) -> tuple[float, float, float, float]:
+    return _numbers(message, path, "xyzw")  # type: ignore[return-value]
+
+
+_SECONDS = ("sec", "secs")  # ROS 2 / JSON, ROS 1
+_NANOSECONDS = ("nanosec", "nsec", "nsecs")
+
+
+def stamp_ns(header: Any, log_time: int) -> int:
+    """A header's stamp in ns; a zero stamp (unset) is the message's log time."""
+    stamp = get_field(header, "stamp")
+    parts = []
+    for names in (_SECONDS, _NANOSECONDS):
+        for name in names:
+            with contextlib.suppress(FieldError):
+                parts.append(get_field(stamp, name))
+                break
+        else:
+            raise FieldError(f"no field 'header.stamp.{names[0]}'")
+    sec, nanosec = parts
+    for value in parts:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise FieldError("header.stamp is not numeric")
+        if isinstance(value, float) and not value.is_integer():
+            raise FieldError("header.stamp holds a fraction")
+    if not (0 <= sec < 2**33 and 0 <= nanosec < 10**9):
+        raise FieldError("header.stamp is out of range")
+    total = int(sec) * 10**9 + int(nanosec)
+    return total if total else log_time
+
+
+@dataclass
+class _Stream:
+    """Decoded messages of one topic, in log-time order."""
+
+    times: list[int] = field(default_factory=list)
+    messages: list[Any] = field(default_factory=list)
+
+    def add(self, time: int, message: Any) -> None:
+        self.times.append(time)
+        self.messages.append(message)
+
+    def sort(self) -> None:
+        order = sorted(range(len(self.times)), key=self.times.__getitem__)
+        self.times = [self.times[i] for i in order]
+        self.messages = [self.messages[i] for i in order]
+
+    def last_at_or_before(self, time: int) -> int | None:
+        i = bisect.bisect_right(self.times, time) - 1
+        return i if i >= 0 else None
+
+    def first_in(self, start: int, end: int) -> int | None:
+        """First message with start <= time < end."""
+        i = bisect.bisect_left(self.times, start)
+        return i if i < len(self.times) and self.times[i] < end else None
+
+
+class _Skip(Exception):
+    """An attempt that cannot be formed; ``reason`` is the counter it goes to."""
+
+    def __init__(self, reason: str) -> None:
+        self.reason = reason
+
+
+@dataclass
+class _Attempt:
+    """One attempt as recorded, before its frames are resolved.
+
+    ``gripper`` is (3,) in ``goal_frame``; ``corners`` (boxes, 8, 3) in ``box_frame``.
+    """
+
+    index: int
+    time: int
+    gripper: np.ndarray
+    goal_frame: str
+    goal_stamp: int
+    corners: np.ndarray
+    box_frame: str
+    box_stamp: int
+    success: bool
+    relations: tuple[str, ...] | None
+
+
+#: Unit-box corners: every sign combination of the half sizes.
+_CORNER_SIGNS = np.array(
+    [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=float
+)
+
+
+def read_recording_experiences(
+    recording: Recording,
+    profile: TopicProfile = HSR_HANDLE_GRASP,
+    salvage: bool = False,
+) -> tuple[Experiences, ExtractionReport]:
+    """Experiences of one recording; episode ids are ``<recording.name>-<goal index>``.
+
+    Errors name the offending file, topic and log time; with ``salvage``, damaged chunks and
+    attempts whose frames cannot be transformed are skipped and counted instead.
+    """
+    topics = [
+        profile.detections_topic,
+        profile.goal_topic,
+        profile.outcome_topic,
+        profile.annotation_topic,
+    ]
+    streams = {topic: _Stream() for topic in topics}
+    notes = []
+    note = recording.read(topics, lambda topic, time, m: streams[topic].add(time, m), salvage)
+    if note:
+        notes.append(note)
+    for stream in streams.values():
+        stream.sort()
+    if not streams[profile.goal_topic].times:
+        raise InputError(
+            recording.source,
+            f"no messages on the goal topic {profile.goal_topic}; "
+            + _topic_list(recording.topic_types()),
+        )
+    attempts, skipped, damaged = _segment(recording, profile, streams)
+    attempts, untransformable, note = _to_profile_frame(recording, profile, attempts, salvage)
+    if note:
+        notes.append(note)
+    report = ExtractionReport(
+        source=str(recording.source),
+        goals=len(streams[profile.goal_topic].times),
+        skipped_without_outcome=skipped["outcome"],
+        skipped_without_detection=skipped["detection"],
+        skipped_unknown_outcome=skipped["unknown"],
+        skipped_damaged=damaged,
+        skipped_untransformable=untransformable,
+        salvage="; ".join(notes),
+    )
+    return _experiences(recording, profile, attempts), report
+
+
+def _topic_list(types: dict[str, str]) -> str:
+    if not types:
+        return "the recording has no topics"
+    listed = ", ".join(f"{topic} ({kind})" for topic, kind in sorted(types.items()))
+    return f"the recording has: {listed}"
+
+
+def _segment(
+    recording: Recording, profile: TopicProfile, streams: dict[str, _Stream]
+) -> tuple[list[_Attempt], dict[str, int], int]:
+    """The attempts (in their own frames), the skip counts, and the attempts lost to damage."""
+    goals = streams[profile.goal_topic]
+    detections = streams[profile.detections_topic]
+    outcomes = streams[profile.outcome_topic]
+    annotations = streams[profile.annotation_topic]
+    attempts: list[_Attempt] = []
+    skipped = dict.fromkeys(("outcome", "detection", "unknown"), 0)
+    damaged = 0
+    never = np.iinfo(np.int64).max
+    for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
+        next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
+        at = {
+            "detection": detections.last_at_or_before(time),
+            "outcome": outcomes.first_in(time, next_goal),
+            "annotation": annotations.first_in(time, next_goal),
+        }
+        streams_at = zip((detections, outcomes, annotations), at.values(), strict=True)
+        if goal is LOST or any(i is not None and s.messages[i] is LOST for s, i in streams_at):
+            damaged += 1
+            continue
+        try:
+            attempts.append(_attempt(recording, profile, streams, index, time, goal, at))
+        except _Skip as skip:
+            skipped[skip.reason] += 1
+    return attempts, skipped, damaged
+
+
+def _attempt(
+    recording: Recording,
+    profile: TopicProfile,
+    streams: dict[str, _Stream],
+    index: int,
+    time: int,
+    goal: Any,
+    at: dict[str, int | None],
+) -> _Attempt:
+    """One attempt from its goal and the indices of its messages in the other streams.
+
+    Raises :class:`_Skip` for an attempt without a detection or outcome, and InputError naming
+    the file, topic and log time for a message that is wrong (fields, values).
+    """
+    target = normalise_frame(profile.frame)
+    topic, when = profile.goal_topic, time
+    try:
+        goal_frame = normalise_frame(str(get_field(goal, "header.frame_id")))
+        gripper = np.array(vector(goal, "pose.position"))
+        # Header stamps matter only for a transform (and some recorders leave them out).
+        goal_stamp = stamp_ns(get_field(goal, "header"), time) if goal_frame != target else time
+        if at["detection"] is None:
+            raise _Skip("detection")
+        detections = streams[profile.detections_topic]
+        topic, when = profile.detections_topic, detections.times[at["detection"]]
+        array = detections.messages[at["detection"]]
+        box_frame = normalise_frame(str(get_field(array, "header.frame_id")))
+        box_stamp = stamp_ns(get_field(array, "header"), when) if box_frame != target else when
+        corners = _box_corners(array)
+        if not len(corners):
+            raise _Skip("detection")
+        if at["outcome"] is None:
+            raise _Skip("outcome")
+        outcomes = streams[profile.outcome_topic]
+        topic, when = profile.outcome_topic, outcomes.times[at["outcome"]]
+        outcome = str(get_field(outcomes.messages[at["outcome"]], "data")).strip()
+        if outcome not in (profile.success_string, profile.failure_string):
+            raise _Skip("unknown")
+        relations = None
+        if at["annotation"] is not None:
+            annotations = streams[profile.annotation_topic]
+            topic, when = profile.annotation_topic, annotations.times[at["annotation"]]
+            text = get_field(annotations.messages[at["annotation"]], "data")
+            relations = _relations(recording.file_of(topic), when, text)
+    except FieldError as error:
+        raise InputError(recording.file_of(topic), f"{topic} at log time {when}: {error}") from None
+    return _Attempt(
+        index=index,
+        time=time,
+        gripper=gripper,
+        goal_frame=goal_frame,
+        goal_stamp=goal_stamp,
+        corners=corners,
+        box_frame=box_frame,
+        box_stamp=box_stamp,
+        success=outcome == profile.success_string,
+        relations=relations,
+    )
+
+
+def _box_corners(array: Any) -> np.ndarray:
+    """(boxes, 8, 3) corners of the detected boxes, in the array's frame."""
+    boxes = []
+    for detection in get_field(array, "detections"):
+        centre = np.array(vector(detection, "bbox.center.position"))
+        orientation = quaternion(detection, "bbox.center.orientation")
+        size = np.array(vector(detection, "bbox.size"))
+        if np.any(size < 0):
+            raise FieldError("a detected box has a negative size")
+        offsets = quaternions(np.array(orientation)).apply(_CORNER_SIGNS * (size / 2))
+        boxes.append(centre + offsets)
+    return np.array(boxes, dtype=float).reshape(-1, 8, 3)
+
+
+def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
+    with contextlib.suppress(TypeError, ValueError):
+        value = json.loads(text)
+        if isinstance(value, list) and all(isinstance(v, str) for v in value):
+            return tuple(value)
+    raise InputError(path, f"annotation at log time {time}: not a JSON list of relation names")
+
+
+def _to_profile_frame(
+    recording: Recording, profile: TopicProfile, attempts: list[_Attempt], salvage: bool
+) -> tuple[list[_Attempt], int, str]:
+    """The attempts with grippers and corners in the profile frame.
+
+    Returns them, the number dropped for want of a transform (``salvage`` only), and what
+    salvage skipped while reading the transforms.
+    """
+    target = normalise_frame(profile.frame)
+    queries = [
+        (a.goal_stamp if kind == "goal" else a.box_stamp)
+        for a in attempts
+        for kind, frame in (("goal", a.goal_frame), ("box", a.box_frame))
+        if frame != target
+    ]
+    if not queries:
+        return attempts, 0, ""
+    buffer, note = _read_transforms(recording, profile, np.array(queries), salvage)
+    problems: dict[int, tuple[str, str]] = {}  # attempt position -> (topic, why)
+    for kind, topic in (("goal", profile.goal_topic), ("box", profile.detections_topic)):
+        frame_of = (lambda a: a.goal_frame) if kind == "goal" else (lambda a: a.box_frame)
+        for frame in sorted({frame_of(a) for a in attempts} - {target}):
+            members = [i for i, a in enumerate(attempts) if frame_of(a) == frame]
+            stamps = [
+                attempts[i].goal_stamp if kind == "goal" else attempts[i].box_stamp for i in members
+            ]
+            moved, why = buffer.lookup(target, frame, np.array(stamps, dtype=np.int64))
+            for k, i in enumerate(members):
+                if why[k] is not None:
+                    problems.setdefault(i, (topic, why[k]))
+                    continue
+                a = attempts[i]
+                if kind == "goal":
+                    a.gripper = moved[k : k + 1].apply(a.gripper[None, None, :])[0, 0]
+                else:
+                    flat = a.corners.reshape(1, -1, 3)
+                    a.corners = moved[k : k + 1].apply(flat).reshape(a.corners.shape)
+    if problems and not salvage:
+        first = min(problems)
+        topic, why = problems[first]
+        if not buffer.frames:
+            why += f" (the recording has no transforms on {', '.join(profile.tf_topics)})"
+        path = recording.file_of(topic)
+        raise InputError(path, f"{topic} at log time {attempts[first].time}: {why}")
+    kept = [a for i, a in enumerate(attempts) if i not in problems]
+    return kept, len(problems), note
+
+
+def _read_transforms(
+    recording: Recording, profile: TopicProfile, queries: np.ndarray, salvage: bool
+) -> tuple[TransformBuffer, str]:
+    """The transform buffer for lookups at ``queries`` (ns), from the profile's TF topics."""
+    collector = TransformCollector(queries)
+    static_topics = {t for t in profile.tf_topics if t.rstrip("/").endswith("tf_static")}
+
+    def collect(topic: str, time: int, message: Any) -> None:
+        if message is LOST:
+            return
+        static = topic in static_topics
+        try:
+            for transform in get_field(message, "transforms"):
+                collector.add(
+                    str(get_field(transform, "header.frame_id")),
+                    str(get_field(transform, "child_frame_id")),
+                    stamp_ns(get_field(transform, "header"), time),
+                    vector(transform, "transform.translation"),
+                    quaternion(transform, "transform.rotation"),
+                    static,
+                )
+        except FieldError as error:
+            raise InputError(
+                recording.file_of(topic), f"{topic} at log time {time}: {error}"
+            ) from None
+
+    note = recording.read(list(profile.tf_topics), collect, salvage)
+    return collector.buffer(round(profile.tf_tolerance * 1e9)), note
+
+
+def _experiences(
+    recording: Recording, profile: TopicProfile, attempts: list[_Attempt]
+) -> Experiences:
+    n = len(attempts)
+    boxes = np.empty((n, 6))
+    for row, a in enumerate(attempts):
+        low, high = a.corners.min(axis=1), a.corners.max(axis=1)  # (boxes, 3) each
+        nearest = int(np.argmin(np.linalg.norm((low + high) / 2, axis=1)))
+        boxes[row] = (*low[nearest], *high[nearest])
+    experiences = Experiences(
+        episode_id=np.array([f"{recording.name}-{a.index:05d}" for a in attempts], dtype=object),
+        stamp=np.array([a.time for a in attempts], dtype=np.int64).astype("datetime64[ns]"),
+        action=np.full(n, profile.action, dtype=object),
+        object_type=np.full(n, profile.object_type, dtype=object),
+        gripper=np.array([a.gripper for a in attempts], dtype=float).reshape(n, 3),
+        boxes=boxes,
+        success=np.array([a.success for a in attempts], dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=np.full(n, "", dtype=object),
+        failure_relations=tuple(a.relations for a in attempts),
+        synthetic=np.zeros(n, dtype=bool),
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, str(recording.source), dtype=object),
+    )
+    return concatenate([experiences])
