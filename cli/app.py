@@ -60,10 +60,16 @@ JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on 
 Seed = Annotated[int, typer.Option(min=0, help="Seed of the random generator.")]
 ProfileOption = Annotated[
     Path | None,
-    typer.Option("--profile", help="Topic profile (TOML) for MCAP logs; default hsr-handle-grasp."),
+    typer.Option(
+        "--profile", help="Topic profile (TOML) for robot recordings; default hsr-handle-grasp."
+    ),
 ]
 SalvageFlag = Annotated[
-    bool, typer.Option("--salvage", help="Read what is intact in damaged MCAP files.")
+    bool,
+    typer.Option(
+        "--salvage",
+        help="Read what is intact in damaged MCAP files; skip attempts without a transform.",
+    ),
 ]
 
 #: Simulated sessions start at 2026-01-05T09:00:00Z, so the same seed gives the same bytes.
@@ -221,7 +227,7 @@ def extract(
     salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Robot logs (MCAP, rosbag2 folders, Parquet) to one experience table (Parquet)."""
+    """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table."""
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
     check_output(output, files, (".parquet",))
     write_parquet(experiences_to_table(experiences), output)
@@ -235,6 +241,7 @@ def extract(
             "skipped_without_detection": sum(r.skipped_without_detection for r in reports),
             "skipped_unknown_outcome": sum(r.skipped_unknown_outcome for r in reports),
             "skipped_damaged": sum(r.skipped_damaged for r in reports),
+            "skipped_untransformable": sum(r.skipped_untransformable for r in reports),
             "salvaged": [r.salvage for r in reports if r.salvage],
             "files": [str(f) for f in files],
             "output": str(output),
@@ -319,9 +326,7 @@ def diagnose(
     batch = failure_batch(of_action(experiences, model_file.model.action), model_file.model)
     failures = batch.failures
     diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
-    columns = diagnosis_columns(
-        failures, diagnoses, batch.expected, model_file, search, seed
-    )
+    columns = diagnosis_columns(failures, diagnoses, batch.expected, model_file, search, seed)
     write_diagnoses(output, columns, failures, resolve_profile(profile).frame)
     report.diagnosed(failures, diagnoses, columns, output)
     _emit_json(

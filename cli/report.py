@@ -142,6 +142,7 @@ def extraction(reports: list[ExtractionReport]) -> None:
             (r.skipped_without_detection, "goals without a detection before them"),
             (r.skipped_unknown_outcome, "goals with an unknown outcome string"),
             (r.skipped_damaged, "attempts in damaged chunks"),
+            (r.skipped_untransformable, "attempts whose frames have no transform"),
         ]
         parts = [f"{n} {what}" for n, what in skipped if n]
         if parts:
