@@ -10,7 +10,7 @@ from typing import Annotated
 import numpy as np
 import typer
 from execmodel.core import world
-from execmodel.core.correction import CorrectionParams, correct_failures
+from execmodel.core.correction import BELOW_MIN_SUCCESS, CorrectionParams, correct_failures
 from execmodel.core.diagnosis import SearchParams
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
@@ -347,23 +347,37 @@ def correct(
     diagnoses_path: Annotated[
         Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.")
     ] = None,
-    kappa: Annotated[float, typer.Option(help="κ: gamma shape of the corrections.")] = 2.0,
-    candidates: Annotated[int, typer.Option(help="s_max: candidates per failure.")] = 10,
+    method: Annotated[
+        str,
+        typer.Option(
+            help="'centre': moved parameters to the middle of the region where the "
+            "preconditions hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F)."
+        ),
+    ] = "centre",
+    min_success: Annotated[
+        float,
+        typer.Option(help="Corrections whose predicted success F is below this are not made."),
+    ] = 0.0,
+    kappa: Annotated[float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.")] = 2.0,
+    candidates: Annotated[int, typer.Option(help="s_max: Algorithm 2's candidates.")] = 10,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Propose corrected parameters for failed attempts (Algorithm 2)."""
+    """Propose corrected parameters for failed attempts (Algorithm 2, or aimed at R's middle)."""
     model_file = read_model(model_path)
     model = model_file.model
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     check_output(output, inputs, (".parquet", ".mcap"))
     try:
-        correction = CorrectionParams(kappa=kappa, candidates=candidates)
+        correction = CorrectionParams(
+            kappa=kappa, candidates=candidates, method=method, min_success=min_success
+        )
     except ValueError as error:
-        raise InputError(None, f"--{error}") from None
+        option = str(error).split()[0].replace("_", "-")
+        raise InputError(None, f"--{option}: {error}") from None
     batch = failure_batch(of_action(experiences, model.action), model)
     failures = batch.failures
     rng = np.random.default_rng(seed)
@@ -377,6 +391,7 @@ def correct(
     corrections = correct_failures(
         model.library, batch.params, batch.half_sizes, model.thresholds, batch.required,
         batch.expected, diagnosed, falsifying, model.success_model.predict, correction, rng,
+        successes=model.success_model.train_params[model.success_model.train_success >= 0.5],
     )  # fmt: skip
     write_synthetic(
         output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame
@@ -387,6 +402,8 @@ def correct(
         {
             "failures": len(failures),
             "corrected": int(corrections.ok.sum()),
+            "corrected_from_violation": corrections.how.count("from_violation"),
+            "below_min_success": corrections.reason.count(BELOW_MIN_SUCCESS),
             "output": str(output),
         },
     )

@@ -122,8 +122,14 @@ def write_diagnoses(
     table = diagnoses_table(columns)
     falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
     scenes = [
-        _scene(failures, i, frame, falsifying[i] if columns["relations"][i] else None, None,
-               columns["explanation"][i])  # fmt: skip
+        _scene(
+            failures,
+            i,
+            frame,
+            falsifying[i] if columns["relations"][i] else None,
+            None,
+            columns["explanation"][i],
+        )  # fmt: skip
         for i in range(len(failures))
     ]
     write_diagnoses_output(target, table, scenes)
@@ -189,7 +195,11 @@ def write_synthetic(
     ok = corrections.ok
     synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
     table = experiences_to_table(
-        synthetic, {"predicted_success": corrections.predicted_success[ok]}
+        synthetic,
+        {
+            "predicted_success": corrections.predicted_success[ok],
+            "correction": np.array(corrections.how, dtype=object)[ok],
+        },
     )
     scenes = []
     for i in range(len(failures)):
@@ -200,8 +210,14 @@ def write_synthetic(
             else f"not corrected: {corrections.reason[i]}"
         )
         scenes.append(
-            _scene(failures, i, frame, falsifying[i] + centres[i] if found else None,
-                   corrections.corrected[i] + centres[i] if ok[i] else None, label)  # fmt: skip
+            _scene(
+                failures,
+                i,
+                frame,
+                falsifying[i] + centres[i] if found else None,
+                corrections.corrected[i] + centres[i] if ok[i] else None,
+                label,
+            )  # fmt: skip
         )
     write_synthetic_output(target, table, scenes)
 

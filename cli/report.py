@@ -80,7 +80,11 @@ def corrected(failures: Experiences, corrections: Corrections, output: Path) -> 
     table = Table(title=f"Corrections of {len(failures)} failed attempts")
     table.add_column("outcome")
     table.add_column("failures", justify="right")
-    table.add_row("corrected", str(int(corrections.ok.sum())))
+    local = corrections.how.count("local")
+    table.add_row("corrected from the failed grasp", str(local))
+    table.add_row(
+        "corrected from the nearest point of R", str(corrections.how.count("from_violation"))
+    )
     for reason, count in reasons.most_common():
         table.add_row(f"not corrected: {reason}", str(count))
     console.print(table)

@@ -1,13 +1,24 @@
-"""Experience correction: Algorithm 2 of the paper, for many failures at once.
+"""Experience correction: Algorithm 2 of the paper, and a correction aimed at the middle of R.
 
-For a failed parameterisation x with diagnoses D and falsifying parameterisation x_f:
-Δx = x_f - x; for each parameter φ = M(d), d in D, and j = 1..s_max,
+For a failed parameterisation x with diagnoses D and falsifying parameterisation x_f, the moved
+parameters are φ = M(d), d in D, and those whose preconditions x already violates as commanded.
+
+``method="paper"`` (Algorithm 2): Δx = x_f - x; for j = 1..s_max,
 Q_jφ = -sgn(Δx_φ) · Γ(κ, θ = |Δx_φ|) (a gamma draw of shape κ and scale θ, moving away from x_f);
 candidates x + Q_j that satisfy R_q are scored with the success model, F(x + Q_j), and the best
-one is the corrected experience x*.
+one is the corrected experience x*. Unlike the published implementation, candidates are scored
+at x + Q_j (not at Q_j), and κ is a parameter (not fixed to 2).
 
-Unlike the published implementation, candidates are scored at x + Q_j (not at Q_j), and κ is a
-parameter (not fixed to 2).
+``method="centre"`` (the default): each moved parameter goes to the middle of the interval
+where its preconditions hold (the point farthest from every precondition boundary on that
+axis; for an interval open on one side, the model's successes' median inside it). The grasp a
+detector's noise moves least out of R, where the paper's candidates, chosen by an F learned
+from a few successes, mostly land near R's boundary and fail on the real handle.
+
+Either way, a failure that violates R as commanded (a "too far" grasp: x_f = x, so Algorithm 2
+has no step to take) is first moved to the nearest point where R holds and corrected from
+there (``from_violation``; the others are ``local``). A correction whose predicted success
+F(x*) is below ``min_success`` is not a correction.
 """
 
 from __future__ import annotations
@@ -17,26 +28,56 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .relations import RelationLibrary
+from .relations import RelationLibrary, axis_segments
 
 #: Why a failure has no correction.
 NO_DIAGNOSIS = "no diagnosis"
 ZERO_UPDATE = "the falsifying update is zero: the failure already violates its diagnoses"
 NO_VALID_CANDIDATE = "no candidate satisfies the preconditions"
+BELOW_MIN_SUCCESS = "the predicted success is below --min-success"
+
+#: How a correction was made: from the failed grasp itself, or from the nearest point of R.
+LOCAL, FROM_VIOLATION = "local", "from_violation"
+
+METHODS = ("centre", "paper")
+
+#: The most candidates per failure (s_max) one correction may draw.
+MAX_CANDIDATES = 100_000
+
+#: How far inside R a projected point is put, metres: strict bounds exclude the boundary.
+_INSIDE = 1e-9
 
 
 @dataclass(frozen=True)
 class CorrectionParams:
-    """κ, the gamma shape (κ >= 1), and s_max, the number of candidates per failure."""
+    """Settings of the correction.
+
+    Attributes
+    ----------
+    kappa : float
+        κ, the gamma shape of Algorithm 2's steps (κ >= 1); ``method="paper"`` only.
+    candidates : int
+        s_max, candidates per failure; ``method="paper"`` only.
+    method : str
+        ``"centre"`` (middle of the interval where R holds) or ``"paper"`` (Algorithm 2).
+    min_success : float
+        A correction whose predicted success F(x*) is below this is not made, in [0, 1].
+    """
 
     kappa: float = 2.0
     candidates: int = 10
+    method: str = "centre"
+    min_success: float = 0.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.kappa) and self.kappa >= 1.0):
             raise ValueError("kappa must be >= 1")
-        if self.candidates < 1:
-            raise ValueError("candidates (s_max) must be at least 1")
+        if not 1 <= self.candidates <= MAX_CANDIDATES:
+            raise ValueError(f"candidates (s_max) must be in [1, {MAX_CANDIDATES}]")
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}")
+        if not 0.0 <= self.min_success <= 1.0:
+            raise ValueError("min_success must be in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -49,12 +90,14 @@ class Corrections:
     predicted_success: ``(F,)`` F(x*) (NaN when none).
     valid_candidates: ``(F,)`` number of candidates that satisfied R_q.
     reason: ``(F,)`` why there is no correction, "" when there is one.
+    how: ``(F,)`` ``"local"`` or ``"from_violation"`` (how the correction started).
     """
 
     corrected: np.ndarray
     predicted_success: np.ndarray
     valid_candidates: np.ndarray
     reason: tuple[str, ...]
+    how: tuple[str, ...]
 
     @property
     def ok(self) -> np.ndarray:
@@ -73,8 +116,9 @@ def correct_failures(
     success: Callable[[np.ndarray], np.ndarray],
     correction: CorrectionParams,
     rng: np.random.Generator,
+    successes: np.ndarray | None = None,
 ) -> Corrections:
-    """Correct failed parameterisations (Algorithm 2).
+    """Correct failed parameterisations.
 
     Parameters
     ----------
@@ -84,27 +128,36 @@ def correct_failures(
     diagnosed: ``(F, n_relations)`` bool, the accepted diagnoses D.
     falsifying: ``(F, P)`` x_f, relative to the box centre, metres.
     success: the success model F, ``(M, P) -> (M,)`` in [0, 1].
-    correction: κ and s_max.
-    rng: the only source of randomness.
+    correction: the method, κ, s_max and the least predicted success.
+    rng: the only source of randomness (``method="paper"``).
+    successes: ``(S, P)`` the model's successful experiences, relative to their box centres;
+        ``method="centre"`` aims at their median on an axis whose interval is open on one side.
     """
     params = np.asarray(params, dtype=float)
     n_failures, n_params = params.shape
-    s_max = correction.candidates
-    delta = np.asarray(falsifying, dtype=float) - params
-    moved = (np.asarray(diagnosed, dtype=bool).astype(np.int8) @ (
-        library.relation_parameters[:, None] == np.arange(n_params)[None, :]
-    ).astype(np.int8)) > 0  # (F, P): parameters M(d) of the diagnoses
-    scale = np.abs(delta)
-    draws = rng.gamma(correction.kappa, 1.0, size=(n_failures, s_max, n_params))
-    steps = np.where(moved[:, None, :], -np.sign(delta)[:, None, :] * draws * scale[:, None, :], 0)
-    candidates = params[:, None, :] + steps  # (F, s_max, P)
+    half_sizes = np.broadcast_to(np.asarray(half_sizes, dtype=float), params.shape)
+    required = np.broadcast_to(np.asarray(required, dtype=bool), (n_failures, len(library.names)))
+    expected = np.broadcast_to(np.asarray(expected, dtype=bool), required.shape)
+    diagnosed = np.asarray(diagnosed, dtype=bool)
+    on_axis = library.relation_parameters[:, None] == np.arange(n_params)[None, :]  # (R, P)
+    violated = required & (library.evaluate(params, half_sizes, thresholds) != expected)
+    lows, highs = _intervals(library, params, half_sizes, thresholds, required, expected)
+    start = np.clip(params, lows + _INSIDE, highs - _INSIDE)  # the nearest point where R holds
+    from_violation = violated.any(axis=1)
+    moved = ((diagnosed | violated).astype(np.int8) @ on_axis.astype(np.int8)) > 0  # (F, P)
 
+    if correction.method == "centre":
+        targets = _centres(lows, highs, params, half_sizes, successes)
+        candidates = np.where(moved, targets, start)[:, None, :]  # one candidate each
+    else:
+        candidates = _algorithm_2(params, start, falsifying, moved, lows, highs, correction, rng)
+    s_max = candidates.shape[1]
     flat = candidates.reshape(-1, n_params)
     repeat = np.repeat(np.arange(n_failures), s_max)
-    values = library.evaluate(flat, np.asarray(half_sizes)[repeat], thresholds)
+    values = library.evaluate(flat, half_sizes[repeat], thresholds)
     satisfied = ~np.any(required[repeat] & (values != expected[repeat]), axis=1)
-    has_update = np.any(moved & (scale > 0), axis=1)
-    usable = satisfied.reshape(n_failures, s_max) & has_update[:, None]
+    has_move = np.any(moved & (candidates[:, 0, :] != params), axis=1) | from_violation
+    usable = satisfied.reshape(n_failures, s_max) & has_move[:, None]
 
     scores = np.full(n_failures * s_max, -np.inf)
     chosen = usable.reshape(-1)
@@ -114,17 +167,120 @@ def correct_failures(
     best = np.argmax(scores, axis=1)
     rows = np.arange(n_failures)
     any_valid = usable.any(axis=1)
-    corrected = np.where(any_valid[:, None], candidates[rows, best], np.nan)
     predicted = np.where(any_valid, scores[rows, best], np.nan)
+    high_enough = any_valid & (predicted >= correction.min_success)
+    corrected = np.where(high_enough[:, None], candidates[rows, best], np.nan)
 
-    found = np.asarray(diagnosed, dtype=bool).any(axis=1)
+    found = diagnosed.any(axis=1) | from_violation
     reason = tuple(
-        "" if ok else NO_DIAGNOSIS if not f else ZERO_UPDATE if not u else NO_VALID_CANDIDATE
-        for ok, f, u in zip(any_valid, found, has_update, strict=True)
+        ""
+        if ok
+        else NO_DIAGNOSIS
+        if not f
+        else ZERO_UPDATE
+        if not m
+        else NO_VALID_CANDIDATE
+        if not v
+        else BELOW_MIN_SUCCESS
+        for ok, f, m, v in zip(high_enough, found, has_move, any_valid, strict=True)
     )
     return Corrections(
         corrected=corrected,
-        predicted_success=predicted,
+        predicted_success=np.where(high_enough, predicted, np.nan),
         valid_candidates=usable.sum(axis=1),
         reason=reason,
+        how=tuple(
+            "" if not ok else FROM_VIOLATION if v else LOCAL
+            for ok, v in zip(high_enough, from_violation, strict=True)
+        ),
     )
+
+
+def _intervals(
+    library: RelationLibrary,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    required: np.ndarray,
+    expected: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(lows, highs)``, each ``(F, P)``: per axis, the interval where the preconditions on it
+    hold that contains the parameter, or the nearest one (±inf where unbounded, NaN where the
+    preconditions hold nowhere on the axis).
+
+    The breakpoints of all relations cut an axis into segments; adjacent segments where R holds
+    form one interval.
+    """
+    n, n_params = params.shape
+    lows = np.full((n, n_params), np.nan)
+    highs = np.full((n, n_params), np.nan)
+    for axis in range(n_params):
+        segments = axis_segments(library, axis, half_sizes, thresholds, required, expected)
+        for i in range(n):
+            inside, edges, x = segments.inside[i], segments.edges[i], params[i, axis]
+            best = np.inf
+            s = 0
+            while s < len(inside):
+                if not inside[s]:
+                    s += 1
+                    continue
+                end = s
+                while end + 1 < len(inside) and inside[end + 1]:
+                    end += 1
+                lo, hi = edges[s], edges[end + 1]
+                distance = lo - x if x < lo else x - hi if x > hi else 0.0
+                if distance < best:
+                    best, lows[i, axis], highs[i, axis] = distance, lo, hi
+                s = end + 1
+    return lows, highs
+
+
+def _centres(
+    lows: np.ndarray,
+    highs: np.ndarray,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    successes: np.ndarray | None,
+) -> np.ndarray:
+    """``(F, P)``: the middle of each interval; on an interval open on one side, the median of
+    the successes inside it (the finite end otherwise); unbounded: the parameter itself."""
+    centres = (lows + highs) / 2
+    for axis in range(params.shape[1]):
+        lo, hi = lows[:, axis], highs[:, axis]
+        half_open = np.isfinite(lo) != np.isfinite(hi)
+        for i in np.flatnonzero(half_open):
+            inside = np.empty(0)
+            if successes is not None and len(successes):
+                coordinate = successes[:, axis]
+                inside = coordinate[(coordinate > lo[i]) & (coordinate < hi[i])]
+            end = lo[i] if np.isfinite(lo[i]) else hi[i]
+            centres[i, axis] = float(np.median(inside)) if len(inside) else end
+        unbounded = ~np.isfinite(lo) & ~np.isfinite(hi)
+        centres[unbounded, axis] = params[unbounded, axis]
+    return centres
+
+
+def _algorithm_2(
+    params: np.ndarray,
+    start: np.ndarray,
+    falsifying: np.ndarray,
+    moved: np.ndarray,
+    lows: np.ndarray,
+    highs: np.ndarray,
+    correction: CorrectionParams,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """``(F, s_max, P)`` candidates start + Q_j, Q_jφ = -sgn(Δx_φ)·Γ(κ, |Δx_φ|).
+
+    A parameter that violates R as commanded has no Δx (x_f = x): its steps go on into the
+    interval, with θ = the distance from the start to the interval's middle.
+    """
+    n_failures, n_params = params.shape
+    delta = np.asarray(falsifying, dtype=float) - params
+    projected = start != params
+    middle = np.where(np.isfinite(lows) & np.isfinite(highs), (lows + highs) / 2, start)
+    direction = np.where(projected, np.sign(start - params), -np.sign(delta))
+    scale = np.where(projected, np.abs(middle - start), np.abs(delta))
+    draws = rng.gamma(correction.kappa, 1.0, size=(n_failures, correction.candidates, n_params))
+    steps = np.where(moved[:, None, :], direction[:, None, :] * draws * scale[:, None, :], 0)
+    return start[:, None, :] + steps

@@ -270,7 +270,8 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
 def experiences_to_table(
     experiences: Experiences, extra: dict[str, np.ndarray] | None = None
 ) -> pa.Table:
-    """An Arrow table in the SPEC schema, plus ``extra`` float64 columns (predicted_success)."""
+    """An Arrow table in the experience schema, plus ``extra`` columns: float64 from numbers
+    (``predicted_success``), string from strings (``correction``)."""
     e = experiences
     columns = {
         "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
@@ -292,8 +293,11 @@ def experiences_to_table(
     }
     fields = list(SCHEMA)
     for name, values in (extra or {}).items():
-        columns[name] = pa.array(np.asarray(values, dtype=float), pa.float64())
-        fields.append(pa.field(name, pa.float64()))
+        values = np.asarray(values)
+        kind = pa.string() if values.dtype.kind in "OUS" else pa.float64()
+        converted = values.tolist() if kind == pa.string() else values.astype(float)
+        columns[name] = pa.array(converted, kind)
+        fields.append(pa.field(name, kind))
     return pa.table(columns, schema=pa.schema(fields))
 
 

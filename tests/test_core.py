@@ -218,8 +218,8 @@ def test_correction_moves_away_from_x_f_and_satisfies_the_preconditions() -> Non
     )
     c = correct_failures(
         HANDLE_GRASP, grasps, np.tile(HALF, (2, 1)), EPS, required, expected,
-        d.relations, d.falsifying, model.predict, CorrectionParams(kappa=2, candidates=10),
-        np.random.default_rng(0),
+        d.relations, d.falsifying, model.predict,
+        CorrectionParams(kappa=2, candidates=10, method="paper"), np.random.default_rng(0),
     )  # fmt: skip
     assert c.ok.all()
     delta_f = d.falsifying - grasps
@@ -248,7 +248,8 @@ def test_correction_scores_the_corrected_point_not_the_step() -> None:
     falsifying = grasp + np.array([[0.0, 0.0, -0.002]])
     c = correct_failures(
         HANDLE_GRASP, grasp, HALF, EPS, required, expected, diagnosed, falsifying,
-        model.predict, CorrectionParams(kappa=2, candidates=50), np.random.default_rng(3),
+        model.predict, CorrectionParams(kappa=2, candidates=50, method="paper"),
+        np.random.default_rng(3),
     )  # fmt: skip
     assert c.ok[0]
     # The best-scoring candidate by F(x + Q), re-derived from the same draws.
