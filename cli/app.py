@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
@@ -11,11 +12,18 @@ import numpy as np
 import typer
 from execmodel.core import world
 from execmodel.core.correction import BELOW_MIN_SUCCESS, CorrectionParams, correct_failures
-from execmodel.core.diagnosis import SearchParams
+from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
-from execmodel.core.model import learn_model, retrain_model
+from execmodel.core.model import SearchDefaults, learn_model, retrain_model
 from execmodel.core.preconditions import DEFAULT_MODE
+from execmodel.core.search_tuning import (
+    PER_PARAMETER_RATIOS,
+    TUNING_RATIOS,
+    sweep_values,
+    tune_search,
+)
+from execmodel.core.search_tuning import sweep as sweep_diagnoses
 from execmodel.formats.diagnoses import diagnosis_columns
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import (
@@ -29,9 +37,12 @@ from execmodel.formats.inputs import check_output
 from execmodel.formats.logs import read_diagnoses_file
 from execmodel.formats.model_file import provenance, read_model, write_model
 from execmodel.formats.outputs import write_session_output
+from execmodel.formats.plots import write_sweep_figure
+from execmodel.formats.tables import TABLE_SUFFIXES, sweep_table, write_table
 
 from . import report
 from .common import (
+    annotated_failures,
     evaluation_summary,
     failure_arrays,
     failure_batch,
@@ -39,9 +50,11 @@ from .common import (
     load_logs,
     of_action,
     parse_preconditions,
+    parse_values,
     propose_grasps,
     resolve_profile,
     run_diagnosis,
+    tuning_summary,
     write_diagnoses,
     write_synthetic,
 )
@@ -72,9 +85,28 @@ SalvageFlag = Annotated[
     ),
 ]
 
+RunsOption = Annotated[int, typer.Option(help="n: repetitions of the search per failure.")]
+AlphaOption = Annotated[
+    float | None,
+    typer.Option(
+        help="α: keep relations found in more than this fraction of the runs "
+        "[default: the model's tuned α, else 0.8]."
+    ),
+]
+SamplesOption = Annotated[int, typer.Option(help="k_max: samples per search region.")]
+SigmaRatioOption = Annotated[
+    float | None,
+    typer.Option(help="Σ as a multiple of the Σ anchor [default: the model's tuned Σ, else 1.0]."),
+]
+ExpansionOption = Annotated[float, typer.Option(help="r: search-region growth ratio.")]
+MaxExpansionsOption = Annotated[int, typer.Option(help="Bound on region growths.")]
+
 #: Simulated sessions start at 2026-01-05T09:00:00Z, so the same seed gives the same bytes.
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
 
+
+#: α when neither the command line nor the model's tuned settings give one (the paper's).
+DEFAULT_ALPHA = 0.8
 
 #: SearchParams' fields and the options that set them.
 SEARCH_OPTIONS = {
@@ -88,9 +120,18 @@ SEARCH_OPTIONS = {
 
 
 def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions):
+    """SearchParams from the options; Σ and α not given come from the model's tuned settings,
+    or else Σ = the anchor and α = 0.8 (the paper's)."""
+    tuned = model.search
+    if sigma_ratio is not None:
+        sigma = tuple(sigma_ratio * s for s in model.sigma_anchor)
+    else:
+        sigma = tuple(model.sigma_anchor) if tuned is None else tuned.sigma
+    if alpha is None:
+        alpha = DEFAULT_ALPHA if tuned is None else tuned.alpha
     try:
         return SearchParams(
-            sigma=tuple(sigma_ratio * s for s in model.sigma_anchor),
+            sigma=sigma,
             samples=samples,
             expansion=expansion,
             max_expansions=max_expansions,
@@ -305,12 +346,12 @@ def diagnose(
     logs: Logs,
     model_path: ModelOption,
     output: Annotated[Path, typer.Option("--output", "-o", help="Diagnoses file to write.")],
-    runs: Annotated[int, typer.Option(help="n: repetitions of the search per failure.")] = 50,
-    alpha: Annotated[float, typer.Option(help="α: keep relations found in more runs.")] = 0.8,
-    samples: Annotated[int, typer.Option(help="k_max: samples per search region.")] = 200,
-    sigma_ratio: Annotated[float, typer.Option(help="Σ as a multiple of the anchor.")] = 1.0,
-    expansion: Annotated[float, typer.Option(help="r: search-region growth ratio.")] = 0.05,
-    max_expansions: Annotated[int, typer.Option(help="Bound on region growths.")] = 200,
+    runs: RunsOption = 50,
+    alpha: AlphaOption = None,
+    samples: SamplesOption = 200,
+    sigma_ratio: SigmaRatioOption = None,
+    expansion: ExpansionOption = 0.05,
+    max_expansions: MaxExpansionsOption = 200,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -384,8 +425,8 @@ def correct(
     if diagnoses_path is not None:
         diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, model.library)
     else:
-        # The paper's settings (SearchParams' defaults) with Σ at the model's anchor.
-        search = SearchParams(sigma=tuple(model.sigma_anchor))
+        # The paper's settings (SearchParams' defaults), Σ and α as the model has them.
+        search = _search_params(model, 50, None, 200, None, 0.05, 200)
         result = run_diagnosis(model, batch, search, rng)
         diagnosed, falsifying = result.relations, result.falsifying
     corrections = correct_failures(
@@ -407,6 +448,153 @@ def correct(
             "output": str(output),
         },
     )
+
+
+@app.command()
+def sweep(
+    logs: Logs,
+    model_path: ModelOption,
+    parameter: Annotated[
+        str, typer.Option(help="What to vary: sigma-ratio, expansion or samples.")
+    ],
+    values: Annotated[
+        str, typer.Option(help="Values: a,b,c or start:stop:count (e.g. 0.05:2:100).")
+    ],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", help="Table to write (.parquet, .csv).")
+    ],
+    repeats: Annotated[int, typer.Option(help="Diagnoses per value, seeds S, S+1, ...")] = 5,
+    plot: Annotated[
+        Path | None, typer.Option(help="Also draw the paper's Fig. 3 into this PNG.")
+    ] = None,
+    runs: RunsOption = 50,
+    alpha: AlphaOption = None,
+    samples: SamplesOption = 200,
+    sigma_ratio: SigmaRatioOption = None,
+    expansion: ExpansionOption = 0.05,
+    max_expansions: MaxExpansionsOption = 200,
+    seed: Seed = 0,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
+    false-positive relations against the annotations."""
+    model = read_model(model_path).model
+    experiences, files = load_logs(logs, profile, salvage)
+    check_output(output, [*files, model_path], TABLE_SUFFIXES)
+    if plot is not None:
+        check_output(plot, [*files, model_path], (".png",))
+    if not 1 <= repeats <= 1000:
+        raise InputError(None, "--repeats must be in [1, 1000]")
+    try:
+        chosen = sweep_values(parameter, parse_values(values))
+    except ValueError as error:
+        option = "--parameter" if "parameter" in str(error) else "--values"
+        raise InputError(None, f"{option}: {error}") from None
+    base = _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions)
+    batch = failure_batch(of_action(experiences, model.action), model)
+    batch, truth = annotated_failures(batch, model.library)
+    with report.progress("Sweeping", len(chosen) * repeats) as advance:
+
+        def diagnose_at(search: SearchParams, run_seed: int) -> np.ndarray:
+            found = diagnose_failures(
+                model.library, batch.params, batch.half_sizes, model.thresholds,
+                batch.required, batch.expected, search, np.random.default_rng(run_seed),
+            ).relations  # fmt: skip
+            advance(1)
+            return found
+
+        try:
+            rows = sweep_diagnoses(
+                diagnose_at, truth, base, model.sigma_anchor, parameter, chosen, repeats, seed
+            )
+        except ValueError as error:
+            raise InputError(None, f"--values: {error}") from None
+    if plot is not None:  # first, so that a figure that cannot be drawn leaves no table
+        correct = np.array([r.counts.correct for r in rows]).reshape(len(chosen), repeats)
+        wrong = np.array([r.counts.false_positives for r in rows]).reshape(len(chosen), repeats)
+        write_sweep_figure(plot, parameter, chosen, correct, wrong, int(truth.sum()),
+                           title=f"{len(batch.failures)} annotated failures")  # fmt: skip
+    write_table(output, sweep_table(rows))
+    report.swept(parameter, rows, output, plot)
+    _emit_json(
+        as_json,
+        {
+            "parameter": parameter,
+            "values": len(chosen),
+            "repeats": repeats,
+            "failures": len(batch.failures),
+            "ground_truth": int(truth.sum()),
+            "output": str(output),
+            "plot": None if plot is None else str(plot),
+        },
+    )
+
+
+@app.command()
+def tune(
+    logs: Logs,
+    model_path: ModelOption,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
+    objective: Annotated[str, typer.Option(help="What to maximise: f1 (of relations).")] = "f1",
+    min_precision: Annotated[
+        float | None,
+        typer.Option(help="Instead: the most recall whose precision is at least this."),
+    ] = None,
+    folds: Annotated[int, typer.Option(help="K of the K-fold cross-validation.")] = 5,
+    per_parameter: Annotated[
+        bool, typer.Option(help="Tune each parameter's Σ on its own (a grid of 125 settings).")
+    ] = False,
+    runs: RunsOption = 50,
+    samples: SamplesOption = 200,
+    expansion: ExpansionOption = 0.05,
+    max_expansions: MaxExpansionsOption = 200,
+    seed: Seed = 0,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
+    in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise."""
+    model_file = read_model(model_path)
+    model = model_file.model
+    experiences, files = load_logs(logs, profile, salvage)
+    check_output(output, [*files, model_path], (".json",))
+    if objective != "f1":
+        raise InputError(None, f"--objective: unknown objective {objective!r} (f1)")
+    if min_precision is not None and not 0 < min_precision <= 1:
+        raise InputError(None, "--min-precision must be in (0, 1]")
+    if not 2 <= folds <= 100:
+        raise InputError(None, "--folds must be in [2, 100]")
+    base = _search_params(model, runs, None, samples, 1.0, expansion, max_expansions)
+    batch = failure_batch(of_action(experiences, model.action), model)
+    batch, truth = annotated_failures(batch, model.library)
+    n_params = len(model.sigma_anchor)
+    grid = len(PER_PARAMETER_RATIOS) ** n_params if per_parameter else len(TUNING_RATIOS)
+    with report.progress("Tuning", grid) as advance:
+
+        def support_of(ratios: tuple[float, ...]) -> np.ndarray:
+            sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
+            search = replace(base, sigma=sigma)
+            found = diagnose_failures(
+                model.library, batch.params, batch.half_sizes, model.thresholds,
+                batch.required, batch.expected, search, np.random.default_rng(seed),
+            ).support  # fmt: skip
+            advance(1)
+            return found
+
+        tuned = tune_search(
+            support_of, truth, n_params, np.random.default_rng([seed, 2]),
+            min_precision=min_precision, folds=folds, per_parameter=per_parameter,
+        )  # fmt: skip
+    sigma = tuple(r * a for r, a in zip(tuned.ratios, model.sigma_anchor, strict=True))
+    new_model = replace(model, search=SearchDefaults(sigma=sigma, alpha=tuned.alpha))
+    origin = provenance([*files, model_path], "tune")
+    origin["tuning"] = tuning_summary(tuned, len(batch.failures))
+    write_model(output, new_model, origin)
+    report.tuned(tuned, sigma, len(batch.failures), output)
+    _emit_json(as_json, {**tuning_summary(tuned, len(batch.failures)), "model": str(output)})
 
 
 @app.command()

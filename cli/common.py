@@ -289,3 +289,87 @@ def load_logs(
     if with_reports:
         return experiences, files, reports
     return experiences, files
+
+
+def annotated_failures(
+    batch: FailureBatch, library: RelationLibrary
+) -> tuple[FailureBatch, np.ndarray]:
+    """The failures that carry a ground-truth annotation, and ``(F, n_relations)`` bool truth.
+
+    No annotated failure, or a relation name outside the library, is bad input naming the file
+    and the first offending row (its index in that file and its episode id).
+    """
+    failures = batch.failures
+    annotated = np.array([r is not None for r in failures.failure_relations], dtype=bool)
+    if not annotated.any():
+        where = failures.source[0] if len(failures) else None
+        raise InputError(where, "no annotated failures (failure_relations) to score against")
+    truth = np.zeros((len(failures), len(library.names)), dtype=bool)
+    row_in_file: dict[str, int] = {}
+    for i, relations in enumerate(failures.failure_relations):
+        source = str(failures.source[i])
+        row_in_file[source] = row_in_file.get(source, -1) + 1
+        for name in relations or ():
+            if name not in library.names:
+                raise InputError(
+                    source,
+                    f"failure {failures.episode_id[i]!r} (failure {row_in_file[source]} of the "
+                    f"file): unknown relation {name!r} in failure_relations",
+                )
+            truth[i, library.index(name)] = True
+    rows = np.flatnonzero(annotated)
+    subset = FailureBatch(
+        failures.take(rows),
+        batch.params[rows],
+        batch.half_sizes[rows],
+        batch.required[rows],
+        batch.expected[rows],
+    )
+    return subset, truth[rows]
+
+
+def parse_values(text: str) -> list[float]:
+    """``--values``: a list ``0.1,0.5,1`` or a range ``start:stop:count`` (inclusive, linear)."""
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            n = int(count)
+            if n < 1 or n > 100_000:
+                raise ValueError
+            values = np.linspace(float(start), float(stop), n).tolist()
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(
+            None, f"--values: expected numbers a,b,c or start:stop:count, found {text!r}"
+        ) from None
+    if not values or not all(np.isfinite(values)):
+        raise InputError(None, f"--values: no finite values in {text!r}")
+    return values
+
+
+def tuning_summary(tuned, failures: int) -> dict:
+    """What ``tune`` chose and how well, for ``--json`` and the model's provenance."""
+
+    def counts(c) -> dict:
+        def number(value: float) -> float | None:
+            return None if value != value else round(value, 6)
+
+        return {
+            "correct": c.correct,
+            "false_positives": c.false_positives,
+            "ground_truth": c.ground_truth,
+            "recall": number(c.recall),
+            "precision": number(c.precision),
+            "f1": number(c.f1),
+        }
+
+    return {
+        "objective": tuned.objective,
+        "sigma_ratios": list(tuned.ratios),
+        "alpha": tuned.alpha,
+        "failures": failures,
+        "folds": tuned.folds,
+        "cross_validated": counts(tuned.cross_validated),
+        "on_all_failures": counts(tuned.chosen),
+    }

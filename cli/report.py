@@ -157,3 +157,41 @@ def extraction(reports: list[ExtractionReport]) -> None:
 
 def extracted(n: int, output: Path) -> None:
     console.print(f"Extracted {n} experiences. Wrote {output}")
+
+
+def swept(parameter: str, rows, output: Path, plot: Path | None) -> None:
+    """Mean counts per value of a sweep."""
+    table = Table(title=f"Sweep of {parameter}")
+    for name in ("value", "correct", "false positives", "ground truth", "recall"):
+        table.add_column(name, justify="right")
+    by_value: dict[float, list] = {}
+    for row in rows:
+        by_value.setdefault(row.value, []).append(row.counts)
+    step = max(1, len(by_value) // 20)  # at most about 20 rows: the table has the rest
+    for k, (value, counts) in enumerate(by_value.items()):
+        if k % step and k != len(by_value) - 1:
+            continue
+        correct = sum(c.correct for c in counts) / len(counts)
+        wrong = sum(c.false_positives for c in counts) / len(counts)
+        truth = counts[0].ground_truth
+        table.add_row(
+            f"{value:g}", f"{correct:.1f}", f"{wrong:.1f}", str(truth), _percent(correct / truth)
+        )
+    console.print(table)
+    console.print(f"Wrote {output}" + (f", {plot}" if plot else ""))
+
+
+def tuned(result, sigma, failures: int, output: Path) -> None:
+    """The chosen settings, and their cross-validated score."""
+    ratios = ", ".join(f"{r:g}" for r in result.ratios)
+    sigmas = ", ".join(f"{1000 * s:.1f}" for s in sigma)
+    cv = result.cross_validated
+    console.print(
+        f"Tuned on {failures} annotated failures ({result.objective}, {result.folds}-fold): "
+        f"Σ = {sigmas} mm ({ratios} × anchor), α = {result.alpha:g}"
+    )
+    console.print(
+        f"Held-out (cross-validated): recall {_percent(cv.recall)}, precision "
+        f"{_percent(cv.precision)}, F1 {cv.f1:.3f}"
+    )
+    console.print(f"Wrote {output}")

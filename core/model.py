@@ -17,6 +17,20 @@ SIGMA_ANCHOR_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
+class SearchDefaults:
+    """Search settings a model carries for diagnosis (``execmodel tune`` chooses them).
+
+    Attributes
+    ----------
+    sigma: ``(n_parameters,)`` initial Σ of the search region, standard deviations in metres.
+    alpha: α, the fraction of runs a relation must be found in.
+    """
+
+    sigma: tuple[float, ...]
+    alpha: float
+
+
+@dataclass(frozen=True)
 class ExecutionModel:
     """A parameterised execution model M = (R, F) of one action.
 
@@ -27,6 +41,7 @@ class ExecutionModel:
     preconditions: mode q -> R_q.
     success_model: F, on parameters relative to the box centre.
     sigma_anchor: ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
+    search: search settings for diagnosis, when they were tuned; None: Σ anchor and α = 0.8.
     """
 
     action: str
@@ -34,6 +49,7 @@ class ExecutionModel:
     preconditions: Mapping[str, PreconditionSet]
     success_model: SuccessModel
     sigma_anchor: tuple[float, ...]
+    search: SearchDefaults | None = None
 
     @property
     def library(self) -> RelationLibrary:
@@ -114,7 +130,7 @@ def retrain_model(
 
     The old model's training experiences are kept unless ``only_corrections``; a failed
     experience that is already among them (the same parameters) is not added a second time. The
-    preconditions, thresholds and Σ anchor are kept from the old model.
+    preconditions, thresholds, Σ anchor and search settings are kept from the old model.
     """
     n_params = len(model.sigma_anchor)
     failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
@@ -136,4 +152,5 @@ def retrain_model(
             np.concatenate(parts_x), np.concatenate(parts_y), jitter=model.success_model.jitter
         ),
         sigma_anchor=model.sigma_anchor,
+        search=model.search,
     )

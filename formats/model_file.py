@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 from execmodel.core.handle_grasp import LIBRARIES
-from execmodel.core.model import ExecutionModel
+from execmodel.core.model import ExecutionModel, SearchDefaults
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import SuccessModel
 
@@ -95,6 +95,16 @@ def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[
             "train_params": f.train_params.tolist(),
             "train_success": f.train_success.tolist(),
         },
+        **(
+            {}
+            if model.search is None
+            else {
+                "search": {
+                    "sigma": [float(v) for v in model.search.sigma],
+                    "alpha": float(model.search.alpha),
+                }
+            }
+        ),
         "provenance": dict(origin),
     }
 
@@ -231,6 +241,16 @@ def read_model(path: str | Path) -> ModelFile:
         train_params=train_params,
         train_success=train_success,
     )
+    search = None
+    if "search" in document:
+        settings = reader.child("search")
+        sigma = settings.numbers("sigma", None)
+        if sigma.shape != (n_params,) or np.any(sigma <= 0):
+            raise settings.fail("sigma", f"expected {n_params} positive numbers")
+        alpha = settings.number("alpha")
+        if not 0 <= alpha < 1:
+            raise settings.fail("alpha", "expected a fraction in [0, 1)")
+        search = SearchDefaults(sigma=tuple(float(v) for v in sigma), alpha=alpha)
     origin = document.get("provenance", {})
     model = ExecutionModel(
         action=action,
@@ -238,6 +258,7 @@ def read_model(path: str | Path) -> ModelFile:
         preconditions=preconditions,
         success_model=success_model,
         sigma_anchor=tuple(float(v) for v in anchor),
+        search=search,
     )
     return ModelFile(
         model=model,
