@@ -11,7 +11,12 @@ from typing import Annotated
 import numpy as np
 import typer
 from execmodel.core import world
-from execmodel.core.correction import BELOW_MIN_SUCCESS, CorrectionParams, correct_failures
+from execmodel.core.correction import (
+    BELOW_MIN_SUCCESS,
+    CORRECTION_ALPHA,
+    CorrectionParams,
+    correct_failures,
+)
 from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.evaluation import evaluate_diagnoses
 from execmodel.core.handle_grasp import HANDLE_GRASP
@@ -175,21 +180,15 @@ def simulate(
     for output in outputs:
         check_output(output, inputs, (".parquet", ".mcap"))
     model = None if model_path is None else read_model(model_path).model
-    handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
-    rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
-    handles = world.sample_handles(episodes, handle_rng)
-    if model is None:
-        commanded = world.random_policy(handles.detected_boxes, rng)
-        sampled = np.ones(episodes, dtype=bool)
-    else:
-        commanded, sampled = propose_grasps(model, handles.detected_boxes, rng)
-    outcomes = world.execute_grasps(handles.true_boxes, commanded, rng)
-    others = world.other_handles_in_view(handles.detected_boxes, handle_rng)
+    policy_of = None if model is None else (lambda boxes, rng: propose_grasps(model, boxes, rng))
+    session = world.simulate_session(episodes, seed, handles_seed, policy_of)
+    sampled = session.proposed
     experiences = simulated_experiences(
-        handles.detected_boxes, commanded, outcomes.success, outcomes.failure_relations,
-        start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9, prefix=outputs[0].stem,
+        session.handles.detected_boxes, session.commanded, session.outcomes.success,
+        session.outcomes.failure_relations, start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9,
+        prefix=outputs[0].stem,
     ).take(sampled)  # fmt: skip
-    others = [o for o, kept in zip(others, sampled, strict=True) if kept]
+    others = [o for o, kept in zip(session.others, sampled, strict=True) if kept]
     for output in outputs:
         write_session_output(output, experiences, others)
     n = len(experiences)
@@ -401,6 +400,14 @@ def correct(
     ] = 0.0,
     kappa: Annotated[float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.")] = 2.0,
     candidates: Annotated[int, typer.Option(help="s_max: Algorithm 2's candidates.")] = 10,
+    alpha: Annotated[
+        float | None,
+        typer.Option(
+            help="α of the diagnosis run here when --diagnoses is not given [default: 0.2 with "
+            "--method centre (moving a parameter that was not a cause to the middle of R costs "
+            "nothing), the model's α with --method paper]."
+        ),
+    ] = None,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -425,8 +432,10 @@ def correct(
     if diagnoses_path is not None:
         diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, model.library)
     else:
-        # The paper's settings (SearchParams' defaults), Σ and α as the model has them.
-        search = _search_params(model, 50, None, 200, None, 0.05, 200)
+        # The paper's settings (SearchParams' defaults), Σ as the model has it.
+        if alpha is None and method == "centre":
+            alpha = CORRECTION_ALPHA
+        search = _search_params(model, 50, alpha, 200, None, 0.05, 200)
         result = run_diagnosis(model, batch, search, rng)
         diagnosed, falsifying = result.relations, result.falsifying
     corrections = correct_failures(

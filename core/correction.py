@@ -41,6 +41,11 @@ LOCAL, FROM_VIOLATION = "local", "from_violation"
 
 METHODS = ("centre", "paper")
 
+#: α for the diagnoses a correction is made from (``method="centre"``): a relation found in a
+#: fifth of the runs is worth moving for. Moving a parameter that was not a cause to the middle
+#: of R costs nothing, while leaving a real cause in place makes the correction fail.
+CORRECTION_ALPHA = 0.2
+
 #: The most candidates per failure (s_max) one correction may draw.
 MAX_CANDIDATES = 100_000
 

@@ -27,6 +27,8 @@ from . import handle_grasp
 
 __all__ = [
     "CAUSES",
+    "Session",
+    "simulate_session",
     "CAUSE_RELATIONS",
     "RANDOM_APPROACH_RANGE",
     "RELATION_ORDER",
@@ -353,3 +355,46 @@ def other_handles_in_view(
     shift = np.column_stack([farther, np.zeros(n), lift])
     other = boxes + np.hstack([shift, shift])
     return [other[i : i + 1] if seen[i] else np.zeros((0, 6)) for i in range(n)]
+
+
+@dataclass(frozen=True)
+class Session:
+    """A simulated session: the handles, the grasps commanded and what became of them.
+
+    ``proposed`` is (N,) bool: the policy had a grasp for the handle (always, for the random
+    policy); ``commanded`` rows where it had none are NaN and their outcomes are failures.
+    ``others`` are the other handles in view, per episode (see :func:`other_handles_in_view`).
+    """
+
+    handles: Handles
+    commanded: np.ndarray
+    proposed: np.ndarray
+    outcomes: GraspOutcomes
+    others: list[np.ndarray]
+
+
+def simulate_session(
+    episodes: int,
+    seed: int,
+    handles_seed: int | None = None,
+    policy=None,
+    params: WorldParams = WorldParams(),
+) -> Session:
+    """A session of ``episodes`` attempts, the way ``execmodel simulate`` runs it.
+
+    The handles (and other handles in view) come from ``handles_seed`` (default ``seed``), the
+    policy's and the arm's draws from a stream of ``seed`` of their own, so the same handles can
+    be grasped by another policy. ``policy`` is None for the paper's random policy, or
+    ``policy(detected_boxes, rng) -> (commanded (N, 3), proposed (N,))``.
+    """
+    handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
+    rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
+    handles = sample_handles(episodes, handle_rng, params)
+    if policy is None:
+        commanded = random_policy(handles.detected_boxes, rng)
+        proposed = np.ones(episodes, dtype=bool)
+    else:
+        commanded, proposed = policy(handles.detected_boxes, rng)
+    outcomes = execute_grasps(handles.true_boxes, np.nan_to_num(commanded), rng, params)
+    others = other_handles_in_view(handles.detected_boxes, handle_rng)
+    return Session(handles, commanded, proposed, outcomes, others)
