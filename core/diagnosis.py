@@ -290,9 +290,7 @@ def _nearest_of_truncated(
         upper_tail = ndtri(v * mass + ndtr(lo))  # beyond the near end, only +t remains
         lower_tail = -ndtri(ndtr(hi) - v * mass)  # only -t remains
     sign = np.where(rng.random(lo.shape) < 0.5, -1.0, 1.0)
-    straddling = np.where(
-        v <= inner, sign * symmetric, np.where(hi > -lo, upper_tail, -lower_tail)
-    )
+    straddling = np.where(v <= inner, sign * symmetric, np.where(hi > -lo, upper_tail, -lower_tail))
     straddling = np.clip(np.nan_to_num(straddling, nan=0.0), lo, hi)
     return np.where(above | below, one_sided, straddling)
 
@@ -331,7 +329,7 @@ def _draw_outside_counts(
 def _pattern_codes(violations: np.ndarray) -> np.ndarray:
     """Integer code of each segment's violated-relation set, ``(..., S)``, from
     ``(..., S, n_rel)`` bool."""
-    weights = (1 << np.arange(violations.shape[-1], dtype=np.int64))
+    weights = 1 << np.arange(violations.shape[-1], dtype=np.int64)
     return violations.astype(np.int64) @ weights
 
 
@@ -407,9 +405,7 @@ def run_algorithm_1(
         rounds = hit[has_round].argmax(axis=1)
 
         # 2. Outside coordinates per parameter, split over the outside segments.
-        counts = _draw_outside_counts(
-            log_inside[f, rounds], log_inside_from[f, rounds], k_max, rng
-        )
+        counts = _draw_outside_counts(log_inside[f, rounds], log_inside_from[f, rounds], k_max, rng)
         d_set = np.zeros((len(runs), n_relations), dtype=bool)
         x_set = np.full((len(runs), n_params), np.nan)
         sequences = []  # (run, segment, parameter) of coordinates that need step 4

@@ -8,7 +8,7 @@ from .relations import RelationLibrary
 
 
 def describe(library: RelationLibrary, relation: str, value: bool) -> str:
-    """"below the handle" for a true relation, "not centred on ..." for a false one."""
+    """ "below the handle" for a true relation, "not centred on ..." for a false one."""
     phrase = library.relations[library.index(relation)].phrase
     return phrase if value else f"not {phrase}"
 

@@ -77,10 +77,6 @@ def learn_preconditions(
         bits = relation_entropy(rows)
         majority = rows.mean(axis=0) >= 0.5
         learned[mode] = PreconditionSet(
-            {
-                name: bool(majority[j])
-                for j, name in enumerate(library.names)
-                if bits[j] < threshold
-            }
+            {name: bool(majority[j]) for j, name in enumerate(library.names) if bits[j] < threshold}
         )
     return learned

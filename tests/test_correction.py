@@ -6,7 +6,11 @@ the box spans ±half on each axis; eps = 0.05 m), not from the code under test.
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 from execmodel.core.correction import (
     BELOW_MIN_SUCCESS,
@@ -17,6 +21,7 @@ from execmodel.core.correction import (
 )
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.preconditions import PreconditionSet
+from inprocess import run
 
 HALF = np.array([[0.01, 0.06, 0.012]])
 EPS = {"eps": 0.05}
@@ -46,10 +51,19 @@ def correct(grasp, diagnosed, falsifying=None, params=DEFAULT, pre=None, **kw):
     required, expected = masks(pre or PAPER_PRECONDITIONS)
     grasp = np.array([grasp], dtype=float)
     return correct_failures(
-        HANDLE_GRASP, grasp, HALF, EPS, required, expected, diagnosed,
-        grasp if falsifying is None else np.array([falsifying]), kw.pop("F", constant(0.7)),
-        params, np.random.default_rng(0), **kw,
-    )  # fmt: skip
+        HANDLE_GRASP,
+        grasp,
+        HALF,
+        EPS,
+        required,
+        expected,
+        diagnosed,
+        grasp if falsifying is None else np.array([falsifying]),
+        kw.pop("F", constant(0.7)),
+        params,
+        np.random.default_rng(0),
+        **kw,
+    )
 
 
 def test_a_too_far_grasp_is_moved_into_R_and_to_the_middle_of_its_x_interval() -> None:
@@ -68,13 +82,19 @@ def test_a_diagnosed_axis_goes_to_the_middle_and_the_others_stay() -> None:
 
 def test_min_success_refuses_corrections_the_model_does_not_believe() -> None:
     c = correct(
-        [-0.20, 0.0, 0.0], flags("far_in_front_of_x"),
-        params=CorrectionParams(min_success=0.5), F=constant(0.3),
-    )  # fmt: skip
+        [-0.20, 0.0, 0.0],
+        flags("far_in_front_of_x"),
+        params=CorrectionParams(min_success=0.5),
+        F=constant(0.3),
+    )
     assert not c.ok[0] and c.reason[0] == BELOW_MIN_SUCCESS
     assert np.isnan(c.corrected[0]).all()
-    assert correct([-0.2, 0, 0], flags("far_in_front_of_x"), F=constant(0.5),
-                   params=CorrectionParams(min_success=0.5)).ok[0]  # fmt: skip
+    assert correct(
+        [-0.2, 0, 0],
+        flags("far_in_front_of_x"),
+        F=constant(0.5),
+        params=CorrectionParams(min_success=0.5),
+    ).ok[0]
 
 
 def test_an_interval_open_on_one_side_aims_at_the_successes_inside_it() -> None:
@@ -102,9 +122,18 @@ def test_corrections_satisfy_the_preconditions_on_random_failures() -> None:
     diagnosed = required & (values != expected)
     for method in ("centre", "paper"):
         c = correct_failures(
-            HANDLE_GRASP, grasps, HALF, EPS, required, expected, diagnosed, grasps,
-            constant(0.9), CorrectionParams(method=method), np.random.default_rng(1),
-        )  # fmt: skip
+            HANDLE_GRASP,
+            grasps,
+            HALF,
+            EPS,
+            required,
+            expected,
+            diagnosed,
+            grasps,
+            constant(0.9),
+            CorrectionParams(method=method),
+            np.random.default_rng(1),
+        )
         fixed = c.corrected[c.ok]
         violating = int(diagnosed.any(axis=1).sum())
         # The middle is always inside R; Algorithm 2's random steps may all overshoot it.
@@ -119,3 +148,92 @@ def test_corrections_satisfy_the_preconditions_on_random_failures() -> None:
 def test_correction_params_are_validated(field: str, value) -> None:
     with pytest.raises(ValueError, match=field.split("_")[0]):
         CorrectionParams(**{field: value})
+
+
+# --------------------------------------------------------------------------------------------
+# The command
+# --------------------------------------------------------------------------------------------
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("correct")
+    result = run(
+        folder,
+        "learn",
+        SAMPLE / "handle_grasps.parquet",
+        "--preconditions",
+        SAMPLE / "paper_preconditions.toml",
+        "-o",
+        "model.json",
+    )
+    assert result.returncode == 0, result.stderr
+    return folder
+
+
+def test_correct_writes_how_each_correction_was_made(work: Path) -> None:
+    result = run(
+        work,
+        "correct",
+        SAMPLE / "handle_grasps.parquet",
+        "-m",
+        "model.json",
+        "-o",
+        "c.parquet",
+        "--json",
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    table = pq.read_table(work / "c.parquet").to_pydict()
+    assert len(table["episode_id"]) == summary["corrected"] == summary["failures"]
+    assert set(table["correction"]) == {LOCAL, FROM_VIOLATION}
+    assert table["correction"].count(FROM_VIOLATION) == summary["corrected_from_violation"]
+    boxes = np.column_stack([table[f"handle_{e}_{a}"] for e in ("min", "max") for a in "xyz"])
+    grasps = np.column_stack([table[f"gripper_{a}"] for a in "xyz"])
+    centre, half = (boxes[:, :3] + boxes[:, 3:]) / 2, (boxes[:, 3:] - boxes[:, :3]) / 2
+    required, expected = masks(PAPER_PRECONDITIONS)
+    values = HANDLE_GRASP.evaluate(grasps - centre, half, EPS)
+    assert not np.any(required & (values != expected))
+    assert all(table["success"]) and all(table["synthetic"])
+
+
+def test_min_success_refusals_are_counted(work: Path) -> None:
+    result = run(
+        work,
+        "correct",
+        SAMPLE / "handle_grasps.parquet",
+        "-m",
+        "model.json",
+        "-o",
+        "gated.parquet",
+        "--min-success",
+        "0.5",
+        "--json",
+    )
+    summary = json.loads(result.stdout)
+    table = pq.read_table(work / "gated.parquet").to_pydict()
+    assert summary["below_min_success"] == summary["failures"] - summary["corrected"] > 0
+    assert min(table["predicted_success"]) >= 0.5
+
+
+@pytest.mark.parametrize(
+    ("option", "value"), [("--method", "nearest"), ("--min-success", "2"), ("--kappa", "0.5")]
+)
+def test_bad_correction_options_are_one_line_naming_the_option(work, option, value) -> None:
+    result = run(
+        work,
+        "correct",
+        SAMPLE / "handle_grasps.parquet",
+        "-m",
+        "model.json",
+        "-o",
+        "bad.parquet",
+        option,
+        value,
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and option in lines[0], result.stderr
+    assert not (work / "bad.parquet").exists()
