@@ -60,6 +60,7 @@ from .common import (
     resolve_profile,
     run_diagnosis,
     tuning_summary,
+    usable_success_model,
     write_diagnoses,
     write_synthetic,
 )
@@ -75,7 +76,9 @@ app = typer.Typer(
 Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or folders.")]
 ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
-Seed = Annotated[int, typer.Option(min=0, help="Seed of the random generator.")]
+Seed = Annotated[
+    int, typer.Option(min=0, max=2**63 - 1, help="Seed of the random generator.")
+]
 ProfileOption = Annotated[
     Path | None,
     typer.Option(
@@ -173,13 +176,15 @@ def simulate(
     as_json: JsonFlag = False,
 ) -> None:
     """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure."""
-    if episodes < 1:
-        raise InputError(None, "--episodes must be at least 1")
+    if not 1 <= episodes <= world.MAX_EPISODES:
+        raise InputError(None, f"--episodes must be in [1, {world.MAX_EPISODES}]")
     model_path = None if policy == "random" else Path(policy)
     inputs = [] if model_path is None else [model_path]
     for output in outputs:
         check_output(output, inputs, (".parquet", ".mcap"))
     model = None if model_path is None else read_model(model_path).model
+    if model is not None:
+        usable_success_model(model, model_path)
     policy_of = None if model is None else (lambda boxes, rng: propose_grasps(model, boxes, rng))
     session = world.simulate_session(episodes, seed, handles_seed, policy_of)
     sampled = session.proposed
@@ -218,6 +223,7 @@ def sample(
 ) -> None:
     """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
     model = read_model(model_path).model
+    usable_success_model(model, model_path)
     check_output(output, [model_path, handles_path], (".parquet",))
     handles = read_handle_table(handles_path)
     commanded, accepted = propose_grasps(
@@ -416,6 +422,7 @@ def correct(
     """Propose corrected parameters for failed attempts (Algorithm 2, or aimed at R's middle)."""
     model_file = read_model(model_path)
     model = model_file.model
+    usable_success_model(model, model_path)
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     check_output(output, inputs, (".parquet", ".mcap"))
@@ -634,7 +641,10 @@ def retrain(
     )
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
-    model = retrain_model(model_file.model, failed_params, synthetic_params, only_corrections)
+    try:
+        model = retrain_model(model_file.model, failed_params, synthetic_params, only_corrections)
+    except ValueError as error:
+        raise InputError(model_path, f"cannot refit the success model: {error}") from None
     command = "retrain --only-corrections" if only_corrections else "retrain"
     origin = provenance([*files, model_path], command)
     write_model(output, model, origin)
@@ -651,22 +661,34 @@ def retrain(
 
 
 def main() -> None:
-    """Console entry point: bad input exits 2 with one line; anything else unexpected exits 1.
+    """Console entry point: bad usage or input exits 2 with one line; a bug exits 1.
 
-    Usage errors are typer's own (exit 2, with the usage line).
+    With ``--json`` an error is also one JSON object with ``error`` on stdout, so a script that
+    reads stdout can tell a failure from silence.
     """
     try:
-        app()
+        code = app(standalone_mode=False)  # returns the code of --help and typer.Exit
+        sys.exit(code if isinstance(code, int) else 0)
+    except typer.Abort:
+        _fail("aborted", 130)
+    except typer.TyperException as error:  # usage errors: bad option values, unknown options
+        # The parser's own message, on one line ("Invalid value for '--seed': ..."), no box.
+        _fail(error.format_message(), getattr(error, "exit_code", 2))
     except InputError as error:
-        typer.echo(f"execmodel: error: {error}", err=True)
-        sys.exit(2)
+        _fail(str(error), 2)
     except OSError as error:  # the machine's answer about a file: full disk, permissions
         where = f"{error.filename}: " if error.filename else ""
-        typer.echo(f"execmodel: error: {where}{error.strerror or error}", err=True)
-        sys.exit(2)
+        _fail(f"{where}{error.strerror or error}", 2)
     except Exception as error:  # noqa: BLE001 - the one place that turns bugs into exit 1
-        typer.echo(f"execmodel: internal error: {type(error).__name__}: {error}", err=True)
-        sys.exit(1)
+        _fail(f"internal error: {type(error).__name__}: {error}", 1, internal=True)
+
+
+def _fail(message: str, code: int, internal: bool = False) -> None:
+    line = " ".join(message.split())  # one line, whatever the message held
+    typer.echo(f"execmodel: {'' if internal else 'error: '}{line}", err=True)
+    if "--json" in sys.argv[1:]:
+        sys.stdout.write(json.dumps({"error": line, "exit_code": code}) + "\n")
+    sys.exit(code)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -284,11 +284,12 @@ def load_logs(
     Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
     """
     profile = resolve_profile(profile_path)
-    experiences, files, reports = read_logs(logs, profile, salvage)
-    report.extraction(reports)
+    read = read_logs(logs, profile, salvage)
+    report.extraction(read.reports)
+    report.copies(read.copies)
     if with_reports:
-        return experiences, files, reports
-    return experiences, files
+        return read.experiences, read.files, read.reports
+    return read.experiences, read.files
 
 
 def annotated_failures(
@@ -373,3 +374,11 @@ def tuning_summary(tuned, failures: int) -> dict:
         "cross_validated": counts(tuned.cross_validated),
         "on_all_failures": counts(tuned.chosen),
     }
+
+
+def usable_success_model(model: ExecutionModel, path: Path) -> None:
+    """F of a model file can be evaluated; otherwise bad input naming the file."""
+    try:
+        model.success_model.check()
+    except ValueError as error:
+        raise InputError(path, f"unusable success model: {error}") from None

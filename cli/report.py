@@ -155,6 +155,12 @@ def extraction(reports: list[ExtractionReport]) -> None:
             console.print(f"[yellow]{r.source}: salvaged: {r.salvage}")
 
 
+def copies(pairs: list[tuple[Path, Path]]) -> None:
+    """Files read once because they are byte-identical copies of another input."""
+    for copy, original in pairs:
+        console.print(f"[yellow]{copy}: a byte-identical copy of {original}, read once")
+
+
 def extracted(n: int, output: Path) -> None:
     console.print(f"Extracted {n} experiences. Wrote {output}")
 

@@ -48,7 +48,17 @@ class SuccessModel:
         # the fitted model exactly, so a saved model reloads to identical predictions.
         kernel = ConstantKernel(self.constant, "fixed") * RBF(self.length_scale, "fixed")
         regressor = GaussianProcessRegressor(kernel=kernel, alpha=self.jitter, optimizer=None)
-        return regressor.fit(self.train_params, self.train_success)
+        try:
+            return regressor.fit(self.train_params, self.train_success)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                "the kernel matrix of the training set is not positive definite (jitter "
+                f"{self.jitter:g} is too small for its repeated or near-equal rows)"
+            ) from None
+
+    def check(self) -> None:
+        """Raise ValueError now if the stored training set does not give a usable GP."""
+        self._regressor  # noqa: B018 - fitting is the check
 
     def predict(self, params: np.ndarray) -> np.ndarray:
         """Predicted success F(x) in [0, 1] for ``(M, n_parameters)`` parameters: ``(M,)``."""
@@ -90,7 +100,12 @@ def fit_success_model(
     with warnings.catch_warnings():
         # A length scale at its bound is a legitimate optimum for sharp 0/1 boundaries.
         warnings.simplefilter("ignore", ConvergenceWarning)
-        regressor = GaussianProcessRegressor(kernel=kernel, alpha=jitter).fit(params, success)
+        try:
+            regressor = GaussianProcessRegressor(kernel=kernel, alpha=jitter).fit(params, success)
+        except np.linalg.LinAlgError:
+            raise ValueError(
+                f"the kernel matrix is not positive definite (jitter {jitter:g} is too small)"
+            ) from None
     fitted = regressor.kernel_
     return SuccessModel(
         constant=float(fitted.k1.constant_value),

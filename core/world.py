@@ -57,6 +57,9 @@ RANDOM_APPROACH_RANGE: float = 0.11
 
 _FINGER_REACH = 0.05
 
+#: The most attempts one simulated session may hold (bounds memory before anything is drawn).
+MAX_EPISODES = 1_000_000
+
 
 @dataclass(frozen=True)
 class WorldParams:
@@ -387,6 +390,8 @@ def simulate_session(
     be grasped by another policy. ``policy`` is None for the paper's random policy, or
     ``policy(detected_boxes, rng) -> (commanded (N, 3), proposed (N,))``.
     """
+    if not 1 <= episodes <= MAX_EPISODES:
+        raise ValueError(f"episodes must be in [1, {MAX_EPISODES}]")
     handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
     rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
     handles = sample_handles(episodes, handle_rng, params)

@@ -6,7 +6,9 @@ storage); each becomes one :class:`~.recording.Recording` read through the topic
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .diagnoses import DiagnosisRecords, read_diagnoses
@@ -19,16 +21,43 @@ from .recording import ExtractionReport, Recording, read_recording_experiences
 from .rosbag_reader import RosbagsRecording
 
 
+@dataclass(frozen=True)
+class LogsRead:
+    """What :func:`read_logs` read.
+
+    Attributes
+    ----------
+    experiences : Experiences
+        All rows, in the order of the files.
+    files : list of Path
+        Every file named or found, including those read once for their copies.
+    reports : list of ExtractionReport
+        One per robot recording.
+    copies : list of (Path, Path)
+        A file left out, and the byte-identical file read in its place.
+    """
+
+    experiences: Experiences
+    files: list[Path]
+    reports: list[ExtractionReport]
+    copies: list[tuple[Path, Path]] = field(default_factory=list)
+
+    def __iter__(self):
+        """Unpacks as ``experiences, files, reports``."""
+        return iter((self.experiences, self.files, self.reports))
+
+
 def read_logs(
     paths: Iterable[str | Path],
     profile: TopicProfile = HSR_HANDLE_GRASP,
     salvage: bool = False,
-) -> tuple[Experiences, list[Path], list[ExtractionReport]]:
+) -> LogsRead:
     """All experiences in the given files and folders, the files read, and per-recording reports.
 
     Parquet tables are read as they are; robot recordings through ``profile`` (a rosbag2
     folder's files together); MCAP files of synthetic experiences that ``correct`` wrote, as
-    they are. Rows keep the order of the files.
+    they are. A file or recording that is a byte-identical copy of one read before is read once.
+    Rows keep the order of the files.
     """
     files = expand_inputs(paths)
     kinds = {path: sniff_format(path) for path in files}
@@ -41,25 +70,62 @@ def read_logs(
     for recording, group in group_recordings(recorded, kinds):
         for path in group:
             recording_of[path] = (recording, group)
+    units = []  # (files read together, how to read them)
+    seen: set[Path] = set()
+    for path in files:
+        if path in seen:
+            continue
+        group = recording_of[path][1] if path in recording_of else [path]
+        seen.update(group)
+        units.append(group)
+    copies = _copies(units)
     parts: list[Experiences] = []
     reports: list[ExtractionReport] = []
-    done: set[Path] = set()
-    for path in files:
-        if path in done:
+    for group in units:
+        path = group[0]
+        if path in copies:
             continue
         if path in ours:
             parts.append(read_experiences_mcap(path))
-            done.add(path)
         elif path not in recording_of:
             parts.append(read_parquet_experiences(path))
-            done.add(path)
         else:
-            recording, group = recording_of[path]
-            experiences, report = read_recording_experiences(recording, profile, salvage)
+            experiences, report = read_recording_experiences(
+                recording_of[path][0], profile, salvage
+            )
             parts.append(experiences)
             reports.append(report)
-            done.update(group)
-    return concatenate(parts), files, reports
+    return LogsRead(concatenate(parts), files, reports, [(path, copies[path]) for path in copies])
+
+
+def _copies(units: list[list[Path]]) -> dict[Path, Path]:
+    """First file of each unit that is a byte-identical copy of an earlier unit -> that unit's
+    first file. Only units of equal size are hashed."""
+    by_size: dict[int, list[list[Path]]] = {}
+    for group in units:
+        by_size.setdefault(sum(p.stat().st_size for p in group), []).append(group)
+    copies: dict[Path, Path] = {}
+    for same in by_size.values():
+        if len(same) < 2:
+            continue
+        first_of: dict[str, Path] = {}
+        for group in same:
+            digest = content_digest(group)
+            if digest in first_of:
+                copies[group[0]] = first_of[digest]
+            else:
+                first_of[digest] = group[0]
+    return copies
+
+
+def content_digest(files: Sequence[Path]) -> str:
+    """SHA-256 over the files' bytes, in order (a recording's identity, whatever its path)."""
+    digest = hashlib.sha256()
+    for path in files:
+        with open(path, "rb") as stream:
+            for block in iter(lambda s=stream: s.read(1 << 20), b""):
+                digest.update(block)
+    return digest.hexdigest()
 
 
 def group_recordings(
@@ -69,46 +135,28 @@ def group_recordings(
 
     A rosbag2 folder's files form one recording named after the folder (read by our MCAP reader
     when they are all MCAP, by rosbags otherwise); any other file is one recording named after
-    its stem. Where two recordings would share a name (the same file name in two daily folders),
-    parent folders are prefixed until the names differ.
+    its stem. Names do not depend on how the inputs were typed; where two different recordings
+    would share a name (the same file name in two daily folders), each such name gets the first
+    8 hex digits of its recording's content hash.
     """
     groups: dict[Path, list[Path]] = {}
     for path in paths:
         key = path.parent if is_bag_folder(path.parent) else path
         groups.setdefault(key, []).append(path)
-    names = _unique_names(list(groups))
+    names = {key: key.name if key.is_dir() else key.stem for key in groups}
+    clashing = {n for n in names.values() if list(names.values()).count(n) > 1}
     out = []
     for key, group in groups.items():
         group = sorted(group)
+        name = names[key]
+        if name in clashing:
+            name = f"{name}-{content_digest(group)[:8]}"
         if all(kinds[p] == "mcap" for p in group):
-            recording: Recording = McapRecording(group, names[key])
+            recording: Recording = McapRecording(group, name)
         else:
-            recording = RosbagsRecording(key, names[key])
+            recording = RosbagsRecording(key, name)
         out.append((recording, group))
     return out
-
-
-def _unique_names(keys: list[Path]) -> dict[Path, str]:
-    """Each recording's name: its stem (file) or folder name, with parents where names clash."""
-    depth = dict.fromkeys(keys, 1)
-
-    def parts(key: Path) -> tuple[str, ...]:
-        return key.with_suffix("").parts if key.is_file() else key.parts
-
-    def name(key: Path) -> str:
-        return "/".join(parts(key)[-depth[key] :])
-
-    while True:
-        names = [name(key) for key in keys]
-        clashes = {n for n in names if names.count(n) > 1}
-        grown = False
-        for key, n in zip(keys, names, strict=True):
-            if n in clashes and depth[key] < len(parts(key)):
-                depth[key] += 1
-                grown = True
-        if not clashes or not grown:
-            break
-    return {key: name(key) for key in keys}
 
 
 def read_diagnoses_file(path: str | Path) -> DiagnosisRecords:

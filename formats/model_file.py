@@ -7,6 +7,7 @@ import hashlib
 import json
 import math
 import os
+import stat
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
@@ -41,21 +42,32 @@ def sha256_of(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def creation_time() -> str:
-    """Now, in UTC ISO 8601; ``SOURCE_DATE_EPOCH`` pins it, for byte-identical model files."""
+def creation_time() -> str | None:
+    """``SOURCE_DATE_EPOCH`` in UTC ISO 8601, or None: a model file holds no wall-clock time
+    unless asked for, so that the same inputs and options give the same bytes."""
     pinned = os.environ.get("SOURCE_DATE_EPOCH")
-    moment = dt.datetime.fromtimestamp(int(pinned), dt.UTC) if pinned else dt.datetime.now(dt.UTC)
+    if not pinned:
+        return None
+    try:
+        moment = dt.datetime.fromtimestamp(int(pinned), dt.UTC)
+    except (ValueError, OverflowError, OSError):
+        raise InputError(None, f"SOURCE_DATE_EPOCH={pinned!r} is not a Unix time") from None
     return moment.replace(microsecond=0).isoformat().replace("+00:00", "Z")
 
 
 def provenance(inputs: Sequence[Path], command: str) -> dict[str, Any]:
-    """Where a model came from: input files with their SHA-256, tool version, time, command."""
-    return {
-        "inputs": [{"path": str(p), "sha256": sha256_of(p)} for p in inputs],
+    """Where a model came from: each input's file name and SHA-256 (not its path as typed, so
+    the bytes do not depend on the working folder), the tool version, the command, and the
+    time when ``SOURCE_DATE_EPOCH`` gives one."""
+    origin: dict[str, Any] = {
+        "inputs": [{"name": Path(p).name, "sha256": sha256_of(p)} for p in inputs],
         "tool_version": tool_version(),
-        "created": creation_time(),
         "command": command,
     }
+    created = creation_time()
+    if created is not None:
+        origin["created"] = created
+    return origin
 
 
 @dataclass(frozen=True)
@@ -180,19 +192,71 @@ class _Reader:
         return array if columns is not None else array.reshape(-1)
 
 
+#: The largest model file read, bytes: a model stores its training set, and 100,000 rows of
+#: JSON take about 10 MB.
+MAX_MODEL_BYTES = 512 * 2**20
+
+#: The keys a model file may hold, per object; any other key is an error naming it.
+KNOWN_KEYS = {
+    "": {
+        "format", "version", "action", "parameter_names", "thresholds", "preconditions",
+        "sigma_anchor", "success_model", "search", "provenance",
+    },
+    "success_model": {
+        "kind", "kernel", "constant", "length_scale", "jitter", "prediction_clip",
+        "train_params", "train_success",
+    },
+    "search": {"sigma", "alpha"},
+}  # fmt: skip
+
+
+def _read_bounded(path: Path) -> bytes:
+    """The file's bytes: a regular file no larger than MAX_MODEL_BYTES (never a pipe or a
+    device, which could block or never end)."""
+    try:
+        with open(path, "rb", opener=_no_block) as stream:
+            info = os.fstat(stream.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise InputError(path, "not a regular file (a pipe, a device or a folder?)")
+            if info.st_size > MAX_MODEL_BYTES:
+                raise InputError(path, f"larger than {MAX_MODEL_BYTES >> 20} MiB: not a model")
+            return stream.read(MAX_MODEL_BYTES + 1)
+    except IsADirectoryError:
+        raise InputError(path, "not a regular file (a folder)") from None
+    except OSError as error:
+        raise InputError(path, f"cannot read the model: {error.strerror}") from None
+
+
+def _no_block(path: str, flags: int) -> int:
+    # O_NONBLOCK: opening a named pipe with no writer returns at once instead of waiting.
+    return os.open(path, flags | os.O_NONBLOCK)
+
+
+def _check_keys(path: Path, document: Mapping[str, Any]) -> None:
+    for prefix, known in KNOWN_KEYS.items():
+        part = document if not prefix else document.get(prefix, {})
+        if not isinstance(part, dict):
+            continue
+        unknown = sorted(set(part) - known)
+        if unknown:
+            name = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+            raise InputError(
+                path, f"model key {name!r}: unknown (known: {', '.join(sorted(known))})"
+            )
+
+
 def read_model(path: str | Path) -> ModelFile:
     """Load and validate a model file written by :func:`write_model`."""
     path = Path(path)
-    try:
-        raw = path.read_bytes()
-    except OSError as error:
-        raise InputError(path, f"cannot read the model: {error.strerror}") from None
+    raw = _read_bounded(path)
     try:
         document = json.loads(raw)
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError):
-        raise InputError(path, "not a model file (not JSON)") from None
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        # ValueError: not JSON, or an integer of more digits than Python converts.
+        raise InputError(path, "not a model file (not JSON, or numbers out of range)") from None
     if not isinstance(document, dict) or document.get("format") != FORMAT:
         raise InputError(path, f'not a model file (no "format": "{FORMAT}")')
+    _check_keys(path, document)
     reader = _Reader(path, document)
     file_version = reader.get("version", int)
     if file_version != FORMAT_VERSION:

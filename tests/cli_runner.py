@@ -58,9 +58,17 @@ def only_json_line(result: subprocess.CompletedProcess[str]) -> dict:
 
 
 def bad_input(result: subprocess.CompletedProcess[str]) -> str:
-    """Exit 2, nothing on stdout, exactly one line on stderr, no traceback; returns the line."""
+    """Exit 2, exactly one line on stderr, no traceback; returns the line.
+
+    stdout is empty, or with ``--json`` one JSON object whose ``error`` is that line's message.
+    """
     assert result.returncode == 2, (result.returncode, result.stderr)
-    assert result.stdout == ""
+    if "--json" in result.args:
+        error = json.loads(result.stdout)
+        assert result.stdout.count("\n") == 1 and set(error) == {"error", "exit_code"}
+        assert error["exit_code"] == 2 and error["error"] in result.stderr
+    else:
+        assert result.stdout == ""
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
     assert "Traceback" not in result.stderr

@@ -352,9 +352,9 @@ def test_model_files_are_identical_under_source_date_epoch(
 
 def test_model_provenance_hashes_the_inputs(pipeline: Pipeline) -> None:
     inputs = pipeline.model("r.json")["provenance"]["inputs"]
-    assert [item["path"] for item in inputs] == ["s.parquet", "c.parquet", "m.json"]
+    assert [item["name"] for item in inputs] == ["s.parquet", "c.parquet", "m.json"]
     for item in inputs:
-        assert item["sha256"] == digest(pipeline.path(item["path"]))
+        assert item["sha256"] == digest(pipeline.path(item["name"]))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -568,7 +568,13 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     for part in run.case.named:
         assert part in line, (part, line)
     assert "Traceback" not in result.stderr
-    assert result.stdout == "", "no JSON summary for a failed command"
+    # With --json, stdout holds one JSON error object (so a script can tell failure from
+    # silence), never a summary.
+    if "--json" in result.args:
+        assert json.loads(result.stdout) == {"error": line.removeprefix("execmodel: error: "),
+                                             "exit_code": 2}  # fmt: skip
+    else:
+        assert result.stdout == "", "no JSON summary for a failed command"
     if run.case.output is not None:
         assert not (run.folder / run.case.output).exists()
     assert not list(run.folder.rglob(".*.tmp")), "temporary file left behind"

@@ -19,6 +19,7 @@ independent ones of a stage run together.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -407,8 +408,11 @@ def test_same_named_recordings_get_distinct_episode_ids(runs: Runs) -> None:
     assert summary["experiences"] == 10
     ids = runs.table("days.parquet").column("episode_id").to_pylist()
     assert len(set(ids)) == 10
+    # The same name in two folders: each gets its recording's content hash, not its folder, so
+    # ids do not depend on how the inputs were named.
     for day in ("day1", "day2"):
-        assert sum(i.startswith(f"{day}/grasps-") for i in ids) == 5, ids
+        digest = hashlib.sha256(runs.path(f"logs/{day}/grasps.mcap").read_bytes()).hexdigest()
+        assert sum(i.startswith(f"grasps-{digest[:8]}-") for i in ids) == 5, ids
 
 
 # ---------------------------------------------------------------------------------------------
@@ -476,9 +480,8 @@ def test_oversized_search_is_refused(runs: Runs, name: str, option: str) -> None
 
 def test_negative_seed_is_a_usage_error(runs: Runs) -> None:
     result = runs.results["seed_negative"]
-    assert result.returncode == 2, result.stderr
-    assert result.stdout == "" and "Traceback" not in result.stderr
-    assert "--seed" in result.stderr and "internal error" not in result.stderr
+    line = bad_input(result)  # one line, not typer's box
+    assert "--seed" in line and "internal error" not in line
     assert not runs.path("d4.parquet").exists()
 
 

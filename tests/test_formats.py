@@ -393,10 +393,12 @@ def test_provenance_hashes_the_inputs(tmp_path: Path, monkeypatch: pytest.Monkey
     second.write_bytes(b"")
     origin = provenance([first, second], "learn")
     assert origin["inputs"] == [
-        {"path": str(first), "sha256": hashlib.sha256(first.read_bytes()).hexdigest()},
-        {"path": str(second), "sha256": hashlib.sha256(b"").hexdigest()},
+        {"name": "a.parquet", "sha256": hashlib.sha256(first.read_bytes()).hexdigest()},
+        {"name": "b.parquet", "sha256": hashlib.sha256(b"").hexdigest()},
     ]
     assert origin["created"] == "2026-01-05T09:00:00Z"
+    monkeypatch.delenv("SOURCE_DATE_EPOCH")
+    assert "created" not in provenance([first], "learn")  # no wall clock unless asked for
     assert origin["command"] == "learn" and isinstance(origin["tool_version"], str)
 
 
