@@ -106,11 +106,12 @@ def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
             f"`execmodel sweep experiment1.parquet -m model.json --parameter {parameter} "
             f"--values {values} --repeats 5 -o sweep.parquet --plot {figure}` took "
             f"{elapsed:.1f} s (the paper's range: {paper_range}). Best F1 of relations at "
-            f"{best:g}: {curve[best][0]:.1f} correct, {curve[best][1]:.1f} false positives of "
+            f"{best:.3g}: {curve[best][0]:.1f} correct, {curve[best][1]:.1f} false positives of "
             f"{curve[best][2]}.",
             "",
         ]
         facts[parameter] = (curve, elapsed)
+    facts["false_positives_by_relation"] = accuracy["false_positives_by_relation"]
     return lines, facts
 
 
@@ -138,6 +139,29 @@ def write(experiment1, facts, tuned, fixed, loop, seeds) -> None:
     sigma_curve, sigma_time = facts["sigma-ratio"]
     anchor = min(sigma_curve, key=lambda v: abs(v - 1))
     small = min(sigma_curve, key=lambda v: abs(v - 0.25))
+    wrong_text = ", ".join(
+        f"{name} {n}"
+        for name, n in sorted(facts["false_positives_by_relation"].items(), key=lambda i: -i[1])
+    )
+    expansion_curve, _ = facts["expansion"]
+    correct_r = [c for c, _, _ in expansion_curve.values()]
+    wrong_r = [w for _, w, _ in expansion_curve.values()]
+    expansion_text = (
+        f"As in the paper's Fig. 3b, r hardly matters at the anchor Σ: over r in "
+        f"[{min(expansion_curve):g}, {max(expansion_curve):g}] the mean correct relations stay "
+        f"within {min(correct_r):.1f}-{max(correct_r):.1f} and the false positives within "
+        f"{min(wrong_r):.1f}-{max(wrong_r):.1f}."
+    )
+    samples_curve, _ = facts["samples"]
+    k = sorted(samples_curve)
+    mid = min(k, key=lambda v: abs(v - 400))
+    samples_text = (
+        f"k_max behaves as in Fig. 3c: {samples_curve[k[0]][0]:.0f} correct at k_max = {k[0]:g}, "
+        f"{samples_curve[mid][0]:.0f} at {mid:g} and {samples_curve[k[-1]][0]:.0f} at {k[-1]:g}, "
+        f"while the false positives grow from {samples_curve[k[0]][1]:.0f} to "
+        f"{samples_curve[mid][1]:.0f} and {samples_curve[k[-1]][1]:.0f} (the paper: no more "
+        "correct diagnoses beyond 400, more false positives)."
+    )
     gap = np.mean([r["tuned_f1"] - r["best_f1"] for r in tuned])
     f1_curve = {v: f1(*sigma_curve[v]) for v in sigma_curve}
     near = [v for v, score in f1_curve.items() if score >= max(f1_curve.values()) - 0.01]
@@ -167,15 +191,15 @@ def write(experiment1, facts, tuned, fixed, loop, seeds) -> None:
         "",
         *experiment1,
         "**What differs and why.** Σ trades recall for false positives along one curve, as in "
-        f"the paper: at Σ ratio {small:g}, {sigma_curve[small][0]:.0f} correct and "
-        f"{sigma_curve[small][1]:.0f} false positives; at the anchor ({anchor:g}), "
-        f"{sigma_curve[anchor][0]:.0f} and {sigma_curve[anchor][1]:.0f}. Our false positives "
-        "at the anchor are more than the paper's: most are y and z edges the grasp came "
-        "within about two Σ of while the failure had another cause, and the simulated "
-        "detector puts the grasps of a random policy nearer those edges than the paper's "
-        "hand-placed handles did. The expansion ratio r and k_max change little beyond their "
-        "smallest values, as in the paper's Fig. 3 b and c. The sweeps are fast because "
-        f"diagnosis is: Fig. 3a's 500 diagnoses of the session took {sigma_time:.0f} s.",
+        f"the paper: at Σ ratio {small:.3g}, {sigma_curve[small][0]:.0f} correct and "
+        f"{sigma_curve[small][1]:.0f} false positives; at the anchor ({anchor:.3g}), "
+        f"{sigma_curve[anchor][0]:.0f} and {sigma_curve[anchor][1]:.0f}. We find more false "
+        f"positives at the anchor than the paper's 20; at the defaults they are {wrong_text}: "
+        "edges along y and z that a random grasp came within a few Σ of while its failure had "
+        "another cause (in the simulated world a random grasp is anywhere inside the detected "
+        "box along y and z). "
+        f"{expansion_text} {samples_text} The sweeps are fast because diagnosis is: Fig. 3a's "
+        f"500 diagnoses of the session took {sigma_time:.0f} s.",
         "",
         "## Search settings tuned from annotated failures (the paper's future work)",
         "",
