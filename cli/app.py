@@ -8,62 +8,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
-import numpy as np
 import typer
-from execmodel.core import world
-from execmodel.core.correction import (
-    BELOW_MIN_SUCCESS,
-    CORRECTION_ALPHA,
-    CorrectionParams,
-    correct_failures,
-)
-from execmodel.core.diagnosis import SearchParams, diagnose_failures
-from execmodel.core.evaluation import evaluate_diagnoses
-from execmodel.core.handle_grasp import HANDLE_GRASP
-from execmodel.core.model import SearchDefaults, learn_model, retrain_model
-from execmodel.core.preconditions import DEFAULT_MODE
-from execmodel.core.search_tuning import (
-    PER_PARAMETER_RATIOS,
-    TUNING_RATIOS,
-    sweep_values,
-    tune_search,
-)
-from execmodel.core.search_tuning import sweep as sweep_diagnoses
-from execmodel.formats.diagnoses import diagnosis_columns
 from execmodel.formats.errors import InputError
-from execmodel.formats.experiences import (
-    experiences_to_table,
-    proposal_experiences,
-    read_handle_table,
-    simulated_experiences,
-    write_parquet,
-)
-from execmodel.formats.inputs import check_output
-from execmodel.formats.logs import read_diagnoses_file
-from execmodel.formats.model_file import provenance, read_model, write_model
-from execmodel.formats.outputs import write_session_output
-from execmodel.formats.plots import write_sweep_figure
-from execmodel.formats.tables import TABLE_SUFFIXES, sweep_table, write_table
-
-from . import report
-from .common import (
-    annotated_failures,
-    evaluation_summary,
-    failure_arrays,
-    failure_batch,
-    load_diagnoses_for,
-    load_logs,
-    of_action,
-    parse_preconditions,
-    parse_values,
-    propose_grasps,
-    resolve_profile,
-    run_diagnosis,
-    tuning_summary,
-    usable_success_model,
-    write_diagnoses,
-    write_synthetic,
-)
 
 app = typer.Typer(
     name="execmodel",
@@ -76,9 +22,7 @@ app = typer.Typer(
 Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or folders.")]
 ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
-Seed = Annotated[
-    int, typer.Option(min=0, max=2**63 - 1, help="Seed of the random generator.")
-]
+Seed = Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Seed of the random generator.")]
 ProfileOption = Annotated[
     Path | None,
     typer.Option(
@@ -130,6 +74,8 @@ SEARCH_OPTIONS = {
 def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions):
     """SearchParams from the options; Σ and α not given come from the model's tuned settings,
     or else Σ = the anchor and α = 0.8 (the paper's)."""
+    from execmodel.core.diagnosis import SearchParams
+
     tuned = model.search
     if sigma_ratio is not None:
         sigma = tuple(sigma_ratio * s for s in model.sigma_anchor)
@@ -176,6 +122,15 @@ def simulate(
     as_json: JsonFlag = False,
 ) -> None:
     """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure."""
+    from execmodel.core import world
+    from execmodel.formats.experiences import simulated_experiences
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import read_model
+    from execmodel.formats.outputs import write_session_output
+
+    from . import report
+    from .common import propose_grasps, usable_success_model
+
     if not 1 <= episodes <= world.MAX_EPISODES:
         raise InputError(None, f"--episodes must be in [1, {world.MAX_EPISODES}]")
     model_path = None if policy == "random" else Path(policy)
@@ -222,6 +177,19 @@ def sample(
     as_json: JsonFlag = False,
 ) -> None:
     """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
+    import numpy as np
+    from execmodel.formats.experiences import (
+        experiences_to_table,
+        proposal_experiences,
+        read_handle_table,
+        write_parquet,
+    )
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import read_model
+
+    from . import report
+    from .common import propose_grasps, usable_success_model
+
     model = read_model(model_path).model
     usable_success_model(model, model_path)
     check_output(output, [model_path, handles_path], (".parquet",))
@@ -248,6 +216,12 @@ def evaluate(
     as_json: JsonFlag = False,
 ) -> None:
     """The paper's accounting: ground-truth relations, correctly identified, false positives."""
+    from execmodel.core.evaluation import evaluate_diagnoses
+    from execmodel.formats.logs import read_diagnoses_file
+
+    from . import report
+    from .common import evaluation_summary, load_logs
+
     experiences, _ = load_logs(truth, profile, salvage)
     records = read_diagnoses_file(diagnoses_path)
     annotated = {
@@ -274,6 +248,12 @@ def extract(
     as_json: JsonFlag = False,
 ) -> None:
     """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table."""
+    from execmodel.formats.experiences import experiences_to_table, write_parquet
+    from execmodel.formats.inputs import check_output
+
+    from . import report
+    from .common import load_logs
+
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
     check_output(output, files, (".parquet",))
     write_parquet(experiences_to_table(experiences), output)
@@ -308,6 +288,16 @@ def learn(
     as_json: JsonFlag = False,
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences."""
+    import numpy as np
+    from execmodel.core.handle_grasp import HANDLE_GRASP
+    from execmodel.core.model import learn_model
+    from execmodel.core.preconditions import DEFAULT_MODE
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import provenance, write_model
+
+    from . import report
+    from .common import failure_arrays, load_logs, of_action, parse_preconditions
+
     experiences, files = load_logs(logs, profile, salvage)
     check_output(output, files, (".json",))
     experiences = of_action(experiences, HANDLE_GRASP.action)
@@ -363,6 +353,21 @@ def diagnose(
     as_json: JsonFlag = False,
 ) -> None:
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
+    import numpy as np
+    from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import read_model
+
+    from . import report
+    from .common import (
+        failure_batch,
+        load_logs,
+        of_action,
+        resolve_profile,
+        run_diagnosis,
+        write_diagnoses,
+    )
+
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
     check_output(output, [*files, model_path], (".parquet", ".mcap"))
@@ -420,6 +425,28 @@ def correct(
     as_json: JsonFlag = False,
 ) -> None:
     """Propose corrected parameters for failed attempts (Algorithm 2, or aimed at R's middle)."""
+    import numpy as np
+    from execmodel.core.correction import (
+        BELOW_MIN_SUCCESS,
+        CORRECTION_ALPHA,
+        CorrectionParams,
+        correct_failures,
+    )
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import read_model
+
+    from . import report
+    from .common import (
+        failure_batch,
+        load_diagnoses_for,
+        load_logs,
+        of_action,
+        resolve_profile,
+        run_diagnosis,
+        usable_success_model,
+        write_synthetic,
+    )
+
     model_file = read_model(model_path)
     model = model_file.model
     usable_success_model(model, model_path)
@@ -496,6 +523,18 @@ def sweep(
 ) -> None:
     """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
     false-positive relations against the annotations."""
+    import numpy as np
+    from execmodel.core.diagnosis import SearchParams, diagnose_failures
+    from execmodel.core.search_tuning import sweep as sweep_diagnoses
+    from execmodel.core.search_tuning import sweep_values
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import read_model
+    from execmodel.formats.plots import write_sweep_figure
+    from execmodel.formats.tables import TABLE_SUFFIXES, sweep_table, write_table
+
+    from . import report
+    from .common import annotated_failures, failure_batch, load_logs, of_action, parse_values
+
     model = read_model(model_path).model
     experiences, files = load_logs(logs, profile, salvage)
     check_output(output, [*files, model_path], TABLE_SUFFIXES)
@@ -573,6 +612,16 @@ def tune(
 ) -> None:
     """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
     in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise."""
+    import numpy as np
+    from execmodel.core.diagnosis import diagnose_failures
+    from execmodel.core.model import SearchDefaults
+    from execmodel.core.search_tuning import PER_PARAMETER_RATIOS, TUNING_RATIOS, tune_search
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import provenance, read_model, write_model
+
+    from . import report
+    from .common import annotated_failures, failure_batch, load_logs, of_action, tuning_summary
+
     model_file = read_model(model_path)
     model = model_file.model
     experiences, files = load_logs(logs, profile, salvage)
@@ -626,6 +675,14 @@ def retrain(
     as_json: JsonFlag = False,
 ) -> None:
     """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
+    import numpy as np
+    from execmodel.core.model import retrain_model
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import provenance, read_model, write_model
+
+    from . import report
+    from .common import failure_arrays, load_logs, of_action
+
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
     experiences = of_action(experiences, model_file.model.action)
