@@ -15,18 +15,35 @@ app = typer.Typer(
     name="execmodel",
     help="Diagnose failed robot grasps and correct them, from recorded logs.",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
 
-Logs = Annotated[list[Path], typer.Argument(help="Experience logs: files or folders.")]
-ModelOption = Annotated[Path, typer.Option("--model", "-m", help="Model file (JSON).")]
+Logs = Annotated[
+    list[Path],
+    typer.Argument(
+        metavar="LOG...",
+        help="Logs: Parquet tables, MCAP files, ROS 1 .bag files, rosbag2 folders, or folders "
+        "holding them.",
+    ),
+]
+ModelOption = Annotated[
+    Path, typer.Option("--model", "-m", metavar="MODEL", help="Model file (JSON).")
+]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
-Seed = Annotated[int, typer.Option(min=0, max=2**63 - 1, help="Seed of the random generator.")]
+QuietFlag = Annotated[
+    bool, typer.Option("--quiet", "-q", help="Print no report (errors still go to stderr).")
+]
+Seed = Annotated[
+    int,
+    typer.Option(min=0, max=2**63 - 1, metavar="SEED", help="Seed of the random generator."),
+]
 ProfileOption = Annotated[
     Path | None,
     typer.Option(
-        "--profile", help="Topic profile (TOML) for robot recordings; default hsr-handle-grasp."
+        "--profile",
+        metavar="PROFILE.toml",
+        help="Topic profile (TOML) for robot recordings; default hsr-handle-grasp.",
     ),
 ]
 SalvageFlag = Annotated[
@@ -37,21 +54,25 @@ SalvageFlag = Annotated[
     ),
 ]
 
-RunsOption = Annotated[int, typer.Option(help="n: repetitions of the search per failure.")]
+RunsOption = Annotated[
+    int, typer.Option(metavar="N", help="n: repetitions of the search per failure.")
+]
 AlphaOption = Annotated[
     float | None,
     typer.Option(
         help="α: keep relations found in more than this fraction of the runs "
-        "[default: the model's tuned α, else 0.8]."
+        "(default: the model's tuned α, else 0.8)."
     ),
 ]
-SamplesOption = Annotated[int, typer.Option(help="k_max: samples per search region.")]
+SamplesOption = Annotated[int, typer.Option(metavar="N", help="k_max: samples per search region.")]
 SigmaRatioOption = Annotated[
     float | None,
-    typer.Option(help="Σ as a multiple of the Σ anchor [default: the model's tuned Σ, else 1.0]."),
+    typer.Option(help="Σ as a multiple of the Σ anchor (default: the model's tuned Σ, else 1.0)."),
 ]
-ExpansionOption = Annotated[float, typer.Option(help="r: search-region growth ratio.")]
-MaxExpansionsOption = Annotated[int, typer.Option(help="Bound on region growths.")]
+ExpansionOption = Annotated[
+    float, typer.Option(metavar="FLOAT", help="r: search-region growth ratio.")
+]
+MaxExpansionsOption = Annotated[int, typer.Option(metavar="N", help="Bound on region growths.")]
 
 #: Simulated sessions start at 2026-01-05T09:00:00Z, so the same seed gives the same bytes.
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
@@ -99,16 +120,50 @@ def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expa
         raise InputError(None, f"{option}: {message}" if option else message) from None
 
 
+def _set_quiet(quiet: bool) -> None:
+    """``--quiet``: the report prints nothing (errors are not the report's: they still show)."""
+    from . import report
+
+    report.console.quiet = quiet
+
+
+def _version(shown: bool) -> None:
+    if shown:
+        from importlib.metadata import version
+
+        typer.echo(f"execmodel {version('execmodel')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[
+        bool,
+        typer.Option(
+            "--version", callback=_version, is_eager=True, help="Print the version and exit."
+        ),
+    ] = False,
+) -> None:
+    """Diagnose failed robot grasps and correct them, from recorded logs.
+
+    A nightly pass: execmodel extract LOG... -o experiences.parquet; execmodel learn
+    experiences.parquet -o model.json; execmodel diagnose experiences.parquet -m model.json -o
+    diagnoses.parquet; execmodel correct ... -o corrections.parquet; execmodel retrain ... -o
+    model2.json.
+    """
+
+
 def _emit_json(enabled: bool, summary: dict) -> None:
     if enabled:
         sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
 
 
-@app.command()
 def simulate(
     outputs: Annotated[
         list[Path],
-        typer.Option("--output", "-o", help="Log to write (.parquet or .mcap); may repeat."),
+        typer.Option(
+            "--output", "-o", metavar="FILE", help="Log to write (.parquet or .mcap); may repeat."
+        ),
     ],
     episodes: Annotated[int, typer.Option(help="Number of grasp attempts.")] = 100,
     seed: Seed = 0,
@@ -119,9 +174,11 @@ def simulate(
         int | None,
         typer.Option(min=0, help="Seed of the handles alone (same handles, other policy)."),
     ] = None,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure."""
+    _set_quiet(quiet)
     from execmodel.core import world
     from execmodel.formats.experiences import simulated_experiences
     from execmodel.formats.inputs import check_output
@@ -166,17 +223,20 @@ def simulate(
     )
 
 
-@app.command()
 def sample(
     model_path: ModelOption,
     handles_path: Annotated[
         Path, typer.Option("--handles", help="Table with the six handle_* columns.")
     ],
-    output: Annotated[Path, typer.Option("--output", "-o", help="Proposals to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Proposals to write.")
+    ],
     seed: Seed = 0,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.experiences import (
         experiences_to_table,
@@ -205,7 +265,6 @@ def sample(
     )
 
 
-@app.command()
 def evaluate(
     diagnoses_path: Annotated[Path, typer.Argument(help="Diagnoses file.")],
     truth: Annotated[
@@ -213,9 +272,11 @@ def evaluate(
     ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """The paper's accounting: ground-truth relations, correctly identified, false positives."""
+    _set_quiet(quiet)
     from execmodel.core.evaluation import evaluate_diagnoses
     from execmodel.formats.logs import read_diagnoses_file
 
@@ -239,15 +300,18 @@ def evaluate(
     _emit_json(as_json, evaluation_summary(result))
 
 
-@app.command()
 def extract(
     logs: Logs,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Experience table to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Experience table to write.")
+    ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table."""
+    _set_quiet(quiet)
     from execmodel.formats.experiences import experiences_to_table, write_parquet
     from execmodel.formats.inputs import check_output
 
@@ -275,19 +339,22 @@ def extract(
     )
 
 
-@app.command()
 def learn(
     logs: Logs,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Model file to write.")
+    ],
     preconditions: Annotated[
         str | None,
         typer.Option(help="Replace the learned preconditions: name=0|1,... or a TOML file."),
     ] = None,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.core.handle_grasp import HANDLE_GRASP
     from execmodel.core.model import learn_model
@@ -336,11 +403,12 @@ def learn(
     )
 
 
-@app.command()
 def diagnose(
     logs: Logs,
     model_path: ModelOption,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Diagnoses file to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Diagnoses file to write.")
+    ],
     runs: RunsOption = 50,
     alpha: AlphaOption = None,
     samples: SamplesOption = 200,
@@ -350,9 +418,11 @@ def diagnose(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.diagnoses import diagnosis_columns
     from execmodel.formats.inputs import check_output
@@ -390,11 +460,12 @@ def diagnose(
     )
 
 
-@app.command()
 def correct(
     logs: Logs,
     model_path: ModelOption,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Synthetic experiences to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Synthetic experiences to write.")
+    ],
     diagnoses_path: Annotated[
         Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.")
     ] = None,
@@ -414,17 +485,19 @@ def correct(
     alpha: Annotated[
         float | None,
         typer.Option(
-            help="α of the diagnosis run here when --diagnoses is not given [default: 0.2 with "
-            "--method centre (moving a parameter that was not a cause to the middle of R costs "
-            "nothing), the model's α with --method paper]."
+            help="α of the diagnosis run here when --diagnoses is not given (default: 0.2 with "
+            "--method centre, as moving a parameter that was not a cause to the middle of R "
+            "costs nothing; the model's α with --method paper)."
         ),
     ] = None,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Propose corrected parameters for failed attempts (Algorithm 2, or aimed at R's middle)."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.core.correction import (
         BELOW_MIN_SUCCESS,
@@ -493,7 +566,6 @@ def correct(
     )
 
 
-@app.command()
 def sweep(
     logs: Logs,
     model_path: ModelOption,
@@ -504,7 +576,8 @@ def sweep(
         str, typer.Option(help="Values: a,b,c or start:stop:count (e.g. 0.05:2:100).")
     ],
     output: Annotated[
-        Path, typer.Option("--output", "-o", help="Table to write (.parquet, .csv).")
+        Path,
+        typer.Option("--output", "-o", metavar="FILE", help="Table to write (.parquet, .csv)."),
     ],
     repeats: Annotated[int, typer.Option(help="Diagnoses per value, seeds S, S+1, ...")] = 5,
     plot: Annotated[
@@ -519,10 +592,12 @@ def sweep(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
     false-positive relations against the annotations."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.core.diagnosis import SearchParams, diagnose_failures
     from execmodel.core.search_tuning import sweep as sweep_diagnoses
@@ -587,11 +662,12 @@ def sweep(
     )
 
 
-@app.command()
 def tune(
     logs: Logs,
     model_path: ModelOption,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Model file to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Model file to write.")
+    ],
     objective: Annotated[str, typer.Option(help="What to maximise: f1 (of relations).")] = "f1",
     min_precision: Annotated[
         float | None,
@@ -608,10 +684,12 @@ def tune(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
     in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.core.diagnosis import diagnose_failures
     from execmodel.core.model import SearchDefaults
@@ -662,19 +740,22 @@ def tune(
     _emit_json(as_json, {**tuning_summary(tuned, len(batch.failures)), "model": str(output)})
 
 
-@app.command()
 def retrain(
     logs: Logs,
     model_path: ModelOption,
-    output: Annotated[Path, typer.Option("--output", "-o", help="New model file to write.")],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="New model file to write.")
+    ],
     only_corrections: Annotated[
         bool, typer.Option(help="Learn F only from failures and their corrections.")
     ] = False,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
+    _set_quiet(quiet)
     import numpy as np
     from execmodel.core.model import retrain_model
     from execmodel.formats.inputs import check_output
@@ -715,6 +796,22 @@ def retrain(
             "model": str(output),
         },
     )
+
+
+#: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
+for _command in (
+    extract,
+    learn,
+    diagnose,
+    evaluate,
+    correct,
+    retrain,
+    tune,
+    sweep,
+    simulate,
+    sample,
+):
+    app.command()(_command)
 
 
 def main() -> None:

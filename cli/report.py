@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import contextlib
+import io
+import sys
 from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -13,21 +15,59 @@ from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.formats.experiences import Experiences
 from execmodel.formats.recording import ExtractionReport
+from rich import box
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-console = Console(stderr=True, highlight=False)
+
+class Report:
+    """Where the reports go: stderr, as rich text on a terminal and as plain text elsewhere.
+
+    On a terminal: rich tables, colour (unless ``NO_COLOR``), progress bars. In a pipe or a
+    cron job: no colour, prose and paths never wrapped, tables as plain Markdown-style rows,
+    no trailing spaces, so that ``grep`` and mail readers see whole lines. ``quiet``: nothing.
+    """
+
+    def __init__(self) -> None:
+        self.quiet = False
+        self.terminal = Console(stderr=True, highlight=False)
+
+    @property
+    def is_terminal(self) -> bool:
+        return self.terminal.is_terminal
+
+    def print(self, *objects, **options) -> None:
+        if self.quiet:
+            return
+        if self.is_terminal:
+            self.terminal.print(*objects, **options)
+            return
+        plain = Console(
+            file=io.StringIO(), width=10_000, soft_wrap=True, no_color=True, highlight=False,
+            force_terminal=False, emoji=False,
+        )  # fmt: skip
+        for item in objects:
+            if isinstance(item, Table):
+                item.box = box.MARKDOWN
+                item.title_justify = "left"
+        with plain.capture() as captured:
+            plain.print(*objects, **options)
+        text = "\n".join(line.rstrip() for line in captured.get().splitlines())
+        sys.stderr.write(text + "\n")
+
+
+console = Report()
 
 
 @contextlib.contextmanager
 def progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
     """A progress bar on an interactive terminal; nothing in pipelines and cron jobs."""
-    if not console.is_terminal or total == 0:
+    if not console.is_terminal or console.quiet or total == 0:
         yield lambda done: None
         return
     columns = (f"[bold]{label}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=True) as bar:
+    with Progress(*columns, console=console.terminal, transient=True) as bar:
         task = bar.add_task(label, total=total)
         yield lambda done: bar.advance(task, done)
 

@@ -1,0 +1,110 @@
+"""Reports as a pipe or a cron job sees them: whole lines, no colour, --quiet, --version.
+
+The commands run in-process with stderr captured (not a terminal), as in a pipeline.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+from inprocess import run
+
+SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
+ANSI = re.compile(r"\x1b\[")
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("reports")
+    # A long folder name: a report that wraps at 80 columns would break this path.
+    deep = folder / ("nightly_logs_of_the_kitchen_robot_" * 3)
+    deep.mkdir()
+    shutil.copy(SAMPLE / "handle_grasps.parquet", deep / "handle_grasps.parquet")
+    result = run(
+        folder,
+        "learn",
+        deep / "handle_grasps.parquet",
+        "--preconditions",
+        SAMPLE / "paper_preconditions.toml",
+        "-o",
+        deep / "model.json",
+    )
+    assert result.returncode == 0, result.stderr
+    return deep
+
+
+def commands(work: Path) -> dict[str, list]:
+    log, model = work / "handle_grasps.parquet", work / "model.json"
+    return {
+        "learn": [
+            "learn",
+            log,
+            "--preconditions",
+            SAMPLE / "paper_preconditions.toml",
+            "-o",
+            work / "m2.json",
+        ],
+        "diagnose": ["diagnose", log, "-m", model, "-o", work / "d.parquet", "--runs", "5"],
+        "correct": ["correct", log, "-m", model, "-o", work / "c.parquet"],
+        "extract": ["extract", log, "-o", work / "e.parquet"],
+    }
+
+
+@pytest.mark.parametrize("name", ["learn", "diagnose", "correct", "extract"])
+def test_reports_in_a_pipe_are_plain_whole_lines(work: Path, name: str) -> None:
+    result = run(work, *commands(work)[name])
+    assert result.returncode == 0, result.stderr
+    lines = result.stderr.splitlines()
+    assert not ANSI.search(result.stderr)
+    assert all(line == line.rstrip() for line in lines), "trailing spaces"
+    # Every path printed is whole on its line, and "Wrote" never ends a line.
+    assert any(str(work) in line for line in lines)
+    assert not any(line.endswith("Wrote") for line in lines)
+    assert not any(set(line) & set("┏┃━╇│└") for line in lines), "box drawing in a pipe"
+
+
+def test_quiet_prints_nothing_on_success_but_still_reports_errors(work: Path) -> None:
+    quiet = run(work, *commands(work)["diagnose"], "--quiet")
+    assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout == ""
+    summary = run(work, *commands(work)["diagnose"], "--quiet", "--json")
+    assert summary.stderr == "" and json.loads(summary.stdout)["failures"] == 86
+    failed = run(
+        work,
+        "diagnose",
+        work / "missing.parquet",
+        "-m",
+        work / "model.json",
+        "-o",
+        work / "x.parquet",
+        "--quiet",
+    )
+    assert failed.returncode == 2 and "missing.parquet" in failed.stderr
+
+
+def test_version_and_usage_errors_are_one_line(work: Path) -> None:
+    version = run(work, "--version")
+    assert version.returncode == 0 and re.fullmatch(r"execmodel \S+\n", version.stdout)
+    for args in (["diagnose", "x", "-m", "m", "-o", "o", "--runs", "abc"], ["nosuch"]):
+        result = run(work, *args)
+        assert result.returncode == 2
+        assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+
+
+def test_json_error_is_one_object_on_stdout(work: Path) -> None:
+    result = run(
+        work,
+        "diagnose",
+        work / "missing.parquet",
+        "-m",
+        work / "model.json",
+        "-o",
+        work / "x.parquet",
+        "--json",
+    )
+    assert result.returncode == 2
+    error = json.loads(result.stdout)
+    assert error["exit_code"] == 2 and "missing.parquet" in error["error"]
