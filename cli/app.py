@@ -120,6 +120,18 @@ def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expa
         raise InputError(None, f"{option}: {message}" if option else message) from None
 
 
+def row_output(output: Path, inputs: list[Path], as_json: bool, mcap: bool = True) -> None:
+    """Check a row result's target: ``-`` (JSON Lines on stdout) or a file of a known ending."""
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.outputs import ROW_SUFFIXES, STDOUT
+
+    if str(output) == STDOUT:
+        if as_json:
+            raise InputError(None, "-o - and --json both write to stdout: choose one")
+        return
+    check_output(output, inputs, [s for s in ROW_SUFFIXES if mcap or s != ".mcap"])
+
+
 def _set_quiet(quiet: bool) -> None:
     """``--quiet``: the report prints nothing (errors are not the report's: they still show)."""
     from . import report
@@ -312,15 +324,15 @@ def extract(
 ) -> None:
     """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table."""
     _set_quiet(quiet)
-    from execmodel.formats.experiences import experiences_to_table, write_parquet
-    from execmodel.formats.inputs import check_output
+    from execmodel.formats.experiences import experiences_to_table
+    from execmodel.formats.outputs import write_rows
 
     from . import report
     from .common import load_logs
 
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
-    check_output(output, files, (".parquet",))
-    write_parquet(experiences_to_table(experiences), output)
+    row_output(output, files, as_json, mcap=False)
+    write_rows(output, experiences_to_table(experiences))
     report.extracted(len(experiences), output)
     _emit_json(
         as_json,
@@ -425,7 +437,6 @@ def diagnose(
     _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.diagnoses import diagnosis_columns
-    from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
     from . import report
@@ -440,7 +451,7 @@ def diagnose(
 
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
-    check_output(output, [*files, model_path], (".parquet", ".mcap"))
+    row_output(output, [*files, model_path], as_json)
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
@@ -455,6 +466,8 @@ def diagnose(
         {
             "failures": len(failures),
             "diagnosed": int(diagnoses.found.sum()),
+            "relations": report.relation_counts(columns["relations"]),
+            "causes": report.cause_counts(columns["relations"]),
             "output": str(output),
         },
     )
@@ -505,7 +518,6 @@ def correct(
         CorrectionParams,
         correct_failures,
     )
-    from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
     from . import report
@@ -525,7 +537,7 @@ def correct(
     usable_success_model(model, model_path)
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
-    check_output(output, inputs, (".parquet", ".mcap"))
+    row_output(output, inputs, as_json)
     try:
         correction = CorrectionParams(
             kappa=kappa, candidates=candidates, method=method, min_success=min_success

@@ -11,7 +11,8 @@ from pathlib import Path
 
 from execmodel.core.correction import Corrections
 from execmodel.core.diagnosis import Diagnoses
-from execmodel.core.evaluation import Evaluation
+from execmodel.core.evaluation import Evaluation, causes_of
+from execmodel.core.handle_grasp import CAUSE_PHRASES
 from execmodel.core.model import ExecutionModel
 from execmodel.formats.experiences import Experiences
 from execmodel.formats.recording import ExtractionReport
@@ -94,15 +95,28 @@ def learned(
     )
 
 
+def cause_counts(relations: list) -> dict[str, int]:
+    """Failures each cause explains (a failure may have several), most frequent first."""
+    counts = Counter(cause for names in relations for cause in causes_of(names))
+    return dict(counts.most_common())
+
+
+def relation_counts(relations: list) -> dict[str, int]:
+    """Failures each relation was diagnosed in, by name."""
+    return dict(sorted(Counter(name for names in relations for name in names).items()))
+
+
 def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output: Path) -> None:
     n = len(failures)
     found = int(diagnoses.found.sum())
-    counts = Counter(name for names in columns["relations"] for name in names)
-    table = Table(title=f"Diagnoses of {n} failed attempts ({found} diagnosed)")
-    table.add_column("relation")
+    causes = cause_counts(columns["relations"])
+    table = Table(title=f"Diagnoses of {n} failed attempts ({found} diagnosed), by cause")
+    table.add_column("the gripper was")
     table.add_column("failures", justify="right")
-    for name, count in counts.most_common():
-        table.add_row(name, str(count))
+    for cause, count in causes.items():
+        table.add_row(CAUSE_PHRASES.get(cause, cause), str(count))
+    if n - found:
+        table.add_row("(no diagnosis)", str(n - found))
     console.print(table)
     shown = min(n, 10)
     if shown:

@@ -67,6 +67,16 @@ CAUSE_RELATIONS: dict[str, tuple[str, ...]] = {
     "too_low": ("below", "centered_along_z"),
 }
 
+#: How a person names each cause, completing "the gripper was ...".
+CAUSE_PHRASES: dict[str, str] = {
+    "too_far": "too far in front of the handle to reach it",
+    "collision": "too close: into the handle or the drawer",
+    "too_left": "too far left",
+    "too_right": "too far right",
+    "too_high": "too high",
+    "too_low": "too low",
+}
+
 #: The preconditions the paper's operator set by hand for the drawer-handle experiments.
 PAPER_PRECONDITIONS: dict[str, bool] = {
     "in_front_of_x": True,

@@ -1,36 +1,105 @@
-"""Writing results in the format the target's ending asks for: ``.parquet`` or ``.mcap``."""
+"""Writing results in the format the target's ending asks for, decided here and only here.
+
+``.parquet`` (the default), ``.mcap`` (JSON messages and 3D scenes, where the result has them),
+``.jsonl`` (one JSON object per row), ``.csv`` (lists joined with ``;``), and ``-``: JSON Lines
+on stdout, for shell pipelines.
+"""
 
 from __future__ import annotations
 
+import datetime as dt
+import json
+import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 
+from .atomic import atomic_output, write_bytes_atomically
 from .experiences import Experiences, experiences_to_table, write_parquet
 from .mcap_results import AttemptScene, write_diagnoses_mcap, write_experiences_mcap
 from .mcap_session import write_session_mcap
 
+#: The target that means stdout.
+STDOUT = "-"
+
+#: Endings of row results (diagnoses, synthetic experiences, experience tables).
+ROW_SUFFIXES = (".parquet", ".mcap", ".jsonl", ".csv")
+
+
+def output_format(target: str | Path) -> str:
+    """``"stdout"``, ``"mcap"``, ``"jsonl"``, ``"csv"`` or ``"parquet"``, from the target."""
+    if str(target) == STDOUT:
+        return "stdout"
+    suffix = Path(target).suffix.lower()
+    return {".mcap": "mcap", ".jsonl": "jsonl", ".csv": "csv"}.get(suffix, "parquet")
+
 
 def is_mcap(target: Path) -> bool:
-    return Path(target).suffix.lower() == ".mcap"
+    return output_format(target) == "mcap"
 
 
 def write_diagnoses_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
-    """The diagnoses table as Parquet, or as MCAP with its 3D scenes."""
+    """The diagnoses table in the target's format (MCAP with its 3D scenes)."""
     if is_mcap(target):
         write_diagnoses_mcap(target, table, scenes)
     else:
-        write_parquet(table, target)
+        write_rows(target, table)
 
 
 def write_synthetic_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
-    """Synthetic experiences as Parquet, or as MCAP with its 3D scenes."""
+    """Synthetic experiences in the target's format (MCAP with its 3D scenes)."""
     if is_mcap(target):
         write_experiences_mcap(target, table, scenes)
     else:
+        write_rows(target, table)
+
+
+def write_rows(target: str | Path, table: pa.Table) -> None:
+    """A table as Parquet, JSON Lines, CSV or JSON Lines on stdout, by the target."""
+    kind = output_format(target)
+    if kind == "parquet":
         write_parquet(table, target)
+    elif kind == "stdout":
+        sys.stdout.write("".join(line + "\n" for line in json_lines(table)))
+        sys.stdout.flush()
+    elif kind == "jsonl":
+        write_bytes_atomically(target, "".join(f"{line}\n" for line in json_lines(table)).encode())
+    else:
+        _write_csv(target, table)
+
+
+def json_lines(table: pa.Table) -> list[str]:
+    """One JSON object per row: stamps as ISO 8601 strings, NaN as null, keys in column order."""
+    return [json.dumps({k: _plain(v) for k, v in row.items()}) for row in table.to_pylist()]
+
+
+def _plain(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dt.datetime):
+        return value.isoformat().replace("+00:00", "Z")
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _write_csv(target: str | Path, table: pa.Table) -> None:
+    """CSV with list columns joined by ``;`` (CSV has no lists)."""
+    import pyarrow.compute as pc
+    import pyarrow.csv as csv
+
+    columns = []
+    for name in table.column_names:
+        column = table.column(name)
+        if pa.types.is_list(column.type):
+            column = pc.binary_join(pc.cast(column, pa.list_(pa.string())), ";")
+        columns.append(column)
+    flat = pa.table(columns, names=table.column_names)
+    with atomic_output(target) as temporary:
+        csv.write_csv(flat, temporary)
 
 
 def write_session_output(

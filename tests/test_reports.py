@@ -10,11 +10,24 @@ import re
 import shutil
 from pathlib import Path
 
+import pyarrow.parquet as pq
 import pytest
 from inprocess import run
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
 ANSI = re.compile(r"\x1b\[")
+RELATIONS = {
+    "in_front_of_x",
+    "far_in_front_of_x",
+    "behind_x",
+    "in_front_of_y",
+    "behind_y",
+    "above",
+    "below",
+    "centered_along_x",
+    "centered_along_y",
+    "centered_along_z",
+}
 
 
 @pytest.fixture(scope="module")
@@ -108,3 +121,35 @@ def test_json_error_is_one_object_on_stdout(work: Path) -> None:
     assert result.returncode == 2
     error = json.loads(result.stdout)
     assert error["exit_code"] == 2 and "missing.parquet" in error["error"]
+
+
+def test_rows_as_json_lines_on_stdout_and_in_files_and_csv(work: Path) -> None:
+    import csv
+
+    log, model = work / "handle_grasps.parquet", work / "model.json"
+    piped = run(work, "diagnose", log, "-m", model, "-o", "-", "--runs", "5")
+    assert piped.returncode == 0, piped.stderr
+    rows = [json.loads(line) for line in piped.stdout.splitlines()]
+    assert len(rows) == 86 and all(isinstance(r["relations"], list) for r in rows)
+    assert rows[0]["stamp"].endswith("Z")
+    assert run(work, "correct", log, "-m", model, "-o", work / "c.jsonl").returncode == 0
+    corrected = [json.loads(line) for line in (work / "c.jsonl").read_text().splitlines()]
+    assert {r["correction"] for r in corrected} <= {"local", "from_violation"}
+    assert (
+        run(work, "diagnose", log, "-m", model, "-o", work / "d.csv", "--runs", "5").returncode == 0
+    )
+    with open(work / "d.csv", newline="") as stream:
+        table = list(csv.DictReader(stream))
+    assert [r["episode_id"] for r in table] == [r["episode_id"] for r in rows]
+    assert all(set(r["relations"].split(";")) <= RELATIONS for r in table if r["relations"])
+    both = run(work, "diagnose", log, "-m", model, "-o", "-", "--json")
+    assert both.returncode == 2 and "stdout" in both.stderr
+
+
+def test_diagnose_json_counts_relations_and_causes(work: Path) -> None:
+    result = run(work, *commands(work)["diagnose"], "--json")
+    summary = json.loads(result.stdout)
+    table = pq.read_table(work / "d.parquet").to_pydict()
+    for name, count in summary["relations"].items():
+        assert count == sum(name in r for r in table["relations"])
+    assert summary["causes"]["too_far"] == summary["relations"]["far_in_front_of_x"]
