@@ -810,8 +810,33 @@ def retrain(
     )
 
 
+def info(
+    paths: Annotated[
+        list[Path], typer.Argument(metavar="PATH...", help="Logs, models or results.")
+    ],
+    profile: ProfileOption = None,
+    quiet: QuietFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """What a log, a recording, a model or a result file holds (like `mcap info`).
+
+    Example: execmodel info sample_logs/handle_grasps.mcap model.json diagnoses.parquet
+    """
+    _set_quiet(quiet)
+    from execmodel.formats.info import describe
+
+    from . import report
+    from .common import resolve_profile
+
+    chosen = resolve_profile(profile)
+    described = [describe(path, chosen) for path in paths]
+    report.described(described)
+    _emit_json(as_json, {"files": described})
+
+
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
 for _command in (
+    info,
     extract,
     learn,
     diagnose,

@@ -153,3 +153,26 @@ def test_diagnose_json_counts_relations_and_causes(work: Path) -> None:
     for name, count in summary["relations"].items():
         assert count == sum(name in r for r in table["relations"])
     assert summary["causes"]["too_far"] == summary["relations"]["far_in_front_of_x"]
+
+
+def test_info_on_each_kind_of_file(work: Path) -> None:
+    log, model = work / "handle_grasps.parquet", work / "model.json"
+    assert run(work, *commands(work)["diagnose"]).returncode == 0
+    assert run(work, *commands(work)["correct"]).returncode == 0
+    paths = [SAMPLE / "handle_grasps.mcap", log, model, work / "d.parquet", work / "c.parquet"]
+    result = run(work, "info", *paths, "--json")
+    assert result.returncode == 0, result.stderr
+    recording, table, described_model, diagnoses, synthetic = json.loads(result.stdout)["files"]
+    assert recording["kind"] == "recording" and recording["attempts"] == 100
+    counts = {t["topic"]: t["messages"] for t in recording["topics"]}
+    assert counts["/grasp_handle/goal_pose"] == 100
+    assert recording["frames"]["/grasp_handle/goal_pose"] == {"base_link": 100}
+    assert table["kind"] == "experiences" and table["failures"] == 86
+    assert described_model["kind"] == "model"
+    assert described_model["preconditions"]["(default)"]["far_in_front_of_x"] == 0
+    assert described_model["training"] == {"experiences": 100, "successes": 14}
+    assert diagnoses["kind"] == "diagnoses" and diagnoses["failures"] == 86
+    assert diagnoses["made_with"]["runs"] == [5]
+    assert synthetic["kind"] == "synthetic" and synthetic["synthetic"] == synthetic["rows"] == 86
+    plain = run(work, "info", *paths)
+    assert "100 attempts, 86 failures" in plain.stderr and "/grasp_handle/goal_pose" in plain.stderr

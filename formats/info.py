@@ -1,0 +1,276 @@
+"""What a file holds, like ``mcap info``: logs, recordings, models and our own results.
+
+:func:`describe` returns a plain dictionary (JSON-ready) for one path; it reads as little as it
+can (summaries, footers, the profile's topics) and reports a file it cannot make sense of as a
+``problem`` rather than failing, so that ``execmodel info logs/*`` describes every file.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+from .inputs import expand_inputs, is_bag_folder, output_kind, sniff_format
+from .profile import HSR_HANDLE_GRASP, TopicProfile
+
+
+def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict[str, Any]:
+    """A description of the file or folder at ``path``; raises InputError only when it does
+    not exist."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file or folder")
+    try:
+        if path.is_dir():
+            if is_bag_folder(path):
+                return _recording(path, profile)
+            units = dict.fromkeys(
+                p.parent if is_bag_folder(p.parent) else p for p in expand_inputs([path])
+            )
+            return {
+                "path": str(path),
+                "kind": "folder",
+                "logs": [describe(unit, profile) for unit in units],
+            }
+        kind = sniff_format(path) if path.suffix.lower() != ".json" else "json"
+        if kind == "json":
+            return _model(path)
+        ours = output_kind(path) or (_kind_by_columns(path) if kind == "parquet" else None)
+        if ours in ("diagnoses",):
+            return _diagnoses(path, kind)
+        if ours == "sweep":
+            return _sweep(path)
+        if kind == "parquet":
+            return _table(path, ours)
+        if kind == "mcap" and ours == "synthetic":
+            return _table(path, ours)
+        return _recording(path, profile)
+    except InputError as error:
+        return {"path": str(path), "kind": "unreadable", "problem": error.problem}
+
+
+def _kind_by_columns(path: Path) -> str | None:
+    """A table of ours written before outputs carried a marker, recognised by its columns."""
+    import pyarrow.parquet as pq
+
+    try:
+        names = set(pq.read_schema(path).names)
+    except Exception:  # noqa: BLE001 - the table's reader reports what is wrong with it
+        return None
+    if {"relations", "support", "falsifying_x"} <= names:
+        return "diagnoses"
+    if {"parameter", "value", "repeat", "correct"} <= names:
+        return "sweep"
+    return None
+
+
+def _model(path: Path) -> dict[str, Any]:
+    from .model_file import read_model
+
+    loaded = read_model(path)
+    model = loaded.model
+    f = model.success_model
+    return {
+        "path": str(path),
+        "kind": "model",
+        "model_id": loaded.model_id,
+        "action": model.action,
+        "preconditions": {
+            mode or "(default)": {name: int(v) for name, v in pre.values.items()}
+            for mode, pre in sorted(model.preconditions.items())
+        },
+        "thresholds": dict(model.thresholds),
+        "kernel": {
+            "kind": "constant * rbf",
+            "constant": f.constant,
+            "length_scale": f.length_scale,
+            "jitter": f.jitter,
+        },
+        "training": {
+            "experiences": int(len(f.train_success)),
+            "successes": int(np.sum(f.train_success >= 0.5)),
+        },
+        "sigma_anchor": list(model.sigma_anchor),
+        "search": None
+        if model.search is None
+        else {"sigma": list(model.search.sigma), "alpha": model.search.alpha},
+        "provenance": dict(loaded.provenance),
+    }
+
+
+def _table(path: Path, ours: str | None) -> dict[str, Any]:
+    from .logs import read_logs
+
+    experiences = read_logs([path]).experiences
+    stamps = experiences.stamp.astype("datetime64[ns]")
+    if ours is None and len(experiences) and experiences.synthetic.all():
+        ours = "synthetic"
+    return {
+        "path": str(path),
+        "kind": ours or "experiences",
+        "format": sniff_format(path),
+        "rows": len(experiences),
+        "attempts": int((~experiences.synthetic).sum()),
+        "synthetic": int(experiences.synthetic.sum()),
+        "successes": int((experiences.labelled & experiences.success).sum()),
+        "failures": int(experiences.failed.sum()),
+        "annotated_failures": int(
+            sum(
+                r is not None
+                for r, f in zip(experiences.failure_relations, experiences.failed, strict=True)
+                if f
+            )  # fmt: skip
+        ),
+        "actions": dict(Counter(experiences.action.tolist())),
+        "modes": dict(Counter(m or "(none)" for m in experiences.mode.tolist())),
+        "time_range": _time_range(stamps.astype(np.int64)) if len(stamps) else None,
+    }
+
+
+def _diagnoses(path: Path, kind: str) -> dict[str, Any]:
+    from .logs import read_diagnoses_file
+
+    records = read_diagnoses_file(path)
+    found = [r for r in records.relations if r]
+    counts = Counter(name for names in records.relations for name in names)
+    out = {
+        "path": str(path),
+        "kind": "diagnoses",
+        "format": kind,
+        "failures": len(records.episode_id),
+        "diagnosed": len(found),
+        "relations": dict(sorted(counts.items())),
+    }
+    if kind == "parquet":
+        import pyarrow.parquet as pq
+
+        table = pq.read_table(path, columns=["model_id", "runs", "alpha", "samples", "seed"])
+        out["made_with"] = {
+            name: sorted(set(table.column(name).to_pylist()))
+            for name in ("model_id", "runs", "alpha", "samples", "seed")
+        }
+    return out
+
+
+def _sweep(path: Path) -> dict[str, Any]:
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path).to_pydict()
+    return {
+        "path": str(path),
+        "kind": "sweep",
+        "parameter": sorted(set(table["parameter"])),
+        "values": len(set(table["value"])),
+        "rows": len(table["value"]),
+    }
+
+
+def _recording(path: Path, profile: TopicProfile) -> dict[str, Any]:
+    from .logs import group_recordings
+    from .recording import read_recording_experiences
+
+    files = [path] if path.is_file() else expand_inputs([path])
+    kinds = {p: sniff_format(p) for p in files}
+    (recording, group), *_ = group_recordings(files, kinds)
+    out: dict[str, Any] = {
+        "path": str(path),
+        "kind": "recording",
+        "format": _recording_format(path, kinds),
+        "files": [str(p) for p in group],
+        **_topics(recording, group),
+    }
+    frames: dict[str, Counter] = {}
+    topics = [profile.goal_topic, profile.detections_topic]
+
+    def frame_of(topic: str, time: int, message: Any) -> None:
+        header = getattr(message, "header", None)
+        if isinstance(message, dict):
+            header = message.get("header")
+        frame = (
+            getattr(header, "frame_id", None)
+            if not isinstance(header, dict)
+            else header.get("frame_id")
+        )
+        frames.setdefault(topic, Counter())[str(frame)] += 1
+
+    try:
+        recording.read(topics, frame_of, salvage=True)
+        out["frames"] = {topic: dict(c) for topic, c in frames.items()}
+        experiences, report = read_recording_experiences(recording, profile, salvage=True)
+        out["attempts"] = len(experiences)
+        out["failures"] = int(experiences.failed.sum())
+        out["skipped"] = {
+            "without_outcome": report.skipped_without_outcome,
+            "without_detection": report.skipped_without_detection,
+            "unknown_outcome": report.skipped_unknown_outcome,
+            "damaged": report.skipped_damaged,
+            "untransformable": report.skipped_untransformable,
+        }
+        if report.salvage:
+            out["damage"] = report.salvage
+    except InputError as error:
+        out["attempts"] = None
+        out["problem"] = error.problem
+    return out
+
+
+def _topics(recording, files: list[Path]) -> dict[str, Any]:
+    """Topics with types and message counts, and the time range of the messages."""
+    from .mcap_reader import McapRecording
+
+    counts: Counter = Counter()
+    types: dict[str, str] = {}
+    start, end = None, None
+    if isinstance(recording, McapRecording):
+        from mcap.reader import make_reader
+
+        for path in files:
+            with open(path, "rb") as stream:
+                summary = make_reader(stream).get_summary()
+            if summary is None:
+                continue
+            statistics = summary.statistics
+            for cid, channel in summary.channels.items():
+                schema = summary.schemas.get(channel.schema_id)
+                types[channel.topic] = schema.name if schema else channel.message_encoding
+                if statistics is not None:
+                    counts[channel.topic] += statistics.channel_message_counts.get(cid, 0)
+            if statistics is not None and statistics.message_count:
+                start = min(filter(None, (start, statistics.message_start_time)))
+                end = max(filter(None, (end, statistics.message_end_time)))
+    else:
+        with recording._opened() as reader:
+            for connection in reader.connections:
+                types[connection.topic] = connection.msgtype
+                counts[connection.topic] += connection.msgcount
+            if reader.message_count:
+                start, end = reader.start_time, reader.end_time
+    return {
+        "topics": [
+            {"topic": topic, "type": types[topic], "messages": counts.get(topic)}
+            for topic in sorted(types)
+        ],
+        "time_range": None if start is None else _time_range(np.array([start, end])),
+    }
+
+
+def _recording_format(path: Path, kinds: dict[Path, str]) -> str:
+    if path.is_dir():
+        storages = set(kinds.values())
+        return (
+            "rosbag2 ("
+            + ", ".join(sorted("sqlite3" if s == "sqlite3" else s for s in storages))
+            + ")"
+        )
+    return {"rosbag1": "ROS 1 bag", "sqlite3": "rosbag2 sqlite3 file"}.get(kinds[path], "MCAP")
+
+
+def _time_range(stamps_ns: np.ndarray) -> dict[str, str]:
+    def iso(ns: int) -> str:
+        return str(np.datetime64(int(ns), "ns").astype("datetime64[ms]")) + "Z"
+
+    return {"start": iso(stamps_ns.min()), "end": iso(stamps_ns.max())}
