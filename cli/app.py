@@ -367,33 +367,18 @@ def learn(
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences."""
     _set_quiet(quiet)
-    import numpy as np
     from execmodel.core.handle_grasp import HANDLE_GRASP
-    from execmodel.core.model import learn_model
     from execmodel.core.preconditions import DEFAULT_MODE
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import provenance, write_model
 
     from . import report
-    from .common import failure_arrays, load_logs, of_action, parse_preconditions
+    from .common import learn_from, load_logs, parse_preconditions
 
     experiences, files = load_logs(logs, profile, salvage)
     check_output(output, files, (".json",))
-    experiences = of_action(experiences, HANDLE_GRASP.action)
-    labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
-    if len(labelled) < 2:
-        raise InputError(files[0], "fewer than two labelled experiences to learn from")
-    if not labelled.success.any():
-        raise InputError(files[0], "no successful experience: preconditions and F need some")
-    flat = np.flatnonzero(np.any(labelled.boxes[:, 3:] - labelled.boxes[:, :3] <= 0, axis=0))
-    if len(flat):
-        axes = ", ".join("xyz"[a] for a in flat)
-        raise InputError(files[0], f"every box has zero size along {axes}: Σ anchor would be 0")
     given = parse_preconditions(preconditions, HANDLE_GRASP)
-    params, half = failure_arrays(labelled)
-    model = learn_model(
-        HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
-    )
+    model, labelled = learn_from(experiences, files, given)
     write_model(output, model, provenance(files, "learn"))
     report.learned(
         model, len(labelled), int(labelled.success.sum()), output, given=given is not None
@@ -834,6 +819,122 @@ def info(
     _emit_json(as_json, {"files": described})
 
 
+def run(
+    logs: Logs,
+    output_dir: Annotated[
+        Path,
+        typer.Option(
+            "--output", "-o", metavar="FOLDER", help="Folder for the results (made if missing)."
+        ),
+    ],
+    preconditions: Annotated[
+        str | None,
+        typer.Option(help="Learn with these preconditions: name=0|1,... or a TOML file."),
+    ] = None,
+    model_path: Annotated[
+        Path | None,
+        typer.Option("--model", "-m", metavar="MODEL", help="Use this model; do not learn one."),
+    ] = None,
+    seed: Seed = 0,
+    force: Annotated[bool, typer.Option(help="Replace results already in the folder.")] = False,
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
+    quiet: QuietFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """The nightly job in one pass over the logs: learn (or use --model), diagnose, correct,
+    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json and
+    report.md into the folder, all or none of them.
+
+    Example: execmodel run /data/hsr/2026-12-13/ --preconditions paper.toml -o nightly/
+    """
+    _set_quiet(quiet)
+    import numpy as np
+    from execmodel.core.correction import CORRECTION_ALPHA, CorrectionParams, correct_failures
+    from execmodel.core.handle_grasp import HANDLE_GRASP
+    from execmodel.core.model import retrain_model
+    from execmodel.formats.atomic import atomic_outputs
+    from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.inputs import check_output
+    from execmodel.formats.model_file import ModelFile, provenance, read_model, write_model
+
+    from . import report
+    from .common import (
+        failure_batch,
+        learn_from,
+        load_logs,
+        of_action,
+        parse_preconditions,
+        resolve_profile,
+        run_diagnosis,
+        usable_success_model,
+        write_diagnoses,
+        write_synthetic,
+    )
+
+    if model_path is not None and preconditions is not None:
+        raise InputError(None, "--model and --preconditions: give one (a model has its own)")
+    experiences, files = load_logs(logs, profile, salvage)
+    output_dir.mkdir(parents=True, exist_ok=True)
+    names = ["diagnoses.parquet", "corrections.parquet", "retrained.json", "report.md"]
+    if model_path is None:
+        names.insert(0, "model.json")
+    targets = {name: output_dir / name for name in names}
+    inputs = [*files, *([model_path] if model_path else [])]
+    for name, target in targets.items():
+        check_output(target, inputs, (Path(name).suffix,), force=force)
+    if model_path is None:
+        model, _ = learn_from(experiences, files, parse_preconditions(preconditions, HANDLE_GRASP))
+        model_file = ModelFile(model, provenance(files, "run"))
+    else:
+        model_file = read_model(model_path)
+        model = model_file.model
+    usable_success_model(model, model_path or targets["model.json"])
+    batch = failure_batch(of_action(experiences, model.action), model)
+    rng = np.random.default_rng(seed)
+    search = _search_params(model, 50, None, 200, None, 0.05, 200)
+    diagnoses = run_diagnosis(model, batch, search, rng)
+    # Corrections move every parameter a relation was found on in a fifth of the runs.
+    moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
+    sm = model.success_model
+    corrections = correct_failures(
+        model.library, batch.params, batch.half_sizes, model.thresholds, batch.required,
+        batch.expected, moved, diagnoses.falsifying, sm.predict, CorrectionParams(), rng,
+        successes=sm.train_params[sm.train_success >= 0.5],
+    )  # fmt: skip
+    ok = corrections.ok
+    retrained = retrain_model(model, batch.params[ok], corrections.corrected[ok])
+    frame = resolve_profile(profile).frame
+    with atomic_outputs(list(targets.values())) as temporary:
+        written = dict(zip(targets, temporary, strict=True))
+        if "model.json" in written:
+            model_file = ModelFile(
+                model, model_file.provenance, write_model(written["model.json"], model,
+                                                          model_file.provenance),
+            )  # fmt: skip
+        columns = diagnosis_columns(
+            batch.failures, diagnoses, batch.expected, model_file, search, seed
+        )
+        write_diagnoses(written["diagnoses.parquet"], columns, batch.failures, frame)
+        write_synthetic(written["corrections.parquet"], batch.failures, corrections, moved,
+                        diagnoses.falsifying, frame)  # fmt: skip
+        write_model(written["retrained.json"], retrained, provenance(inputs, "run"))
+        summary = {
+            "experiences": len(experiences),
+            "failures": len(batch.failures),
+            "diagnosed": int(diagnoses.found.sum()),
+            "relations": report.relation_counts(columns["relations"]),
+            "causes": report.cause_counts(columns["relations"]),
+            "corrected": int(ok.sum()),
+            "corrected_from_violation": corrections.how.count("from_violation"),
+            "training_experiences": len(retrained.success_model.train_success),
+            "outputs": [str(t) for t in targets.values()],
+        }
+        written["report.md"].write_text(report.nightly_markdown(summary, columns, files))
+    report.ran(summary, output_dir)
+    _emit_json(as_json, summary)
+
+
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
 for _command in (
     info,
@@ -845,6 +946,7 @@ for _command in (
     retrain,
     tune,
     sweep,
+    run,
     simulate,
     sample,
 ):

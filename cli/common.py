@@ -382,3 +382,26 @@ def usable_success_model(model: ExecutionModel, path: Path) -> None:
         model.success_model.check()
     except ValueError as error:
         raise InputError(path, f"unusable success model: {error}") from None
+
+
+def learn_from(experiences: Experiences, files: Sequence[Path], given):
+    """An execution model of the handle grasp from the logs' labelled real experiences, and
+    those experiences; data that cannot make one is bad input naming the first file."""
+    from execmodel.core.handle_grasp import HANDLE_GRASP
+    from execmodel.core.model import learn_model
+
+    experiences = of_action(experiences, HANDLE_GRASP.action)
+    labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
+    if len(labelled) < 2:
+        raise InputError(files[0], "fewer than two labelled experiences to learn from")
+    if not labelled.success.any():
+        raise InputError(files[0], "no successful experience: preconditions and F need some")
+    flat = np.flatnonzero(np.any(labelled.boxes[:, 3:] - labelled.boxes[:, :3] <= 0, axis=0))
+    if len(flat):
+        axes = ", ".join("xyz"[a] for a in flat)
+        raise InputError(files[0], f"every box has zero size along {axes}: Σ anchor would be 0")
+    params, half = failure_arrays(labelled)
+    model = learn_model(
+        HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
+    )
+    return model, labelled

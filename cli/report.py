@@ -316,3 +316,47 @@ def described(descriptions: list[dict]) -> None:
                 f"  {d['rows']} rows: {d['successes']} successes, {d['failures']} failures "
                 f"({d['annotated_failures']} annotated), {d['synthetic']} synthetic"
             )
+
+
+def nightly_markdown(summary: dict, columns: dict, logs) -> str:
+    """``report.md`` of ``run``: the figures, the failures by cause, then each failure."""
+    lines = [
+        "# execmodel nightly report",
+        "",
+        f"- logs: {len(logs)} file(s), {summary['experiences']} experiences",
+        f"- failures: {summary['failures']}, diagnosed: {summary['diagnosed']}",
+        f"- corrected: {summary['corrected']} ({summary['corrected_from_violation']} from a "
+        "grasp that violated the preconditions as commanded)",
+        f"- retrained success model: {summary['training_experiences']} experiences",
+        "",
+        "## Failures by cause",
+        "",
+        "| the gripper was | failures |",
+        "|---|---|",
+        *[f"| {CAUSE_PHRASES.get(c, c)} | {n} |" for c, n in summary["causes"].items()],
+        "",
+        "## Failures",
+        "",
+        "| episode | explanation |",
+        "|---|---|",
+        *[
+            f"| {e} | {x} |"
+            for e, x in zip(columns["episode_id"], columns["explanation"], strict=True)
+        ],
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def ran(summary: dict, folder: Path) -> None:
+    table = Table(title=f"{summary['failures']} failures, by cause")
+    table.add_column("the gripper was")
+    table.add_column("failures", justify="right")
+    for cause, count in summary["causes"].items():
+        table.add_row(CAUSE_PHRASES.get(cause, cause), str(count))
+    console.print(table)
+    console.print(
+        f"Diagnosed {summary['diagnosed']} of {summary['failures']} failures, corrected "
+        f"{summary['corrected']}; the retrained model learned from "
+        f"{summary['training_experiences']} experiences. Wrote {folder}"
+    )

@@ -176,3 +176,46 @@ def test_info_on_each_kind_of_file(work: Path) -> None:
     assert synthetic["kind"] == "synthetic" and synthetic["synthetic"] == synthetic["rows"] == 86
     plain = run(work, "info", *paths)
     assert "100 attempts, 86 failures" in plain.stderr and "/grasp_handle/goal_pose" in plain.stderr
+
+
+def test_run_is_the_nightly_pipeline_in_one_pass(work: Path) -> None:
+    out = work / "nightly"
+    args = [
+        "run",
+        work / "handle_grasps.parquet",
+        "--preconditions",
+        SAMPLE / "paper_preconditions.toml",
+        "-o",
+        out,
+    ]
+    result = run(work, *args, "--json")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    names = {
+        "model.json",
+        "diagnoses.parquet",
+        "corrections.parquet",
+        "retrained.json",
+        "report.md",
+    }
+    assert {p.name for p in out.iterdir()} == names
+    # The same diagnoses as `diagnose` with the model `run` learned (same seed).
+    alone = run(
+        work,
+        "diagnose",
+        work / "handle_grasps.parquet",
+        "-m",
+        out / "model.json",
+        "-o",
+        work / "alone.parquet",
+    )
+    assert alone.returncode == 0, alone.stderr
+    ran = pq.read_table(out / "diagnoses.parquet").to_pydict()
+    assert ran["relations"] == pq.read_table(work / "alone.parquet").to_pydict()["relations"]
+    assert summary["corrected"] == pq.read_table(out / "corrections.parquet").num_rows
+    report = (out / "report.md").read_text()
+    assert "## Failures by cause" in report and str(summary["failures"]) in report
+    # A second run does not replace the results without --force.
+    again = run(work, *args)
+    assert again.returncode == 2 and "--force" in again.stderr
+    assert run(work, *args, "--force").returncode == 0
