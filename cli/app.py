@@ -31,6 +31,9 @@ ModelOption = Annotated[
     Path, typer.Option("--model", "-m", metavar="MODEL", help="Model file (JSON).")
 ]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
+ForceFlag = Annotated[
+    bool, typer.Option("--force", help="Replace an existing output (its permissions are kept).")
+]
 QuietFlag = Annotated[
     bool, typer.Option("--quiet", "-q", help="Print no report (errors still go to stderr).")
 ]
@@ -120,7 +123,9 @@ def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expa
         raise InputError(None, f"{option}: {message}" if option else message) from None
 
 
-def row_output(output: Path, inputs: list[Path], as_json: bool, mcap: bool = True) -> None:
+def row_output(
+    output: Path, inputs: list[Path], as_json: bool, mcap: bool = True, force: bool = False
+) -> None:
     """Check a row result's target: ``-`` (JSON Lines on stdout) or a file of a known ending."""
     from execmodel.formats.inputs import check_output
     from execmodel.formats.outputs import ROW_SUFFIXES, STDOUT
@@ -129,7 +134,7 @@ def row_output(output: Path, inputs: list[Path], as_json: bool, mcap: bool = Tru
         if as_json:
             raise InputError(None, "-o - and --json both write to stdout: choose one")
         return
-    check_output(output, inputs, [s for s in ROW_SUFFIXES if mcap or s != ".mcap"])
+    check_output(output, inputs, [s for s in ROW_SUFFIXES if mcap or s != ".mcap"], force=force)
 
 
 def _set_quiet(quiet: bool) -> None:
@@ -186,6 +191,7 @@ def simulate(
         int | None,
         typer.Option(min=0, help="Seed of the handles alone (same handles, other policy)."),
     ] = None,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -205,7 +211,7 @@ def simulate(
     model_path = None if policy == "random" else Path(policy)
     inputs = [] if model_path is None else [model_path]
     for output in outputs:
-        check_output(output, inputs, (".parquet", ".mcap"))
+        check_output(output, inputs, (".parquet", ".mcap"), force=force)
     model = None if model_path is None else read_model(model_path).model
     if model is not None:
         usable_success_model(model, model_path)
@@ -244,6 +250,7 @@ def sample(
         Path, typer.Option("--output", "-o", metavar="FILE", help="Proposals to write.")
     ],
     seed: Seed = 0,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -264,7 +271,7 @@ def sample(
 
     model = read_model(model_path).model
     usable_success_model(model, model_path)
-    check_output(output, [model_path, handles_path], (".parquet",))
+    check_output(output, [model_path, handles_path], (".parquet",), force=force)
     handles = read_handle_table(handles_path)
     commanded, accepted = propose_grasps(
         model, handles.boxes, np.random.default_rng(seed), modes=handles.mode
@@ -319,6 +326,7 @@ def extract(
     ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -331,7 +339,7 @@ def extract(
     from .common import load_logs
 
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
-    row_output(output, files, as_json, mcap=False)
+    row_output(output, files, as_json, mcap=False, force=force)
     write_rows(output, experiences_to_table(experiences))
     report.extracted(len(experiences), output)
     _emit_json(
@@ -362,6 +370,7 @@ def learn(
     ] = None,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -376,7 +385,7 @@ def learn(
     from .common import learn_from, load_logs, parse_preconditions
 
     experiences, files = load_logs(logs, profile, salvage)
-    check_output(output, files, (".json",))
+    check_output(output, files, (".json",), force=force)
     given = parse_preconditions(preconditions, HANDLE_GRASP)
     model, labelled = learn_from(experiences, files, given)
     write_model(output, model, provenance(files, "learn"))
@@ -415,6 +424,7 @@ def diagnose(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -436,7 +446,7 @@ def diagnose(
 
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
-    row_output(output, [*files, model_path], as_json)
+    row_output(output, [*files, model_path], as_json, force=force)
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
@@ -491,6 +501,7 @@ def correct(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -522,7 +533,7 @@ def correct(
     usable_success_model(model, model_path)
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
-    row_output(output, inputs, as_json)
+    row_output(output, inputs, as_json, force=force)
     try:
         correction = CorrectionParams(
             kappa=kappa, candidates=candidates, method=method, min_success=min_success
@@ -589,6 +600,7 @@ def sweep(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -609,9 +621,9 @@ def sweep(
 
     model = read_model(model_path).model
     experiences, files = load_logs(logs, profile, salvage)
-    check_output(output, [*files, model_path], TABLE_SUFFIXES)
+    check_output(output, [*files, model_path], TABLE_SUFFIXES, force=force)
     if plot is not None:
-        check_output(plot, [*files, model_path], (".png",))
+        check_output(plot, [*files, model_path], (".png",), force=force)
     if not 1 <= repeats <= 1000:
         raise InputError(None, "--repeats must be in [1, 1000]")
     try:
@@ -681,6 +693,7 @@ def tune(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -700,7 +713,7 @@ def tune(
     model_file = read_model(model_path)
     model = model_file.model
     experiences, files = load_logs(logs, profile, salvage)
-    check_output(output, [*files, model_path], (".json",))
+    check_output(output, [*files, model_path], (".json",), force=force)
     if objective != "f1":
         raise InputError(None, f"--objective: unknown objective {objective!r} (f1)")
     if min_precision is not None and not 0 < min_precision <= 1:
@@ -748,6 +761,7 @@ def retrain(
     ] = False,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -764,7 +778,7 @@ def retrain(
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
     experiences = of_action(experiences, model_file.model.action)
-    check_output(output, [*files, model_path], (".json",))
+    check_output(output, [*files, model_path], (".json",), force=force)
     synthetic = experiences.take(experiences.synthetic)
     if len(synthetic) == 0:
         raise InputError(files[0], "no synthetic experiences (write them with `correct`)")

@@ -364,7 +364,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
         "retrain": job(*retrain, "s.parquet", "c.parquet", "-o", "r.json"),
     }
     for suffix, sub in DIAGNOSED_FOLDERS.items():
-        stage[f"{sub}_again"] = job(*into_folder, f"{sub}/", "-o", f"{sub}/d.{suffix}")
+        # The same output again: --force, since an existing output is otherwise kept.
+        stage[f"{sub}_again"] = job(
+            *into_folder, f"{sub}/", "-o", f"{sub}/d.{suffix}", "--force"
+        )
     results |= run_all(folder, stage)
     return Runs(folder, results, errors, first)
 
