@@ -34,6 +34,10 @@ JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on 
 ForceFlag = Annotated[
     bool, typer.Option("--force", help="Replace an existing output (its permissions are kept).")
 ]
+PlotOption = Annotated[
+    Path | None,
+    typer.Option(metavar="FIG.png", help="Also draw the failures around the handle box (PNG)."),
+]
 QuietFlag = Annotated[
     bool, typer.Option("--quiet", "-q", help="Print no report (errors still go to stderr).")
 ]
@@ -424,6 +428,7 @@ def diagnose(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    plot: PlotOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -432,10 +437,12 @@ def diagnose(
     _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
     from . import report
     from .common import (
+        draw_failures,
         failure_batch,
         load_logs,
         of_action,
@@ -447,6 +454,8 @@ def diagnose(
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
     row_output(output, [*files, model_path], as_json, force=force)
+    if plot is not None:
+        check_output(plot, [], (".png",), force=force)
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
@@ -454,6 +463,8 @@ def diagnose(
     failures = batch.failures
     diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
     columns = diagnosis_columns(failures, diagnoses, batch.expected, model_file, search, seed)
+    if plot is not None:  # first: a figure that cannot be drawn leaves no result
+        draw_failures(plot, batch, columns["relations"])
     write_diagnoses(output, columns, failures, resolve_profile(profile).frame)
     report.diagnosed(failures, diagnoses, columns, output)
     _emit_json(
@@ -501,6 +512,7 @@ def correct(
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    plot: PlotOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -514,10 +526,12 @@ def correct(
         CorrectionParams,
         correct_failures,
     )
+    from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
     from . import report
     from .common import (
+        draw_failures,
         failure_batch,
         load_diagnoses_for,
         load_logs,
@@ -534,6 +548,8 @@ def correct(
     experiences, files = load_logs(logs, profile, salvage)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     row_output(output, inputs, as_json, force=force)
+    if plot is not None:
+        check_output(plot, [], (".png",), force=force)
     try:
         correction = CorrectionParams(
             kappa=kappa, candidates=candidates, method=method, min_success=min_success
@@ -558,6 +574,13 @@ def correct(
         batch.expected, diagnosed, falsifying, model.success_model.predict, correction, rng,
         successes=model.success_model.train_params[model.success_model.train_success >= 0.5],
     )  # fmt: skip
+    if plot is not None:
+        draw_failures(
+            plot,
+            batch,
+            [[model.library.names[k] for k in np.flatnonzero(row)] for row in diagnosed],
+            corrections.corrected,
+        )
     write_synthetic(
         output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame
     )
@@ -850,6 +873,7 @@ def run(
         typer.Option("--model", "-m", metavar="MODEL", help="Use this model; do not learn one."),
     ] = None,
     seed: Seed = 0,
+    plot: PlotOption = None,
     force: Annotated[bool, typer.Option(help="Replace results already in the folder.")] = False,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -874,6 +898,7 @@ def run(
 
     from . import report
     from .common import (
+        draw_failures,
         failure_batch,
         learn_from,
         load_logs,
@@ -894,9 +919,11 @@ def run(
     if model_path is None:
         names.insert(0, "model.json")
     targets = {name: output_dir / name for name in names}
+    if plot is not None:
+        targets["plot"] = plot
     inputs = [*files, *([model_path] if model_path else [])]
-    for name, target in targets.items():
-        check_output(target, inputs, (Path(name).suffix,), force=force)
+    for target in targets.values():
+        check_output(target, inputs, (Path(target).suffix.lower(),), force=force)
     if model_path is None:
         model, _ = learn_from(experiences, files, parse_preconditions(preconditions, HANDLE_GRASP))
         model_file = ModelFile(model, provenance(files, "run"))
@@ -945,6 +972,8 @@ def run(
             "outputs": [str(t) for t in targets.values()],
         }
         written["report.md"].write_text(report.nightly_markdown(summary, columns, files))
+        if plot is not None:
+            draw_failures(written["plot"], batch, columns["relations"], corrections.corrected)
     report.ran(summary, output_dir)
     _emit_json(as_json, summary)
 

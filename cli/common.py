@@ -405,3 +405,16 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
         HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
     )
     return model, labelled
+
+
+def draw_failures(plot: Path, batch: FailureBatch, relations, corrected=None) -> None:
+    """``--plot``: the failed grasps around the normalised handle box, by diagnosed cause."""
+    from execmodel.core.evaluation import causes_of
+    from execmodel.core.handle_grasp import CAUSE_PHRASES
+    from execmodel.formats.plots import write_diagnosis_figure
+
+    causes = [(causes_of(names) or [""])[0] for names in relations]
+    write_diagnosis_figure(
+        plot, batch.params, batch.half_sizes, causes, CAUSE_PHRASES, corrected,
+        title=f"{len(batch.failures)} failed grasps, by diagnosed cause",
+    )  # fmt: skip

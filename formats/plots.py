@@ -59,3 +59,95 @@ def write_sweep_figure(
         # PNG metadata without the matplotlib version or a date: the same figure, the same bytes.
         figure.savefig(temporary, format="png", metadata={"Software": None})
     plt.close(figure)
+
+
+#: Colours of the causes (Table I's categories) in the diagnosis figure.
+CAUSE_COLOURS = {
+    "too_far": "tab:blue",
+    "collision": "tab:red",
+    "too_left": "tab:orange",
+    "too_right": "tab:purple",
+    "too_high": "tab:green",
+    "too_low": "tab:brown",
+    "": "tab:gray",
+}
+
+
+def write_diagnosis_figure(
+    target: str | Path,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    causes: Sequence[str],
+    labels: dict[str, str],
+    corrected: np.ndarray | None = None,
+    title: str = "",
+) -> None:
+    """The paper's Fig. 2b: failed grasps around the handle box, by diagnosed cause.
+
+    ``params`` and ``corrected`` are ``(F, 3)`` gripper positions relative to each handle's box
+    centre, drawn in units of the box's half size so every handle is the same square (x forward,
+    y left, z up): a top view (x, y) and a side view (x, z), corrections as arrows, and a bar
+    chart of the causes. ``causes`` holds each failure's first cause ("" for none), ``labels``
+    their words.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+    from matplotlib.patches import Rectangle
+
+    units = np.asarray(params, dtype=float) / np.asarray(half_sizes, dtype=float)
+    moved = None if corrected is None else np.asarray(corrected) / np.asarray(half_sizes)
+    figure, axes = plt.subplots(
+        1, 3, figsize=(13, 4.2), dpi=110, gridspec_kw={"width_ratios": [1, 1, 0.8]}
+    )
+    limits = (-15.0, 3.0)  # x: a grasp 15 half depths in front is far out of reach
+    for ax, (axis, name) in zip(axes[:2], ((1, "y (left)"), (2, "z (up)")), strict=True):
+        ax.add_patch(Rectangle((-1, -1), 2, 2, fill=False, color="black", linewidth=1.5))
+        for cause in dict.fromkeys(causes):
+            rows = [i for i, c in enumerate(causes) if c == cause]
+            ax.scatter(
+                np.clip(units[rows, 0], *limits),
+                np.clip(units[rows, axis], -4, 4),
+                s=14,
+                color=CAUSE_COLOURS.get(cause, "black"),
+                label=labels.get(cause, cause) or "no diagnosis",
+            )
+        if moved is not None:
+            ok = ~np.isnan(moved).any(axis=1)
+            start = np.clip(units[ok][:, [0, axis]], [limits[0], -4], [limits[1], 4])
+            end = np.clip(moved[ok][:, [0, axis]], [limits[0], -4], [limits[1], 4])
+            ax.quiver(
+                start[:, 0],
+                start[:, 1],
+                *(end - start).T,
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                width=0.002,
+                color="tab:gray",
+                alpha=0.6,
+            )
+        ax.set_xlim(limits[0] - 0.3, limits[1] + 0.3)
+        ax.set_ylim(-4.3, 4.3)
+        ax.set_xlabel("x (forward), box half sizes")
+        ax.set_ylabel(f"{name}, box half sizes")
+        ax.set_title("top view" if axis == 1 else "side view")
+        ax.set_aspect("auto")
+    axes[0].legend(loc="upper left", fontsize=7)
+    counts = {c: causes.count(c) for c in dict.fromkeys(causes)}
+    order = sorted(counts, key=lambda c: -counts[c])
+    axes[2].barh(
+        [labels.get(c, c) or "no diagnosis" for c in order],
+        [counts[c] for c in order],
+        color=[CAUSE_COLOURS.get(c, "black") for c in order],
+    )
+    axes[2].invert_yaxis()
+    axes[2].set_xlabel("failures")
+    axes[2].set_title("causes")
+    axes[2].tick_params(axis="y", labelsize=7)
+    figure.suptitle(title)
+    figure.tight_layout()
+    with atomic_output(target) as temporary:
+        figure.savefig(temporary, format="png", metadata={"Software": None})
+    plt.close(figure)

@@ -61,9 +61,19 @@ def commands(work: Path) -> dict[str, list]:
             "-o",
             work / "m2.json",
         ],
-        "diagnose": ["diagnose", log, "-m", model, "-o", work / "d.parquet", "--runs", "5"],
-        "correct": ["correct", log, "-m", model, "-o", work / "c.parquet"],
-        "extract": ["extract", log, "-o", work / "e.parquet"],
+        "diagnose": [
+            "diagnose",
+            log,
+            "-m",
+            model,
+            "-o",
+            work / "d.parquet",
+            "--runs",
+            "5",
+            "--force",
+        ],
+        "correct": ["correct", log, "-m", model, "-o", work / "c.parquet", "--force"],
+        "extract": ["extract", log, "-o", work / "e.parquet", "--force"],
     }
 
 
@@ -132,7 +142,7 @@ def test_rows_as_json_lines_on_stdout_and_in_files_and_csv(work: Path) -> None:
     rows = [json.loads(line) for line in piped.stdout.splitlines()]
     assert len(rows) == 86 and all(isinstance(r["relations"], list) for r in rows)
     assert rows[0]["stamp"].endswith("Z")
-    assert run(work, "correct", log, "-m", model, "-o", work / "c.jsonl").returncode == 0
+    assert run(work, "correct", log, "-m", model, "-o", work / "c.jsonl", "--force").returncode == 0
     corrected = [json.loads(line) for line in (work / "c.jsonl").read_text().splitlines()]
     assert {r["correction"] for r in corrected} <= {"local", "from_violation"}
     assert (
@@ -219,3 +229,26 @@ def test_run_is_the_nightly_pipeline_in_one_pass(work: Path) -> None:
     again = run(work, *args)
     assert again.returncode == 2 and "--force" in again.stderr
     assert run(work, *args, "--force").returncode == 0
+
+
+def test_plots_of_diagnoses_and_corrections_are_png(work: Path) -> None:
+    log, model = work / "handle_grasps.parquet", work / "model.json"
+    for command, out in (("diagnose", "dp.parquet"), ("correct", "cp.parquet")):
+        result = run(
+            work,
+            command,
+            log,
+            "-m",
+            model,
+            "-o",
+            work / out,
+            "--plot",
+            work / f"{command}.png",
+            "--force",
+        )
+        assert result.returncode == 0, result.stderr
+        assert (work / f"{command}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    refused = run(
+        work, "diagnose", log, "-m", model, "-o", work / "dq.parquet", "--plot", work / "wrong.jpg"
+    )
+    assert refused.returncode == 2 and not (work / "dq.parquet").exists()
