@@ -199,7 +199,10 @@ def simulate(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure."""
+    """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure.
+
+    Example: execmodel simulate -o session.parquet -o session.mcap --episodes 100 --seed 1
+    """
     _set_quiet(quiet)
     from execmodel.core import world
     from execmodel.formats.experiences import simulated_experiences
@@ -258,7 +261,11 @@ def sample(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Propose grasps for detected handles from a model (the SPEC's sampling rule)."""
+    """Propose grasps for detected handles from a model: draws around its successful
+    experiences, with the success model's predictive spread, kept once the preconditions hold.
+
+    Example: execmodel sample -m model.json --handles detected.parquet -o proposals.parquet
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.experiences import (
@@ -298,7 +305,10 @@ def evaluate(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """The paper's accounting: ground-truth relations, correctly identified, false positives."""
+    """The paper's accounting: ground-truth relations, correctly identified, false positives.
+
+    Example: execmodel evaluate diagnoses.parquet --truth session.parquet
+    """
     _set_quiet(quiet)
     from execmodel.core.evaluation import evaluate_diagnoses
     from execmodel.formats.logs import read_diagnoses_file
@@ -334,7 +344,10 @@ def extract(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table."""
+    """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table.
+
+    Example: execmodel extract /data/hsr/2026-12-13/ -o experiences.parquet
+    """
     _set_quiet(quiet)
     from execmodel.formats.experiences import experiences_to_table
     from execmodel.formats.outputs import write_rows
@@ -378,7 +391,10 @@ def learn(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Learn an execution model (preconditions + success model) from labelled experiences."""
+    """Learn an execution model (preconditions + success model) from labelled experiences.
+
+    Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
+    """
     _set_quiet(quiet)
     from execmodel.core.handle_grasp import HANDLE_GRASP
     from execmodel.core.preconditions import DEFAULT_MODE
@@ -433,7 +449,10 @@ def diagnose(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α)."""
+    """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α).
+
+    Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.formats.diagnoses import diagnosis_columns
@@ -517,7 +536,10 @@ def correct(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Propose corrected parameters for failed attempts (Algorithm 2, or aimed at R's middle)."""
+    """Propose corrected grasps for failed attempts (Algorithm 2, or aimed at R's middle).
+
+    Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.core.correction import (
@@ -628,7 +650,10 @@ def sweep(
     as_json: JsonFlag = False,
 ) -> None:
     """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
-    false-positive relations against the annotations."""
+    false-positive relations against the annotations.
+    Example: execmodel sweep session.parquet -m model.json --parameter sigma-ratio --values
+    0.05:2:100 -o sweep.parquet --plot fig3a.png
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.core.diagnosis import SearchParams, diagnose_failures
@@ -721,7 +746,9 @@ def tune(
     as_json: JsonFlag = False,
 ) -> None:
     """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
-    in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise."""
+    in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise.
+    Example: execmodel tune annotated.parquet -m model.json -o tuned.json
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.core.diagnosis import diagnose_failures
@@ -788,7 +815,10 @@ def retrain(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Refit the success model: failed attempts as 0, synthetic corrections as 1."""
+    """Refit the success model: failed attempts as 0, synthetic corrections as 1.
+
+    Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
+    """
     _set_quiet(quiet)
     import numpy as np
     from execmodel.core.model import retrain_model
