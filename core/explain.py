@@ -1,6 +1,15 @@
-"""One human sentence per diagnosis, from the relation library's phrases."""
+"""One human sentence per diagnosis: the causes in the robot's terms, with distances.
+
+"The gripper was 12 mm left of the handle's left end and 8 mm above the handle's top edge."
+Each diagnosed relation is described by its distance from the commanded grasp to the relation's
+nearest bound (the boundary it crossed, or came close to), in millimetres (centimetres from
+10 cm up); a ``centered_*`` relation that accompanies another relation of its axis is left to
+that one. Relation names never appear in the sentence: they have their own column.
+"""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -13,6 +22,15 @@ def describe(library: RelationLibrary, relation: str, value: bool) -> str:
     return phrase if value else f"not {phrase}"
 
 
+def distance_words(metres: float) -> str:
+    """12 mm, 4.5 mm, 14 cm: millimetres below 10 cm, centimetres from there."""
+    metres = abs(float(metres))
+    if metres >= 0.1:
+        return f"{100 * metres:.0f} cm"
+    millimetres = 1000 * metres
+    return f"{millimetres:.1f} mm" if millimetres < 10 else f"{millimetres:.0f} mm"
+
+
 def explain_diagnosis(
     library: RelationLibrary,
     diagnosed: np.ndarray,
@@ -21,35 +39,70 @@ def explain_diagnosis(
     expansions: int,
     support: np.ndarray | None = None,
     alpha: float = 0.8,
+    params: np.ndarray | None = None,
+    half_sizes: np.ndarray | None = None,
+    thresholds: Mapping[str, float] | None = None,
 ) -> str:
     """The explanation of one failure.
 
     ``diagnosed``, ``expected`` and ``already_violated`` are ``(n_relations,)`` bool: D, the
     precondition values of the failure's mode, and the preconditions the grasp violated as
     commanded; ``support`` the fraction of runs that found each relation, α the threshold.
+    With ``params`` and ``half_sizes`` (``(n_parameters,)``: the grasp relative to the box
+    centre and the box's half sizes, metres) and ``thresholds``, causes carry distances.
     """
-    names = library.names
     picked = np.flatnonzero(diagnosed)
     if len(picked) == 0:
         if support is not None and np.max(support, initial=0.0) > 0:
             best = int(np.argmax(support))
+            nearest = describe(library, library.names[best], not expected[best])
             return (
                 f"No diagnosis: no violation was found in more than {alpha:.0%} of the runs "
-                f"(most often {names[best]}, in {support[best]:.0%})."
+                f"(the nearest: {nearest}, in {support[best]:.0%} of them)."
             )
         return (
             "No diagnosis: no precondition violation was found near the grasp "
             f"(search region grown {expansions} times)."
         )
-    # A diagnosed relation has the opposite of its precondition value.
-    parts = [describe(library, names[j], not expected[j]) for j in picked]
+    if params is None or half_sizes is None:
+        parts = [describe(library, library.names[j], not expected[j]) for j in picked]
+        return "The gripper was " + _join(parts) + "."
+    values = library.thresholds(thresholds)
+    relations = library.relations
+    axes_with_main = {
+        relations[j].parameter for j in picked if not relations[j].name.startswith("centered_")
+    }
+    parts = []
+    for j in picked:
+        relation = relations[j]
+        if relation.name.startswith("centered_") and relation.parameter in axes_with_main:
+            continue  # "above" already says where the gripper was along z
+        x = float(params[relation.parameter])
+        bounds = library.bound_values(relation, np.asarray(half_sizes, float)[None, :], values)
+        nearest = min((float(b[0]) for b in bounds), key=lambda b: abs(x - b))
+        if relation.name.startswith("centered_"):
+            nearest = 0.0  # the distance from the centre is what a person reads
+        template = relation.beyond if already_violated[j] else relation.close
+        if not template:
+            parts.append(describe(library, relation.name, not expected[j]))
+            continue
+        parts.append(template.format(d=distance_words(x - nearest)))
     sentence = "The gripper was " + _join(parts)
-    standing = [names[j] for j in picked if already_violated[j]]
-    if standing:
-        sentence += " (already so as commanded: " + ", ".join(standing) + ")"
-    elif expansions:
-        sentence += f" (close to it: found after {expansions} search-region expansions)"
+    if not any(already_violated[j] for j in picked) and expansions:
+        sentence += f" (found after {expansions} search-region expansions)"
     return sentence + "."
+
+
+def explain_correction(moved_by: np.ndarray, predicted_success: float) -> str:
+    """ "moved 14 mm back and 6 mm down; predicted success 0.82" from ``(3,)`` x, y, z moves."""
+    words = []
+    for step, (positive, negative) in zip(
+        moved_by, (("forward", "back"), ("left", "right"), ("up", "down")), strict=True
+    ):
+        if abs(step) >= 5e-5:
+            words.append(f"{distance_words(step)} {positive if step > 0 else negative}")
+    moves = "moved " + _join(words) if words else "not moved"
+    return f"{moves}; predicted success {predicted_success:.2f}"
 
 
 def _join(parts: list[str]) -> str:

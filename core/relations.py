@@ -47,12 +47,20 @@ class Bound:
 
 @dataclass(frozen=True)
 class Relation:
-    """A named relation: true where every bound holds on parameter ``parameter`` (an axis index)."""
+    """A named relation: true where every bound holds on parameter ``parameter`` (an axis index).
+
+    ``phrase`` completes "the gripper was ..." when the relation is true. ``beyond`` and
+    ``close`` complete it with a distance ``{d}`` to the relation's nearest bound, when the
+    grasp violated its precondition as commanded (beyond the bound) or came close to it; empty
+    when the relation only accompanies another on its axis (``centered_*`` beside ``above``).
+    """
 
     name: str
     parameter: int
     bounds: tuple[Bound, ...]
-    phrase: str  # completes "the gripper was ..." when the relation is true
+    phrase: str
+    beyond: str = ""
+    close: str = ""
 
 
 @dataclass(frozen=True)
