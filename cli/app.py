@@ -553,6 +553,7 @@ def correct(
 
     from . import report
     from .common import (
+        correction_words,
         draw_failures,
         failure_batch,
         load_diagnoses_for,
@@ -606,7 +607,7 @@ def correct(
     write_synthetic(
         output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame
     )
-    report.corrected(failures, corrections, output)
+    report.corrected(failures, corrections, output, correction_words(failures, corrections))
     _emit_json(
         as_json,
         {

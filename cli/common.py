@@ -179,6 +179,19 @@ def load_diagnoses_for(
     return diagnosed, falsifying
 
 
+def correction_words(failures: Experiences, corrections: Corrections) -> list[str]:
+    """Per failure: "moved 14 mm back and 6 mm down; predicted success 0.82", or ""."""
+    from execmodel.core.explain import explain_correction
+
+    params = failures.gripper - centres_of(failures.boxes)
+    return [
+        explain_correction(corrections.corrected[i] - params[i], corrections.predicted_success[i])
+        if ok
+        else ""
+        for i, ok in enumerate(corrections.ok)
+    ]
+
+
 def write_synthetic(
     target: Path,
     failures: Experiences,
@@ -194,21 +207,19 @@ def write_synthetic(
     centres = centres_of(failures.boxes)
     ok = corrections.ok
     synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
+    words = correction_words(failures, corrections)
     table = experiences_to_table(
         synthetic,
         {
             "predicted_success": corrections.predicted_success[ok],
             "correction": np.array(corrections.how, dtype=object)[ok],
+            "explanation": np.array(words, dtype=object)[ok],
         },
     )
     scenes = []
     for i in range(len(failures)):
         found = bool(np.any(diagnosed[i]))
-        label = (
-            f"corrected: F = {corrections.predicted_success[i]:.2f}"
-            if ok[i]
-            else f"not corrected: {corrections.reason[i]}"
-        )
+        label = words[i] if ok[i] else f"not corrected: {corrections.reason[i]}"
         scenes.append(
             _scene(
                 failures,

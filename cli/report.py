@@ -129,7 +129,9 @@ def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output
     console.print(f"Wrote {output}")
 
 
-def corrected(failures: Experiences, corrections: Corrections, output: Path) -> None:
+def corrected(
+    failures: Experiences, corrections: Corrections, output: Path, words: list[str] | None = None
+) -> None:
     reasons = Counter(r for r in corrections.reason if r)
     table = Table(title=f"Corrections of {len(failures)} failed attempts")
     table.add_column("outcome")
@@ -142,6 +144,13 @@ def corrected(failures: Experiences, corrections: Corrections, output: Path) -> 
     for reason, count in reasons.most_common():
         table.add_row(f"not corrected: {reason}", str(count))
     console.print(table)
+    if words:
+        detail = Table(title=f"First {min(10, len(words))} failures")
+        detail.add_column("episode")
+        detail.add_column("correction")
+        for i in range(min(10, len(words))):
+            detail.add_row(str(failures.episode_id[i]), words[i] or corrections.reason[i])
+        console.print(detail)
     console.print(f"Wrote {output}")
 
 
