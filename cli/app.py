@@ -205,6 +205,7 @@ def simulate(
     """
     _set_quiet(quiet)
     from execmodel.core import world
+    from execmodel.formats.atomic import atomic_outputs
     from execmodel.formats.experiences import simulated_experiences
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
@@ -231,8 +232,9 @@ def simulate(
         prefix=outputs[0].stem,
     ).take(sampled)  # fmt: skip
     others = [o for o, kept in zip(session.others, sampled, strict=True) if kept]
-    for output in outputs:
-        write_session_output(output, experiences, others)
+    with atomic_outputs(outputs) as temporaries:  # every output, or none
+        for output, temporary in zip(outputs, temporaries, strict=True):
+            write_session_output(temporary, experiences, others, like=output)
     n = len(experiences)
     failures = int((~experiences.success).sum())
     report.simulated(n, failures, episodes - n, outputs)

@@ -103,10 +103,16 @@ def _write_csv(target: str | Path, table: pa.Table) -> None:
 
 
 def write_session_output(
-    target: Path, experiences: Experiences, other_boxes: list[np.ndarray] | None = None
+    target: Path,
+    experiences: Experiences,
+    other_boxes: list[np.ndarray] | None = None,
+    like: Path | None = None,
 ) -> None:
-    """A (simulated) session as a Parquet experience table, or as a ROS 2 MCAP recording."""
-    if is_mcap(target):
+    """A (simulated) session as a Parquet experience table, or as a ROS 2 MCAP recording.
+
+    ``like``: the path whose ending decides the format (when ``target`` is a temporary file).
+    """
+    if is_mcap(like or target):
         write_session_mcap(target, experiences, other_boxes)
     else:
         write_parquet(experiences_to_table(experiences), target)
