@@ -586,7 +586,9 @@ def correct(
     failures = batch.failures
     rng = np.random.default_rng(seed)
     if diagnoses_path is not None:
-        diagnosed, falsifying = load_diagnoses_for(diagnoses_path, failures, model.library)
+        diagnosed, falsifying = load_diagnoses_for(
+            diagnoses_path, failures, model.library, model_file.model_id, force
+        )
     else:
         # The paper's settings (SearchParams' defaults), Σ as the model has it.
         if alpha is None and method == "centre":

@@ -156,13 +156,25 @@ def _scene(
 
 
 def load_diagnoses_for(
-    path: Path, failures: Experiences, library: RelationLibrary
+    path: Path,
+    failures: Experiences,
+    library: RelationLibrary,
+    model_id: str | None = None,
+    force: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """D and x_f (relative to the box centre) of each failure, from a diagnoses file.
 
-    Every failure must have a row; relation names must belong to the library.
+    Every failure must have a row; relation names must belong to the library. Diagnoses made
+    with another model than ``model_id`` are bad input unless ``force``.
     """
     records = read_diagnoses_file(path)
+    others = sorted(records.model_ids - {model_id}) if model_id else []
+    if others and not force:
+        raise InputError(
+            path,
+            f"made with model {others[0]}, not with this model ({model_id}); --force uses them "
+            "anyway",
+        )
     row_of = {eid: i for i, eid in enumerate(records.episode_id.tolist())}
     diagnosed = np.zeros((len(failures), len(library.relations)), dtype=bool)
     falsifying = np.zeros((len(failures), library.n_parameters))

@@ -7,13 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from execmodel.core.diagnosis import Diagnoses, SearchParams
 from execmodel.core.explain import explain_diagnosis
 from execmodel.core.relations import centres_of
 
 from .errors import InputError
-from .experiences import Experiences
+from .experiences import Experiences, read_parquet_table
+from .inputs import KIND_KEY
 from .model_file import ModelFile
 
 FALSIFYING_COLUMNS = ("falsifying_x", "falsifying_y", "falsifying_z")
@@ -39,7 +39,8 @@ SCHEMA = pa.schema(
         pa.field("expansion", pa.float64(), nullable=False),
         pa.field("max_expansions", pa.int64(), nullable=False),
         pa.field("seed", pa.int64(), nullable=False),
-    ]
+    ],
+    metadata={KIND_KEY: "diagnoses"},  # the marker of our own outputs (inputs.output_kind)
 )
 
 
@@ -52,6 +53,7 @@ class DiagnosisRecords:
     support: tuple[tuple[float, ...], ...]
     falsifying: np.ndarray  # (F, 3) absolute, metres
     source: str
+    model_ids: frozenset[str] = frozenset()  # the models the diagnoses were made with
 
 
 def diagnoses_table(columns: dict[str, list]) -> pa.Table:
@@ -60,27 +62,73 @@ def diagnoses_table(columns: dict[str, list]) -> pa.Table:
 
 
 def read_diagnoses(path: str | Path) -> DiagnosisRecords:
+    """The diagnoses of a Parquet table written by ``execmodel diagnose``, validated: episode ids
+    are strings, relations lists of names, support lists of numbers, x_f finite numbers."""
     path = Path(path)
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as error:
-        raise InputError(path, f"not a readable Parquet diagnoses table ({error})") from None
+    table = read_parquet_table(path, "Parquet diagnoses table")
     for name in ("episode_id", "relations", "support", *FALSIFYING_COLUMNS):
         if name not in table.column_names:
             raise InputError(path, f"column {name!r}: missing (not a diagnoses table?)")
+    _check_type(path, table, "episode_id", _is_string, "string")
+    _check_type(path, table, "relations", _is_list_of(_is_string), "list<string>")
+    _check_type(path, table, "support", _is_list_of(_is_number), "list<double>")
+    for name in FALSIFYING_COLUMNS:
+        _check_type(path, table, name, _is_number, "double")
+    episode = table.column("episode_id")
+    if episode.null_count:
+        row = int(np.flatnonzero(episode.is_null().to_numpy(zero_copy_only=False))[0])
+        raise InputError(path, f"column 'episode_id', row {row}: null in a required column")
+    relations = tuple(tuple(r or ()) for r in table.column("relations").to_pylist())
+    support = tuple(tuple(s or ()) for s in table.column("support").to_pylist())
+    for row, (names, values) in enumerate(zip(relations, support, strict=True)):
+        if any(n is None for n in names) or any(v is None for v in values):
+            raise InputError(path, f"row {row}: null inside relations or support")
     falsifying = np.column_stack(
         [table.column(n).to_numpy(zero_copy_only=False).astype(float) for n in FALSIFYING_COLUMNS]
-    )
+    ).reshape(-1, 3)
     if not np.all(np.isfinite(falsifying)):
         row = int(np.flatnonzero(~np.isfinite(falsifying).all(axis=1))[0])
         raise InputError(path, f"falsifying point, row {row}: NaN or infinite value")
+    models = table.column("model_id").to_pylist() if "model_id" in table.column_names else []
     return DiagnosisRecords(
-        episode_id=np.array(table.column("episode_id").to_pylist(), dtype=object),
-        relations=tuple(tuple(r or ()) for r in table.column("relations").to_pylist()),
-        support=tuple(tuple(s or ()) for s in table.column("support").to_pylist()),
+        episode_id=np.array(episode.to_pylist(), dtype=object),
+        relations=relations,
+        support=support,
         falsifying=falsifying,
         source=str(path),
+        model_ids=frozenset(str(m) for m in models if m is not None),
     )
+
+
+def _plain(kind: pa.DataType) -> pa.DataType:
+    return kind.value_type if pa.types.is_dictionary(kind) else kind
+
+
+def _is_string(kind: pa.DataType) -> bool:
+    kind = _plain(kind)
+    return pa.types.is_string(kind) or pa.types.is_large_string(kind)
+
+
+def _is_number(kind: pa.DataType) -> bool:
+    kind = _plain(kind)
+    return pa.types.is_floating(kind) or pa.types.is_integer(kind) or pa.types.is_null(kind)
+
+
+def _is_list_of(item):
+    def check(kind: pa.DataType) -> bool:
+        if pa.types.is_null(kind):
+            return True
+        if not (pa.types.is_list(kind) or pa.types.is_large_list(kind)):
+            return False
+        return pa.types.is_null(kind.value_type) or item(kind.value_type)
+
+    return check
+
+
+def _check_type(path: Path, table: pa.Table, name: str, ok, expected: str) -> None:
+    kind = table.schema.field(name).type
+    if not ok(kind):
+        raise InputError(path, f"column {name!r}: expected {expected}, found {kind}")
 
 
 def diagnosis_columns(

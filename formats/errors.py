@@ -5,13 +5,32 @@ from __future__ import annotations
 from pathlib import Path
 
 
+def one_line(text: str, limit: int | None = None) -> str:
+    """``text`` on one line: every run of whitespace (newlines too) becomes one space; cut to
+    ``limit`` characters (ending in "...") when given."""
+    flat = " ".join(str(text).split())
+    if limit is not None and len(flat) > limit:
+        flat = flat[: max(limit - 3, 0)] + "..."
+    return flat
+
+
+def _printable(name: str) -> str:
+    """A file name as it can be printed on one line: control characters escaped."""
+    if name.isprintable():
+        return name
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in name)
+
+
 class InputError(Exception):
     """A file (or an argument) that cannot be used as given.
 
-    ``str(error)`` is one line: ``"<path>: <problem>"``.
+    ``str(error)`` is one line: ``"<path>: <problem>"``. Line breaks in the problem (a library's
+    multi-line message) become spaces, and control characters in the path are escaped, so that
+    the line is one line whatever the file was called.
     """
 
     def __init__(self, path: str | Path | None, problem: str) -> None:
         self.path = None if path is None else str(path)
-        self.problem = problem
-        super().__init__(problem if path is None else f"{path}: {problem}")
+        self.problem = one_line(problem)
+        shown = None if self.path is None else _printable(self.path)
+        super().__init__(self.problem if shown is None else f"{shown}: {self.problem}")

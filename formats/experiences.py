@@ -12,7 +12,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from .atomic import atomic_output
-from .errors import InputError
+from .errors import InputError, one_line
+from .inputs import KIND_KEY, check_regular_file
 
 GRIPPER_COLUMNS = ("gripper_x", "gripper_y", "gripper_z")
 BOX_COLUMNS = (
@@ -159,6 +160,8 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
             raise _fail(path, name, None, f"expected list<string>, found {kind}")
         if not pa.types.is_null(kind) and not _is_string(kind.value_type):
             raise _fail(path, name, None, f"expected list<string>, found {kind}")
+        if not pa.types.is_null(kind) and pc.list_flatten(column).null_count:
+            raise _fail(path, name, None, "null inside a list of names")
     elif not ok[family]:
         raise _fail(path, name, None, f"expected {expected.type}, found {kind}")
     if not expected.nullable and column.null_count:
@@ -194,13 +197,30 @@ def _boxes(table: pa.Table, path: Path) -> np.ndarray:
     return boxes
 
 
+def read_parquet_table(path: str | Path, what: str = "Parquet file") -> pa.Table:
+    """A whole Parquet file as an Arrow table, from a regular file only (checked first, see
+    ``inputs.check_regular_file``; pyarrow then opens the path itself, natively).
+
+    A column name that appears twice is InputError naming it; a file pyarrow cannot read is
+    InputError ``"not a readable <what> (<pyarrow's reason, on one line>)"``.
+    """
+    path = Path(path)
+    check_regular_file(path)
+    try:
+        names = pq.read_schema(path).names
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:
+            raise InputError(path, f"column {twice[0]!r} appears {names.count(twice[0])} times")
+        table = pq.read_table(path)
+        table.validate(full=True)  # e.g. strings that are not UTF-8, before anything converts them
+        return table
+    except (pa.ArrowException, OSError, ValueError, TypeError) as error:
+        raise InputError(path, f"not a readable {what} ({one_line(error, 200)})") from None
+
+
 def read_parquet_experiences(path: Path) -> Experiences:
     """Read and validate one Parquet experience table."""
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as error:
-        raise InputError(path, f"not a readable Parquet file ({error})") from None
-    return experiences_from_table(table, path)
+    return experiences_from_table(read_parquet_table(path), path)
 
 
 def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
@@ -268,10 +288,11 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
 
 
 def experiences_to_table(
-    experiences: Experiences, extra: dict[str, np.ndarray] | None = None
+    experiences: Experiences, extra: dict[str, np.ndarray] | None = None, kind: str | None = None
 ) -> pa.Table:
     """An Arrow table in the experience schema, plus ``extra`` columns: float64 from numbers
-    (``predicted_success``), string from strings (``correction``)."""
+    (``predicted_success``), string from strings (``correction``). ``kind`` marks the table as
+    one of our outputs (``inputs.OUTPUT_KINDS``), in its schema metadata."""
     e = experiences
     columns = {
         "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
@@ -294,15 +315,27 @@ def experiences_to_table(
     fields = list(SCHEMA)
     for name, values in (extra or {}).items():
         values = np.asarray(values)
-        kind = pa.string() if values.dtype.kind in "OUS" else pa.float64()
-        converted = values.tolist() if kind == pa.string() else values.astype(float)
-        columns[name] = pa.array(converted, kind)
-        fields.append(pa.field(name, kind))
-    return pa.table(columns, schema=pa.schema(fields))
+        arrow_type = pa.string() if values.dtype.kind in "OUS" else pa.float64()
+        converted = values.tolist() if arrow_type == pa.string() else values.astype(float)
+        columns[name] = pa.array(converted, arrow_type)
+        fields.append(pa.field(name, arrow_type))
+    table = pa.table(columns, schema=pa.schema(fields))
+    return table if kind is None else with_kind(table, kind)
 
 
-def write_parquet(table: pa.Table, target: str | Path) -> None:
-    """Write an Arrow table to Parquet atomically (temporary file beside it, then rename)."""
+def with_kind(table: pa.Table, kind: str) -> pa.Table:
+    """``table`` marked as an output of ours of this kind (``execmodel.kind`` metadata)."""
+    return table.replace_schema_metadata({**(table.schema.metadata or {}), KIND_KEY: kind})
+
+
+def write_parquet(table: pa.Table, target: str | Path, kind: str | None = None) -> None:
+    """Write an Arrow table to Parquet atomically (temporary file beside it, then rename).
+
+    ``kind`` (``inputs.OUTPUT_KINDS``) is written as the file's ``execmodel.kind`` key-value
+    metadata; without it, a marker already in the table's schema metadata is kept.
+    """
+    if kind is not None:
+        table = with_kind(table, kind)
     with atomic_output(target) as temporary:
         pq.write_table(table, temporary)
 
@@ -314,10 +347,7 @@ def read_handle_table(path: str | Path) -> Experiences:
     rows get ids ``handle-<row>`` otherwise. The gripper is left at zero and nothing is labelled.
     """
     path = Path(path)
-    try:
-        table = pq.read_table(path)
-    except (pa.ArrowException, OSError) as error:
-        raise InputError(path, f"not a readable Parquet file ({error})") from None
+    table = read_parquet_table(path)
     n = table.num_rows
     boxes = _boxes(table, path)
 
@@ -358,8 +388,25 @@ def stamps_of(table: pa.Table, path: Path) -> np.ndarray:
     column = _column(table, path, "stamp")
     if column.type.tz is None:
         raise _fail(path, "stamp", None, "timestamps must carry a time zone (UTC)")
-    stamp = pc.cast(column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
+    try:
+        stamp = pc.cast(column, pa.timestamp("ns", tz="UTC")).to_numpy(zero_copy_only=False)
+    except (pa.ArrowInvalid, OverflowError):
+        row = _first_out_of_range(column)
+        raise _fail(path, "stamp", row, _OUT_OF_RANGE) from None
     return stamp.astype("datetime64[ns]")
+
+
+_OUT_OF_RANGE = "time out of the range of nanosecond timestamps (years 1678 to 2262)"
+_PER_UNIT = {"s": 10**9, "ms": 10**6, "us": 10**3, "ns": 1}
+
+
+def _first_out_of_range(column: pa.ChunkedArray) -> int | None:
+    """The first row whose time has no nanosecond timestamp (int64 ns overflows)."""
+    factor = _PER_UNIT[column.type.unit]
+    values = pc.cast(column, pa.int64()).to_numpy(zero_copy_only=False)
+    low, high = -(2**63) // factor, (2**63 - 1) // factor
+    bad = np.flatnonzero((values < low) | (values > high))
+    return int(bad[0]) if len(bad) else None
 
 
 def synthetic_experiences(

@@ -1,12 +1,36 @@
-"""Finding and sniffing input files: LOG... may name files or folders, in any mix."""
+"""Finding and sniffing input files: LOG... may name files or folders, in any mix.
+
+Every reader refuses what is not a regular file before reading a byte of it (a named pipe
+would block the reader forever, a device such as ``/dev/zero`` never ends): it opens the file
+with :func:`open_regular` (or :func:`read_regular_bytes`), or, where a library opens the path
+itself (pyarrow, rosbags), checks it first with :func:`check_regular_file`. Files read whole
+into memory (TOML profiles and preconditions, JSON) are refused beyond :data:`READ_WHOLE_LIMIT`
+(64 MiB) before they are read; logs are streamed or read by column and have no size limit.
+
+Our own outputs say what they are in their metadata (:func:`output_kind`): Parquet key-value
+metadata ``execmodel.kind``, and in MCAP a metadata record ``execmodel`` with a ``kind`` key.
+"""
 
 from __future__ import annotations
 
 import os
+import stat
 from collections.abc import Iterable, Sequence
 from pathlib import Path
+from typing import BinaryIO
 
+from .atomic import check_replaceable
 from .errors import InputError
+
+#: The largest file read whole into memory (TOML profiles and preconditions, JSON model files).
+READ_WHOLE_LIMIT = 64 * 2**20
+
+#: Parquet key-value metadata key, and MCAP metadata record name, of our own outputs' marker.
+KIND_KEY = "execmodel.kind"
+MCAP_METADATA_NAME = "execmodel"
+
+#: What an output of ours can be (the value of its marker).
+OUTPUT_KINDS = ("experiences", "simulated", "proposals", "synthetic", "diagnoses", "sweep")
 
 #: Leading bytes of each format we read.
 MAGIC = {
@@ -21,6 +45,79 @@ MAGIC = {
 #: File endings looked for inside folders; ``.zstd`` only inside rosbag2 folders.
 LOG_SUFFIXES = (".parquet", ".mcap", ".bag", ".db3", ".zstd")
 
+NOT_REGULAR = "not a regular file (a pipe, a device or a socket?)"
+
+
+def _size(count: int) -> str:
+    if count >= 2**20:
+        return f"{count / 2**20:.0f} MiB"
+    return f"{count} bytes"
+
+
+def check_regular_file(path: str | Path) -> os.stat_result:
+    """The file's status, if it is a regular file (following links); InputError otherwise:
+    missing, a folder, a pipe, a device, a socket, or not accessible."""
+    path = Path(path)
+    try:
+        found = os.stat(path)
+    except OSError as error:
+        raise InputError(path, f"cannot read: {error.strerror or error}") from None
+    if stat.S_ISDIR(found.st_mode):
+        raise InputError(path, "is a folder, not a file")
+    if not stat.S_ISREG(found.st_mode):
+        raise InputError(path, NOT_REGULAR)
+    return found
+
+
+def open_regular(path: str | Path, limit: int | None = None) -> BinaryIO:
+    """Open a regular file for reading (binary); InputError for anything else.
+
+    The path is checked before it is opened (so a device is never opened), opened without
+    blocking (so a pipe put there in between cannot hang the open) and checked again through the
+    open descriptor. With ``limit``, a file larger than ``limit`` bytes is InputError too.
+    """
+    path = Path(path)
+    check_regular_file(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as error:
+        raise InputError(path, f"cannot read: {error.strerror or error}") from None
+    try:
+        found = os.fstat(fd)
+        if not stat.S_ISREG(found.st_mode):
+            raise InputError(path, NOT_REGULAR)
+        if limit is not None and found.st_size > limit:
+            raise InputError(
+                path, f"too large ({_size(found.st_size)}; at most {_size(limit)} is read)"
+            )
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_regular_bytes(path: str | Path, limit: int = READ_WHOLE_LIMIT) -> bytes:
+    """The bytes of a regular file of at most ``limit`` bytes (see :func:`open_regular`)."""
+    path = Path(path)
+    with open_regular(path, limit) as stream:
+        try:
+            data = stream.read(limit + 1)
+        except OSError as error:
+            raise InputError(path, f"cannot read: {error.strerror or error}") from None
+    if len(data) > limit:  # it grew since it was checked
+        raise InputError(path, f"too large (more than {_size(limit)})")
+    return data
+
+
+def read_regular_text(path: str | Path, limit: int = READ_WHOLE_LIMIT) -> str:
+    """A regular file's UTF-8 text, of at most ``limit`` bytes."""
+    data = read_regular_bytes(path, limit)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise InputError(path, f"not UTF-8 text (byte {error.start})") from None
+
 
 def is_bag_folder(folder: Path) -> bool:
     """A rosbag2 folder: its ``metadata.yaml`` lists the storage files beside it."""
@@ -30,13 +127,11 @@ def is_bag_folder(folder: Path) -> bool:
 def sniff_format(path: Path) -> str:
     """The format of a file from its first bytes (never from its name): one of ``MAGIC``'s
     keys. A ROS 1 bag older than v2.0 and a file that is not a log are InputError."""
-    try:
-        if not path.is_file():
-            raise InputError(path, "not a regular file (a pipe, a device or a socket?)")
-        with open(path, "rb") as stream:
+    with open_regular(path) as stream:
+        try:
             head = stream.read(16)
-    except OSError as error:
-        raise InputError(path, f"cannot read: {error.strerror}") from None
+        except OSError as error:
+            raise InputError(path, f"cannot read: {error.strerror or error}") from None
     for kind, magic in MAGIC.items():
         if head.startswith(magic):
             if kind == "rosbag1-old":
@@ -100,11 +195,15 @@ def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
 
 
 def _is_diagnoses_file(path: Path) -> bool:
-    """A table or MCAP file of diagnoses (not experiences), recognised by its columns/topics."""
+    """A table or MCAP file of diagnoses (not experiences): by its marker (:func:`output_kind`),
+    or, for files written before there was one, by its columns or topics."""
     try:
         kind = sniff_format(path)
     except InputError:
         return False
+    marked = output_kind(path)
+    if marked is not None:
+        return marked == "diagnoses"
     if kind == "parquet":
         import pyarrow.parquet as pq
 
@@ -121,8 +220,57 @@ def _is_diagnoses_file(path: Path) -> bool:
     return "/execmodel/diagnoses" in topics
 
 
-def check_output(target: str | Path, inputs: Sequence[Path], suffixes: Sequence[str]) -> Path:
-    """Validate an output path: a known ending, an existing folder, and never one of the inputs."""
+def output_kind(path: str | Path) -> str | None:
+    """What an output of ours is (one of :data:`OUTPUT_KINDS`, or another value a newer version
+    wrote), from its marker; None for any file without one (a robot's log, a table someone else
+    made, a file that cannot be read: its reader reports why).
+
+    Cheap: a Parquet file's footer only, an MCAP file's summary and its one metadata record.
+    Never raises for what the file holds, never blocks on a pipe.
+    """
+    path = Path(path)
+    try:
+        kind = sniff_format(path)
+    except InputError:
+        return None
+    try:
+        if kind == "parquet":
+            import pyarrow.parquet as pq
+
+            value = (pq.read_metadata(path).metadata or {}).get(KIND_KEY.encode())
+            return None if value is None else value.decode("utf-8", "replace")
+        if kind == "mcap":
+            with open_regular(path) as stream:
+                return _mcap_kind(stream)
+    except Exception:  # noqa: BLE001 - a damaged footer or summary: no marker can be read
+        return None
+    return None
+
+
+def _mcap_kind(stream: BinaryIO) -> str | None:
+    from mcap.reader import make_reader
+    from mcap.records import Metadata
+    from mcap.stream_reader import StreamReader
+
+    size = os.fstat(stream.fileno()).st_size
+    summary = make_reader(stream).get_summary()
+    if summary is None:
+        return None  # streamed without a summary: not written by us
+    for index in summary.metadata_indexes:
+        if index.name != MCAP_METADATA_NAME:
+            continue
+        stream.seek(index.offset)
+        record = next(StreamReader(stream, skip_magic=True, record_size_limit=size).records)
+        if isinstance(record, Metadata):
+            return record.metadata.get("kind")
+    return None
+
+
+def check_output(
+    target: str | Path, inputs: Sequence[Path], suffixes: Sequence[str], force: bool = True
+) -> Path:
+    """Validate an output path: a known ending, an existing folder, never one of the inputs, and
+    (``force`` False) not an existing file (:func:`~.atomic.check_replaceable`)."""
     target = Path(target)
     if suffixes and target.suffix.lower() not in suffixes:
         raise InputError(target, f"output must end in {' or '.join(suffixes)}")
@@ -137,4 +285,5 @@ def check_output(target: str | Path, inputs: Sequence[Path], suffixes: Sequence[
                 raise InputError(target, "refusing to overwrite an input file")
     if target.is_dir():
         raise InputError(target, "output is a folder")
+    check_replaceable(target, force)
     return target

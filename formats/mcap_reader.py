@@ -29,6 +29,7 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from mcap_ros2.decoder import McapROS2DecodeError
 
 from .errors import InputError
+from .inputs import open_regular
 from .recording import LOST, Recording, Sink
 
 
@@ -48,6 +49,10 @@ class _JsonDecoderFactory(DecoderFactory):
                 return json.loads(data)
             except (UnicodeDecodeError, json.JSONDecodeError) as error:
                 raise JsonDecodeError(f"a json message is not JSON ({error})") from None
+            except RecursionError:
+                raise JsonDecodeError("a json message is nested too deeply") from None
+            except ValueError as error:  # an integer of more digits than Python converts
+                raise JsonDecodeError(f"a json message cannot be read ({error})") from None
 
         return decode
 
@@ -84,7 +89,19 @@ def _decoders() -> list[DecoderFactory]:
     return [_MessageCompressed(Ros2DecoderFactory()), Ros1DecoderFactory(), _JsonDecoderFactory()]
 
 
-_DAMAGE = (McapError, EOFError, struct.error, ValueError, KeyError, IndexError, OSError)
+_DAMAGE = (
+    McapError,
+    EOFError,
+    struct.error,
+    ValueError,
+    KeyError,
+    IndexError,
+    OSError,
+    zstandard.ZstdError,  # a zstd chunk whose bytes are damaged
+    RuntimeError,  # lz4's errors, for an lz4 chunk whose bytes are damaged
+    OverflowError,  # a damaged length field
+    MemoryError,  # a damaged length or size field that asks for more memory than there is
+)
 #: Errors of messages that are intact but cannot be decoded (checked before damage).
 _UNDECODABLE = (DecoderNotFoundError, McapROS1DecodeError, McapROS2DecodeError, JsonDecodeError)
 
@@ -97,7 +114,7 @@ def _decoded(path: Path, topics: list[str], salvage: bool, sink: Sink) -> str:
     a damaged file is read again chunk by chunk.
     """
     held: list[tuple[str, int, Any]] = []
-    with open(path, "rb") as stream:
+    with open_regular(path) as stream:
         try:
             reader = make_reader(stream, validate_crcs=True, decoder_factories=_decoders())
             messages = reader.iter_decoded_messages(topics=topics, log_time_order=False)
@@ -147,6 +164,8 @@ def _salvage(stream, path: Path, topics: list[str], sink: Sink) -> str:
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
         except _DAMAGE as error:
             return f"read {count} messages up to the damage ({_describe(error)})"
+        except Exception as error:  # noqa: BLE001 - as in _decoded
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
         return ""
 
     wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
@@ -169,11 +188,15 @@ def _salvage(stream, path: Path, topics: list[str], sink: Sink) -> str:
                         )
                     decoded = decoders[record.channel_id](record.data)
                     batch.append((channel.topic, record.log_time, decoded))
+        except InputError:
+            raise
         except _UNDECODABLE as error:
             raise InputError(path, f"cannot decode: {_describe(error)}") from None
-        except (*_DAMAGE, zstandard.ZstdError, RuntimeError) as error:
+        except _DAMAGE as error:
             skipped.append(f"byte {index.chunk_start_offset} ({_describe(error)})")
             batch = _lost_messages(stream, index, wanted)
+        except Exception as error:  # noqa: BLE001 - as in _decoded
+            raise InputError(path, f"cannot decode: {_describe(error)}") from None
         for item in batch:
             sink(*item)
     if not skipped:
@@ -192,7 +215,7 @@ def _lost_messages(stream, index, wanted) -> list[tuple[str, int, Any]]:
         try:
             stream.seek(offset + 1 + 8)
             entries = MessageIndex.read(ReadDataStream(stream)).records
-        except (*_DAMAGE, RuntimeError):
+        except _DAMAGE:
             continue
         lost.extend((wanted[channel_id].topic, log_time, LOST) for log_time, _ in entries)
     return lost
@@ -240,7 +263,7 @@ class McapRecording(Recording):
     def topic_types(self) -> dict[str, str]:
         types: dict[str, str] = {}
         for path in self.files:
-            with contextlib.suppress(*_DAMAGE), open(path, "rb") as stream:
+            with contextlib.suppress(InputError, *_DAMAGE), open_regular(path) as stream:
                 summary = make_reader(stream).get_summary()
                 if summary is None:
                     continue
@@ -253,9 +276,9 @@ class McapRecording(Recording):
 def mcap_topics(path: Path) -> set[str] | None:
     """The topics listed in an MCAP file's summary, or None when it has no readable summary."""
     try:
-        with open(path, "rb") as stream:
+        with open_regular(path) as stream:
             summary = make_reader(stream).get_summary()
-    except _DAMAGE:
+    except (InputError, *_DAMAGE):
         return None
     if summary is None:
         return None

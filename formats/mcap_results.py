@@ -35,6 +35,8 @@ from .diagnoses import FALSIFYING_COLUMNS, DiagnosisRecords
 from .errors import InputError
 from .experiences import SCHEMA as EXPERIENCE_SCHEMA
 from .experiences import Experiences, experiences_from_table
+from .inputs import MCAP_METADATA_NAME, open_regular
+from .recording import FieldError, time_ns
 
 DIAGNOSES_TOPIC = "/execmodel/diagnoses"
 EXPERIENCES_TOPIC = "/execmodel/synthetic_experiences"
@@ -86,14 +88,18 @@ def write_diagnoses_mcap(
     target: str | Path, table: pa.Table, scenes: Sequence[AttemptScene] = ()
 ) -> None:
     """The diagnoses table (formats.diagnoses.SCHEMA) on DIAGNOSES_TOPIC, plus scenes."""
-    write_table_mcap(target, table, DIAGNOSES_TOPIC, DIAGNOSIS_SCHEMA_NAME, "stamp", scenes)
+    write_table_mcap(
+        target, table, DIAGNOSES_TOPIC, DIAGNOSIS_SCHEMA_NAME, "stamp", scenes, kind="diagnoses"
+    )
 
 
 def write_experiences_mcap(
     target: str | Path, table: pa.Table, scenes: Sequence[AttemptScene] = ()
 ) -> None:
     """A (synthetic) experience table on EXPERIENCES_TOPIC, plus scenes."""
-    write_table_mcap(target, table, EXPERIENCES_TOPIC, EXPERIENCE_SCHEMA_NAME, "stamp", scenes)
+    write_table_mcap(
+        target, table, EXPERIENCES_TOPIC, EXPERIENCE_SCHEMA_NAME, "stamp", scenes, kind="synthetic"
+    )
 
 
 def write_table_mcap(
@@ -103,15 +109,21 @@ def write_table_mcap(
     schema_name: str,
     stamp_column: str,
     scenes: Sequence[AttemptScene],
+    kind: str | None = None,
 ) -> None:
     """Write ``table`` (one JSON message per row on ``topic``) and ``scenes`` (one
     ``foxglove.SceneUpdate`` each on SCENE_TOPIC) as an MCAP file, atomically.
 
     Rows are stamped with ``stamp_column``; all messages are written in log-time order (ties: table
     rows before scenes, then in input order). The table's channel exists even with no rows; the
-    scene channel only when there are scenes. Raises ValueError/TypeError on tables or scenes that
-    cannot be written (a bug upstream, not bad user input).
+    scene channel only when there are scenes. ``kind`` (``inputs.OUTPUT_KINDS``) is written as a
+    metadata record ``execmodel`` (``{"kind": kind}``), the marker of our own outputs.
+
+    A row stamped before 1970 (which an MCAP log time cannot hold, though a Parquet table can) is
+    InputError naming the target and the row's episode. Raises ValueError/TypeError on other
+    tables or scenes that cannot be written (a bug upstream, not bad user input).
     """
+    _check_log_times(target, table, stamp_column)
     stamps = _stamps_ns(table, stamp_column)
     rows = _row_payloads(table)
     scene_payloads = [_encode(scene_update(scene)) for scene in scenes]
@@ -123,6 +135,8 @@ def write_table_mcap(
     with atomic_output(target) as temporary, open(temporary, "wb") as stream:
         writer = Writer(stream)
         writer.start(profile="", library=LIBRARY)
+        if kind is not None:
+            writer.add_metadata(MCAP_METADATA_NAME, {"kind": kind})
         table_channel = writer.register_channel(
             topic, "json", writer.register_schema(schema_name, "jsonschema", table_schema)
         )
@@ -252,6 +266,25 @@ def _row_payloads(table: pa.Table) -> list[bytes]:
         _encode({n: v for n, v in zip(names, values, strict=True) if v is not None})
         for values in zip(*columns, strict=True)
     ]
+
+
+def _check_log_times(target: str | Path, table: pa.Table, name: str) -> None:
+    """A stamp before 1970 is the user's data, not a bug: InputError naming the episode."""
+    if name not in table.column_names or not pa.types.is_timestamp(table.column(name).type):
+        return
+    column = table.column(name)
+    ns = column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64())
+    negative = np.flatnonzero(np.nan_to_num(ns.to_numpy(zero_copy_only=False), nan=0.0) < 0)
+    if len(negative):
+        row = int(negative[0])
+        episode = (
+            table.column("episode_id")[row].as_py() if "episode_id" in table.column_names else row
+        )
+        raise InputError(
+            target,
+            f"episode {episode!r} is stamped before 1970, which an MCAP log time cannot hold "
+            "(write .parquet instead)",
+        )
 
 
 def _stamps_ns(table: pa.Table, name: str) -> list[int]:
@@ -391,7 +424,7 @@ def _read_topic(path: Path, topic: str) -> list[tuple[int, bytes]]:
     channels: dict[int, Channel] = {}
     messages: list[tuple[int, bytes]] = []
     try:
-        with open(path, "rb") as stream:
+        with open_regular(path) as stream:
             size = os.fstat(stream.fileno()).st_size  # no record is longer than the file
             reader = StreamReader(stream, validate_crcs=True, record_size_limit=size)
             for record in reader.records:
@@ -433,6 +466,7 @@ def read_diagnoses_mcap(path: str | Path) -> DiagnosisRecords:
         support=tuple(r[2] for r in rows),
         falsifying=np.array([r[3] for r in rows], dtype=float).reshape(-1, 3),
         source=str(path),
+        model_ids=frozenset(r[4] for r in rows if r[4] is not None),
     )
 
 
@@ -467,7 +501,15 @@ def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
         field(name, "a finite number", lambda v: _is_number(v) and math.isfinite(v))
         for name in FALSIFYING_COLUMNS
     ]
-    return episode, tuple(names), tuple(float(s) for s in support), [float(v) for v in point]
+    model = row.get("model_id")
+    model = model if isinstance(model, str) else None
+    return (
+        episode,
+        tuple(names),
+        tuple(float(s) for s in support),
+        [float(v) for v in point],
+        model,
+    )
 
 
 def _is_number(value: object) -> bool:
@@ -490,7 +532,10 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
         stamp = row.get("stamp")
         if not (isinstance(stamp, dict) and {"sec", "nsec"} <= set(stamp)):
             raise InputError(path, f"{where}: field 'stamp': expected {{sec, nsec}}")
-        row["stamp"] = int(stamp["sec"]) * 1_000_000_000 + int(stamp["nsec"])
+        try:
+            row["stamp"] = time_ns(stamp["sec"], stamp["nsec"], "field 'stamp'")
+        except FieldError as error:
+            raise InputError(path, f"{where}: {error}") from None
         rows.append(row)
     names = list(dict.fromkeys([f.name for f in EXPERIENCE_SCHEMA] + [k for r in rows for k in r]))
     types = {f.name: f.type for f in EXPERIENCE_SCHEMA}

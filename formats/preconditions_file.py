@@ -9,21 +9,42 @@ from pathlib import Path
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary
 
-from .errors import InputError
+from .errors import InputError, one_line
+from .inputs import read_regular_text
 
 
 def read_preconditions_toml(path: Path, library: RelationLibrary) -> dict[str, PreconditionSet]:
-    """Mode -> preconditions from a TOML file; keys must be the library's relations."""
+    """Mode -> preconditions from a TOML file; keys must be the library's relations.
+
+    Either one table of relations (the default mode) or tables of them, one per mode, never a
+    mix. The file must be a regular file of at most 64 MiB (``inputs.READ_WHOLE_LIMIT``).
+    """
+    path = Path(path)
+    text = read_regular_text(path)
     try:
-        document = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-        raise InputError(path, f"cannot read preconditions: {error}") from None
+        document = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as error:
+        raise InputError(path, f"cannot read preconditions: {one_line(error, 200)}") from None
     table = document.get("preconditions", document)
-    if table and all(isinstance(v, dict) for v in table.values()):
+    if not isinstance(table, dict):
+        raise InputError(
+            path, f"--preconditions: 'preconditions' must be a table, found {_kind(table)}"
+        )
+    nested = [isinstance(v, dict) for v in table.values()]
+    if table and all(nested):
         modes = {mode: checked_preconditions(v, library, path) for mode, v in table.items()}
+    elif any(nested):
+        mode = next(k for k, v in table.items() if isinstance(v, dict))
+        problem = f"[{mode}] is a mode table beside relations (use one or the other)"
+        raise InputError(path, f"--preconditions: {problem}")
     else:
         modes = {DEFAULT_MODE: checked_preconditions(table, library, path)}
     return {mode: PreconditionSet(values) for mode, values in modes.items()}
+
+
+def _kind(value: object) -> str:
+    names = {int: "a number", float: "a number", str: "a string", list: "a list", bool: "a boolean"}
+    return names.get(type(value), type(value).__name__)
 
 
 def checked_preconditions(
@@ -34,8 +55,9 @@ def checked_preconditions(
     for name, value in values.items():
         if name not in library.names:
             raise InputError(path, f"--preconditions: unknown relation {name!r}")
-        if isinstance(value, bool) or value in (0, 1):
+        if isinstance(value, bool) or (isinstance(value, int | float) and value in (0, 1)):
             checked[name] = bool(value)
         else:
-            raise InputError(path, f"--preconditions: {name} must be 0 or 1, found {value!r}")
+            shown = one_line(repr(value), 40)
+            raise InputError(path, f"--preconditions: {name} must be 0 or 1, found {shown}")
     return checked

@@ -6,7 +6,8 @@ import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from .errors import InputError
+from .errors import InputError, one_line
+from .inputs import read_regular_text
 
 
 @dataclass(frozen=True)
@@ -37,12 +38,16 @@ HSR_HANDLE_GRASP = TopicProfile()
 
 
 def read_profile(path: str | Path) -> TopicProfile:
-    """A user profile from TOML: the default profile's fields, at top level or under [profile]."""
+    """A user profile from TOML: the default profile's fields, at top level or under [profile].
+
+    The file must be a regular file of at most 64 MiB (``inputs.READ_WHOLE_LIMIT``).
+    """
     path = Path(path)
+    text = read_regular_text(path)
     try:
-        document = tomllib.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
-        raise InputError(path, f"cannot read the profile: {error}") from None
+        document = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as error:
+        raise InputError(path, f"cannot read the profile: {one_line(error, 200)}") from None
     values = document.get("profile", document)
     if not isinstance(values, dict):
         raise InputError(path, "[profile] must be a table of keys")

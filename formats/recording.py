@@ -132,16 +132,26 @@ def stamp_ns(header: Any, log_time: int) -> int:
                 break
         else:
             raise FieldError(f"no field 'header.stamp.{names[0]}'")
-    sec, nanosec = parts
-    for value in parts:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise FieldError("header.stamp is not numeric")
-        if isinstance(value, float) and not value.is_integer():
-            raise FieldError("header.stamp holds a fraction")
-    if not (0 <= sec < 2**33 and 0 <= nanosec < 10**9):
-        raise FieldError("header.stamp is out of range")
-    total = int(sec) * 10**9 + int(nanosec)
+    total = time_ns(parts[0], parts[1], "header.stamp")
     return total if total else log_time
+
+
+#: Seconds of a stamp are below this (the year 2242): a nanosecond count then fits in int64.
+MAX_STAMP_SECONDS = 2**33
+
+
+def time_ns(sec: Any, nanosec: Any, what: str = "stamp") -> int:
+    """A ROS/Foxglove time (whole seconds, nanoseconds) in ns, checked: both integral numbers
+    (an integral float too, as JSON may write them), ``0 <= sec < 2**33``, ``0 <= nanosec <
+    10**9``. FieldError otherwise (a string, a list, a bool, NaN, 1e300, a fraction)."""
+    for value in (sec, nanosec):
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise FieldError(f"{what} is not numeric")
+        if isinstance(value, float) and not value.is_integer():
+            raise FieldError(f"{what} holds a fraction or is not finite")
+    if not (0 <= sec < MAX_STAMP_SECONDS and 0 <= nanosec < 10**9):
+        raise FieldError(f"{what} is out of range")
+    return int(sec) * 10**9 + int(nanosec)
 
 
 @dataclass

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .inputs import LOG_SUFFIXES, check_regular_file
 from .recording import Recording, Sink
 from .ros2_messages import DETECTIONS_TYPE, ros2msg_schema
 
@@ -62,10 +63,20 @@ class RosbagsRecording(Recording):
         self.name = name
         self.ros1 = path.is_file() and path.suffix.lower() == ".bag"
 
+    def _check_files(self) -> None:
+        """Every file rosbags may open is a regular file (a pipe would block it forever)."""
+        if not self.source.is_dir():
+            check_regular_file(self.source)
+            return
+        for entry in sorted(self.source.iterdir()):
+            if entry.name == "metadata.yaml" or entry.suffix.lower() in LOG_SUFFIXES:
+                check_regular_file(entry)
+
     def _reader(self):
         from rosbags.rosbag1 import Reader as Ros1Reader
         from rosbags.rosbag2 import Reader as Ros2Reader
 
+        self._check_files()
         try:
             return Ros1Reader(self.source) if self.ros1 else Ros2Reader(self.source)
         except Exception as error:  # noqa: BLE001 - rosbags raises several kinds here

@@ -608,9 +608,9 @@ def test_success_writes_the_content_with_normal_permissions(
     tmp_path: Path, umask: int, mode: int
 ) -> None:
     target = tmp_path / "out.json"
-    target.write_text("old")
     previous = os.umask(umask)
     try:
+        target.write_text("old")  # made under the umask: replacing it keeps its mode
         with atomic_output(target) as temporary:
             temporary.write_text("new content")
             assert target.read_text() == "old"  # nothing replaced before the body is done
