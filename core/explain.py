@@ -80,9 +80,11 @@ def explain_diagnosis(
         x = float(params[relation.parameter])
         bounds = library.bound_values(relation, np.asarray(half_sizes, float)[None, :], values)
         nearest = min((float(b[0]) for b in bounds), key=lambda b: abs(x - b))
+        template = relation.beyond if already_violated[j] else relation.close
         if relation.name.startswith("centered_"):
             nearest = 0.0  # the distance from the centre is what a person reads
-        template = relation.beyond if already_violated[j] else relation.close
+            if not expected[j]:  # diagnosed as centred: inside the handle along that axis
+                template = f"{relation.phrase} ({{d}} from its centre)"
         if not template:
             parts.append(describe(library, relation.name, not expected[j]))
             continue

@@ -144,6 +144,8 @@ def diagnosis_columns(
     names = library.names
     centres = centres_of(failures.boxes)
     absolute = diagnoses.falsifying + centres
+    params = failures.gripper - centres
+    half_sizes = (failures.boxes[:, 3:] - failures.boxes[:, :3]) / 2
     n = len(failures)
     relations, support, standing, explanation = [], [], [], []
     for i in range(n):
@@ -160,6 +162,9 @@ def diagnosis_columns(
                 int(diagnoses.expansions[i]),
                 diagnoses.support[i],
                 search.alpha,
+                params=params[i],
+                half_sizes=half_sizes[i],
+                thresholds=model_file.model.thresholds,
             )
         )
     constant = {

@@ -252,3 +252,55 @@ def test_plots_of_diagnoses_and_corrections_are_png(work: Path) -> None:
         work, "diagnose", log, "-m", model, "-o", work / "dq.parquet", "--plot", work / "wrong.jpg"
     )
     assert refused.returncode == 2 and not (work / "dq.parquet").exists()
+
+
+def test_explanations_give_causes_in_words_with_distances() -> None:
+    import numpy as np
+    from execmodel.core.explain import explain_correction, explain_diagnosis
+    from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
+    from execmodel.core.preconditions import PreconditionSet
+
+    names = HANDLE_GRASP.names
+    _, expected = PreconditionSet(PAPER_PRECONDITIONS).masks(HANDLE_GRASP)
+
+    def flags(*chosen):
+        out = np.zeros(len(names), dtype=bool)
+        out[[names.index(n) for n in chosen]] = True
+        return out
+
+    half = np.array([0.01, 0.06, 0.012])  # box: x ±10 mm, y ±60 mm, z ±12 mm
+    # 12 mm left of the left end (y = 72 mm), 8 mm above the top edge (z = 20 mm): as commanded.
+    sentence = explain_diagnosis(
+        HANDLE_GRASP,
+        flags("behind_y", "above", "centered_along_z"),
+        expected,
+        flags("behind_y", "above", "centered_along_z"),
+        0,
+        params=np.array([-0.03, 0.072, 0.020]),
+        half_sizes=half,
+        thresholds={"eps": 0.05},
+    )
+    assert sentence == (
+        "The gripper was too far left (12 mm left of the handle's left end) and too high "
+        "(8.0 mm above the handle's top edge)."
+    )
+    for name in names:  # relation names stay in their column ("above" is also English)
+        assert "_" not in name or name not in sentence
+    # 14 cm in front of the front face: 9 cm beyond the 5 cm the fingers reach.
+    far = explain_diagnosis(
+        HANDLE_GRASP,
+        flags("far_in_front_of_x"),
+        expected,
+        flags("far_in_front_of_x"),
+        0,
+        params=np.array([-0.15, 0.0, 0.0]),
+        half_sizes=half,
+        thresholds={"eps": 0.05},
+    )
+    assert far == (
+        "The gripper was too far in front of the handle to reach it (90 mm beyond the fingers' "
+        "reach)."
+    )
+    assert explain_correction(np.array([-0.014, 0.0, -0.006]), 0.82) == (
+        "moved 14 mm back and 6.0 mm down; predicted success 0.82"
+    )
