@@ -290,7 +290,7 @@ def sample(
         model, handles.boxes, np.random.default_rng(seed), modes=handles.mode
     )
     proposals = proposal_experiences(handles, commanded, accepted)
-    write_parquet(experiences_to_table(proposals), output)
+    write_parquet(experiences_to_table(proposals, kind="proposals"), output)
     report.sampled(len(handles), int(accepted.sum()), output)
     _emit_json(
         as_json, {"handles": len(handles), "proposals": int(accepted.sum()), "output": str(output)}
@@ -359,7 +359,7 @@ def extract(
 
     experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
     row_output(output, files, as_json, mcap=False, force=force)
-    write_rows(output, experiences_to_table(experiences))
+    write_rows(output, experiences_to_table(experiences, kind="experiences"))
     report.extracted(len(experiences), output)
     _emit_json(
         as_json,

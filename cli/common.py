@@ -227,6 +227,7 @@ def write_synthetic(
             "correction": np.array(corrections.how, dtype=object)[ok],
             "explanation": np.array(words, dtype=object)[ok],
         },
+        kind="synthetic",
     )
     scenes = []
     for i in range(len(failures)):
@@ -310,6 +311,7 @@ def load_logs(
     read = read_logs(logs, profile, salvage)
     report.extraction(read.reports)
     report.copies(read.copies)
+    report.passed_over(read.passed_over)
     if with_reports:
         return read.experiences, read.files, read.reports
     return read.experiences, read.files

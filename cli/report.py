@@ -224,6 +224,12 @@ def copies(pairs: list[tuple[Path, Path]]) -> None:
         console.print(f"[yellow]{copy}: a byte-identical copy of {original}, read once")
 
 
+def passed_over(files: list[tuple[Path, str]]) -> None:
+    """Our own results found in log folders, not read as logs."""
+    for path, what in files:
+        console.print(f"[yellow]{path}: passed over: {what}")
+
+
 def extracted(n: int, output: Path) -> None:
     console.print(f"Extracted {n} experiences. Wrote {output}")
 

@@ -149,15 +149,32 @@ def sniff_format(path: Path) -> str:
     raise InputError(path, "not a Parquet, MCAP, ROS 1 bag or rosbag2 file (unknown leading bytes)")
 
 
-def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
+#: Our outputs that are not experience logs: passed over in folders, refused when named.
+NOT_LOGS = {
+    "diagnoses": "diagnoses written by execmodel diagnose",
+    "sweep": "a sweep table written by execmodel sweep",
+}
+#: Our outputs that are experiences but not recordings of the robot: passed over in folders
+#: (name them to use them, as retrain does with corrections).
+NOT_RECORDED = {
+    "synthetic": "synthetic experiences written by execmodel correct",
+    "proposals": "proposed grasps written by execmodel sample",
+}
+
+
+def expand_inputs(
+    paths: Iterable[str | Path], passed_over: list[tuple[Path, str]] | None = None
+) -> list[Path]:
     """Files named directly, plus the log files found (recursively, sorted) in named folders.
 
     A rosbag2 folder contributes its storage files (``.db3``, ``.mcap``, or ``.zstd`` when
     compressed per file); they are read together as one recording.
 
     A file reached twice (named twice, or also inside a named folder) is read once. Inside
-    folders, diagnoses tables that ``execmodel diagnose`` wrote there are passed over, so that a
-    folder of daily logs can hold its own results.
+    folders, our own results (diagnoses, sweep tables, synthetic experiences, proposals) are
+    passed over, so that a folder of daily logs can hold its own results; each is appended to
+    ``passed_over`` with what it is. A diagnoses file or sweep table named directly is bad
+    input saying what it is.
     """
     found: list[Path] = []
     seen: set[Path] = set()
@@ -178,7 +195,14 @@ def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
                 and p.suffix.lower() in LOG_SUFFIXES
                 and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent))
             )
-            logs = [p for p in inside if not _is_diagnoses_file(p)]
+            logs = []
+            for p in inside:
+                ours = output_kind(p) or ("diagnoses" if _is_diagnoses_file(p) else None)
+                what = NOT_LOGS.get(ours) or NOT_RECORDED.get(ours)
+                if what is None:
+                    logs.append(p)
+                elif passed_over is not None:
+                    passed_over.append((p, what))
             if not logs:
                 raise InputError(
                     path, "the folder holds no log (.parquet, .mcap, .bag or rosbag2 folder)"
@@ -186,6 +210,9 @@ def expand_inputs(paths: Iterable[str | Path]) -> list[Path]:
             for p in logs:
                 add(p)
         elif path.exists():
+            what = NOT_LOGS.get(output_kind(path))
+            if what is not None:
+                raise InputError(path, f"{what}, not experiences: not a log")
             add(path)
         else:
             raise InputError(path, "no such file or folder")

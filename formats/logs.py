@@ -41,6 +41,7 @@ class LogsRead:
     files: list[Path]
     reports: list[ExtractionReport]
     copies: list[tuple[Path, Path]] = field(default_factory=list)
+    passed_over: list[tuple[Path, str]] = field(default_factory=list)
 
     def __iter__(self):
         """Unpacks as ``experiences, files, reports``."""
@@ -59,7 +60,8 @@ def read_logs(
     they are. A file or recording that is a byte-identical copy of one read before is read once.
     Rows keep the order of the files.
     """
-    files = expand_inputs(paths)
+    passed_over: list[tuple[Path, str]] = []
+    files = expand_inputs(paths, passed_over)
     kinds = {path: sniff_format(path) for path in files}
     ours = {
         p for p in files if kinds[p] == "mcap" and EXPERIENCES_TOPIC in (mcap_topics(p) or set())
@@ -95,7 +97,8 @@ def read_logs(
             )
             parts.append(experiences)
             reports.append(report)
-    return LogsRead(concatenate(parts), files, reports, [(path, copies[path]) for path in copies])
+    copied = [(path, copies[path]) for path in copies]
+    return LogsRead(concatenate(parts), files, reports, copied, passed_over)
 
 
 def _copies(units: list[list[Path]]) -> dict[Path, Path]:

@@ -115,4 +115,4 @@ def write_session_output(
     if is_mcap(like or target):
         write_session_mcap(target, experiences, other_boxes)
     else:
-        write_parquet(experiences_to_table(experiences), target)
+        write_parquet(experiences_to_table(experiences, kind="simulated"), target)

@@ -47,4 +47,6 @@ def sweep_table(rows) -> pa.Table:
             [ratio(r.counts.false_positives, r.counts.ground_truth) for r in rows], pa.float64()
         ),
     }
-    return pa.table(columns)
+    from .experiences import with_kind
+
+    return with_kind(pa.table(columns), "sweep")

@@ -304,3 +304,53 @@ def test_explanations_give_causes_in_words_with_distances() -> None:
     assert explain_correction(np.array([-0.014, 0.0, -0.006]), 0.82) == (
         "moved 14 mm back and 6.0 mm down; predicted success 0.82"
     )
+
+
+def test_our_results_in_a_log_folder_are_passed_over_and_refused_by_name(work: Path) -> None:
+    folder = work / "day"
+    folder.mkdir(exist_ok=True)
+    shutil.copy(work / "handle_grasps.parquet", folder / "handle_grasps.parquet")
+    model = work / "model.json"
+    for args in (
+        ["diagnose", folder, "-m", model, "-o", folder / "d.parquet", "--runs", "5"],
+        ["correct", folder, "-m", model, "-o", folder / "c.parquet"],
+        [
+            "sweep",
+            folder,
+            "-m",
+            model,
+            "--parameter",
+            "expansion",
+            "--values",
+            "0.05",
+            "--repeats",
+            "1",
+            "--runs",
+            "5",
+            "-o",
+            folder / "s.parquet",
+        ],
+    ):
+        assert run(work, *args, "--force").returncode == 0
+    result = run(work, "extract", folder, "-o", work / "day.parquet", "--json", "--force")
+    summary = json.loads(result.stdout)
+    assert summary["experiences"] == 100
+    assert summary["files"] == [str(folder / "handle_grasps.parquet")]
+    for name in ("c.parquet", "d.parquet", "s.parquet"):
+        assert f"{folder / name}: passed over" in result.stderr
+    named = run(work, "extract", folder / "d.parquet", "-o", work / "x.parquet")
+    assert named.returncode == 2 and "diagnoses" in named.stderr
+    # Synthetic experiences named directly are read: retrain needs them.
+    retrained = run(
+        work,
+        "retrain",
+        folder,
+        folder / "c.parquet",
+        "-m",
+        model,
+        "-o",
+        work / "r.json",
+        "--force",
+        "--json",
+    )
+    assert json.loads(retrained.stdout)["synthetic"] == 86
