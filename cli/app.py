@@ -17,6 +17,7 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
 
 Logs = Annotated[
@@ -41,9 +42,16 @@ PlotOption = Annotated[
 QuietFlag = Annotated[
     bool, typer.Option("--quiet", "-q", help="Print no report (errors still go to stderr).")
 ]
+
+
+def _seed(value: int) -> int:
+    if not 0 <= value < 2**63:
+        raise typer.BadParameter("must be a whole number in [0, 2^63)")
+    return value
+
+
 Seed = Annotated[
-    int,
-    typer.Option(min=0, max=2**63 - 1, metavar="SEED", help="Seed of the random generator."),
+    int, typer.Option(metavar="SEED", callback=_seed, help="Seed of the random generator.")
 ]
 ProfileOption = Annotated[
     Path | None,
@@ -68,13 +76,17 @@ AlphaOption = Annotated[
     float | None,
     typer.Option(
         help="α: keep relations found in more than this fraction of the runs "
-        "(default: the model's tuned α, else 0.8)."
+        "(default: the model's tuned α, else 0.8).",
+        metavar="FLOAT",
     ),
 ]
 SamplesOption = Annotated[int, typer.Option(metavar="N", help="k_max: samples per search region.")]
 SigmaRatioOption = Annotated[
     float | None,
-    typer.Option(help="Σ as a multiple of the Σ anchor (default: the model's tuned Σ, else 1.0)."),
+    typer.Option(
+        help="Σ as a multiple of the Σ anchor (default: the model's tuned Σ, else 1.0).",
+        metavar="FLOAT",
+    ),
 ]
 ExpansionOption = Annotated[
     float, typer.Option(metavar="FLOAT", help="r: search-region growth ratio.")
@@ -186,14 +198,19 @@ def simulate(
             "--output", "-o", metavar="FILE", help="Log to write (.parquet or .mcap); may repeat."
         ),
     ],
-    episodes: Annotated[int, typer.Option(help="Number of grasp attempts.")] = 100,
+    episodes: Annotated[int, typer.Option(help="Number of grasp attempts.", metavar="N")] = 100,
     seed: Seed = 0,
     policy: Annotated[
-        str, typer.Option(help="'random' (the paper's experiment 1) or a model file to execute.")
+        str,
+        typer.Option(
+            help="'random' (the paper's experiment 1) or a model file to execute.", metavar="TEXT"
+        ),
     ] = "random",
     handles_seed: Annotated[
         int | None,
-        typer.Option(min=0, help="Seed of the handles alone (same handles, other policy)."),
+        typer.Option(
+            min=0, help="Seed of the handles alone (same handles, other policy).", metavar="N"
+        ),
     ] = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
@@ -253,7 +270,7 @@ def simulate(
 def sample(
     model_path: ModelOption,
     handles_path: Annotated[
-        Path, typer.Option("--handles", help="Table with the six handle_* columns.")
+        Path, typer.Option("--handles", help="Table with the six handle_* columns.", metavar="FILE")
     ],
     output: Annotated[
         Path, typer.Option("--output", "-o", metavar="FILE", help="Proposals to write.")
@@ -298,9 +315,10 @@ def sample(
 
 
 def evaluate(
-    diagnoses_path: Annotated[Path, typer.Argument(help="Diagnoses file.")],
+    diagnoses_path: Annotated[Path, typer.Argument(metavar="DIAGNOSES", help="Diagnoses file.")],
     truth: Annotated[
-        list[Path], typer.Option("--truth", help="Logs with the ground-truth annotations.")
+        list[Path],
+        typer.Option("--truth", help="Logs with the ground-truth annotations.", metavar="FILE"),
     ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -385,7 +403,9 @@ def learn(
     ],
     preconditions: Annotated[
         str | None,
-        typer.Option(help="Replace the learned preconditions: name=0|1,... or a TOML file."),
+        typer.Option(
+            help="Replace the learned preconditions: name=0|1,... or a TOML file.", metavar="TEXT"
+        ),
     ] = None,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -507,27 +527,36 @@ def correct(
         Path, typer.Option("--output", "-o", metavar="FILE", help="Synthetic experiences to write.")
     ],
     diagnoses_path: Annotated[
-        Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.")
+        Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.", metavar="FILE")
     ] = None,
     method: Annotated[
         str,
         typer.Option(
             help="'centre': moved parameters to the middle of the region where the "
-            "preconditions hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F)."
+            "preconditions hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F).",
+            metavar="TEXT",
         ),
     ] = "centre",
     min_success: Annotated[
         float,
-        typer.Option(help="Corrections whose predicted success F is below this are not made."),
+        typer.Option(
+            help="Corrections whose predicted success F is below this are not made.",
+            metavar="FLOAT",
+        ),
     ] = 0.0,
-    kappa: Annotated[float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.")] = 2.0,
-    candidates: Annotated[int, typer.Option(help="s_max: Algorithm 2's candidates.")] = 10,
+    kappa: Annotated[
+        float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.", metavar="FLOAT")
+    ] = 2.0,
+    candidates: Annotated[
+        int, typer.Option(help="s_max: Algorithm 2's candidates.", metavar="N")
+    ] = 10,
     alpha: Annotated[
         float | None,
         typer.Option(
             help="α of the diagnosis run here when --diagnoses is not given (default: 0.2 with "
             "--method centre, as moving a parameter that was not a cause to the middle of R "
-            "costs nothing; the model's α with --method paper)."
+            "costs nothing; the model's α with --method paper).",
+            metavar="FLOAT",
         ),
     ] = None,
     seed: Seed = 0,
@@ -628,18 +657,22 @@ def sweep(
     logs: Logs,
     model_path: ModelOption,
     parameter: Annotated[
-        str, typer.Option(help="What to vary: sigma-ratio, expansion or samples.")
+        str, typer.Option(help="What to vary: sigma-ratio, expansion or samples.", metavar="TEXT")
     ],
     values: Annotated[
-        str, typer.Option(help="Values: a,b,c or start:stop:count (e.g. 0.05:2:100).")
+        str,
+        typer.Option(help="Values: a,b,c or start:stop:count (e.g. 0.05:2:100).", metavar="TEXT"),
     ],
     output: Annotated[
         Path,
         typer.Option("--output", "-o", metavar="FILE", help="Table to write (.parquet, .csv)."),
     ],
-    repeats: Annotated[int, typer.Option(help="Diagnoses per value, seeds S, S+1, ...")] = 5,
+    repeats: Annotated[
+        int, typer.Option(help="Diagnoses per value, seeds S, S+1, ...", metavar="N")
+    ] = 5,
     plot: Annotated[
-        Path | None, typer.Option(help="Also draw the paper's Fig. 3 into this PNG.")
+        Path | None,
+        typer.Option(help="Also draw the paper's Fig. 3 into this PNG.", metavar="FILE"),
     ] = None,
     runs: RunsOption = 50,
     alpha: AlphaOption = None,
@@ -730,12 +763,16 @@ def tune(
     output: Annotated[
         Path, typer.Option("--output", "-o", metavar="FILE", help="Model file to write.")
     ],
-    objective: Annotated[str, typer.Option(help="What to maximise: f1 (of relations).")] = "f1",
+    objective: Annotated[
+        str, typer.Option(help="What to maximise: f1 (of relations).", metavar="TEXT")
+    ] = "f1",
     min_precision: Annotated[
         float | None,
-        typer.Option(help="Instead: the most recall whose precision is at least this."),
+        typer.Option(
+            help="Instead: the most recall whose precision is at least this.", metavar="FLOAT"
+        ),
     ] = None,
-    folds: Annotated[int, typer.Option(help="K of the K-fold cross-validation.")] = 5,
+    folds: Annotated[int, typer.Option(help="K of the K-fold cross-validation.", metavar="N")] = 5,
     per_parameter: Annotated[
         bool, typer.Option(help="Tune each parameter's Σ on its own (a grid of 125 settings).")
     ] = False,
@@ -849,7 +886,10 @@ def retrain(
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
     try:
-        model = retrain_model(model_file.model, failed_params, synthetic_params, only_corrections)
+        with report.status(f"Refitting the success model ({len(synthetic_params)} corrections)"):
+            model = retrain_model(
+                model_file.model, failed_params, synthetic_params, only_corrections
+            )
     except ValueError as error:
         raise InputError(model_path, f"cannot refit the success model: {error}") from None
     command = "retrain --only-corrections" if only_corrections else "retrain"
@@ -901,7 +941,9 @@ def run(
     ],
     preconditions: Annotated[
         str | None,
-        typer.Option(help="Learn with these preconditions: name=0|1,... or a TOML file."),
+        typer.Option(
+            help="Learn with these preconditions: name=0|1,... or a TOML file.", metavar="TEXT"
+        ),
     ] = None,
     model_path: Annotated[
         Path | None,

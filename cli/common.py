@@ -426,9 +426,11 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
         axes = ", ".join("xyz"[a] for a in flat)
         raise InputError(files[0], f"every box has zero size along {axes}: Σ anchor would be 0")
     params, half = failure_arrays(labelled)
-    model = learn_model(
-        HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(), preconditions=given
-    )
+    with report.status(f"Fitting the success model on {len(labelled)} experiences"):
+        model = learn_model(
+            HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(),
+            preconditions=given,
+        )  # fmt: skip
     return model, labelled
 
 

@@ -73,6 +73,16 @@ def progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
         yield lambda done: bar.advance(task, done)
 
 
+@contextlib.contextmanager
+def status(label: str) -> Iterator[None]:
+    """A spinner with a label on an interactive terminal (work without countable steps)."""
+    if not console.is_terminal or console.quiet:
+        yield
+        return
+    with console.terminal.status(label):
+        yield
+
+
 def learned(
     model: ExecutionModel, n: int, successes: int, output: Path, given: bool = False
 ) -> None:
