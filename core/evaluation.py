@@ -26,8 +26,31 @@ class CategoryCounts:
         return self.correct / self.ground_truth if self.ground_truth else float("nan")
 
 
+class RelationScores:
+    """Recall, precision and F1 of relation counts ``correct``, ``false_positives`` and
+    ``ground_truth`` (NaN where undefined)."""
+
+    correct: int
+    false_positives: int
+    ground_truth: int
+
+    @property
+    def recall(self) -> float:
+        return self.correct / self.ground_truth if self.ground_truth else float("nan")
+
+    @property
+    def precision(self) -> float:
+        found = self.correct + self.false_positives
+        return self.correct / found if found else float("nan")
+
+    @property
+    def f1(self) -> float:
+        denominator = 2 * self.correct + self.false_positives + (self.ground_truth - self.correct)
+        return 2 * self.correct / denominator if denominator else float("nan")
+
+
 @dataclass(frozen=True)
-class Evaluation:
+class Evaluation(RelationScores):
     """Diagnoses against ground truth.
 
     Attributes
@@ -46,15 +69,6 @@ class Evaluation:
     by_category: Mapping[str, CategoryCounts]
     false_positives_by_relation: Mapping[str, int] = field(default_factory=dict)
     missing: int = 0
-
-    @property
-    def recall(self) -> float:
-        return self.correct / self.ground_truth if self.ground_truth else float("nan")
-
-    @property
-    def precision(self) -> float:
-        found = self.correct + self.false_positives
-        return self.correct / found if found else float("nan")
 
 
 def causes_of(relations: Sequence[str]) -> list[str]:

@@ -21,6 +21,7 @@ from itertools import product
 import numpy as np
 
 from .diagnosis import SearchParams
+from .evaluation import RelationScores
 
 #: The parameters a sweep may vary, and the SearchParams field each sets.
 SWEEP_PARAMETERS = {"sigma-ratio": "sigma", "expansion": "expansion", "samples": "samples"}
@@ -33,26 +34,12 @@ PER_PARAMETER_RATIOS = (0.4, 0.6, 0.8, 1.0, 1.25)
 
 
 @dataclass(frozen=True)
-class Counts:
+class Counts(RelationScores):
     """Relation counts of diagnoses against annotations."""
 
     correct: int
     false_positives: int
     ground_truth: int
-
-    @property
-    def recall(self) -> float:
-        return self.correct / self.ground_truth if self.ground_truth else float("nan")
-
-    @property
-    def precision(self) -> float:
-        found = self.correct + self.false_positives
-        return self.correct / found if found else float("nan")
-
-    @property
-    def f1(self) -> float:
-        denominator = 2 * self.correct + self.false_positives + (self.ground_truth - self.correct)
-        return 2 * self.correct / denominator if denominator else float("nan")
 
 
 def count(found: np.ndarray, truth: np.ndarray) -> Counts:
