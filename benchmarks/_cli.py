@@ -12,10 +12,19 @@ PAPER_PRECONDITIONS = (
 )
 
 
+#: Commands that write nothing, so take no --force.
+READ_ONLY = ("evaluate", "info")
+
+
 def execmodel(*args: str) -> dict:
-    """Run ``execmodel ARGS --json`` and return its JSON summary."""
+    """Run ``execmodel ARGS --json`` and return its JSON summary.
+
+    Benchmarks write into their own scratch folders (and docs/), where replacing an output of
+    an earlier step or run is intended: writing commands get ``--force``.
+    """
+    force = () if args[0] in READ_ONLY else ("--force",)
     out = subprocess.run(
-        [sys.executable, "-m", "execmodel.cli.app", *args, "--json"],
+        [sys.executable, "-m", "execmodel.cli.app", *args, *force, "--json"],
         check=True, capture_output=True, text=True,
     )  # fmt: skip
     return json.loads(out.stdout)
