@@ -43,7 +43,7 @@ __all__ = [
 ]
 
 #: Ground-truth failure causes (Table I of the paper), in the paper's order, mapped to the
-#: relations a person labelling the failure would name (SPEC, "Ground-truth causes").
+#: relations a person labelling the failure would name (the paper's Table I).
 CAUSE_RELATIONS = handle_grasp.CAUSE_RELATIONS
 
 #: The cause names, in the order they are reported.

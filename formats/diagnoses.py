@@ -139,7 +139,7 @@ def diagnosis_columns(
     search: SearchParams,
     seed: int,
 ) -> dict[str, list]:
-    """Columns of the diagnoses table (SPEC), x_f made absolute (robot base frame)."""
+    """Columns of the diagnoses table, x_f made absolute (robot base frame)."""
     library = model_file.model.library
     names = library.names
     centres = centres_of(failures.boxes)

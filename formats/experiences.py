@@ -25,7 +25,7 @@ BOX_COLUMNS = (
     "handle_max_z",
 )
 
-#: The SPEC schema, in column order. Extra columns in a file are kept out of the way and ignored.
+#: The experience schema, in column order. Extra columns in a file are kept and ignored.
 SCHEMA = pa.schema(
     [
         pa.field("episode_id", pa.string(), nullable=False),
@@ -412,7 +412,7 @@ def _first_out_of_range(column: pa.ChunkedArray) -> int | None:
 def synthetic_experiences(
     failures: Experiences, corrected: np.ndarray, ok: np.ndarray
 ) -> Experiences:
-    """The corrected experiences (SPEC): success true, synthetic, linked to their failure.
+    """The corrected experiences: success true, synthetic, linked to their failure.
 
     ``corrected`` is ``(F, 3)`` absolute corrected grippers; ``ok`` marks the failures that have
     a correction.

@@ -14,7 +14,7 @@ product's reader is checked against the outside world and not against its own wr
   Writer.
 
 Every fixture is a list of :class:`Attempt`; :func:`expected_rows` gives the experience rows
-(SPEC "Experiences") the extraction must produce, computed here from the attempts.
+(the experience schema) the extraction must produce, computed here from the attempts.
 
 ``python tests/mcap_fixtures.py FOLDER`` writes every fixture into FOLDER for inspection.
 """

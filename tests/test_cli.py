@@ -25,7 +25,7 @@ import pytest
 from cli_runner import Job, job, only_json_line, run_all, run_cli
 from execmodel.formats.experiences import read_parquet_experiences
 
-#: The relation library of the handle grasp (SPEC "Handle-grasp relations"), written out here so
+#: The handle grasp's relations (as the paper defines them), written out here so
 #: the tests do not take the product's word for it.
 RELATIONS = {
     "in_front_of_x",

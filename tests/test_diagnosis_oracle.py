@@ -1,9 +1,9 @@
 """The fast Algorithm 1 (execmodel.core.diagnosis) against a plain per-sample oracle.
 
 ``run_algorithm_1`` skips unproductive search rounds, splits a round per parameter and draws order
-statistics instead of samples. SPEC ("Where the time goes") requires that it keeps the output
+statistics instead of samples. The project requires that it keeps the output
 distribution of the published algorithm and that a test shows it against the plain one: this is
-that test. :func:`oracle_run` below is Algorithm 1 exactly as SPEC states it, one sample after the
+that test. :func:`oracle_run` below is Algorithm 1 as the paper states it, one sample after the
 other, with no shortcut; both are run many times on handle-grasp scenarios and compared with
 two-sample statistics:
 
@@ -52,7 +52,7 @@ P_MIN = 1e-3
 
 
 # --------------------------------------------------------------------------------------------
-# The oracle: Algorithm 1 as SPEC states it.
+# The oracle: Algorithm 1 as the paper states it.
 # --------------------------------------------------------------------------------------------
 
 

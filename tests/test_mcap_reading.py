@@ -34,7 +34,7 @@ FLOAT_COLUMNS = (
     "handle_min_x", "handle_min_y", "handle_min_z",
     "handle_max_x", "handle_max_y", "handle_max_z",
 )  # fmt: skip
-SPEC_TYPES = {
+SCHEMA_TYPES = {
     "episode_id": pa.string(),
     "stamp": pa.timestamp("ns", tz="UTC"),
     "action": pa.string(),
@@ -85,10 +85,10 @@ class World:
 
 
 def write_parquet_rows(path: Path, rows: list[dict]) -> Path:
-    """An experience table as another tool writes it: pyarrow, the SPEC schema."""
-    schema = pa.schema([pa.field(name, kind) for name, kind in SPEC_TYPES.items()])
-    columns = {name: [row[name] for row in rows] for name in SPEC_TYPES}
-    columns["stamp"] = pa.array(columns["stamp"], pa.int64()).cast(SPEC_TYPES["stamp"])
+    """An experience table as another tool writes it: pyarrow, the experience schema."""
+    schema = pa.schema([pa.field(name, kind) for name, kind in SCHEMA_TYPES.items()])
+    columns = {name: [row[name] for row in rows] for name in SCHEMA_TYPES}
+    columns["stamp"] = pa.array(columns["stamp"], pa.int64()).cast(SCHEMA_TYPES["stamp"])
     pq.write_table(pa.table(columns, schema=schema), path)
     return path
 
@@ -196,19 +196,19 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
 
 
 def read_rows(path: Path) -> list[dict]:
-    """The SPEC columns of an experience table, stamps as int ns, sorted by episode id."""
+    """The schema columns of an experience table, stamps as int ns, sorted by episode id."""
     table = pq.read_table(path)
-    missing = [name for name in SPEC_TYPES if name not in table.column_names]
+    missing = [name for name in SCHEMA_TYPES if name not in table.column_names]
     assert not missing, f"{path.name}: missing columns {missing}"
     wrong = {
         name: str(table.schema.field(name).type)
-        for name, kind in SPEC_TYPES.items()
+        for name, kind in SCHEMA_TYPES.items()
         if not table.schema.field(name).type.equals(kind)
     }
-    assert not wrong, f"{path.name}: column types differ from the SPEC: {wrong}"
-    columns = {name: table.column(name).to_pylist() for name in SPEC_TYPES if name != "stamp"}
+    assert not wrong, f"{path.name}: column types differ from the schema: {wrong}"
+    columns = {name: table.column(name).to_pylist() for name in SCHEMA_TYPES if name != "stamp"}
     columns["stamp"] = table.column("stamp").cast(pa.int64()).to_pylist()
-    rows = [{name: columns[name][i] for name in SPEC_TYPES} for i in range(table.num_rows)]
+    rows = [{name: columns[name][i] for name in SCHEMA_TYPES} for i in range(table.num_rows)]
     return sorted(rows, key=lambda row: row["episode_id"])
 
 
@@ -219,7 +219,7 @@ def assert_same_rows(actual: list[dict], expected: list[dict], what: str) -> Non
     assert actual_ids == expected_ids, f"{what}: episode ids {actual_ids} != {expected_ids}"
     problems = []
     for got, want in zip(actual, expected, strict=True):
-        for name in SPEC_TYPES:
+        for name in SCHEMA_TYPES:
             a, b = got[name], want[name]
             if name in FLOAT_COLUMNS:
                 same = a is not None and math.isfinite(a) and abs(a - b) <= TOLERANCE

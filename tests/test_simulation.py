@@ -27,7 +27,7 @@ DETECTIONS = "/handle_detector/detections"
 GOAL = "/grasp_handle/goal_pose"
 OUTCOME = "/grasp_handle/outcome"
 ANNOTATION = "/annotations/failure_relations"
-#: SPEC "Robot recordings (MCAP)": topic -> message type.
+#: The hsr-handle-grasp profile (README, "Recordings from a real robot"): topic -> message type.
 TOPIC_TYPES = {
     DETECTIONS: "vision_msgs/msg/Detection3DArray",
     GOAL: "geometry_msgs/msg/PoseStamped",
@@ -38,7 +38,7 @@ FRAME = "base_link"
 BOX_COLUMNS = [f"handle_{end}_{axis}" for end in ("min", "max") for axis in "xyz"]
 GRIPPER_COLUMNS = [f"gripper_{axis}" for axis in "xyz"]
 
-#: SPEC "Ground-truth causes": cause -> relations; a cause is recognised by its first relation.
+#: The ground-truth causes (Table I): cause -> relations; a cause is known by its first relation.
 CAUSE_RELATIONS = {
     "too_far": ("far_in_front_of_x",),
     "collision": ("in_front_of_x", "centered_along_x"),
@@ -221,7 +221,7 @@ def decode(path: Path) -> list[tuple[str, str, int, object]]:
 
 
 def attempts_of(messages: list[tuple[str, str, int, object]]) -> list[Attempt]:
-    """The SPEC's pairing rule, applied by the test itself."""
+    """The pairing rule of the README, applied by the test itself."""
     attempts: list[Attempt] = []
     last_detection: tuple[int | None, object] = (None, None)
     for topic, _, log_time, message in messages:
