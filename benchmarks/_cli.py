@@ -25,6 +25,8 @@ def execmodel(*args: str) -> dict:
     force = () if args[0] in READ_ONLY else ("--force",)
     out = subprocess.run(
         [sys.executable, "-m", "execmodel.cli.app", *args, *force, "--json"],
-        check=True, capture_output=True, text=True,
-    )  # fmt: skip
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return json.loads(out.stdout)

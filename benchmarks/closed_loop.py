@@ -41,18 +41,27 @@ def run(episodes: int, grasps: int, seeds: list[int], work: Path) -> dict[str, l
         log, model = work / f"session{seed}.parquet", work / f"model{seed}.json"
         execmodel("simulate", "-o", str(log), "--episodes", str(episodes), "--seed", str(seed))
         execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
-        fresh = ("--episodes", str(grasps), "--seed", str(seed), "--handles-seed",
-                 str(1000 + seed))  # fmt: skip
+        fresh = ("--episodes", str(grasps), "--seed", str(seed), "--handles-seed", str(1000 + seed))
         for name, options in ROWS.items():
             corrected, policy = None, model
             if options is not None:
                 out, policy = work / f"c{seed}.parquet", work / f"m{seed}.json"
-                corrected = execmodel("correct", str(log), "-m", str(model), "-o", str(out),
-                                      *options)["corrected"]  # fmt: skip
-                execmodel("retrain", str(log), str(out), "-m", str(model), "-o", str(policy),
-                          "--only-corrections")  # fmt: skip
-            grasped = execmodel("simulate", "-o", str(work / "g.parquet"), *fresh,
-                                "--policy", str(policy))  # fmt: skip
+                corrected = execmodel(
+                    "correct", str(log), "-m", str(model), "-o", str(out), *options
+                )["corrected"]
+                execmodel(
+                    "retrain",
+                    str(log),
+                    str(out),
+                    "-m",
+                    str(model),
+                    "-o",
+                    str(policy),
+                    "--only-corrections",
+                )
+            grasped = execmodel(
+                "simulate", "-o", str(work / "g.parquet"), *fresh, "--policy", str(policy)
+            )
             results[name].append((corrected, grasped["successes"], grasped["no_proposal"]))
     return results
 

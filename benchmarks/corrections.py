@@ -51,18 +51,24 @@ def run(episodes: int, seeds: list[int], executions: int, work: Path) -> list[di
     rows = []
     for seed in seeds:
         log, model = work / f"session{seed}.parquet", work / f"model{seed}.json"
-        session = execmodel("simulate", "-o", str(log), "--episodes", str(episodes),
-                            "--seed", str(seed))  # fmt: skip
+        session = execmodel(
+            "simulate", "-o", str(log), "--episodes", str(episodes), "--seed", str(seed)
+        )
         execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
         for method, options in METHODS.items():
             out = work / f"corrections{seed}_{method}.parquet"
             summary = execmodel("correct", str(log), "-m", str(model), "-o", str(out), *options)
             n, success = corrected_success(out, episodes, seed, executions)
-            rows.append({
-                "seed": seed, "method": method, "failures": session["failures"],
-                "corrected": summary["corrected"],
-                "from_violation": summary["corrected_from_violation"], "success": success,
-            })  # fmt: skip
+            rows.append(
+                {
+                    "seed": seed,
+                    "method": method,
+                    "failures": session["failures"],
+                    "corrected": summary["corrected"],
+                    "from_violation": summary["corrected_from_violation"],
+                    "success": success,
+                }
+            )
     return rows
 
 
@@ -76,8 +82,10 @@ def main() -> None:
         rows = run(args.episodes, args.seeds, args.executions, Path(folder))
     print("seed  method  failures  corrected  (from violation)  corrected grasps succeed")
     for r in rows:
-        print(f"{r['seed']:4d}  {r['method']:6s}  {r['failures']:8d}  {r['corrected']:9d}  "
-              f"{r['from_violation']:16d}  {r['success']:24.3f}")  # fmt: skip
+        print(
+            f"{r['seed']:4d}  {r['method']:6s}  {r['failures']:8d}  {r['corrected']:9d}  "
+            f"{r['from_violation']:16d}  {r['success']:24.3f}"
+        )
     for method in METHODS:
         mine = [r for r in rows if r["method"] == method]
         share = sum(r["corrected"] for r in mine) / sum(r["failures"] for r in mine)

@@ -36,9 +36,13 @@ def main() -> None:
         for _ in range(args.repeat):
             start = time.perf_counter()
             result = execmodel(
-                "diagnose", str(log), "-m", str(work / "model.json"),
-                "-o", str(work / "diagnoses.parquet"),
-            )  # fmt: skip
+                "diagnose",
+                str(log),
+                "-m",
+                str(work / "model.json"),
+                "-o",
+                str(work / "diagnoses.parquet"),
+            )
             times.append(time.perf_counter() - start)
     best = min(times)
     print(f"attempts simulated:     {sim['episodes']}")

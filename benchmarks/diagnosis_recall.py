@@ -49,13 +49,16 @@ def main() -> None:
         work = Path(folder)
         for seed in args.seeds:
             log, model, out = work / "s.parquet", work / "m.json", work / "d.parquet"
-            execmodel("simulate", "-o", str(log), "--episodes", str(args.episodes),
-                      "--seed", str(seed))  # fmt: skip
+            execmodel(
+                "simulate", "-o", str(log), "--episodes", str(args.episodes), "--seed", str(seed)
+            )
             execmodel("learn", str(log), "-o", str(model), "--preconditions", PAPER_PRECONDITIONS)
             execmodel("diagnose", str(log), "-m", str(model), "-o", str(out))
             failures, ground, correct, fp = score(log, out)
-            print(f"{seed:4d}  {failures:8d}  {ground:12d}  {correct:7d}  "
-                  f"{correct / ground:6.3f}  {fp:15d}")  # fmt: skip
+            print(
+                f"{seed:4d}  {failures:8d}  {ground:12d}  {correct:7d}  "
+                f"{correct / ground:6.3f}  {fp:15d}"
+            )
 
 
 if __name__ == "__main__":

@@ -91,9 +91,22 @@ def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
     for parameter, values, figure, paper_range in SWEEPS:
         table = work / f"sweep_{parameter}.parquet"
         started = time.perf_counter()
-        execmodel("sweep", str(log), "-m", str(model), "--parameter", parameter, "--values",
-                  QUICK_VALUES[parameter] if quick else values, "--repeats", "5",
-                  "-o", str(table), "--plot", str(DOCS / figure))  # fmt: skip
+        execmodel(
+            "sweep",
+            str(log),
+            "-m",
+            str(model),
+            "--parameter",
+            parameter,
+            "--values",
+            QUICK_VALUES[parameter] if quick else values,
+            "--repeats",
+            "5",
+            "-o",
+            str(table),
+            "--plot",
+            str(DOCS / figure),
+        )
         elapsed = time.perf_counter() - started
         curve = mean_curve(table)
         best = max(curve, key=lambda v: f1(*curve[v]))
@@ -128,8 +141,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         experiment1, facts = fig3(work, args.quick)
-        tuned = tuning.run(300 if not args.quick else 100, 1000 if not args.quick else 200,
-                           seeds, 2, 0.85, work)  # fmt: skip
+        tuned = tuning.run(
+            300 if not args.quick else 100, 1000 if not args.quick else 200, seeds, 2, 0.85, work
+        )
         fixed = corrections.run(100, seeds, 10, work)
         loop = closed_loop.run(100, 60, seeds, work)
     write(experiment1, facts, tuned, fixed, loop, seeds)

@@ -38,7 +38,7 @@ def main() -> None:
         (
             "argument error",
             [*cli, "diagnose", "x.parquet", "-m", "m.json", "-o", "d.parquet", "--runs", "abc"],
-        ),  # fmt: skip
+        ),
     ):
         elapsed = best(command, args.repeats)
         print(f"{label}: {elapsed * 1000:.0f} ms ({elapsed / baseline:.2f}× the baseline)")

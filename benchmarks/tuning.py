@@ -35,8 +35,20 @@ def f1(correct: float, false_positives: float, ground_truth: float) -> float:
 def held_out(work: Path, log: Path, model: Path, repeats: int) -> tuple[float, float, float]:
     """(F1, recall, precision) of ``model``'s own settings on ``log``, mean over seeds."""
     out = work / "tuned_sweep.parquet"
-    execmodel("sweep", str(log), "-m", str(model), "--parameter", "expansion", "--values",
-              "0.05", "--repeats", str(repeats), "-o", str(out))  # fmt: skip
+    execmodel(
+        "sweep",
+        str(log),
+        "-m",
+        str(model),
+        "--parameter",
+        "expansion",
+        "--values",
+        "0.05",
+        "--repeats",
+        str(repeats),
+        "-o",
+        str(out),
+    )
     t = pq.read_table(out).to_pydict()
     c, fp, g = (np.mean(t[k]) for k in ("correct", "false_positives", "ground_truth"))
     return f1(c, fp, g), c / g, c / (c + fp)
@@ -52,30 +64,56 @@ def run(tune_n: int, test_n: int, seeds: list[int], repeats: int, precision: flo
         execmodel("learn", str(a), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
         tuned, strict = work / f"tuned{seed}.json", work / f"strict{seed}.json"
         chosen = execmodel("tune", str(a), "-m", str(model), "-o", str(tuned))
-        chosen_strict = execmodel("tune", str(a), "-m", str(model), "-o", str(strict),
-                                  "--min-precision", str(precision))  # fmt: skip
+        chosen_strict = execmodel(
+            "tune", str(a), "-m", str(model), "-o", str(strict), "--min-precision", str(precision)
+        )
         sweep = work / f"sweep{seed}.parquet"
-        execmodel("sweep", str(b), "-m", str(model), "--parameter", "sigma-ratio", "--values",
-                  SWEEP, "--repeats", str(repeats), "--alpha", "0.8", "-o", str(sweep))  # fmt: skip
+        execmodel(
+            "sweep",
+            str(b),
+            "-m",
+            str(model),
+            "--parameter",
+            "sigma-ratio",
+            "--values",
+            SWEEP,
+            "--repeats",
+            str(repeats),
+            "--alpha",
+            "0.8",
+            "-o",
+            str(sweep),
+        )
         t = pq.read_table(sweep).to_pydict()
         values = sorted(set(t["value"]))
         curve = []
         for v in values:
             pick = [i for i, x in enumerate(t["value"]) if x == v]
-            c, fp, g = (np.mean([t[k][i] for i in pick]) for k in
-                        ("correct", "false_positives", "ground_truth"))  # fmt: skip
+            c, fp, g = (
+                np.mean([t[k][i] for i in pick])
+                for k in ("correct", "false_positives", "ground_truth")
+            )
             curve.append(f1(c, fp, g))
         best = int(np.argmax(curve))
         anchor = int(np.argmin([abs(v - 1.0) for v in values]))
         tuned_f1, _, _ = held_out(work, b, tuned, repeats)
         _, strict_recall, strict_precision = held_out(work, b, strict, repeats)
-        rows.append({
-            "seed": seed, "ratios": chosen["sigma_ratios"], "alpha": chosen["alpha"],
-            "cv_f1": chosen["cross_validated"]["f1"], "tuned_f1": tuned_f1,
-            "best_f1": curve[best], "best_ratio": values[best], "anchor_f1": curve[anchor],
-            "strict_ratios": chosen_strict["sigma_ratios"], "strict_alpha": chosen_strict["alpha"],
-            "strict_precision": strict_precision, "strict_recall": strict_recall,
-        })  # fmt: skip
+        rows.append(
+            {
+                "seed": seed,
+                "ratios": chosen["sigma_ratios"],
+                "alpha": chosen["alpha"],
+                "cv_f1": chosen["cross_validated"]["f1"],
+                "tuned_f1": tuned_f1,
+                "best_f1": curve[best],
+                "best_ratio": values[best],
+                "anchor_f1": curve[anchor],
+                "strict_ratios": chosen_strict["sigma_ratios"],
+                "strict_alpha": chosen_strict["alpha"],
+                "strict_precision": strict_precision,
+                "strict_recall": strict_recall,
+            }
+        )
     return rows
 
 
@@ -106,8 +144,14 @@ def main() -> None:
     parser.add_argument("--min-precision", type=float, default=0.85)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
-        rows = run(args.tune_episodes, args.test_episodes, args.seeds, args.repeats,
-                   args.min_precision, Path(folder))  # fmt: skip
+        rows = run(
+            args.tune_episodes,
+            args.test_episodes,
+            args.seeds,
+            args.repeats,
+            args.min_precision,
+            Path(folder),
+        )
     print("\n".join(lines(rows, args.min_precision)))
 
 

@@ -244,10 +244,14 @@ def simulate(
     session = world.simulate_session(episodes, seed, handles_seed, policy_of)
     sampled = session.proposed
     experiences = simulated_experiences(
-        session.handles.detected_boxes, session.commanded, session.outcomes.success,
-        session.outcomes.failure_relations, start_ns=SIMULATION_EPOCH_NS, period_ns=30 * 10**9,
+        session.handles.detected_boxes,
+        session.commanded,
+        session.outcomes.success,
+        session.outcomes.failure_relations,
+        start_ns=SIMULATION_EPOCH_NS,
+        period_ns=30 * 10**9,
         prefix=outputs[0].stem,
-    ).take(sampled)  # fmt: skip
+    ).take(sampled)
     others = [o for o, kept in zip(session.others, sampled, strict=True) if kept]
     with atomic_outputs(outputs) as temporaries:  # every output, or none
         for output, temporary in zip(outputs, temporaries, strict=True):
@@ -626,10 +630,19 @@ def correct(
         result = run_diagnosis(model, batch, search, rng)
         diagnosed, falsifying = result.relations, result.falsifying
     corrections = correct_failures(
-        model.library, batch.params, batch.half_sizes, model.thresholds, batch.required,
-        batch.expected, diagnosed, falsifying, model.success_model.predict, correction, rng,
+        model.library,
+        batch.params,
+        batch.half_sizes,
+        model.thresholds,
+        batch.required,
+        batch.expected,
+        diagnosed,
+        falsifying,
+        model.success_model.predict,
+        correction,
+        rng,
         successes=model.success_model.train_params[model.success_model.train_success >= 0.5],
-    )  # fmt: skip
+    )
     if plot is not None:
         draw_failures(
             plot,
@@ -724,9 +737,15 @@ def sweep(
 
         def diagnose_at(search: SearchParams, run_seed: int) -> np.ndarray:
             found = diagnose_failures(
-                model.library, batch.params, batch.half_sizes, model.thresholds,
-                batch.required, batch.expected, search, np.random.default_rng(run_seed),
-            ).relations  # fmt: skip
+                model.library,
+                batch.params,
+                batch.half_sizes,
+                model.thresholds,
+                batch.required,
+                batch.expected,
+                search,
+                np.random.default_rng(run_seed),
+            ).relations
             advance(1)
             return found
 
@@ -739,8 +758,15 @@ def sweep(
     if plot is not None:  # first, so that a figure that cannot be drawn leaves no table
         correct = np.array([r.counts.correct for r in rows]).reshape(len(chosen), repeats)
         wrong = np.array([r.counts.false_positives for r in rows]).reshape(len(chosen), repeats)
-        write_sweep_figure(plot, parameter, chosen, correct, wrong, int(truth.sum()),
-                           title=f"{len(batch.failures)} annotated failures")  # fmt: skip
+        write_sweep_figure(
+            plot,
+            parameter,
+            chosen,
+            correct,
+            wrong,
+            int(truth.sum()),
+            title=f"{len(batch.failures)} annotated failures",
+        )
     write_table(output, sweep_table(rows))
     report.swept(parameter, rows, output, plot)
     _emit_json(
@@ -823,16 +849,27 @@ def tune(
             sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
             search = replace(base, sigma=sigma)
             found = diagnose_failures(
-                model.library, batch.params, batch.half_sizes, model.thresholds,
-                batch.required, batch.expected, search, np.random.default_rng(seed),
-            ).support  # fmt: skip
+                model.library,
+                batch.params,
+                batch.half_sizes,
+                model.thresholds,
+                batch.required,
+                batch.expected,
+                search,
+                np.random.default_rng(seed),
+            ).support
             advance(1)
             return found
 
         tuned = tune_search(
-            support_of, truth, n_params, np.random.default_rng([seed, 2]),
-            min_precision=min_precision, folds=folds, per_parameter=per_parameter,
-        )  # fmt: skip
+            support_of,
+            truth,
+            n_params,
+            np.random.default_rng([seed, 2]),
+            min_precision=min_precision,
+            folds=folds,
+            per_parameter=per_parameter,
+        )
     sigma = tuple(r * a for r, a in zip(tuned.ratios, model.sigma_anchor, strict=True))
     new_model = replace(model, search=SearchDefaults(sigma=sigma, alpha=tuned.alpha))
     origin = provenance([*files, model_path], "tune")
@@ -1016,10 +1053,19 @@ def run(
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
     sm = model.success_model
     corrections = correct_failures(
-        model.library, batch.params, batch.half_sizes, model.thresholds, batch.required,
-        batch.expected, moved, diagnoses.falsifying, sm.predict, CorrectionParams(), rng,
+        model.library,
+        batch.params,
+        batch.half_sizes,
+        model.thresholds,
+        batch.required,
+        batch.expected,
+        moved,
+        diagnoses.falsifying,
+        sm.predict,
+        CorrectionParams(),
+        rng,
         successes=sm.train_params[sm.train_success >= 0.5],
-    )  # fmt: skip
+    )
     ok = corrections.ok
     retrained = retrain_model(model, batch.params[ok], corrections.corrected[ok])
     frame = resolve_profile(profile).frame
@@ -1027,15 +1073,22 @@ def run(
         written = dict(zip(targets, temporary, strict=True))
         if "model.json" in written:
             model_file = ModelFile(
-                model, model_file.provenance, write_model(written["model.json"], model,
-                                                          model_file.provenance),
-            )  # fmt: skip
+                model,
+                model_file.provenance,
+                write_model(written["model.json"], model, model_file.provenance),
+            )
         columns = diagnosis_columns(
             batch.failures, diagnoses, batch.expected, model_file, search, seed
         )
         write_diagnoses(written["diagnoses.parquet"], columns, batch.failures, frame)
-        write_synthetic(written["corrections.parquet"], batch.failures, corrections, moved,
-                        diagnoses.falsifying, frame)  # fmt: skip
+        write_synthetic(
+            written["corrections.parquet"],
+            batch.failures,
+            corrections,
+            moved,
+            diagnoses.falsifying,
+            frame,
+        )
         write_model(written["retrained.json"], retrained, provenance(inputs, "run"))
         summary = {
             "experiences": len(experiences),

@@ -86,9 +86,16 @@ def run_diagnosis(
     """Algorithm 1 on every failure, with a progress bar on a terminal."""
     with report.progress("Diagnosing", len(batch.failures)) as advance:
         return diagnose_failures(
-            model.library, batch.params, batch.half_sizes, model.thresholds,
-            batch.required, batch.expected, search, rng, progress=advance,
-        )  # fmt: skip
+            model.library,
+            batch.params,
+            batch.half_sizes,
+            model.thresholds,
+            batch.required,
+            batch.expected,
+            search,
+            rng,
+            progress=advance,
+        )
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
@@ -129,7 +136,7 @@ def write_diagnoses(
             falsifying[i] if columns["relations"][i] else None,
             None,
             columns["explanation"][i],
-        )  # fmt: skip
+        )
         for i in range(len(failures))
     ]
     write_diagnoses_output(target, table, scenes)
@@ -241,7 +248,7 @@ def write_synthetic(
                 falsifying[i] + centres[i] if found else None,
                 corrections.corrected[i] + centres[i] if ok[i] else None,
                 label,
-            )  # fmt: skip
+            )
         )
     write_synthetic_output(target, table, scenes)
 
@@ -428,9 +435,13 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
     params, half = failure_arrays(labelled)
     with report.status(f"Fitting the success model on {len(labelled)} experiences"):
         model = learn_model(
-            HANDLE_GRASP, params, half, labelled.success, labelled.mode.tolist(),
+            HANDLE_GRASP,
+            params,
+            half,
+            labelled.success,
+            labelled.mode.tolist(),
             preconditions=given,
-        )  # fmt: skip
+        )
     return model, labelled
 
 
@@ -442,6 +453,11 @@ def draw_failures(plot: Path, batch: FailureBatch, relations, corrected=None) ->
 
     causes = [(causes_of(names) or [""])[0] for names in relations]
     write_diagnosis_figure(
-        plot, batch.params, batch.half_sizes, causes, CAUSE_PHRASES, corrected,
+        plot,
+        batch.params,
+        batch.half_sizes,
+        causes,
+        CAUSE_PHRASES,
+        corrected,
         title=f"{len(batch.failures)} failed grasps, by diagnosed cause",
-    )  # fmt: skip
+    )

@@ -45,9 +45,14 @@ class Report:
             self.terminal.print(*objects, **options)
             return
         plain = Console(
-            file=io.StringIO(), width=10_000, soft_wrap=True, no_color=True, highlight=False,
-            force_terminal=False, emoji=False,
-        )  # fmt: skip
+            file=io.StringIO(),
+            width=10_000,
+            soft_wrap=True,
+            no_color=True,
+            highlight=False,
+            force_terminal=False,
+            emoji=False,
+        )
         for item in objects:
             if isinstance(item, Table):
                 item.box = box.MARKDOWN
@@ -185,18 +190,30 @@ def sampled(handles: int, proposals: int, output: Path) -> None:
 
 def evaluated(result: Evaluation) -> None:
     table = Table(title=f"Diagnoses against ground truth ({result.failures} failures)")
-    for name, justify in (("cause", "left"), ("failures", "right"), ("ground truth", "right"),
-                          ("correct", "right"), ("recall", "right")):  # fmt: skip
+    for name, justify in (
+        ("cause", "left"),
+        ("failures", "right"),
+        ("ground truth", "right"),
+        ("correct", "right"),
+        ("recall", "right"),
+    ):
         table.add_column(name, justify=justify)
     for cause, counts in result.by_category.items():
         table.add_row(
-            cause.replace("_", " "), str(counts.failures), str(counts.ground_truth),
-            str(counts.correct), _percent(counts.recall),
-        )  # fmt: skip
+            cause.replace("_", " "),
+            str(counts.failures),
+            str(counts.ground_truth),
+            str(counts.correct),
+            _percent(counts.recall),
+        )
     table.add_row(
-        "[bold]all relations", "", str(result.ground_truth), str(result.correct),
-        _percent(result.recall), end_section=True,
-    )  # fmt: skip
+        "[bold]all relations",
+        "",
+        str(result.ground_truth),
+        str(result.correct),
+        _percent(result.recall),
+        end_section=True,
+    )
     console.print(table)
     fps = ", ".join(f"{k} {v}" for k, v in result.false_positives_by_relation.items())
     console.print(
@@ -285,9 +302,10 @@ def tuned(result, sigma, failures: int, output: Path) -> None:
 def described(descriptions: list[dict]) -> None:
     """``info``: a few lines per file, and a topic table for recordings."""
     for d in descriptions:
-        console.print(f"[bold]{d['path']}[/bold]: {d['kind']}" + (
-            f" ({d['format']})" if "format" in d else ""
-        ))  # fmt: skip
+        console.print(
+            f"[bold]{d['path']}[/bold]: {d['kind']}"
+            + (f" ({d['format']})" if "format" in d else "")
+        )
         if "problem" in d:
             console.print(f"  [yellow]{d['problem']}")
         if d["kind"] == "unreadable":

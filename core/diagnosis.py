@@ -455,9 +455,19 @@ def run_algorithm_1(
 
         if sequences:
             _replay_sequences(
-                sequences, rng, f, rounds, params, sigma_rounds, segments,
-                d_set, x_set, to_parameter, groups, ~expected,
-            )  # fmt: skip
+                sequences,
+                rng,
+                f,
+                rounds,
+                params,
+                sigma_rounds,
+                segments,
+                d_set,
+                x_set,
+                to_parameter,
+                groups,
+                ~expected,
+            )
 
         done = d_set.any(axis=1)
         found[runs[done]] = d_set[done]
@@ -474,9 +484,19 @@ def run_algorithm_1(
 
 
 def _replay_sequences(
-    sequences, rng, f, rounds, params, sigma_rounds, segments,
-    d_set, x_set, to_parameter, groups, diagnosed_true,
-) -> None:  # fmt: skip
+    sequences,
+    rng,
+    f,
+    rounds,
+    params,
+    sigma_rounds,
+    segments,
+    d_set,
+    x_set,
+    to_parameter,
+    groups,
+    diagnosed_true,
+) -> None:
     """Step 4: Algorithm 1's updates of D and X, coordinate by coordinate, in place.
 
     ``sequences`` lists, per parameter, the (run, segment) of each outside coordinate. Parameters
@@ -502,8 +522,9 @@ def _replay_sequences(
         lo[at] = edges[idx, segment[at]]
         hi[at] = edges[idx, segment[at] + 1]
         violations[at] = segments[p].violations[fr[at], segment[at]]
-    delta = sigma * _truncated_quantile((lo - centre) / sigma, (hi - centre) / sigma,
-                                        rng.random(len(run)))  # fmt: skip
+    delta = sigma * _truncated_quantile(
+        (lo - centre) / sigma, (hi - centre) / sigma, rng.random(len(run))
+    )
 
     # Lay the coordinates out per run, runs with the longest sequences first, so that the runs
     # still going at step t are a prefix.

@@ -149,12 +149,16 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
         "bool": pa.types.is_boolean(kind) or pa.types.is_null(kind),
     }
     family = (
-        "timestamp" if pa.types.is_timestamp(expected.type)
-        else "string" if _is_string(expected.type)
-        else "double" if pa.types.is_floating(expected.type)
-        else "bool" if pa.types.is_boolean(expected.type)
+        "timestamp"
+        if pa.types.is_timestamp(expected.type)
+        else "string"
+        if _is_string(expected.type)
+        else "double"
+        if pa.types.is_floating(expected.type)
+        else "bool"
+        if pa.types.is_boolean(expected.type)
         else "list"
-    )  # fmt: skip
+    )
     if family == "list":
         if not (pa.types.is_list(kind) or pa.types.is_large_list(kind) or pa.types.is_null(kind)):
             raise _fail(path, name, None, f"expected list<string>, found {kind}")
@@ -355,8 +359,9 @@ def read_handle_table(path: str | Path) -> Experiences:
         if name not in table.column_names:
             return np.array([default.format(i=i) for i in range(n)], dtype=object)
         values = _column(table, path, name).to_pylist()
-        return np.array([default.format(i=i) if v is None else v for i, v in enumerate(values)],
-                        dtype=object)  # fmt: skip
+        return np.array(
+            [default.format(i=i) if v is None else v for i, v in enumerate(values)], dtype=object
+        )
 
     if "stamp" in table.column_names:
         stamp = stamps_of(table, path)

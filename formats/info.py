@@ -123,7 +123,7 @@ def _table(path: Path, ours: str | None) -> dict[str, Any]:
                 r is not None
                 for r, f in zip(experiences.failure_relations, experiences.failed, strict=True)
                 if f
-            )  # fmt: skip
+            )
         ),
         "actions": dict(Counter(experiences.action.tolist())),
         "modes": dict(Counter(m or "(none)" for m in experiences.mode.tolist())),

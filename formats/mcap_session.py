@@ -101,13 +101,17 @@ def write_session_mcap(
                 succeeded = experiences.success[i]
                 outcome = profile.success_string if succeeded else profile.failure_string
                 writer.write_message(
-                    profile.outcome_topic, string, {"data": outcome},
+                    profile.outcome_topic,
+                    string,
+                    {"data": outcome},
                     log_time=start + OUTCOME_DELAY_NS,
-                )  # fmt: skip
+                )
             relations = experiences.failure_relations[i]
             if relations is not None:
                 writer.write_message(
-                    profile.annotation_topic, string, {"data": json.dumps(list(relations))},
+                    profile.annotation_topic,
+                    string,
+                    {"data": json.dumps(list(relations))},
                     log_time=start + ANNOTATION_DELAY_NS,
-                )  # fmt: skip
+                )
         writer.finish()

@@ -199,15 +199,29 @@ MAX_MODEL_BYTES = 512 * 2**20
 #: The keys a model file may hold, per object; any other key is an error naming it.
 KNOWN_KEYS = {
     "": {
-        "format", "version", "action", "parameter_names", "thresholds", "preconditions",
-        "sigma_anchor", "success_model", "search", "provenance",
+        "format",
+        "version",
+        "action",
+        "parameter_names",
+        "thresholds",
+        "preconditions",
+        "sigma_anchor",
+        "success_model",
+        "search",
+        "provenance",
     },
     "success_model": {
-        "kind", "kernel", "constant", "length_scale", "jitter", "prediction_clip",
-        "train_params", "train_success",
+        "kind",
+        "kernel",
+        "constant",
+        "length_scale",
+        "jitter",
+        "prediction_clip",
+        "train_params",
+        "train_success",
     },
     "search": {"sigma", "alpha"},
-}  # fmt: skip
+}
 
 
 def _read_bounded(path: Path) -> bytes:

@@ -188,28 +188,61 @@ def _fixed(
 
 
 HSR_TREE: tuple[Edge, ...] = (
-    Edge("odom", "base_footprint", "base", lambda t: (
-        rot_z(0.3 + 0.07 * _seconds(t)),
-        (1.2 + 0.11 * _seconds(t), -0.65 - 0.04 * _seconds(t), 0.0),
-    )),
+    Edge(
+        "odom",
+        "base_footprint",
+        "base",
+        lambda t: (
+            rot_z(0.3 + 0.07 * _seconds(t)),
+            (1.2 + 0.11 * _seconds(t), -0.65 - 0.04 * _seconds(t), 0.0),
+        ),
+    ),
     Edge("base_footprint", "base_link", "static", _fixed(np.eye(3), (0.012, -0.004, 0.0685))),
-    Edge("base_link", "torso_lift_link", "joints", lambda t: (
-        np.eye(3), (0.0, 0.0, 0.752 + 0.006 * _seconds(t)),
-    )),
-    Edge("base_link", "arm_lift_link", "joints", lambda t: (
-        np.eye(3), (0.0, 0.0, 0.340 + 0.012 * _seconds(t)),
-    )),
-    Edge("torso_lift_link", "head_pan_link", "joints", lambda t: (
-        rot_z(_pan(t)), (0.0, 0.0, 0.012),
-    )),
-    Edge("head_pan_link", "head_tilt_link", "joints", lambda t: (
-        rot_y(0.35 + 0.004 * _seconds(t)), (0.02, 0.0, 0.0),
-    )),
-    Edge("head_tilt_link", "head_rgbd_sensor_link", "static",
-         _fixed(rot_x(0.015), (-0.0798, 0.022, 0.2152))),
+    Edge(
+        "base_link",
+        "torso_lift_link",
+        "joints",
+        lambda t: (
+            np.eye(3),
+            (0.0, 0.0, 0.752 + 0.006 * _seconds(t)),
+        ),
+    ),
+    Edge(
+        "base_link",
+        "arm_lift_link",
+        "joints",
+        lambda t: (
+            np.eye(3),
+            (0.0, 0.0, 0.340 + 0.012 * _seconds(t)),
+        ),
+    ),
+    Edge(
+        "torso_lift_link",
+        "head_pan_link",
+        "joints",
+        lambda t: (
+            rot_z(_pan(t)),
+            (0.0, 0.0, 0.012),
+        ),
+    ),
+    Edge(
+        "head_pan_link",
+        "head_tilt_link",
+        "joints",
+        lambda t: (
+            rot_y(0.35 + 0.004 * _seconds(t)),
+            (0.02, 0.0, 0.0),
+        ),
+    ),
+    Edge(
+        "head_tilt_link",
+        "head_rgbd_sensor_link",
+        "static",
+        _fixed(rot_x(0.015), (-0.0798, 0.022, 0.2152)),
+    ),
     Edge("head_rgbd_sensor_link", CAMERA_FRAME, "static", _fixed(OPTICAL, (0.0, -0.0175, 0.0))),
     Edge("base_link", "base_range_sensor_link", "static", _fixed(np.eye(3), (0.1675, 0.0, 0.1844))),
-)  # fmt: skip
+)
 EDGES = {edge.child: edge for edge in HSR_TREE}
 
 # --------------------------------------------------------------------------------------------
@@ -253,28 +286,53 @@ def _far(x: float, y: float, z: float) -> HandleBox:
 
 GRASPS: tuple[Grasp, ...] = (
     # 0: the detection is 31.5 ms before the first joint sample: the nearest sample is used.
-    Grasp((HandleBox((0.712, 0.031, 0.548)), _far(0.62, -0.35, 1.12)),
-          (0.7031, 0.0287, 0.5512), True),
+    Grasp(
+        (HandleBox((0.712, 0.031, 0.548)), _far(0.62, -0.35, 1.12)), (0.7031, 0.0287, 0.5512), True
+    ),
     # 1: the nearer handle listed second.
-    Grasp((_far(0.64, 0.41, 1.16), HandleBox((0.688, 0.112, 0.433), (0.018, 0.121, 0.031))),
-          (0.5902, 0.1093, 0.4355), False, ("far_in_front_of_x",)),
+    Grasp(
+        (_far(0.64, 0.41, 1.16), HandleBox((0.688, 0.112, 0.433), (0.018, 0.121, 0.031))),
+        (0.5902, 0.1093, 0.4355),
+        False,
+        ("far_in_front_of_x",),
+    ),
     # 2: an all-zero box orientation; a goal with a zero header stamp.
-    Grasp((HandleBox((0.745, -0.058, 0.612), zero_quaternion=True), _far(0.70, 0.45, 1.05)),
-          (0.7433, -0.1391, 0.6108), False, zero_goal_stamp=True),
+    Grasp(
+        (HandleBox((0.745, -0.058, 0.612), zero_quaternion=True), _far(0.70, 0.45, 1.05)),
+        (0.7433, -0.1391, 0.6108),
+        False,
+        zero_goal_stamp=True,
+    ),
     # 3: no outcome.
-    Grasp((HandleBox((0.701, 0.012, 0.498)), _far(0.58, -0.30, 1.10)),
-          (0.6998, 0.0101, 0.4991), None),
+    Grasp(
+        (HandleBox((0.701, 0.012, 0.498)), _far(0.58, -0.30, 1.10)), (0.6998, 0.0101, 0.4991), None
+    ),
     # 4: a handle turned 0.35 rad about base_link's z (a cabinet at an angle).
-    Grasp((_far(0.52, 0.33, 1.14), HandleBox((0.7277, 0.0443, 0.5736), yaw=0.35)),
-          (0.7191, 0.0452, 0.5702), True),
-    Grasp((HandleBox((0.659, -0.021, 0.377)), _far(0.803, 0.25, 0.81)),
-          (0.6612, 0.0555, 0.3801), False, ("behind_y",)),
-    Grasp((HandleBox((0.74, -0.012, 0.52)), _far(0.66, 0.38, 1.08)),
-          (0.7342, -0.0101, 0.5566), False, ("above", "centered_along_z")),
+    Grasp(
+        (_far(0.52, 0.33, 1.14), HandleBox((0.7277, 0.0443, 0.5736), yaw=0.35)),
+        (0.7191, 0.0452, 0.5702),
+        True,
+    ),
+    Grasp(
+        (HandleBox((0.659, -0.021, 0.377)), _far(0.803, 0.25, 0.81)),
+        (0.6612, 0.0555, 0.3801),
+        False,
+        ("behind_y",),
+    ),
+    Grasp(
+        (HandleBox((0.74, -0.012, 0.52)), _far(0.66, 0.38, 1.08)),
+        (0.7342, -0.0101, 0.5566),
+        False,
+        ("above", "centered_along_z"),
+    ),
     # 7: seen 1.6 s before the goal (the planner took its time).
-    Grasp((HandleBox((0.7194, 0.0566, 0.6189)), _far(0.50, 0.50, 1.10)),
-          (0.7201, 0.0572, 0.6183), True, detection_lead_ns=1_600_000_000),
-)  # fmt: skip
+    Grasp(
+        (HandleBox((0.7194, 0.0566, 0.6189)), _far(0.50, 0.50, 1.10)),
+        (0.7201, 0.0572, 0.6183),
+        True,
+        detection_lead_ns=1_600_000_000,
+    ),
+)
 
 #: The attempt whose detection is in a frame the TF tree lacks (``disconnected`` fixture).
 DISCONNECTED_ATTEMPT = 2
@@ -304,8 +362,9 @@ def _on_grid(start: int, period: int, near: int, fraction: float) -> int:
 
 def goal_query_ns(i: int) -> int:
     """The time goal ``i`` is transformed at: its header stamp, or its log time if that is 0."""
-    return _on_grid(BASE_START_NS, BASE_PERIOD_NS, FIRST_GOAL_NS + i * ATTEMPT_PERIOD_NS,
-                    0.31 + 0.07 * (i % 6))  # fmt: skip
+    return _on_grid(
+        BASE_START_NS, BASE_PERIOD_NS, FIRST_GOAL_NS + i * ATTEMPT_PERIOD_NS, 0.31 + 0.07 * (i % 6)
+    )
 
 
 def goal_stamp_ns(grasps: Sequence[Grasp], i: int) -> int:
@@ -648,9 +707,12 @@ def _transform(session: Session, edge: Edge, stamp: int, decoy: bool = False) ->
         r = rot_z(0.4) @ r
         t = t + np.array([0.5, -0.3, 0.2])
     return Transform(
-        session.frame(edge.parent), session.frame(edge.child), stamp,
-        matrix_to_quat(r), (float(t[0]), float(t[1]), float(t[2])),
-    )  # fmt: skip
+        session.frame(edge.parent),
+        session.frame(edge.child),
+        stamp,
+        matrix_to_quat(r),
+        (float(t[0]), float(t[1]), float(t[2])),
+    )
 
 
 def _lag(k: int, base: int, step: int, n: int) -> int:
@@ -677,13 +739,28 @@ def tf_messages(
     static_edges = [e for e in HSR_TREE if e.publisher == "static"]
     if static_topic is not None:
         transforms = tuple(_transform(session, e, STATIC_STAMP_NS, decoy) for e in static_edges)
-        out.append(Msg(STATIC_LOG_NS, static_topic, "tf", "/robot_state_publisher",
-                       transforms=transforms, latched=True))  # fmt: skip
+        out.append(
+            Msg(
+                STATIC_LOG_NS,
+                static_topic,
+                "tf",
+                "/robot_state_publisher",
+                transforms=transforms,
+                latched=True,
+            )
+        )
     else:
         for stamp in session.samples(static_edges[0]).tolist():
             transforms = tuple(_transform(session, e, stamp) for e in static_edges)
-            out.append(Msg(stamp + 900_000, tf_topic, "tf", "/static_transform_publisher",
-                           transforms=transforms))  # fmt: skip
+            out.append(
+                Msg(
+                    stamp + 900_000,
+                    tf_topic,
+                    "tf",
+                    "/static_transform_publisher",
+                    transforms=transforms,
+                )
+            )
     return out
 
 
@@ -701,23 +778,45 @@ def messages(session: Session) -> list[Msg]:
         if frame == CAMERA_FRAME:
             frame = session.frame(frame)
         out.append(
-            Msg(detection_log_ns(grasps, i), topics.detections, "detections", "/handle_detector",
-                stamp=stamp, frame=frame, boxes=boxes)
-        )  # fmt: skip
+            Msg(
+                detection_log_ns(grasps, i),
+                topics.detections,
+                "detections",
+                "/handle_detector",
+                stamp=stamp,
+                frame=frame,
+                boxes=boxes,
+            )
+        )
         position, orientation = written_goal(grasp, i)
         out.append(
-            Msg(goal_log_ns(grasps, i), topics.goal, "goal", "/grasp_handle",
-                stamp=goal_stamp_ns(grasps, i), frame=GOAL_FRAME,
-                position=tuple(float(v) for v in position), orientation=orientation)
-        )  # fmt: skip
+            Msg(
+                goal_log_ns(grasps, i),
+                topics.goal,
+                "goal",
+                "/grasp_handle",
+                stamp=goal_stamp_ns(grasps, i),
+                frame=GOAL_FRAME,
+                position=tuple(float(v) for v in position),
+                orientation=orientation,
+            )
+        )
         t = goal_log_ns(grasps, i)
         if grasp.outcome is not None:
             word = topics.success if grasp.outcome else topics.failure
-            out.append(Msg(t + OUTCOME_DELAY_NS, topics.outcome, "outcome", "/grasp_handle",
-                           text=word))  # fmt: skip
+            out.append(
+                Msg(t + OUTCOME_DELAY_NS, topics.outcome, "outcome", "/grasp_handle", text=word)
+            )
         if grasp.relations is not None:
-            out.append(Msg(t + ANNOTATION_DELAY_NS, topics.annotation, "annotation",
-                           "/annotator", text=json.dumps(list(grasp.relations))))  # fmt: skip
+            out.append(
+                Msg(
+                    t + ANNOTATION_DELAY_NS,
+                    topics.annotation,
+                    "annotation",
+                    "/annotator",
+                    text=json.dumps(list(grasp.relations)),
+                )
+            )
         if session.images and i in IMAGE_ATTEMPTS:
             seen = t + IMAGE_DELAY_NS
             out.append(
@@ -790,8 +889,9 @@ class Builder:
     def header(self, key: str, ns: int, frame: str):
         if self.version == 1:
             self.seq[key] += 1
-            return self.T["std_msgs/msg/Header"](seq=self.seq[key], stamp=self.time(ns),
-                                                 frame_id=frame)  # fmt: skip
+            return self.T["std_msgs/msg/Header"](
+                seq=self.seq[key], stamp=self.time(ns), frame_id=frame
+            )
         return self.T["std_msgs/msg/Header"](stamp=self.time(ns), frame_id=frame)
 
     def vector(self, v: Sequence[float], kind: str = "Vector3"):
@@ -822,14 +922,23 @@ class Builder:
                 pose=with_cov,
             )
         bbox = T["vision_msgs/msg/BoundingBox3D"](center=pose, size=self.vector(box.size))
-        fields = {"header": self.header(key, msg.stamp, msg.frame), "results": [hypothesis],
-                  "bbox": bbox}  # fmt: skip
+        fields = {
+            "header": self.header(key, msg.stamp, msg.frame),
+            "results": [hypothesis],
+            "bbox": bbox,
+        }
         if self.version == 1:
             fields["source_cloud"] = T["sensor_msgs/msg/PointCloud2"](
-                header=self.header(key + "/cloud", msg.stamp, msg.frame), height=0, width=0,
-                fields=[], is_bigendian=False, point_step=0, row_step=0,
-                data=np.zeros(0, dtype=np.uint8), is_dense=False,
-            )  # fmt: skip
+                header=self.header(key + "/cloud", msg.stamp, msg.frame),
+                height=0,
+                width=0,
+                fields=[],
+                is_bigendian=False,
+                point_step=0,
+                row_step=0,
+                data=np.zeros(0, dtype=np.uint8),
+                is_dense=False,
+            )
         else:
             fields["id"] = f"handle-{k}"
         return T["vision_msgs/msg/Detection3D"](**fields)
@@ -864,9 +973,14 @@ class Builder:
         if msg.kind == "image":
             height, width = IMAGE_SHAPE
             return T[typename](
-                header=self.header(key, msg.stamp, msg.frame), height=height, width=width,
-                encoding="rgb8", is_bigendian=0, step=width * 3, data=self.image,
-            )  # fmt: skip
+                header=self.header(key, msg.stamp, msg.frame),
+                height=height,
+                width=width,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=width * 3,
+                data=self.image,
+            )
         return T[typename](data=msg.text)
 
     def serialize(self, msg: Msg) -> bytes:
@@ -894,9 +1008,13 @@ def write_bag(path: Path, session: Session = SESSION) -> Path:
                 typename = typename_of(msg)
                 text, md5 = builder.definition(typename)
                 connections[key] = writer.add_connection(
-                    msg.topic, typename, msgdef=text, md5sum=md5, callerid=msg.callerid,
+                    msg.topic,
+                    typename,
+                    msgdef=text,
+                    md5sum=md5,
+                    callerid=msg.callerid,
                     latching=1 if msg.latched else None,
-                )  # fmt: skip
+                )
             writer.write(connections[key], msg.log_time, builder.serialize(msg))
     return path
 
@@ -978,8 +1096,9 @@ def write_split_rosbag2(folder: Path, session: Session = SESSION) -> Path:
         name = f"{folder.name}_{k}.db3"
         (bag / f"part{k}.db3").rename(folder / name)
         with sqlite3.connect(folder / name) as db:  # the copy of the metadata each file keeps
-            db.execute("UPDATE metadata SET metadata = replace(metadata, ?, ?)",
-                       (f"part{k}.db3", name))  # fmt: skip
+            db.execute(
+                "UPDATE metadata SET metadata = replace(metadata, ?, ?)", (f"part{k}.db3", name)
+            )
         db.close()
         info = _load_info(bag)
         info["files"][0]["path"] = name
@@ -1027,8 +1146,10 @@ def write_humble_rosbag2(folder: Path, session: Session = SESSION) -> Path:
         db.execute("UPDATE schema SET schema_version = 3, ros_distro = 'humble'")
         db.execute("DELETE FROM metadata")
         for (name,) in db.execute("SELECT name FROM topics").fetchall():
-            db.execute("UPDATE topics SET offered_qos_profiles = ? WHERE name = ?",
-                       (_humble_qos(name), name))  # fmt: skip
+            db.execute(
+                "UPDATE topics SET offered_qos_profiles = ? WHERE name = ?",
+                (_humble_qos(name), name),
+            )
     db.execute("VACUUM")
     db.close()
     info = _load_info(folder)
@@ -1130,8 +1251,15 @@ def write_bag_v12(path: Path, session: Session = SESSION) -> Path:
     topic = session.topics.goal.encode()
     body = bytearray()
     start = len(b"#ROSBAG V1.2\n") + 4096
-    body += _record([("op", b"\x01"), ("topic", topic), ("md5", md5.encode()),
-                     ("type", ros1_type), ("def", text.encode())])  # fmt: skip
+    body += _record(
+        [
+            ("op", b"\x01"),
+            ("topic", topic),
+            ("md5", md5.encode()),
+            ("type", ros1_type),
+            ("def", text.encode()),
+        ]
+    )
     index = []
     for msg in goals:
         index.append((msg.log_time, start + len(body)))
@@ -1141,8 +1269,15 @@ def write_bag_v12(path: Path, session: Session = SESSION) -> Path:
         )
     index_pos = start + len(body)
     entries = b"".join(struct.pack("<IIQ", t // 10**9, t % 10**9, off) for t, off in index)
-    body += _record([("op", b"\x04"), ("ver", struct.pack("<I", 0)), ("topic", topic),
-                     ("count", struct.pack("<I", len(index)))], entries)  # fmt: skip
+    body += _record(
+        [
+            ("op", b"\x04"),
+            ("ver", struct.pack("<I", 0)),
+            ("topic", topic),
+            ("count", struct.pack("<I", len(index))),
+        ],
+        entries,
+    )
     header = _record([("op", b"\x03"), ("index_pos", struct.pack("<Q", index_pos))])
     header_fields = header[:-4]  # the header record without its (empty) data
     padding = 4096 - len(header_fields) - 4
@@ -1187,10 +1322,12 @@ def write_all(root: Path) -> FixtureSet:
     p["bag_tf_only"] = write_bag(root / "hsr_session_tf_only.bag", Session(tf_static_topic=None))
     p["db3"] = write_rosbag2(root / "hsr_session_sqlite")
     p["db3_split"] = write_split_rosbag2(root / "hsr_session_split")
-    p["db3_zstd_file"] = write_rosbag2(root / "hsr_session_zstd_file",
-                                       compression=CompressionMode.FILE)  # fmt: skip
-    p["db3_zstd_message"] = write_rosbag2(root / "hsr_session_zstd_message",
-                                          compression=CompressionMode.MESSAGE)  # fmt: skip
+    p["db3_zstd_file"] = write_rosbag2(
+        root / "hsr_session_zstd_file", compression=CompressionMode.FILE
+    )
+    p["db3_zstd_message"] = write_rosbag2(
+        root / "hsr_session_zstd_message", compression=CompressionMode.MESSAGE
+    )
     p["db3_humble"] = write_humble_rosbag2(root / "hsr_session_humble")
     p["mcap_folder"] = write_rosbag2(root / "hsr_session_mcap", storage=StoragePlugin.MCAP)
     p["disconnected"] = write_bag(root / "hsr_disconnected.bag", disconnected_session())

@@ -337,9 +337,15 @@ def timeline(
         det_frame = a.detection_frame or topics.frame
         if a.stale is not None:
             events.append(
-                Event(t - STALE_DETECTION_LEAD_NS, "detections", topics.detections,
-                      det_frame, a.stale, attempt=i)
-            )  # fmt: skip
+                Event(
+                    t - STALE_DETECTION_LEAD_NS,
+                    "detections",
+                    topics.detections,
+                    det_frame,
+                    a.stale,
+                    attempt=i,
+                )
+            )
         seen = t if a.detection_at_goal else t - DETECTION_LEAD_NS
         events.append(Event(seen, "detections", topics.detections, det_frame, a.handles, attempt=i))
         if images:
@@ -347,27 +353,47 @@ def timeline(
         if rosout:
             events.append(Event(t - 1, "rosout", ROSOUT_TOPIC, text=f"grasp {i} starting"))
         events.append(
-            Event(t, "goal", topics.goal, a.goal_frame or topics.frame,
-                  position=a.gripper, attempt=i)
-        )  # fmt: skip
+            Event(
+                t, "goal", topics.goal, a.goal_frame or topics.frame, position=a.gripper, attempt=i
+            )
+        )
         if a.late is not None:
             events.append(
-                Event(t + LATE_DETECTION_DELAY_NS, "detections", topics.detections,
-                      det_frame, a.late, attempt=i)
-            )  # fmt: skip
+                Event(
+                    t + LATE_DETECTION_DELAY_NS,
+                    "detections",
+                    topics.detections,
+                    det_frame,
+                    a.late,
+                    attempt=i,
+                )
+            )
         if a.outcome is not None:
             word = topics.success if a.outcome else topics.failure
-            events.append(Event(t + OUTCOME_DELAY_NS, "outcome", topics.outcome, text=word,
-                                attempt=i))  # fmt: skip
+            events.append(
+                Event(t + OUTCOME_DELAY_NS, "outcome", topics.outcome, text=word, attempt=i)
+            )
             if a.second_outcome:
                 other = topics.failure if a.outcome else topics.success
-                events.append(Event(t + SECOND_OUTCOME_DELAY_NS, "outcome", topics.outcome,
-                                    text=other, attempt=i))  # fmt: skip
+                events.append(
+                    Event(
+                        t + SECOND_OUTCOME_DELAY_NS,
+                        "outcome",
+                        topics.outcome,
+                        text=other,
+                        attempt=i,
+                    )
+                )
         if a.relations is not None:
             events.append(
-                Event(t + ANNOTATION_DELAY_NS, "annotation", topics.annotation,
-                      text=json.dumps(list(a.relations)), attempt=i)
-            )  # fmt: skip
+                Event(
+                    t + ANNOTATION_DELAY_NS,
+                    "annotation",
+                    topics.annotation,
+                    text=json.dumps(list(a.relations)),
+                    attempt=i,
+                )
+            )
         if images:
             events.append(Event(t + IMAGE_AFTER_GOAL_NS, "image", IMAGE_TOPIC, "head_rgbd"))
     events.sort(key=lambda e: e.log_time)
@@ -592,10 +618,16 @@ class RosMessages:
         fields = {"header": self.header(ns, frame), "results": [hypothesis], "bbox": bbox}
         if self.version == 1:
             fields["source_cloud"] = T["sensor_msgs/msg/PointCloud2"](
-                header=self.header(ns, frame), height=0, width=0, fields=[],
-                is_bigendian=False, point_step=0, row_step=0,
-                data=np.zeros(0, dtype=np.uint8), is_dense=False,
-            )  # fmt: skip
+                header=self.header(ns, frame),
+                height=0,
+                width=0,
+                fields=[],
+                is_bigendian=False,
+                point_step=0,
+                row_step=0,
+                data=np.zeros(0, dtype=np.uint8),
+                is_dense=False,
+            )
         else:
             fields["id"] = f"handle-{k}"
         return T["vision_msgs/msg/Detection3D"](**fields)
@@ -622,15 +654,25 @@ class RosMessages:
         if event.kind == "image":
             height, width = self.image_shape
             image = T[IMAGE_TYPE](
-                header=self.header(event.stamp, event.frame), height=height, width=width,
-                encoding="rgb8", is_bigendian=0, step=width * 3, data=self.image_data,
-            )  # fmt: skip
+                header=self.header(event.stamp, event.frame),
+                height=height,
+                width=width,
+                encoding="rgb8",
+                is_bigendian=0,
+                step=width * 3,
+                data=self.image_data,
+            )
             return IMAGE_TYPE, image
         if event.kind == "rosout":
             fields = {
-                "header": self.header(event.stamp, ""), "level": 2, "name": "/grasp_handle",
-                "msg": event.text, "file": "grasp.py", "function": "execute", "line": 42,
-            }  # fmt: skip
+                "header": self.header(event.stamp, ""),
+                "level": 2,
+                "name": "/grasp_handle",
+                "msg": event.text,
+                "file": "grasp.py",
+                "function": "execute",
+                "line": 42,
+            }
             fields["topics"] = ["/grasp_handle/goal_pose"]
             return ROSOUT_TYPE, T[ROSOUT_TYPE](**fields)
         raise ValueError(event.kind)
@@ -713,9 +755,12 @@ def _write_mcap(
                 )
             sequence += 1
             writer.add_message(
-                channels[event.topic], log_time=event.log_time, data=data_of(event),
-                publish_time=event.log_time, sequence=sequence,
-            )  # fmt: skip
+                channels[event.topic],
+                log_time=event.log_time,
+                data=data_of(event),
+                publish_time=event.log_time,
+                sequence=sequence,
+            )
         if extra is not None:
             extra(writer)
         writer.finish()
@@ -742,9 +787,16 @@ def write_ros2_mcap(
         return messages.serialize(message, typename)
 
     return _write_mcap(
-        path, timeline(attempts, topics), "ros2", "ros2msg", "cdr", schema_of, data_of,
-        compression, 1 << 20,
-    )  # fmt: skip
+        path,
+        timeline(attempts, topics),
+        "ros2",
+        "ros2msg",
+        "cdr",
+        schema_of,
+        data_of,
+        compression,
+        1 << 20,
+    )
 
 
 def write_ros1_mcap(
@@ -769,9 +821,16 @@ def write_ros1_mcap(
         return messages.serialize(message, typename)
 
     return _write_mcap(
-        path, timeline(attempts, topics, rosout=rosout), "ros1", "ros1msg", "ros1",
-        schema_of, data_of, compression, chunk_size,
-    )  # fmt: skip
+        path,
+        timeline(attempts, topics, rosout=rosout),
+        "ros1",
+        "ros1msg",
+        "ros1",
+        schema_of,
+        data_of,
+        compression,
+        chunk_size,
+    )
 
 
 def _number() -> dict:
@@ -869,13 +928,23 @@ def write_json_mcap(
         schema = writer.register_schema("foxglove.Log", "protobuf", b"\x0a\x03not-a-real-fds")
         channel = writer.register_channel("/foxglove/log", "protobuf", schema)
         for i in range(3):
-            writer.add_message(channel, log_time=T0_NS + i, data=b"\xff\x00\x13" * 5,
-                               publish_time=T0_NS + i)  # fmt: skip
+            writer.add_message(
+                channel, log_time=T0_NS + i, data=b"\xff\x00\x13" * 5, publish_time=T0_NS + i
+            )
 
     return _write_mcap(
-        path, events, "", "jsonschema", "json", schema_of, data_of,
-        CompressionType.LZ4, 4096, add_foreign if foreign_channel else None, chunked,
-    )  # fmt: skip
+        path,
+        events,
+        "",
+        "jsonschema",
+        "json",
+        schema_of,
+        data_of,
+        CompressionType.LZ4,
+        4096,
+        add_foreign if foreign_channel else None,
+        chunked,
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -1081,13 +1150,15 @@ def write_all(root: Path) -> FixtureSet:
     """Every fixture of ``tests/test_mcap_reading.py``, under ``root``."""
     fixtures = FixtureSet(root)
     p = fixtures.paths
-    p["rosbag2"] = write_rosbag2(root / "hsr_session_ros2", ROS2_ATTEMPTS,
-                                 image_bytes=ROS2_IMAGE_BYTES)  # fmt: skip
+    p["rosbag2"] = write_rosbag2(
+        root / "hsr_session_ros2", ROS2_ATTEMPTS, image_bytes=ROS2_IMAGE_BYTES
+    )
     p["ros2_mcap"] = write_ros2_mcap(root / "ros2_standalone.mcap", ROS2_ATTEMPTS)
     p["ros1"] = write_ros1_mcap(root / "noetic_converted.mcap", ROS1_ATTEMPTS)
     p["json"] = write_json_mcap(root / "json_session.mcap", JSON_ATTEMPTS)
-    p["json_foreign"] = write_json_mcap(root / "json_with_protobuf.mcap", JSON_ATTEMPTS,
-                                        foreign_channel=True)  # fmt: skip
+    p["json_foreign"] = write_json_mcap(
+        root / "json_with_protobuf.mcap", JSON_ATTEMPTS, foreign_channel=True
+    )
     p["renamed"] = write_ros1_mcap(root / "renamed_topics.mcap", ROS1_ATTEMPTS, RENAMED_TOPICS)
     (root / "profiles").mkdir()
     p["profile_table"] = root / "profiles" / "hsrb_table.toml"
@@ -1095,29 +1166,38 @@ def write_all(root: Path) -> FixtureSet:
     p["profile_top"] = root / "profiles" / "hsrb_top.toml"
     p["profile_top"].write_text(RENAMED_TOPICS.toml(table=False))
     p["goal_in_map"] = write_ros1_mcap(root / "goal_in_map.mcap", GOAL_IN_MAP_ATTEMPTS)
-    p["detection_in_odom"] = write_json_mcap(root / "detection_in_odom.mcap",
-                                             DETECTION_IN_ODOM_ATTEMPTS)  # fmt: skip
+    p["detection_in_odom"] = write_json_mcap(
+        root / "detection_in_odom.mcap", DETECTION_IN_ODOM_ATTEMPTS
+    )
     ros2_file = p["rosbag2"] / f"{p['rosbag2'].name}.mcap"
     (root / "damaged").mkdir()
-    p["cut_half"] = truncated_copy(ros2_file, root / "damaged" / "cut_half.mcap",
-                                   ros2_file.stat().st_size // 2)  # fmt: skip
-    p["cut_summary"] = truncated_copy(ros2_file, root / "damaged" / "cut_summary.mcap",
-                                      summary_cut(ros2_file))  # fmt: skip
-    p["ros1_crc"] = write_ros1_mcap(root / "ros1_crc.mcap", ROS1_ATTEMPTS,
-                                    compression=CompressionType.NONE, chunk_size=64)  # fmt: skip
-    p["corrupt"], _ = corrupt_goal_copy(p["ros1_crc"], root / "damaged" / "corrupt_chunk.mcap",
-                                        ROS1_ATTEMPTS, CORRUPTED_ATTEMPT)  # fmt: skip
+    p["cut_half"] = truncated_copy(
+        ros2_file, root / "damaged" / "cut_half.mcap", ros2_file.stat().st_size // 2
+    )
+    p["cut_summary"] = truncated_copy(
+        ros2_file, root / "damaged" / "cut_summary.mcap", summary_cut(ros2_file)
+    )
+    p["ros1_crc"] = write_ros1_mcap(
+        root / "ros1_crc.mcap", ROS1_ATTEMPTS, compression=CompressionType.NONE, chunk_size=64
+    )
+    p["corrupt"], _ = corrupt_goal_copy(
+        p["ros1_crc"], root / "damaged" / "corrupt_chunk.mcap", ROS1_ATTEMPTS, CORRUPTED_ATTEMPT
+    )
     p["rosbag2_named_0"] = renamed_rosbag2(p["rosbag2"], root / "hsr_session_record")
     p["rosbag2_split"] = write_split_rosbag2(root / "hsr_session_split", ROS2_ATTEMPTS, SPLIT_NS)
-    p["rosbag2_zstd"] = write_rosbag2(root / "hsr_session_zstd", ROS2_ATTEMPTS,
-                                      image_bytes=ROS2_IMAGE_BYTES,
-                                      compression=CompressionMode.STORAGE)  # fmt: skip
-    p["rosbag2_message_zstd"] = write_rosbag2(root / "hsr_session_msgzstd", ROS2_ATTEMPTS,
-                                              compression=CompressionMode.MESSAGE)  # fmt: skip
-    p["json_unchunked"] = write_json_mcap(root / "json_unchunked.mcap", JSON_ATTEMPTS,
-                                          chunked=False)  # fmt: skip
-    p["json_reordered"] = write_json_mcap(root / "json_reordered.mcap", JSON_ATTEMPTS,
-                                          reorder=True)  # fmt: skip
+    p["rosbag2_zstd"] = write_rosbag2(
+        root / "hsr_session_zstd",
+        ROS2_ATTEMPTS,
+        image_bytes=ROS2_IMAGE_BYTES,
+        compression=CompressionMode.STORAGE,
+    )
+    p["rosbag2_message_zstd"] = write_rosbag2(
+        root / "hsr_session_msgzstd", ROS2_ATTEMPTS, compression=CompressionMode.MESSAGE
+    )
+    p["json_unchunked"] = write_json_mcap(
+        root / "json_unchunked.mcap", JSON_ATTEMPTS, chunked=False
+    )
+    p["json_reordered"] = write_json_mcap(root / "json_reordered.mcap", JSON_ATTEMPTS, reorder=True)
     return fixtures
 
 

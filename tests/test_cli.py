@@ -57,16 +57,6 @@ ALPHA = 0.8  # the default of --alpha
 SOURCE_DATE_EPOCH = "1767603600"
 
 
-
-
-
-
-
-
-
-
-
-
 def digest(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -571,8 +561,10 @@ def test_bad_input_exits_2_with_one_line_and_writes_nothing(
     # With --json, stdout holds one JSON error object (so a script can tell failure from
     # silence), never a summary.
     if "--json" in result.args:
-        assert json.loads(result.stdout) == {"error": line.removeprefix("execmodel: error: "),
-                                             "exit_code": 2}  # fmt: skip
+        assert json.loads(result.stdout) == {
+            "error": line.removeprefix("execmodel: error: "),
+            "exit_code": 2,
+        }
     else:
         assert result.stdout == "", "no JSON summary for a failed command"
     if run.case.output is not None:

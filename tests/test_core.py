@@ -37,8 +37,10 @@ def paper_masks(n: int = 1) -> tuple[np.ndarray, np.ndarray]:
         # 2.5 cm in front of the front face, centred: a good grasp.
         ([0.560, 0.0, 0.70], {"in_front_of_x", "centered_along_y", "centered_along_z"}),
         # 8 cm in front: also far in front.
-        ([0.505, 0.0, 0.70], {"in_front_of_x", "far_in_front_of_x", "centered_along_y",
-                              "centered_along_z"}),
+        (
+            [0.505, 0.0, 0.70],
+            {"in_front_of_x", "far_in_front_of_x", "centered_along_y", "centered_along_z"},
+        ),
         # Inside the box along x: centred on it along x (box half depth < eps).
         ([0.600, 0.0, 0.70], {"centered_along_x", "centered_along_y", "centered_along_z"}),
         # Behind the box.
@@ -179,10 +181,15 @@ def test_disjoint_group_rule_removes_both_relations() -> None:
     params = np.array([[0.560, 0.0, 0.70]]) - CENTRE
     required, expected = paper_masks()
     d = diagnose_failures(
-        HANDLE_GRASP, params, HALF, EPS, required, expected,
+        HANDLE_GRASP,
+        params,
+        HALF,
+        EPS,
+        required,
+        expected,
         SearchParams(sigma=(0.0005, 0.0005, 0.05), samples=200, runs=50),
         np.random.default_rng(1),
-    )  # fmt: skip
+    )
     assert found(d) == {"centered_along_z"}
     assert d.support[0, HANDLE_GRASP.index("centered_along_z")] == 1.0
     above = d.support[0, HANDLE_GRASP.index("above")]
@@ -217,10 +224,18 @@ def test_correction_moves_away_from_x_f_and_satisfies_the_preconditions() -> Non
         np.array([1.0, 0.0, 0.0, 0.0]),
     )
     c = correct_failures(
-        HANDLE_GRASP, grasps, np.tile(HALF, (2, 1)), EPS, required, expected,
-        d.relations, d.falsifying, model.predict,
-        CorrectionParams(kappa=2, candidates=10, method="paper"), np.random.default_rng(0),
-    )  # fmt: skip
+        HANDLE_GRASP,
+        grasps,
+        np.tile(HALF, (2, 1)),
+        EPS,
+        required,
+        expected,
+        d.relations,
+        d.falsifying,
+        model.predict,
+        CorrectionParams(kappa=2, candidates=10, method="paper"),
+        np.random.default_rng(0),
+    )
     assert c.ok.all()
     delta_f = d.falsifying - grasps
     step = c.corrected - grasps
@@ -247,10 +262,18 @@ def test_correction_scores_the_corrected_point_not_the_step() -> None:
     diagnosed[0, HANDLE_GRASP.index("below")] = True
     falsifying = grasp + np.array([[0.0, 0.0, -0.002]])
     c = correct_failures(
-        HANDLE_GRASP, grasp, HALF, EPS, required, expected, diagnosed, falsifying,
-        model.predict, CorrectionParams(kappa=2, candidates=50, method="paper"),
+        HANDLE_GRASP,
+        grasp,
+        HALF,
+        EPS,
+        required,
+        expected,
+        diagnosed,
+        falsifying,
+        model.predict,
+        CorrectionParams(kappa=2, candidates=50, method="paper"),
         np.random.default_rng(3),
-    )  # fmt: skip
+    )
     assert c.ok[0]
     # The best-scoring candidate by F(x + Q), re-derived from the same draws.
     rng = np.random.default_rng(3)
@@ -268,10 +291,18 @@ def test_no_diagnosis_means_no_correction() -> None:
     required, expected = paper_masks()
     model = fit_success_model(np.array([[-0.04, 0, 0], [0.0, 0, 0]]), np.array([1.0, 0.0]))
     c = correct_failures(
-        HANDLE_GRASP, grasp, HALF, EPS, required, expected,
-        np.zeros((1, len(HANDLE_GRASP.names)), dtype=bool), grasp, model.predict,
-        CorrectionParams(), np.random.default_rng(0),
-    )  # fmt: skip
+        HANDLE_GRASP,
+        grasp,
+        HALF,
+        EPS,
+        required,
+        expected,
+        np.zeros((1, len(HANDLE_GRASP.names)), dtype=bool),
+        grasp,
+        model.predict,
+        CorrectionParams(),
+        np.random.default_rng(0),
+    )
     assert not c.ok[0]
     assert c.reason[0] == NO_DIAGNOSIS
     assert np.isnan(c.corrected[0]).all()
@@ -318,7 +349,11 @@ def test_given_preconditions_replace_the_learned_ones() -> None:
     params = np.array([[-0.04, 0.0, 0.0], [-0.03, 0.01, 0.0], [-0.09, 0.0, 0.0]])
     given = {"": PreconditionSet({"above": True})}
     model = learn_model(
-        HANDLE_GRASP, params, np.tile(HALF, (3, 1)), np.array([True, True, False]), [""] * 3,
+        HANDLE_GRASP,
+        params,
+        np.tile(HALF, (3, 1)),
+        np.array([True, True, False]),
+        [""] * 3,
         preconditions=given,
-    )  # fmt: skip
+    )
     assert model.preconditions == given

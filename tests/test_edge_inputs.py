@@ -365,9 +365,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
     }
     for suffix, sub in DIAGNOSED_FOLDERS.items():
         # The same output again: --force, since an existing output is otherwise kept.
-        stage[f"{sub}_again"] = job(
-            *into_folder, f"{sub}/", "-o", f"{sub}/d.{suffix}", "--force"
-        )
+        stage[f"{sub}_again"] = job(*into_folder, f"{sub}/", "-o", f"{sub}/d.{suffix}", "--force")
     results |= run_all(folder, stage)
     return Runs(folder, results, errors, first)
 

@@ -178,9 +178,14 @@ def test_column_order_does_not_matter(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     "dropped",
-    [["mode"], ["failure_relations"], ["synthetic"], ["source_episode_id"],
-     ["mode", "failure_relations", "synthetic", "source_episode_id"]],
-)  # fmt: skip
+    [
+        ["mode"],
+        ["failure_relations"],
+        ["synthetic"],
+        ["source_episode_id"],
+        ["mode", "failure_relations", "synthetic", "source_episode_id"],
+    ],
+)
 def test_optional_columns_may_be_missing(tmp_path: Path, dropped: list[str]) -> None:
     read = read_parquet_experiences(_write(tmp_path, _table().drop(dropped)))
     written = _experiences()
@@ -207,8 +212,15 @@ def test_optional_columns_may_be_missing(tmp_path: Path, dropped: list[str]) -> 
 
 
 def test_required_columns_are_required(tmp_path: Path) -> None:
-    for name in ("episode_id", "stamp", "action", "object_type", "gripper_z", "handle_max_y",
-                 "success"):  # fmt: skip
+    for name in (
+        "episode_id",
+        "stamp",
+        "action",
+        "object_type",
+        "gripper_z",
+        "handle_max_y",
+        "success",
+    ):
         path = _write(tmp_path, _table().drop([name]), f"no_{name}.parquet")
         with pytest.raises(InputError) as caught:
             read_parquet_experiences(path)

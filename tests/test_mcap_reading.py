@@ -30,10 +30,16 @@ from rosbags.highlevel import AnyReader
 CLI = [sys.executable, "-m", "execmodel.cli.app"]
 TOLERANCE = 1e-12
 FLOAT_COLUMNS = (
-    "gripper_x", "gripper_y", "gripper_z",
-    "handle_min_x", "handle_min_y", "handle_min_z",
-    "handle_max_x", "handle_max_y", "handle_max_z",
-)  # fmt: skip
+    "gripper_x",
+    "gripper_y",
+    "gripper_z",
+    "handle_min_x",
+    "handle_min_y",
+    "handle_min_z",
+    "handle_max_x",
+    "handle_max_y",
+    "handle_max_z",
+)
 SCHEMA_TYPES = {
     "episode_id": pa.string(),
     "stamp": pa.timestamp("ns", tz="UTC"),
@@ -260,8 +266,13 @@ def _goal_positions(decoded: list[tuple[str, object]], topic: str) -> list[tuple
 def test_fixtures_decode_with_third_party_readers(world: World) -> None:
     """The fixtures are what they claim: rosbags, mcap_ros1, mcap_ros2 and json read them back."""
     p = world.paths
-    for bag in ("rosbag2", "rosbag2_named_0", "rosbag2_split", "rosbag2_zstd",
-                "rosbag2_message_zstd"):  # fmt: skip
+    for bag in (
+        "rosbag2",
+        "rosbag2_named_0",
+        "rosbag2_split",
+        "rosbag2_zstd",
+        "rosbag2_message_zstd",
+    ):
         with AnyReader([p[bag]], default_typestore=F.ros2_typestore()) as reader:
             topics = {c.topic: c.msgtype for c in reader.connections}
             assert topics[F.DEFAULT_TOPICS.detections] == F.DETECTIONS_TYPE

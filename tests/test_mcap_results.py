@@ -85,18 +85,36 @@ def _scenes() -> list[AttemptScene]:
     box = np.array([0.60, -0.05, 0.70, 0.62, 0.05, 0.74])
     return [
         AttemptScene(
-            "ep-0", STAMPS[0], "base_link", box, np.array([0.55, 0.0, 0.72]),
-            np.array([0.51, 0.02, 0.8]), np.array([0.58, 0.0, 0.72]), "in_front_of_x",
+            "ep-0",
+            STAMPS[0],
+            "base_link",
+            box,
+            np.array([0.55, 0.0, 0.72]),
+            np.array([0.51, 0.02, 0.8]),
+            np.array([0.58, 0.0, 0.72]),
+            "in_front_of_x",
         ),
         AttemptScene(
-            "ep-1", STAMPS[1], "base_link", box + 0.1, np.array([0.7, 0.1, 0.82]),
-            None, None, "no diagnosis",
+            "ep-1",
+            STAMPS[1],
+            "base_link",
+            box + 0.1,
+            np.array([0.7, 0.1, 0.82]),
+            None,
+            None,
+            "no diagnosis",
         ),
         AttemptScene(
-            "ep-2", STAMPS[2], "base_link", box, np.array([0.6, 0.0, 0.9]),
-            np.array([-0.25, 0.125, 1.0e-3]), None, "above",
+            "ep-2",
+            STAMPS[2],
+            "base_link",
+            box,
+            np.array([0.6, 0.0, 0.9]),
+            np.array([-0.25, 0.125, 1.0e-3]),
+            None,
+            "above",
         ),
-    ]  # fmt: skip
+    ]
 
 
 def _read(path: Path) -> tuple:
@@ -358,15 +376,17 @@ GOOD = {
         (b"{not json", "message 1 .*not valid JSON"),
         (b'{"episode_id": "a", "falsifying_x": NaN}', "not valid JSON"),
         (b"[1, 2]", "expected a JSON object"),
-        (json.dumps({k: v for k, v in GOOD.items() if k != "support"}).encode(),
-         "field 'support' missing"),
+        (
+            json.dumps({k: v for k, v in GOOD.items() if k != "support"}).encode(),
+            "field 'support' missing",
+        ),
         (json.dumps({**GOOD, "falsifying_z": "high"}).encode(), "'falsifying_z': expected"),
         (json.dumps({**GOOD, "relations": "above"}).encode(), "'relations': expected"),
         (json.dumps({**GOOD, "support": [0.5, 0.5]}).encode(), "'support': expected"),
         (json.dumps({**GOOD, "episode_id": 3}).encode(), "'episode_id': expected"),
         (json.dumps({**GOOD, "falsifying_x": True}).encode(), "'falsifying_x': expected"),
     ],
-)  # fmt: skip
+)
 def test_bad_diagnosis_messages_are_input_errors(
     tmp_path: Path, payload: bytes, match: str
 ) -> None:

@@ -121,33 +121,108 @@ RUNS = ("--runs", "2")
 
 CASES: list[Case] = [
     # --- learn: experience tables that are not right
-    _case("learn_stamp_out_of_range", "learn", "in/stamp_year_3000.parquet", "-o", "{out}/m.json",
-          says=("stamp_year_3000.parquet", "'stamp'", "range")),
-    _case("learn_duplicate_column", "learn", "in/duplicate.parquet", "-o", "{out}/m.json",
-          says=("duplicate.parquet", "'gripper_x' appears 2 times")),
-    _case("learn_truncated_parquet", "learn", "in/truncated.parquet", "-o", "{out}/m.json",
-          says=("truncated.parquet",)),
-    _case("learn_text_named_parquet", "learn", "in/results.parquet", "-o", "{out}/m.json",
-          says=("results.parquet", "unknown leading bytes")),
-    _case("learn_empty_file", "learn", "in/empty.parquet", "-o", "{out}/m.json",
-          says=("empty.parquet", "empty")),
-    _case("learn_pipe", "learn", "in/pipe.parquet", "-o", "{out}/m.json",
-          says=("pipe.parquet", "not a regular file"), hangs=True),
-    _case("learn_device", "learn", "/dev/zero", "-o", "{out}/m.json",
-          says=("/dev/zero", "not a regular file")),
-    _case("learn_folder_without_logs", "learn", "in/no_logs", "-o", "{out}/m.json",
-          says=("no_logs", "no log")),
-    _case("learn_stamp_without_zone", "learn", "in/stamp_no_zone.parquet", "-o", "{out}/m.json",
-          says=("stamp_no_zone.parquet", "time zone")),
-    _case("learn_null_relation_name", "learn", "in/null_relation.parquet", "-o", "{out}/m.json",
-          says=("null_relation.parquet", "failure_relations")),
-    _case("learn_recording_goal_sec_string", "learn", "in/goal_sec_string.mcap",
-          "-o", "{out}/m.json", says=("goal_sec_string.mcap", "/grasp_handle/goal_pose")),
+    _case(
+        "learn_stamp_out_of_range",
+        "learn",
+        "in/stamp_year_3000.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("stamp_year_3000.parquet", "'stamp'", "range"),
+    ),
+    _case(
+        "learn_duplicate_column",
+        "learn",
+        "in/duplicate.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("duplicate.parquet", "'gripper_x' appears 2 times"),
+    ),
+    _case(
+        "learn_truncated_parquet",
+        "learn",
+        "in/truncated.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("truncated.parquet",),
+    ),
+    _case(
+        "learn_text_named_parquet",
+        "learn",
+        "in/results.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("results.parquet", "unknown leading bytes"),
+    ),
+    _case(
+        "learn_empty_file",
+        "learn",
+        "in/empty.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("empty.parquet", "empty"),
+    ),
+    _case(
+        "learn_pipe",
+        "learn",
+        "in/pipe.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("pipe.parquet", "not a regular file"),
+        hangs=True,
+    ),
+    _case(
+        "learn_device",
+        "learn",
+        "/dev/zero",
+        "-o",
+        "{out}/m.json",
+        says=("/dev/zero", "not a regular file"),
+    ),
+    _case(
+        "learn_folder_without_logs",
+        "learn",
+        "in/no_logs",
+        "-o",
+        "{out}/m.json",
+        says=("no_logs", "no log"),
+    ),
+    _case(
+        "learn_stamp_without_zone",
+        "learn",
+        "in/stamp_no_zone.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("stamp_no_zone.parquet", "time zone"),
+    ),
+    _case(
+        "learn_null_relation_name",
+        "learn",
+        "in/null_relation.parquet",
+        "-o",
+        "{out}/m.json",
+        says=("null_relation.parquet", "failure_relations"),
+    ),
+    _case(
+        "learn_recording_goal_sec_string",
+        "learn",
+        "in/goal_sec_string.mcap",
+        "-o",
+        "{out}/m.json",
+        says=("goal_sec_string.mcap", "/grasp_handle/goal_pose"),
+    ),
     # --- learn --preconditions FILE.toml
     *[
-        _case(f"learn_preconditions_{what}", "learn", "in/s.parquet", "--preconditions",
-              f"in/pre_{what}.toml", "-o", "{out}/m.json", says=(f"pre_{what}.toml", *words),
-              hangs=what == "pipe")
+        _case(
+            f"learn_preconditions_{what}",
+            "learn",
+            "in/s.parquet",
+            "--preconditions",
+            f"in/pre_{what}.toml",
+            "-o",
+            "{out}/m.json",
+            says=(f"pre_{what}.toml", *words),
+            hangs=what == "pipe",
+        )
         for what, words in (
             ("number", ("must be a table",)),
             ("list", ("must be a table",)),
@@ -161,9 +236,17 @@ CASES: list[Case] = [
     ],
     # --- extract: profiles
     *[
-        _case(f"extract_profile_{what}", "extract", "in/s.mcap", "--profile",
-              f"in/profile_{what}.toml", "-o", "{out}/e.parquet",
-              says=(f"profile_{what}.toml", *words), hangs=what == "pipe")
+        _case(
+            f"extract_profile_{what}",
+            "extract",
+            "in/s.mcap",
+            "--profile",
+            f"in/profile_{what}.toml",
+            "-o",
+            "{out}/e.parquet",
+            says=(f"profile_{what}.toml", *words),
+            hangs=what == "pipe",
+        )
         for what, words in (
             ("number", ("[profile] must be a table",)),
             ("broken", ("cannot read the profile",)),
@@ -171,14 +254,34 @@ CASES: list[Case] = [
             ("huge", ("too large",)),
         )
     ],
-    _case("extract_profile_folder", "extract", "in/s.mcap", "--profile", "in/no_logs",
-          "-o", "{out}/e.parquet", says=("no_logs", "folder")),
+    _case(
+        "extract_profile_folder",
+        "extract",
+        "in/s.mcap",
+        "--profile",
+        "in/no_logs",
+        "-o",
+        "{out}/e.parquet",
+        says=("no_logs", "folder"),
+    ),
     # --- extract: tables and recordings
-    _case("extract_stamp_seconds_far", "extract", "in/stamp_seconds_far.parquet",
-          "-o", "{out}/e.parquet", says=("stamp_seconds_far.parquet", "'stamp'", "range")),
+    _case(
+        "extract_stamp_seconds_far",
+        "extract",
+        "in/stamp_seconds_far.parquet",
+        "-o",
+        "{out}/e.parquet",
+        says=("stamp_seconds_far.parquet", "'stamp'", "range"),
+    ),
     *[
-        _case(f"extract_{name}", "extract", f"in/{name}.mcap", "-o", "{out}/e.parquet",
-              says=(f"{name}.mcap", *words))
+        _case(
+            f"extract_{name}",
+            "extract",
+            f"in/{name}.mcap",
+            "-o",
+            "{out}/e.parquet",
+            says=(f"{name}.mcap", *words),
+        )
         for name, words in (
             ("goal_sec_list", ("/grasp_handle/goal_pose", "not numeric")),
             ("goal_sec_huge", ("/grasp_handle/goal_pose", "out of range")),
@@ -190,28 +293,91 @@ CASES: list[Case] = [
             ("garbage", ()),
         )
     ],
-    _case("extract_pipe_recording", "extract", "in/pipe.mcap", "-o", "{out}/e.parquet",
-          says=("pipe.mcap", "not a regular file"), hangs=True),
-    _case("extract_bag_garbage", "extract", "in/garbage.bag", "-o", "{out}/e.parquet",
-          says=("garbage.bag",)),
-    _case("extract_bag_old_version", "extract", "in/old.bag", "-o", "{out}/e.parquet",
-          says=("old.bag", "v1.2")),
-    _case("extract_rosbag2_bad_metadata", "extract", "in/bad_rosbag2", "-o", "{out}/e.parquet",
-          says=("bad_rosbag2", "cannot read the bag")),
-    _case("extract_output_is_a_pipe", "extract", "in/s.parquet", "-o", "{out}/e.parquet",
-          says=("e.parquet", "not a regular file"), hangs=True),
+    _case(
+        "extract_pipe_recording",
+        "extract",
+        "in/pipe.mcap",
+        "-o",
+        "{out}/e.parquet",
+        says=("pipe.mcap", "not a regular file"),
+        hangs=True,
+    ),
+    _case(
+        "extract_bag_garbage",
+        "extract",
+        "in/garbage.bag",
+        "-o",
+        "{out}/e.parquet",
+        says=("garbage.bag",),
+    ),
+    _case(
+        "extract_bag_old_version",
+        "extract",
+        "in/old.bag",
+        "-o",
+        "{out}/e.parquet",
+        says=("old.bag", "v1.2"),
+    ),
+    _case(
+        "extract_rosbag2_bad_metadata",
+        "extract",
+        "in/bad_rosbag2",
+        "-o",
+        "{out}/e.parquet",
+        says=("bad_rosbag2", "cannot read the bag"),
+    ),
+    _case(
+        "extract_output_is_a_pipe",
+        "extract",
+        "in/s.parquet",
+        "-o",
+        "{out}/e.parquet",
+        says=("e.parquet", "not a regular file"),
+        hangs=True,
+    ),
     # --- diagnose
-    _case("diagnose_stamp_out_of_range", "diagnose", "in/stamp_year_3000.parquet", *M,
-          "-o", "{out}/d.parquet", says=("stamp_year_3000.parquet", "range")),
-    _case("diagnose_gripper_strings", "diagnose", "in/gripper_strings.parquet", *M,
-          "-o", "{out}/d.parquet", says=("gripper_strings.parquet", "gripper_x")),
-    _case("diagnose_before_1970_as_mcap", "diagnose", "in/before_1970.parquet", *M, *RUNS,
-          "-o", "{out}/d.mcap", says=("d.mcap", "before 1970")),
+    _case(
+        "diagnose_stamp_out_of_range",
+        "diagnose",
+        "in/stamp_year_3000.parquet",
+        *M,
+        "-o",
+        "{out}/d.parquet",
+        says=("stamp_year_3000.parquet", "range"),
+    ),
+    _case(
+        "diagnose_gripper_strings",
+        "diagnose",
+        "in/gripper_strings.parquet",
+        *M,
+        "-o",
+        "{out}/d.parquet",
+        says=("gripper_strings.parquet", "gripper_x"),
+    ),
+    _case(
+        "diagnose_before_1970_as_mcap",
+        "diagnose",
+        "in/before_1970.parquet",
+        *M,
+        *RUNS,
+        "-o",
+        "{out}/d.mcap",
+        says=("d.mcap", "before 1970"),
+    ),
     # --- correct --diagnoses
     *[
-        _case(f"correct_diagnoses_{what}", "correct", "in/s.parquet", *M, "--diagnoses",
-              f"in/{file}", "-o", "{out}/c.parquet", says=(file, *words),
-              hangs=what == "pipe")
+        _case(
+            f"correct_diagnoses_{what}",
+            "correct",
+            "in/s.parquet",
+            *M,
+            "--diagnoses",
+            f"in/{file}",
+            "-o",
+            "{out}/c.parquet",
+            says=(file, *words),
+            hangs=what == "pipe",
+        )
         for what, file, words in (
             ("strings", "diagnoses_strings.parquet", ("falsifying_x", "expected double")),
             ("duplicate_column", "diagnoses_duplicate.parquet", ("appears 2 times",)),
@@ -219,16 +385,43 @@ CASES: list[Case] = [
             ("mcap_x_f_string", "diagnoses_x_f_string.mcap", ("falsifying_x",)),
         )
     ],
-    _case("correct_before_1970_as_mcap", "correct", "in/before_1970.parquet", *M,
-          "--diagnoses", "in/diagnoses.parquet", "-o", "{out}/c.mcap",
-          says=("c.mcap", "before 1970")),
-    _case("correct_candidates_too_many", "correct", "in/s.parquet", *M, "--diagnoses",
-          "in/diagnoses.parquet", "--method", "paper", "--candidates", "1000000000000",
-          "-o", "{out}/c.parquet", says=("--candidates",)),
+    _case(
+        "correct_before_1970_as_mcap",
+        "correct",
+        "in/before_1970.parquet",
+        *M,
+        "--diagnoses",
+        "in/diagnoses.parquet",
+        "-o",
+        "{out}/c.mcap",
+        says=("c.mcap", "before 1970"),
+    ),
+    _case(
+        "correct_candidates_too_many",
+        "correct",
+        "in/s.parquet",
+        *M,
+        "--diagnoses",
+        "in/diagnoses.parquet",
+        "--method",
+        "paper",
+        "--candidates",
+        "1000000000000",
+        "-o",
+        "{out}/c.parquet",
+        says=("--candidates",),
+    ),
     # --- evaluate
     *[
-        _case(f"evaluate_diagnoses_{what}", "evaluate", f"{file}", "--truth", "in/s.parquet",
-              says=(file.removeprefix("in/"), *words), hangs=what == "pipe")
+        _case(
+            f"evaluate_diagnoses_{what}",
+            "evaluate",
+            f"{file}",
+            "--truth",
+            "in/s.parquet",
+            says=(file.removeprefix("in/"), *words),
+            hangs=what == "pipe",
+        )
         for what, file, words in (
             ("strings", "in/diagnoses_strings.parquet", ("falsifying_x",)),
             ("episode_numbers", "in/diagnoses_episode_numbers.parquet", ("episode_id",)),
@@ -236,12 +429,27 @@ CASES: list[Case] = [
             ("pipe", "in/pipe.parquet", ("not a regular file",)),
         )
     ],
-    _case("evaluate_truth_pipe", "evaluate", "in/diagnoses.parquet", "--truth", "in/pipe.mcap",
-          says=("pipe.mcap", "not a regular file"), hangs=True),
+    _case(
+        "evaluate_truth_pipe",
+        "evaluate",
+        "in/diagnoses.parquet",
+        "--truth",
+        "in/pipe.mcap",
+        says=("pipe.mcap", "not a regular file"),
+        hangs=True,
+    ),
     # --- retrain on synthetic experiences written as MCAP
     *[
-        _case(f"retrain_synthetic_{what}", "retrain", "in/s.parquet", f"in/synthetic_{what}.mcap",
-              *M, "-o", "{out}/r.json", says=(f"synthetic_{what}.mcap", "'stamp'", *words))
+        _case(
+            f"retrain_synthetic_{what}",
+            "retrain",
+            "in/s.parquet",
+            f"in/synthetic_{what}.mcap",
+            *M,
+            "-o",
+            "{out}/r.json",
+            says=(f"synthetic_{what}.mcap", "'stamp'", *words),
+        )
         for what, words in (
             ("sec_string", ("not numeric",)),
             ("sec_list", ("not numeric",)),
@@ -249,48 +457,164 @@ CASES: list[Case] = [
         )
     ],
     # --- simulate
-    _case("simulate_output_is_a_pipe", "simulate", "-o", "{out}/e.parquet",
-          says=("e.parquet", "not a regular file"), hangs=True),
+    _case(
+        "simulate_output_is_a_pipe",
+        "simulate",
+        "-o",
+        "{out}/e.parquet",
+        says=("e.parquet", "not a regular file"),
+        hangs=True,
+    ),
     # --- sample --handles
     *[
-        _case(f"sample_handles_{what}", "sample", *M, "--handles", file, "-o", "{out}/p.parquet",
-              says=(file.removeprefix("in/"), *words), hangs=what == "pipe")
+        _case(
+            f"sample_handles_{what}",
+            "sample",
+            *M,
+            "--handles",
+            file,
+            "-o",
+            "{out}/p.parquet",
+            says=(file.removeprefix("in/"), *words),
+            hangs=what == "pipe",
+        )
         for what, file, words in (
             ("pipe", "in/pipe.parquet", ("not a regular file",)),
             ("stamp_out_of_range", "in/stamp_year_3000.parquet", ("range",)),
         )
     ],
     # --- model files and options (checked by model_file.py and cli/)
-    _case("model_with_a_5000_digit_integer", "diagnose", "in/s.parquet", "-m",
-          "in/model_digits.json", "-o", "{out}/d.parquet", says=("model_digits.json",)),
-    _case("model_that_is_a_device", "diagnose", "in/s.parquet", "-m", "/dev/zero",
-          "-o", "{out}/d.parquet", says=("/dev/zero",)),
-    _case("model_that_is_a_pipe", "diagnose", "in/s.parquet", "-m", "in/pipe.json",
-          "-o", "{out}/d.parquet", says=("pipe.json",), hangs=True),
-    _case("model_with_an_unknown_key", "diagnose", "in/s.parquet", "-m",
-          "in/model_unknown_key.json", *RUNS, "-o", "{out}/d.parquet", says=("colour",)),
-    _case("model_with_a_singular_kernel", "correct", "in/s.parquet", "-m",
-          "in/model_singular.json", "--diagnoses", "in/diagnoses.parquet",
-          "-o", "{out}/c.parquet", says=("model_singular.json",)),
-    _case("retrain_with_a_singular_kernel", "retrain", "in/s.parquet", "in/synthetic.mcap",
-          "-m", "in/model_singular.json", "-o", "{out}/r.json"),
-    _case("seed_of_30_digits", "diagnose", "in/s.parquet", *M, *RUNS, "--seed",
-          "123456789012345678901234567890", "-o", "{out}/d.parquet", says=("--seed",)),
-    _case("episodes_1e12", "simulate", "--episodes", "1000000000000", "-o", "{out}/s.parquet",
-          says=("--episodes",)),
-    _case("runs_not_a_number", "diagnose", "in/s.parquet", *M, "--runs", "abc",
-          "-o", "{out}/d.parquet", says=("--runs",)),
-    _case("seed_negative", "diagnose", "in/s.parquet", *M, "--seed", "-1",
-          "-o", "{out}/d.parquet", says=("--seed",)),
-    _case("existing_output_without_force", "extract", "in/s.parquet", "-o",
-          "{out}/results.parquet", says=("results.parquet", "--force")),
-    _case("diagnoses_of_another_model", "correct", "in/s.parquet", *M, "--diagnoses",
-          "in/diagnoses_other_model.parquet", "-o", "{out}/c.parquet",
-          says=("diagnoses_other_model.parquet", "--force")),
+    _case(
+        "model_with_a_5000_digit_integer",
+        "diagnose",
+        "in/s.parquet",
+        "-m",
+        "in/model_digits.json",
+        "-o",
+        "{out}/d.parquet",
+        says=("model_digits.json",),
+    ),
+    _case(
+        "model_that_is_a_device",
+        "diagnose",
+        "in/s.parquet",
+        "-m",
+        "/dev/zero",
+        "-o",
+        "{out}/d.parquet",
+        says=("/dev/zero",),
+    ),
+    _case(
+        "model_that_is_a_pipe",
+        "diagnose",
+        "in/s.parquet",
+        "-m",
+        "in/pipe.json",
+        "-o",
+        "{out}/d.parquet",
+        says=("pipe.json",),
+        hangs=True,
+    ),
+    _case(
+        "model_with_an_unknown_key",
+        "diagnose",
+        "in/s.parquet",
+        "-m",
+        "in/model_unknown_key.json",
+        *RUNS,
+        "-o",
+        "{out}/d.parquet",
+        says=("colour",),
+    ),
+    _case(
+        "model_with_a_singular_kernel",
+        "correct",
+        "in/s.parquet",
+        "-m",
+        "in/model_singular.json",
+        "--diagnoses",
+        "in/diagnoses.parquet",
+        "-o",
+        "{out}/c.parquet",
+        says=("model_singular.json",),
+    ),
+    _case(
+        "retrain_with_a_singular_kernel",
+        "retrain",
+        "in/s.parquet",
+        "in/synthetic.mcap",
+        "-m",
+        "in/model_singular.json",
+        "-o",
+        "{out}/r.json",
+    ),
+    _case(
+        "seed_of_30_digits",
+        "diagnose",
+        "in/s.parquet",
+        *M,
+        *RUNS,
+        "--seed",
+        "123456789012345678901234567890",
+        "-o",
+        "{out}/d.parquet",
+        says=("--seed",),
+    ),
+    _case(
+        "episodes_1e12",
+        "simulate",
+        "--episodes",
+        "1000000000000",
+        "-o",
+        "{out}/s.parquet",
+        says=("--episodes",),
+    ),
+    _case(
+        "runs_not_a_number",
+        "diagnose",
+        "in/s.parquet",
+        *M,
+        "--runs",
+        "abc",
+        "-o",
+        "{out}/d.parquet",
+        says=("--runs",),
+    ),
+    _case(
+        "seed_negative",
+        "diagnose",
+        "in/s.parquet",
+        *M,
+        "--seed",
+        "-1",
+        "-o",
+        "{out}/d.parquet",
+        says=("--seed",),
+    ),
+    _case(
+        "existing_output_without_force",
+        "extract",
+        "in/s.parquet",
+        "-o",
+        "{out}/results.parquet",
+        says=("results.parquet", "--force"),
+    ),
+    _case(
+        "diagnoses_of_another_model",
+        "correct",
+        "in/s.parquet",
+        *M,
+        "--diagnoses",
+        "in/diagnoses_other_model.parquet",
+        "-o",
+        "{out}/c.parquet",
+        says=("diagnoses_other_model.parquet", "--force"),
+    ),
     # As root, /proc passes check_output and fails when written: the first output must not stay.
-    _case("one_of_two_outputs_unwritable", "simulate", "-o", "{out}/a.parquet",
-          "-o", "/proc/b.mcap"),
-]  # fmt: skip
+    _case(
+        "one_of_two_outputs_unwritable", "simulate", "-o", "{out}/a.parquet", "-o", "/proc/b.mcap"
+    ),
+]
 
 
 def _mark(case: Case):
@@ -352,8 +676,18 @@ def _make_inputs(root: Path) -> None:
     """Every input the cases name, under ``root/in``, from one simulated session."""
     inp = root / "in"
     inp.mkdir()
-    _cli(root, "simulate", "-o", "in/s.parquet", "-o", "in/s.mcap", "--episodes", EPISODES,
-         "--seed", "3")  # fmt: skip
+    _cli(
+        root,
+        "simulate",
+        "-o",
+        "in/s.parquet",
+        "-o",
+        "in/s.mcap",
+        "--episodes",
+        EPISODES,
+        "--seed",
+        "3",
+    )
     learned = ThreadPoolExecutor(1).submit(_cli, root, "learn", "in/s.parquet", "-o", "in/m.json")
     session = pq.read_table(inp / "s.parquet")
     n = session.num_rows
@@ -368,8 +702,9 @@ def _make_inputs(root: Path) -> None:
     B.write_table(B.replaced(session, "stamp", naive), inp / "stamp_no_zone.parquet")
     before = pa.array([-(10**17) + i * 10**9 for i in range(n)], pa.timestamp("ns", tz="UTC"))
     B.write_table(B.replaced(session, "stamp", before), inp / "before_1970.parquet")
-    B.write_table(session.append_column("gripper_x", session.column("gripper_x")),
-                  inp / "duplicate.parquet")  # fmt: skip
+    B.write_table(
+        session.append_column("gripper_x", session.column("gripper_x")), inp / "duplicate.parquet"
+    )
     data = (inp / "s.parquet").read_bytes()
     (inp / "truncated.parquet").write_bytes(data[: len(data) // 2])
     (inp / "results.parquet").write_text("episode_id,stamp,success\nrun-0,0,true\n")
@@ -377,8 +712,9 @@ def _make_inputs(root: Path) -> None:
     relations = pa.array([["above", None]] + [None] * (n - 1), pa.list_(pa.string()))
     null_relation = B.replaced(session, "failure_relations", relations)
     B.write_table(null_relation, inp / "null_relation.parquet")
-    B.write_table(B.replaced(session, "gripper_x", pa.array(["near"] * n)),
-                  inp / "gripper_strings.parquet")  # fmt: skip
+    B.write_table(
+        B.replaced(session, "gripper_x", pa.array(["near"] * n)), inp / "gripper_strings.parquet"
+    )
     (inp / "no_logs").mkdir()
     (inp / "no_logs" / "notes.txt").write_text("not a log\n")
     for name in ("pipe.parquet", "pipe.mcap", "pipe.json", "pre_pipe.toml", "profile_pipe.toml"):
@@ -406,8 +742,9 @@ def _make_inputs(root: Path) -> None:
     B.write_session_mcap(inp / "goal_sec_huge.mcap", 6, "odom", B.set_goal_stamp(2, 1e300))
     B.write_session_mcap(inp / "goal_sec_fraction.mcap", 6, "odom", B.set_goal_stamp(2, 1.5))
     B.write_session_mcap(inp / "tf_sec_string.mcap", 6, "odom", B.set_tf_stamp(3, "abc"))
-    zstd = B.write_session_mcap(root / "zstd.mcap", 12, compression=CompressionType.ZSTD,
-                                chunk_size=600)  # fmt: skip
+    zstd = B.write_session_mcap(
+        root / "zstd.mcap", 12, compression=CompressionType.ZSTD, chunk_size=600
+    )
     B.corrupt_chunk(zstd, inp / "corrupt_zstd_chunk.mcap", 2)
     recording = (inp / "s.mcap").read_bytes()
     (inp / "truncated.mcap").write_bytes(recording[: len(recording) // 2])
@@ -430,22 +767,33 @@ def _make_inputs(root: Path) -> None:
     failures = experiences.take(experiences.failed)
     table = diagnoses_table(_diagnosis_columns(failures, model_id))
     write_parquet(table, inp / "diagnoses.parquet")
-    write_parquet(diagnoses_table(_diagnosis_columns(failures, "0" * 16)),
-                  inp / "diagnoses_other_model.parquet")  # fmt: skip
+    write_parquet(
+        diagnoses_table(_diagnosis_columns(failures, "0" * 16)),
+        inp / "diagnoses_other_model.parquet",
+    )
     f = len(failures)
-    B.write_table(B.replaced(table, "falsifying_x", pa.array(["left"] * f)),
-                  inp / "diagnoses_strings.parquet")  # fmt: skip
-    B.write_table(table.append_column("support", table.column("support")),
-                  inp / "diagnoses_duplicate.parquet")  # fmt: skip
-    B.write_table(B.replaced(table, "support", pa.array([["high"]] * f, pa.list_(pa.string()))),
-                  inp / "diagnoses_support_strings.parquet")  # fmt: skip
-    B.write_table(B.replaced(table, "episode_id", pa.array(list(range(f)))),
-                  inp / "diagnoses_episode_numbers.parquet")  # fmt: skip
+    B.write_table(
+        B.replaced(table, "falsifying_x", pa.array(["left"] * f)), inp / "diagnoses_strings.parquet"
+    )
+    B.write_table(
+        table.append_column("support", table.column("support")), inp / "diagnoses_duplicate.parquet"
+    )
+    B.write_table(
+        B.replaced(table, "support", pa.array([["high"]] * f, pa.list_(pa.string()))),
+        inp / "diagnoses_support_strings.parquet",
+    )
+    B.write_table(
+        B.replaced(table, "episode_id", pa.array(list(range(f)))),
+        inp / "diagnoses_episode_numbers.parquet",
+    )
     B.write_table(table.drop_columns(["falsifying_z"]), inp / "diagnoses_missing_column.parquet")
     write_diagnoses_mcap(inp / "diagnoses.mcap", table, [])
-    B.rewrite_mcap(inp / "diagnoses.mcap", inp / "diagnoses_x_f_string.mcap",
-                   "/execmodel/diagnoses",
-                   lambda i, row: row.__setitem__("falsifying_x", "left"))  # fmt: skip
+    B.rewrite_mcap(
+        inp / "diagnoses.mcap",
+        inp / "diagnoses_x_f_string.mcap",
+        "/execmodel/diagnoses",
+        lambda i, row: row.__setitem__("falsifying_x", "left"),
+    )
     synthetic = synthetic_experiences(failures, failures.gripper, np.ones(f, dtype=bool))
     write_experiences_mcap(inp / "synthetic.mcap", experiences_to_table(synthetic), [])
     changes = {
@@ -454,9 +802,12 @@ def _make_inputs(root: Path) -> None:
         "sec_huge": lambda row: row["stamp"].__setitem__("sec", 1e300),
     }
     for what, change in changes.items():
-        B.rewrite_mcap(inp / "synthetic.mcap", inp / f"synthetic_{what}.mcap",
-                       "/execmodel/synthetic_experiences",
-                       lambda i, row, change=change: change(row) if i == 1 else None)  # fmt: skip
+        B.rewrite_mcap(
+            inp / "synthetic.mcap",
+            inp / f"synthetic_{what}.mcap",
+            "/execmodel/synthetic_experiences",
+            lambda i, row, change=change: change(row) if i == 1 else None,
+        )
     text = model_bytes.decode()
     digits = text.replace('"version": 1', '"version": 1' + "0" * 5000, 1)
     (inp / "model_digits.json").write_text(digits)
@@ -482,8 +833,17 @@ def _diagnosis_columns(failures, model_id: str) -> dict[str, list]:
         "explanation": ["The gripper was above the handle."] * f,
         "model_id": [model_id] * f,
     }
-    constants = {"runs": 2, "alpha": 0.8, "samples": 200, "sigma_x": 0.003, "sigma_y": 0.013,
-                 "sigma_z": 0.002, "expansion": 0.05, "max_expansions": 200, "seed": 0}  # fmt: skip
+    constants = {
+        "runs": 2,
+        "alpha": 0.8,
+        "samples": 200,
+        "sigma_x": 0.003,
+        "sigma_y": 0.013,
+        "sigma_z": 0.002,
+        "expansion": 0.05,
+        "max_expansions": 200,
+        "seed": 0,
+    }
     columns.update({name: [value] * f for name, value in constants.items()})
     return columns
 
@@ -515,8 +875,16 @@ def test_the_corpus_is_large_enough() -> None:
     working = [c for c in CASES if c.needs is None]
     assert len(working) >= 40, len(working)
     commands = {c.args[0] for c in CASES}
-    for command in ("learn", "diagnose", "correct", "retrain", "extract", "evaluate", "simulate",
-                    "sample"):  # fmt: skip
+    for command in (
+        "learn",
+        "diagnose",
+        "correct",
+        "retrain",
+        "extract",
+        "evaluate",
+        "simulate",
+        "sample",
+    ):
         assert command in commands, command
     assert len({c.name for c in CASES}) == len(CASES)
 
@@ -642,10 +1010,23 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     # A later run removes what the killed one left, writes its output, keeps the permissions.
     time.sleep(max(0.0, atomic.STALE_AFTER_SECONDS + 0.2 - (time.time() - held.stat().st_mtime)))
     finished = subprocess.run(
-        [sys.executable, "-m", "execmodel.cli.app", "simulate", "--episodes", "3", "-o",
-         target.name, *_force("simulate")],
-        cwd=tmp_path, env=_env(), capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "execmodel.cli.app",
+            "simulate",
+            "--episodes",
+            "3",
+            "-o",
+            target.name,
+            *_force("simulate"),
+        ],
+        cwd=tmp_path,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert finished.returncode == 0, finished.stderr
     assert _temporaries(target) == []
     assert target.read_bytes().startswith(b"\x89MCAP0\r\n")
@@ -886,8 +1267,12 @@ def test_check_replaceable(tmp_path: Path) -> None:
 
 def test_only_regular_files_are_opened(tmp_path: Path) -> None:
     pipe = B.fifo(tmp_path / "pipe")
-    for path, words in ((pipe, "not a regular file"), (Path("/dev/zero"), "not a regular file"),
-                        (tmp_path, "folder"), (tmp_path / "missing", "cannot read")):  # fmt: skip
+    for path, words in (
+        (pipe, "not a regular file"),
+        (Path("/dev/zero"), "not a regular file"),
+        (tmp_path, "folder"),
+        (tmp_path / "missing", "cannot read"),
+    ):
         with pytest.raises(InputError, match=words) as caught:
             with open_regular(path):
                 pass
@@ -926,9 +1311,14 @@ def _small_experiences():
 
     boxes = np.array([[0.70, -0.06, 0.53, 0.72, 0.07, 0.56]] * 3)
     gripper = boxes[:, :3] + 0.01
-    return simulated_experiences(boxes, gripper, np.array([True, False, False]),
-                                 [(), ("above",), ("below",)], 1_767_700_000 * 10**9,
-                                 10**9)  # fmt: skip
+    return simulated_experiences(
+        boxes,
+        gripper,
+        np.array([True, False, False]),
+        [(), ("above",), ("below",)],
+        1_767_700_000 * 10**9,
+        10**9,
+    )
 
 
 def test_our_outputs_say_what_they_are(tmp_path: Path) -> None:
@@ -978,8 +1368,9 @@ def test_our_outputs_say_what_they_are(tmp_path: Path) -> None:
 
 
 def test_salvage_skips_a_corrupt_zstd_chunk_and_keeps_the_chunks_around_it(tmp_path: Path) -> None:
-    intact = B.write_session_mcap(tmp_path / "session.mcap", 12,
-                                  compression=CompressionType.ZSTD, chunk_size=600)  # fmt: skip
+    intact = B.write_session_mcap(
+        tmp_path / "session.mcap", 12, compression=CompressionType.ZSTD, chunk_size=600
+    )
     chunks = B.chunk_offsets(intact)
     assert len(chunks) >= 5 and all(size < length for _, length, size in chunks)
     damaged = tmp_path / "damaged" / "session.mcap"
@@ -1031,8 +1422,9 @@ def seeds(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
     write_experiences_mcap(folder / "syn.mcap", experiences_to_table(synthetic), [])
     B.write_session_mcap(folder / "robot.mcap", 3, "odom")
     write_session_mcap(folder / "ros2.mcap", experiences)  # CDR messages, ros2msg schemas
-    B.write_session_mcap(folder / "robot_zstd.mcap", 3, compression=CompressionType.ZSTD,
-                         chunk_size=300)  # fmt: skip
+    B.write_session_mcap(
+        folder / "robot_zstd.mcap", 3, compression=CompressionType.ZSTD, chunk_size=300
+    )
     return {p.name: p.read_bytes() for p in folder.iterdir()}
 
 
@@ -1080,11 +1472,32 @@ def test_fuzz_parquet_bytes(seeds: dict[str, bytes], scratch: Path, seed: str) -
     check()
 
 
-_NAMES = ["episode_id", "stamp", "action", "object_type", "gripper_x", "gripper_y", "gripper_z",
-          "handle_min_x", "handle_min_y", "handle_min_z", "handle_max_x", "handle_max_y",
-          "handle_max_z", "success", "mode", "failure_relations", "synthetic",
-          "source_episode_id", "relations", "support", "falsifying_x", "falsifying_y",
-          "falsifying_z", "other"]  # fmt: skip
+_NAMES = [
+    "episode_id",
+    "stamp",
+    "action",
+    "object_type",
+    "gripper_x",
+    "gripper_y",
+    "gripper_z",
+    "handle_min_x",
+    "handle_min_y",
+    "handle_min_z",
+    "handle_max_x",
+    "handle_max_y",
+    "handle_max_z",
+    "success",
+    "mode",
+    "failure_relations",
+    "synthetic",
+    "source_episode_id",
+    "relations",
+    "support",
+    "falsifying_x",
+    "falsifying_y",
+    "falsifying_z",
+    "other",
+]
 _INT64 = st.integers(-(2**63), 2**63 - 1)
 _TYPES = {
     "string": (pa.string(), st.text(max_size=4)),
@@ -1158,8 +1571,20 @@ def test_fuzz_mcap_bytes(seeds: dict[str, bytes], scratch: Path, seed: str) -> N
     check()
 
 
-_KEYS = ["profile", "preconditions", "goal_topic", "frame", "tf_topics", "tf_tolerance",
-         "success_string", "name", "in_front_of_x", "above", "mode_a", "x"]  # fmt: skip
+_KEYS = [
+    "profile",
+    "preconditions",
+    "goal_topic",
+    "frame",
+    "tf_topics",
+    "tf_tolerance",
+    "success_string",
+    "name",
+    "in_front_of_x",
+    "above",
+    "mode_a",
+    "x",
+]
 
 
 def _toml_value(value) -> str:

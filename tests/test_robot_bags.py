@@ -32,10 +32,16 @@ from scipy.spatial.transform import Rotation, Slerp
 TOLERANCE = 1e-6  # metres: the extracted values against the analytic motion
 FIXTURE_TOLERANCE = 1e-9  # metres: the analytic motion against the recorded TF, interpolated
 FLOAT_COLUMNS = (
-    "gripper_x", "gripper_y", "gripper_z",
-    "handle_min_x", "handle_min_y", "handle_min_z",
-    "handle_max_x", "handle_max_y", "handle_max_z",
-)  # fmt: skip
+    "gripper_x",
+    "gripper_y",
+    "gripper_z",
+    "handle_min_x",
+    "handle_min_y",
+    "handle_min_z",
+    "handle_max_x",
+    "handle_max_y",
+    "handle_max_z",
+)
 SCHEMA_TYPES = {
     "episode_id": pa.string(),
     "stamp": pa.timestamp("ns", tz="UTC"),
@@ -93,8 +99,9 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
         extra = (("--profile", str(p[profile])) if profile else ()) + (
             ("--salvage",) if salvage else ()
         )
-        return job("extract", *map(str, inputs), "-o", str(out / f"{name}.parquet"), *extra,
-                   "--json")  # fmt: skip
+        return job(
+            "extract", *map(str, inputs), "-o", str(out / f"{name}.parquet"), *extra, "--json"
+        )
 
     first = {name: extract(name, p[name]) for name in CLEAN}
     first.update(
@@ -117,8 +124,16 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
     model = str(out / "model_bag.json")
 
     def diagnose(name: str, source: Path) -> object:
-        return job("diagnose", str(source), "-m", model, "-o", str(out / f"{name}.parquet"),
-                   *DIAGNOSE_OPTIONS, "--json")  # fmt: skip
+        return job(
+            "diagnose",
+            str(source),
+            "-m",
+            model,
+            "-o",
+            str(out / f"{name}.parquet"),
+            *DIAGNOSE_OPTIONS,
+            "--json",
+        )
 
     second = {
         "learn_extracted": job(
@@ -312,8 +327,9 @@ def _ns(stamp) -> int:
     return stamp.sec * 10**9 + stamp.nanosec
 
 
-def read_recording(path: Path, topics: F.Topics = F.DEFAULT_TOPICS,
-                   tf_topics=("/tf", "/tf_static")) -> Recording:  # fmt: skip
+def read_recording(
+    path: Path, topics: F.Topics = F.DEFAULT_TOPICS, tf_topics=("/tf", "/tf_static")
+) -> Recording:
     """Goals, the detection each uses (the last at or before it, by log time) and TF, read by
     rosbags' AnyReader (ROS 2 types it does not find in the bag from the Humble store)."""
     with AnyReader([path], default_typestore=H.ros2_typestore()) as reader:
@@ -341,20 +357,32 @@ def read_recording(path: Path, topics: F.Topics = F.DEFAULT_TOPICS,
         p = goal.pose.position
         boxes = tuple(
             (
-                np.array([d.bbox.center.position.x, d.bbox.center.position.y,
-                          d.bbox.center.position.z]),
-                np.array([d.bbox.center.orientation.x, d.bbox.center.orientation.y,
-                          d.bbox.center.orientation.z, d.bbox.center.orientation.w]),
+                np.array(
+                    [d.bbox.center.position.x, d.bbox.center.position.y, d.bbox.center.position.z]
+                ),
+                np.array(
+                    [
+                        d.bbox.center.orientation.x,
+                        d.bbox.center.orientation.y,
+                        d.bbox.center.orientation.z,
+                        d.bbox.center.orientation.w,
+                    ]
+                ),
                 np.array([d.bbox.size.x, d.bbox.size.y, d.bbox.size.z]),
             )
             for d in seen.detections
-        )  # fmt: skip
+        )
         grasps.append(
             RecordedGrasp(
-                log_time, _ns(goal.header.stamp) or log_time, goal.header.frame_id,
-                np.array([p.x, p.y, p.z]), _ns(seen.header.stamp), seen.header.frame_id, boxes,
+                log_time,
+                _ns(goal.header.stamp) or log_time,
+                goal.header.frame_id,
+                np.array([p.x, p.y, p.z]),
+                _ns(seen.header.stamp),
+                seen.header.frame_id,
+                boxes,
             )
-        )  # fmt: skip
+        )
     return Recording(all_topics, RecordedTf(transforms), grasps, counts, images)
 
 
@@ -457,8 +485,9 @@ def test_the_handle_must_be_chosen_after_the_transform() -> None:
     picks the box before transforming (or ignores the transform) picks the wrong handle."""
     for i, grasp in enumerate(H.GRASPS):
         stamp = H.detection_stamp_ns(H.GRASPS, i)
-        in_camera = [np.linalg.norm(H.written_box(h, H.CAMERA_FRAME, stamp).centre)
-                     for h in grasp.handles]  # fmt: skip
+        in_camera = [
+            np.linalg.norm(H.written_box(h, H.CAMERA_FRAME, stamp).centre) for h in grasp.handles
+        ]
         in_base = [np.linalg.norm(h.centre) for h in grasp.handles]
         assert int(np.argmin(in_base)) == H.nearest_index(grasp)
         assert int(np.argmin(in_camera)) != H.nearest_index(grasp), i
@@ -477,8 +506,12 @@ def test_box_orientation_matters() -> None:
     zero = H.GRASPS[2].handles[0]
     assert zero.zero_quaternion
     box = np.array([rows[2][f"handle_{e}_{a}"] for e in ("min", "max") for a in "xyz"])
-    base_aligned = np.concatenate([np.subtract(zero.centre, np.divide(zero.size, 2)),
-                                   np.add(zero.centre, np.divide(zero.size, 2))])  # fmt: skip
+    base_aligned = np.concatenate(
+        [
+            np.subtract(zero.centre, np.divide(zero.size, 2)),
+            np.add(zero.centre, np.divide(zero.size, 2)),
+        ]
+    )
     assert np.abs(box - base_aligned).max() > 0.01  # it is the camera-aligned box
     # A reader that ignored the box orientations would be off by centimetres.
     for row in expected("bag"):
@@ -518,10 +551,14 @@ def test_the_damaged_and_odd_fixtures_are_as_described(world: World) -> None:
     per_file = []
     for f in files:
         with sqlite3.connect(f) as db:
-            per_file.append(dict(db.execute(
-                "SELECT topics.name, count(messages.id) FROM topics "
-                "LEFT JOIN messages ON messages.topic_id = topics.id GROUP BY topics.id"
-            ).fetchall()))  # fmt: skip
+            per_file.append(
+                dict(
+                    db.execute(
+                        "SELECT topics.name, count(messages.id) FROM topics "
+                        "LEFT JOIN messages ON messages.topic_id = topics.id GROUP BY topics.id"
+                    ).fetchall()
+                )
+            )
         db.close()
     assert per_file[0]["/tf_static"] == 1 and per_file[1]["/tf_static"] == 0
     assert set(per_file[0]) == set(per_file[1])
@@ -529,8 +566,11 @@ def test_the_damaged_and_odd_fixtures_are_as_described(world: World) -> None:
     assert H.split_ns() == goal_stamp
     base = H.SESSION.samples(H.EDGES["base_footprint"])
     before, after = base[base < goal_stamp][-1], base[base > goal_stamp][0]
-    logs = {m.transforms[0].stamp: m.log_time for m in H.messages(H.SESSION)
-            if m.kind == "tf" and m.transforms[0].child == "base_footprint"}  # fmt: skip
+    logs = {
+        m.transforms[0].stamp: m.log_time
+        for m in H.messages(H.SESSION)
+        if m.kind == "tf" and m.transforms[0].child == "base_footprint"
+    }
     assert logs[int(before)] < H.split_ns() <= logs[int(after)]
     assert H.detection_log_ns(H.GRASPS, 4) < H.split_ns() <= H.goal_log_ns(H.GRASPS, 4)
     # Humble: no stored definitions, schema 3, metadata version 5.
@@ -551,8 +591,9 @@ def test_the_damaged_and_odd_fixtures_are_as_described(world: World) -> None:
         tf = [c for c in bag.connections if c.topic == "/tf"]
         static = [c for c in bag.connections if c.topic == "/tf_static"]
         assert len(tf) == 2 and {c.ext.callerid for c in tf} == {
-            "/hsrb/omni_base_controller", "/robot_state_publisher"
-        }  # fmt: skip
+            "/hsrb/omni_base_controller",
+            "/robot_state_publisher",
+        }
         assert static[0].ext.latching == 1
         assert static[0].digest == "94810edda583a504dfda3829e70d7eec"  # tf2_msgs/TFMessage
     # Renamed: the decoy /tf and /tf_static are there beside /hsrb/tf*.
@@ -589,12 +630,14 @@ def test_extract_gives_the_base_link_values_of_the_moving_robot(world: World, ca
 def test_bag_db3_and_mcap_folders_give_identical_experiences(world: World) -> None:
     """The same session as a .bag, a sqlite3 folder and an MCAP folder: the same rows, bit for
     bit, apart from the episode-id prefix."""
-    tables = {case: without_prefix(extracted(world, case)[1])
-              for case in ("bag", "db3", "mcap_folder")}  # fmt: skip
+    tables = {
+        case: without_prefix(extracted(world, case)[1]) for case in ("bag", "db3", "mcap_folder")
+    }
     assert tables["bag"] == tables["db3"] == tables["mcap_folder"]
     assert [r["episode_id"] for r in extracted(world, "bag")[1]][:2] == [
-        "hsr_session-00000", "hsr_session-00001"
-    ]  # fmt: skip
+        "hsr_session-00000",
+        "hsr_session-00001",
+    ]
     assert extracted(world, "db3")[1][0]["episode_id"] == "hsr_session_sqlite-00000"
 
 
@@ -661,8 +704,11 @@ def test_learn_reads_a_bag_and_a_db3_folder(world: World) -> None:
 
 def test_diagnose_reads_a_bag_and_a_db3_folder(world: World) -> None:
     failures = [r["episode_id"] for r in expected("bag") if not r["success"]]
-    for name, stem in (("diagnose_bag", "hsr_session"), ("diagnose_db3", "hsr_session_sqlite"),
-                       ("diagnose_extracted", "hsr_session")):  # fmt: skip
+    for name, stem in (
+        ("diagnose_bag", "hsr_session"),
+        ("diagnose_db3", "hsr_session_sqlite"),
+        ("diagnose_extracted", "hsr_session"),
+    ):
         summary = only_json_line(world.runs[name])
         assert summary["failures"] == len(failures), name
         table = pq.read_table(world.out / f"{name}.parquet")
@@ -680,14 +726,26 @@ def test_diagnose_reads_a_bag_and_a_db3_folder(world: World) -> None:
 
 def test_a_frame_with_no_path_to_base_link_is_an_error(world: World) -> None:
     stamp = H.detection_stamp_ns(H.GRASPS, H.DISCONNECTED_ATTEMPT)
-    assert_refused(world, "disconnected", world.paths["disconnected"].name,
-                   H.DISCONNECTED_FRAME, "base_link", str(stamp // 10**9))  # fmt: skip
+    assert_refused(
+        world,
+        "disconnected",
+        world.paths["disconnected"].name,
+        H.DISCONNECTED_FRAME,
+        "base_link",
+        str(stamp // 10**9),
+    )
 
 
 def test_a_stamp_past_the_tolerance_is_an_error(world: World) -> None:
     stamp = H.goal_query_ns(LAST)
-    assert_refused(world, "past_tolerance", world.paths["past_tolerance"].name,
-                   "odom", "base_link", str(stamp // 10**9))  # fmt: skip
+    assert_refused(
+        world,
+        "past_tolerance",
+        world.paths["past_tolerance"].name,
+        "odom",
+        "base_link",
+        str(stamp // 10**9),
+    )
 
 
 @pytest.mark.parametrize(
@@ -717,8 +775,9 @@ def test_an_unindexed_bag_says_to_reindex(world: World) -> None:
 
 
 def test_a_missing_topic_lists_the_topics_the_bag_has(world: World) -> None:
-    line = assert_refused(world, "missing_topic", world.paths["missing_topic"].name,
-                          F.DEFAULT_TOPICS.goal)  # fmt: skip
+    line = assert_refused(
+        world, "missing_topic", world.paths["missing_topic"].name, F.DEFAULT_TOPICS.goal
+    )
     session = H.missing_topic_session()
     present = {m.topic: H.typename_of(m) for m in H.messages(session)}
     assert H.MISSING_GOAL_TOPIC in present and F.DEFAULT_TOPICS.goal not in present

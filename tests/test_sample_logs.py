@@ -26,10 +26,18 @@ PAPER = SAMPLES / "paper_preconditions.toml"
 def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     folder = tmp_path_factory.mktemp("samples")
     first = {
-        f"learn_{kind}": job("learn", str(log), "--preconditions", str(PAPER),
-                             "-o", f"m_{kind}.json", "--json", SOURCE_DATE_EPOCH="0")
+        f"learn_{kind}": job(
+            "learn",
+            str(log),
+            "--preconditions",
+            str(PAPER),
+            "-o",
+            f"m_{kind}.json",
+            "--json",
+            SOURCE_DATE_EPOCH="0",
+        )
         for kind, log in (("parquet", PARQUET), ("mcap", MCAP))
-    }  # fmt: skip
+    }
     first["extract"] = job("extract", str(MCAP), "-o", "extracted.parquet", "--json")
     results = run_all(folder, first)
     second = {}
@@ -46,18 +54,32 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     for kind, log in (("parquet", PARQUET), ("mcap", MCAP)):
         model = f"m_{kind}.json"
         third[f"correct_{kind}"] = job(
-            "correct", str(log), "-m", model, "--diagnoses", f"d_{kind}.mcap",
-            "-o", f"c_{kind}.parquet", "--json",
-        )  # fmt: skip
-        third[f"evaluate_{kind}"] = job(
-            "evaluate", f"d_{kind}.mcap", "--truth", str(log), "--json"
+            "correct",
+            str(log),
+            "-m",
+            model,
+            "--diagnoses",
+            f"d_{kind}.mcap",
+            "-o",
+            f"c_{kind}.parquet",
+            "--json",
         )
+        third[f"evaluate_{kind}"] = job("evaluate", f"d_{kind}.mcap", "--truth", str(log), "--json")
     results.update(run_all(folder, third))
     fourth = {
-        f"retrain_{kind}": job("retrain", str(log), f"c_{kind}.parquet", "-m", f"m_{kind}.json",
-                               "-o", f"r_{kind}.json", "--json", SOURCE_DATE_EPOCH="0")
+        f"retrain_{kind}": job(
+            "retrain",
+            str(log),
+            f"c_{kind}.parquet",
+            "-m",
+            f"m_{kind}.json",
+            "-o",
+            f"r_{kind}.json",
+            "--json",
+            SOURCE_DATE_EPOCH="0",
+        )
         for kind, log in (("parquet", PARQUET), ("mcap", MCAP))
-    }  # fmt: skip
+    }
     results.update(run_all(folder, fourth))
     return folder, {name: only_json_line(result) for name, result in results.items()}
 

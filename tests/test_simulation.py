@@ -55,17 +55,6 @@ PAPER_PRECONDITIONS = (
 HANDLES_SEED, POLICY_SEED, CLOSED_LOOP_EPISODES = "23", "24", "500"
 
 
-
-
-
-
-
-
-
-
-
-
-
 # ---------------------------------------------------------------------------------------------
 # All the runs of this module, in four concurrent stages
 # ---------------------------------------------------------------------------------------------
@@ -97,25 +86,66 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
     results = run_all(
         folder,
         {
-            "sim_one": job("simulate", "-o", "one/a.parquet", "-o", "one/a.mcap", "--seed", "5",
-                           *both),
-            "sim_two": job("simulate", "-o", "two/a.parquet", "-o", "two/a.mcap", "--seed", "5",
-                           *both),
-            "sim_other": job("simulate", "-o", "other/a.parquet", "-o", "other/a.mcap",
-                             "--seed", "6", *both),
-            "sim_200": job("simulate", "-o", "big.parquet", "-o", "big.mcap", "--episodes", "200",
-                           "--seed", "7"),
-            "hs_1": job("simulate", "-o", "hs1.parquet", "--episodes", "80", "--seed", "1",
-                        "--handles-seed", "42"),
-            "hs_2": job("simulate", "-o", "hs2.parquet", "--episodes", "80", "--seed", "2",
-                        "--handles-seed", "42"),
+            "sim_one": job(
+                "simulate", "-o", "one/a.parquet", "-o", "one/a.mcap", "--seed", "5", *both
+            ),
+            "sim_two": job(
+                "simulate", "-o", "two/a.parquet", "-o", "two/a.mcap", "--seed", "5", *both
+            ),
+            "sim_other": job(
+                "simulate", "-o", "other/a.parquet", "-o", "other/a.mcap", "--seed", "6", *both
+            ),
+            "sim_200": job(
+                "simulate",
+                "-o",
+                "big.parquet",
+                "-o",
+                "big.mcap",
+                "--episodes",
+                "200",
+                "--seed",
+                "7",
+            ),
+            "hs_1": job(
+                "simulate",
+                "-o",
+                "hs1.parquet",
+                "--episodes",
+                "80",
+                "--seed",
+                "1",
+                "--handles-seed",
+                "42",
+            ),
+            "hs_2": job(
+                "simulate",
+                "-o",
+                "hs2.parquet",
+                "--episodes",
+                "80",
+                "--seed",
+                "2",
+                "--handles-seed",
+                "42",
+            ),
             "train": job("simulate", "-o", "train.parquet", "--episodes", "500", "--seed", "11"),
-            "random": job("simulate", "-o", "random.parquet", "--episodes", CLOSED_LOOP_EPISODES,
-                          "--handles-seed", HANDLES_SEED, "--seed", POLICY_SEED, "--json"),
-            "session": job("simulate", "-o", "session.parquet", "--episodes", "150", "--seed", "8",
-                           "--json"),
+            "random": job(
+                "simulate",
+                "-o",
+                "random.parquet",
+                "--episodes",
+                CLOSED_LOOP_EPISODES,
+                "--handles-seed",
+                HANDLES_SEED,
+                "--seed",
+                POLICY_SEED,
+                "--json",
+            ),
+            "session": job(
+                "simulate", "-o", "session.parquet", "--episodes", "150", "--seed", "8", "--json"
+            ),
         },
-    )  # fmt: skip
+    )
     if all(r.returncode == 0 for r in results.values()):
         # Inputs for the later stages, written here with pyarrow.
         big = pq.read_table(folder / "big.parquet")
@@ -130,37 +160,83 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
         folder,
         {
             "learn": job("learn", "train.parquet", "-o", "model.json"),
-            "learn_given": job("learn", "session.parquet", "-o", "given.json",
-                               "--preconditions", PAPER_PRECONDITIONS),
+            "learn_given": job(
+                "learn",
+                "session.parquet",
+                "-o",
+                "given.json",
+                "--preconditions",
+                PAPER_PRECONDITIONS,
+            ),
         },
-    )  # fmt: skip
+    )
     results |= run_all(
         folder,
         {
-            "sample": job("sample", "-m", "model.json", "--handles", "handles.parquet",
-                          "-o", "proposals.parquet", "--json"),
-            "sample_no_max_z": job("sample", "-m", "model.json", "--handles", "no_max_z.parquet",
-                                   "-o", "bad_proposals.parquet"),
-            "policy": job("simulate", "-o", "policy.parquet", "--policy", "model.json",
-                          "--episodes", CLOSED_LOOP_EPISODES, "--handles-seed", HANDLES_SEED,
-                          "--seed", POLICY_SEED, "--json"),
-            "diagnose": job("diagnose", "session.parquet", "-m", "given.json",
-                            "-o", "diagnoses.parquet", "--runs", "10", "--seed", "3"),
+            "sample": job(
+                "sample",
+                "-m",
+                "model.json",
+                "--handles",
+                "handles.parquet",
+                "-o",
+                "proposals.parquet",
+                "--json",
+            ),
+            "sample_no_max_z": job(
+                "sample",
+                "-m",
+                "model.json",
+                "--handles",
+                "no_max_z.parquet",
+                "-o",
+                "bad_proposals.parquet",
+            ),
+            "policy": job(
+                "simulate",
+                "-o",
+                "policy.parquet",
+                "--policy",
+                "model.json",
+                "--episodes",
+                CLOSED_LOOP_EPISODES,
+                "--handles-seed",
+                HANDLES_SEED,
+                "--seed",
+                POLICY_SEED,
+                "--json",
+            ),
+            "diagnose": job(
+                "diagnose",
+                "session.parquet",
+                "-m",
+                "given.json",
+                "-o",
+                "diagnoses.parquet",
+                "--runs",
+                "10",
+                "--seed",
+                "3",
+            ),
         },
-    )  # fmt: skip
+    )
     results |= run_all(
         folder,
         {
-            "evaluate": job("evaluate", "diagnoses.parquet", "--truth", "session.parquet",
-                            "--json"),
-            "evaluate_unannotated": job("evaluate", "diagnoses.parquet",
-                                        "--truth", "unannotated.parquet", "--json"),
-            "evaluate_not_diagnoses": job("evaluate", "session.parquet",
-                                          "--truth", "session.parquet", "--json"),
-            "evaluate_garbage": job("evaluate", "garbage.parquet", "--truth", "session.parquet",
-                                    "--json"),
+            "evaluate": job(
+                "evaluate", "diagnoses.parquet", "--truth", "session.parquet", "--json"
+            ),
+            "evaluate_unannotated": job(
+                "evaluate", "diagnoses.parquet", "--truth", "unannotated.parquet", "--json"
+            ),
+            "evaluate_not_diagnoses": job(
+                "evaluate", "session.parquet", "--truth", "session.parquet", "--json"
+            ),
+            "evaluate_garbage": job(
+                "evaluate", "garbage.parquet", "--truth", "session.parquet", "--json"
+            ),
         },
-    )  # fmt: skip
+    )
     return Runs(folder, results)
 
 
@@ -401,6 +477,7 @@ def test_model_policy_beats_random_at_least_twice(runs: Runs) -> None:
     assert policy_summary["successes"] == policy_rate * episodes
     assert random_rate > 0
     assert policy_rate >= 2 * random_rate, (policy_rate, random_rate)
+
     # Same handles seed: the policy saw the same handles as the random run.
     # Ids are "<output stem>-<attempt>": match the two runs' attempts by number.
     def number(episode_id: str) -> str:
@@ -441,8 +518,9 @@ def test_evaluate_counts_match_the_tables(runs: Runs) -> None:
     assert len(annotated) == sum(r["success"] is False for r in truth) > 50
     ground = correct = false_positive = 0
     fp_by_relation: dict[str, int] = {}
-    categories = {cause: {"failures": 0, "ground_truth": 0, "correct": 0} for cause in
-                  CAUSE_RELATIONS}  # fmt: skip
+    categories = {
+        cause: {"failures": 0, "ground_truth": 0, "correct": 0} for cause in CAUSE_RELATIONS
+    }
     for row in annotated:
         expected = set(row["failure_relations"])
         diagnosed = found[row["episode_id"]]
@@ -460,8 +538,10 @@ def test_evaluate_counts_match_the_tables(runs: Runs) -> None:
     assert summary["failures"] == len(annotated)
     assert summary["missing_diagnoses"] == 0
     assert (summary["ground_truth"], summary["correct"], summary["false_positives"]) == (
-        ground, correct, false_positive
-    )  # fmt: skip
+        ground,
+        correct,
+        false_positive,
+    )
     assert 0 < correct < ground
     assert summary["recall"] == pytest.approx(correct / ground, abs=1e-6)
     assert summary["precision"] == pytest.approx(correct / (correct + false_positive), abs=1e-6)

@@ -275,9 +275,7 @@ def test_detection_noise_has_the_stated_size() -> None:
     handles = sample_handles(20000, np.random.default_rng(8), params)
     true, det = handles.true_boxes, handles.detected_boxes
     centre_error = (det[:, :3] + det[:, 3:]) / 2 - (true[:, :3] + true[:, 3:]) / 2
-    np.testing.assert_allclose(
-        centre_error.std(axis=0), params.detection_centre_noise, rtol=0.05
-    )
+    np.testing.assert_allclose(centre_error.std(axis=0), params.detection_centre_noise, rtol=0.05)
     size_ratio = (det[:, 3:] - det[:, :3]) / (true[:, 3:] - true[:, :3])
     np.testing.assert_allclose(size_ratio.std(axis=0), 0.05, rtol=0.08)
 
