@@ -318,6 +318,92 @@ def sample(
     )
 
 
+def predict(
+    logs: Logs,
+    model_path: ModelOption,
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="FILE", help="Predictions to write.")
+    ],
+    profile: ProfileOption = None,
+    salvage: SalvageFlag = False,
+    force: ForceFlag = False,
+    quiet: QuietFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """Score grasps (planned or recorded) with the model: F, its predictive std, and whether
+    the preconditions hold, one row per experience.
+
+    Example: execmodel predict planned_grasps.parquet -m model.json -o - | jq .predicted_success
+    """
+    _set_quiet(quiet)
+    import numpy as np
+    import pyarrow as pa
+    from execmodel.formats.experiences import with_kind
+    from execmodel.formats.model_file import read_model
+    from execmodel.formats.outputs import write_rows
+
+    from . import report
+    from .common import (
+        failure_arrays,
+        load_logs,
+        of_action,
+        precondition_masks,
+        usable_success_model,
+    )
+
+    model = read_model(model_path).model
+    usable_success_model(model, model_path)
+    experiences, files = load_logs(logs, profile, salvage)
+    row_output(output, [*files, model_path], as_json, force=force)
+    experiences = of_action(experiences, model.action)
+    params, half = failure_arrays(experiences)
+    required, expected = precondition_masks(model, experiences.mode.tolist(), experiences.source)
+    values = model.library.evaluate(params, half, model.thresholds)
+    holds = ~np.any(required & (values != expected), axis=1)
+    with report.status(f"Scoring {len(experiences)} experiences"):
+        success = model.success_model.predict(params)
+        spread = model.success_model.predict_std(params)
+    labels = [
+        bool(s) if known else None
+        for s, known in zip(experiences.success, experiences.labelled, strict=True)
+    ]
+    table = pa.table(
+        {
+            "episode_id": pa.array(experiences.episode_id.tolist(), pa.string()),
+            "predicted_success": pa.array(success, pa.float64()),
+            "predicted_std": pa.array(spread, pa.float64()),
+            "preconditions_hold": pa.array(holds, pa.bool_()),
+            "success": pa.array(labels, pa.bool_()),
+        }
+    )
+    write_rows(output, with_kind(table, "predictions"))
+    auc = _auc(success, experiences)
+    report.predicted(len(experiences), int(holds.sum()), auc, output)
+    _emit_json(
+        as_json,
+        {
+            "experiences": len(experiences),
+            "preconditions_hold": int(holds.sum()),
+            "mean_predicted_success": round(float(success.mean()), 6) if len(success) else None,
+            "auc": None if auc is None else round(auc, 6),
+            "output": str(output),
+        },
+    )
+
+
+def _auc(scores, experiences) -> float | None:
+    """Area under the ROC curve of F against the known outcomes (None without both)."""
+    import numpy as np
+
+    known = experiences.labelled & ~experiences.synthetic
+    labels = experiences.success[known]
+    if len(np.unique(labels)) < 2:
+        return None
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(labels, np.asarray(scores)[known]))
+
+
 def evaluate(
     diagnoses_path: Annotated[Path, typer.Argument(metavar="DIAGNOSES", help="Diagnoses file.")],
     truth: Annotated[
@@ -1117,6 +1203,7 @@ for _command in (
     evaluate,
     correct,
     retrain,
+    predict,
     tune,
     sweep,
     run,

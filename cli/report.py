@@ -403,3 +403,10 @@ def ran(summary: dict, folder: Path) -> None:
         f"{summary['corrected']}; the retrained model learned from "
         f"{summary['training_experiences']} experiences. Wrote {folder}"
     )
+
+
+def predicted(n: int, holding: int, auc: float | None, output: Path) -> None:
+    line = f"Scored {n} experiences; the preconditions hold for {holding}"
+    if auc is not None:
+        line += f"; AUC of F against the known outcomes {auc:.3f}"
+    console.print(f"{line}. Wrote {output}")

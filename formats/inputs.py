@@ -30,7 +30,15 @@ KIND_KEY = "execmodel.kind"
 MCAP_METADATA_NAME = "execmodel"
 
 #: What an output of ours can be (the value of its marker).
-OUTPUT_KINDS = ("experiences", "simulated", "proposals", "synthetic", "diagnoses", "sweep")
+OUTPUT_KINDS = (
+    "experiences",
+    "simulated",
+    "proposals",
+    "synthetic",
+    "diagnoses",
+    "sweep",
+    "predictions",
+)
 
 #: Leading bytes of each format we read.
 MAGIC = {
@@ -153,6 +161,7 @@ def sniff_format(path: Path) -> str:
 NOT_LOGS = {
     "diagnoses": "diagnoses written by execmodel diagnose",
     "sweep": "a sweep table written by execmodel sweep",
+    "predictions": "predictions written by execmodel predict",
 }
 #: Our outputs that are experiences but not recordings of the robot: passed over in folders
 #: (name them to use them, as retrain does with corrections).

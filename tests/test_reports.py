@@ -354,3 +354,40 @@ def test_our_results_in_a_log_folder_are_passed_over_and_refused_by_name(work: P
         "--json",
     )
     assert json.loads(retrained.stdout)["synthetic"] == 86
+
+
+def test_predict_scores_each_experience_with_the_model(work: Path) -> None:
+    import numpy as np
+    from execmodel.formats.model_file import read_model
+
+    fresh = work / "fresh.parquet"
+    made = run(work, "simulate", "-o", fresh, "--episodes", "200", "--seed", "9", "--force")
+    assert made.returncode == 0, made.stderr
+    result = run(work, "predict", fresh, "-m", work / "model.json", "-o", "-")
+    assert result.returncode == 0, result.stderr
+    rows = [json.loads(line) for line in result.stdout.splitlines()]
+    assert len(rows) == 200
+    table = pq.read_table(fresh).to_pydict()
+    grippers = np.column_stack([table[f"gripper_{a}"] for a in "xyz"])
+    boxes = np.column_stack([table[f"handle_{e}_{a}"] for e in ("min", "max") for a in "xyz"])
+    params = grippers - (boxes[:, :3] + boxes[:, 3:]) / 2
+    model = read_model(work / "model.json").model
+    np.testing.assert_allclose(
+        [r["predicted_success"] for r in rows], model.success_model.predict(params), atol=1e-12
+    )
+    assert all(0 <= r["predicted_std"] for r in rows)
+    assert [r["success"] for r in rows] == table["success"]
+    summary = json.loads(
+        run(
+            work,
+            "predict",
+            fresh,
+            "-m",
+            work / "model.json",
+            "-o",
+            work / "p.parquet",
+            "--json",
+            "--force",
+        ).stdout
+    )
+    assert 0.5 < summary["auc"] < 1.0  # held-out outcomes: better than chance, not perfect
