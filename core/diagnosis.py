@@ -48,14 +48,18 @@ from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .relations import RelationLibrary, axis_segments
 
-#: Runs (failures × n) computed together; bounds memory. A fixed number, so that results never
-#: depend on the machine.
-CHUNK_RUNS = 3200
+#: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
+#: a chunk grow with this product and nothing else (about 230 bytes a cell: some 150 MB), so
+#: memory does not grow with --max-expansions. A fixed number, so that results never depend on
+#: the machine; at the paper's settings a chunk is 64 failures.
+CHUNK_CELLS = 3200 * 201
 
-#: Bounds on the search parameters that keep one chunk's arrays within a few hundred MB.
+#: Bounds on the search parameters. One failure's runs are never split between chunks, so
+#: n × (max_expansions + 1) is bounded too: a chunk of one failure stays within about 0.5 GB.
 MAX_SAMPLES = 100_000
 MAX_EXPANSIONS = 10_000
 MAX_RUNS = 100_000
+MAX_RUNS_TIMES_ROUNDS = 2_000_000
 
 
 @dataclass(frozen=True)
@@ -90,6 +94,10 @@ class SearchParams:
             raise ValueError(f"max_expansions must be in [0, {MAX_EXPANSIONS}]")
         if not 1 <= self.runs <= MAX_RUNS:
             raise ValueError(f"runs (n) must be in [1, {MAX_RUNS}]")
+        if self.runs * (self.max_expansions + 1) > MAX_RUNS_TIMES_ROUNDS:
+            raise ValueError(
+                f"runs (n) × (max_expansions + 1) must be at most {MAX_RUNS_TIMES_ROUNDS:,}"
+            )
         if not 0 <= self.alpha < 1:
             raise ValueError("alpha must be in [0, 1)")
 
@@ -192,7 +200,8 @@ def diagnose_failures(
     expansions = np.zeros(n_failures, dtype=np.int64)
     exhausted = np.zeros(n_failures, dtype=np.int64)
     relation_parameter = library.relation_parameters
-    chunk = max(1, CHUNK_RUNS // search.runs)  # failures per chunk
+    # Failures per chunk: memory is bounded by runs × rounds, whatever the settings.
+    chunk = max(1, CHUNK_CELLS // (search.runs * (search.max_expansions + 1)))
     for start in range(0, n_failures, chunk):
         rows = slice(start, min(start + chunk, n_failures))
         runs = run_algorithm_1(

@@ -357,3 +357,11 @@ def test_given_preconditions_replace_the_learned_ones() -> None:
         preconditions=given,
     )
     assert model.preconditions == given
+
+
+def test_runs_times_search_rounds_is_bounded() -> None:
+    """One failure's runs are never split between chunks, so n × (max_expansions + 1) is
+    bounded: memory then has a bound whatever the settings."""
+    SearchParams(sigma=SIGMA, runs=1000, max_expansions=1999)  # 2,000,000 cells: allowed
+    with pytest.raises(ValueError, match="runs"):
+        SearchParams(sigma=SIGMA, runs=1000, max_expansions=2000)

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 from execmodel.core.diagnosis import (
-    CHUNK_RUNS,
+    CHUNK_CELLS,
     RunResults,
     SearchParams,
     diagnose_failures,
@@ -500,18 +500,19 @@ def test_scenario_expectations(source: str) -> None:
 AGGREGATED = ("near_edges_k10", "conflict_z_near_front", "mixed_k5")
 AGG_RUNS = 10
 #: A smaller chunk for this test, so that 80 failures cross several chunk boundaries (the real
-#: CHUNK_RUNS would need thousands of oracle runs).
+#: CHUNK_CELLS would need thousands of oracle runs): 320 runs of every search round.
 AGG_CHUNK_RUNS = 320
 AGG_FAILURES = AGG_CHUNK_RUNS // AGG_RUNS * 2 + 16
-assert AGG_CHUNK_RUNS < CHUNK_RUNS
+assert AGG_CHUNK_RUNS * 201 < CHUNK_CELLS
 
 
 @pytest.mark.parametrize("name", AGGREGATED)
 def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The stability wrapper: accepted relations, support, x_f, expansions, exhausted runs."""
-    monkeypatch.setattr("execmodel.core.diagnosis.CHUNK_RUNS", AGG_CHUNK_RUNS)
     s = SCENARIOS[name]
     search = s.search(runs=AGG_RUNS)
+    chunk_cells = AGG_CHUNK_RUNS * (search.max_expansions + 1)
+    monkeypatch.setattr("execmodel.core.diagnosis.CHUNK_CELLS", chunk_cells)
     n_runs = AGG_RUNS * AGG_FAILURES
     assert s.runs >= n_runs
     oracle_runs_ = oracle_of(name)
