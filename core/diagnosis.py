@@ -49,13 +49,15 @@ from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 from .relations import RelationLibrary, axis_segments
 
 #: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
-#: a chunk grow with this product and nothing else (about 230 bytes a cell: some 150 MB), so
-#: memory does not grow with --max-expansions. A fixed number, so that results never depend on
-#: the machine; at the paper's settings a chunk is 64 failures.
+#: a chunk grow with this product and nothing else (measured: about 480 bytes a cell, some
+#: 300 MB for a chunk), so memory does not grow with --max-expansions: 3,277 failures with
+#: n = 1 and 1,000 expansions peak at 430 MB (1.5 GB when chunks counted runs alone). A fixed
+#: number, so that results never depend on the machine; at the paper's settings a chunk is 64
+#: failures, as before.
 CHUNK_CELLS = 3200 * 201
 
 #: Bounds on the search parameters. One failure's runs are never split between chunks, so
-#: n × (max_expansions + 1) is bounded too: a chunk of one failure stays within about 0.5 GB.
+#: n × (max_expansions + 1) is bounded too: a chunk of one failure stays within about 1 GB.
 MAX_SAMPLES = 100_000
 MAX_EXPANSIONS = 10_000
 MAX_RUNS = 100_000
