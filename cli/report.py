@@ -108,6 +108,9 @@ def learned(
         + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
         + f" mm. Wrote {output}"
     )
+    bounds = f.at_bounds()
+    if bounds:
+        console.print(f"[yellow]Warning: the success model's {', '.join(bounds)}")
 
 
 def cause_counts(relations: list) -> dict[str, int]:

@@ -56,6 +56,19 @@ class SuccessModel:
                 f"{self.jitter:g} is too small for its repeated or near-equal rows)"
             ) from None
 
+    def at_bounds(self) -> list[str]:
+        """The fitted hyperparameters that sit at a bound of their search range (a sign that
+        the data cannot fix them: too few successes, or outcomes that change abruptly)."""
+        out = []
+        for name, value, (low, high) in (
+            ("constant", self.constant, CONSTANT_BOUNDS),
+            ("length scale", self.length_scale, LENGTH_SCALE_BOUNDS),
+        ):
+            if np.isclose(value, low, rtol=1e-3) or np.isclose(value, high, rtol=1e-3):
+                bound = low if np.isclose(value, low, rtol=1e-3) else high
+                out.append(f"{name} {value:.3g} at its bound {bound:g}")
+        return out
+
     def check(self) -> None:
         """Raise ValueError now if the stored training set does not give a usable GP."""
         self._regressor  # noqa: B018 - fitting is the check
