@@ -11,6 +11,23 @@ from typing import Annotated
 import typer
 from execmodel.formats.errors import InputError
 
+
+def _plain_argument_types() -> None:
+    """Help shows an argument as its metavar alone (``LOG...``), not with typer's Python type
+    beside it (``<list[Path]>``): typer has no option for it, so its display hook is narrowed
+    to arguments without a metavar."""
+    from typer.core import TyperArgument
+
+    shown = TyperArgument.display_type_rich
+
+    def display_type_rich(self, ctx):
+        return None if self.metavar else shown(self, ctx)
+
+    TyperArgument.display_type_rich = display_type_rich
+
+
+_plain_argument_types()
+
 app = typer.Typer(
     name="execmodel",
     help="Diagnose failed robot grasps and correct them, from recorded logs.",
