@@ -733,12 +733,7 @@ def correct(
         result = run_diagnosis(model, batch, search, rng)
         diagnosed, falsifying = result.relations, result.falsifying
     corrections = correct_failures(
-        model.library,
-        batch.params,
-        batch.half_sizes,
-        model.thresholds,
-        batch.required,
-        batch.expected,
+        batch.batch,
         diagnosed,
         falsifying,
         model.success_model.predict,
@@ -840,12 +835,7 @@ def sweep(
 
         def diagnose_at(search: SearchParams, run_seed: int) -> np.ndarray:
             found = diagnose_failures(
-                model.library,
-                batch.params,
-                batch.half_sizes,
-                model.thresholds,
-                batch.required,
-                batch.expected,
+                batch.batch,
                 search,
                 np.random.default_rng(run_seed),
             ).relations
@@ -952,12 +942,7 @@ def tune(
             sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
             search = replace(base, sigma=sigma)
             found = diagnose_failures(
-                model.library,
-                batch.params,
-                batch.half_sizes,
-                model.thresholds,
-                batch.required,
-                batch.expected,
+                batch.batch,
                 search,
                 np.random.default_rng(seed),
             ).support
@@ -1156,12 +1141,7 @@ def run(
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
     sm = model.success_model
     corrections = correct_failures(
-        model.library,
-        batch.params,
-        batch.half_sizes,
-        model.thresholds,
-        batch.required,
-        batch.expected,
+        batch.batch,
         moved,
         diagnoses.falsifying,
         sm.predict,

@@ -7,6 +7,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import Corrections
 from execmodel.core.diagnosis import Diagnoses, SearchParams, diagnose_failures
 from execmodel.core.evaluation import Evaluation
@@ -31,22 +32,40 @@ from . import report
 
 
 @dataclasses.dataclass(frozen=True)
-class FailureBatch:
-    """The labelled, non-synthetic failures of the logs, as the core functions take them."""
+class LoggedFailures:
+    """The labelled, non-synthetic failures of the logs: their rows, and the core's batch."""
 
     failures: Experiences
-    params: np.ndarray  # (F, 3) gripper relative to the box centre, metres
-    half_sizes: np.ndarray  # (F, 3)
-    required: np.ndarray  # (F, n_relations) preconditions of each failure's mode
-    expected: np.ndarray
+    batch: FailureBatch
+
+    @property
+    def params(self) -> np.ndarray:
+        """``(F, 3)`` gripper relative to the box centre, metres."""
+        return self.batch.params
+
+    @property
+    def half_sizes(self) -> np.ndarray:
+        return self.batch.half_sizes
+
+    @property
+    def required(self) -> np.ndarray:
+        return self.batch.required
+
+    @property
+    def expected(self) -> np.ndarray:
+        return self.batch.expected
+
+    def take(self, rows) -> LoggedFailures:
+        return LoggedFailures(self.failures.take(rows), self.batch.take(rows))
 
 
-def failure_batch(experiences: Experiences, model: ExecutionModel) -> FailureBatch:
+def failure_batch(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:
     """The model's action's labelled, non-synthetic failures."""
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     params, half = failure_arrays(failures)
     required, expected = precondition_masks(model, failures.mode.tolist(), failures.source)
-    return FailureBatch(failures, params, half, required, expected)
+    batch = FailureBatch(model.library, params, half, model.thresholds, required, expected)
+    return LoggedFailures(failures, batch)
 
 
 def precondition_masks(
@@ -81,21 +100,11 @@ def of_action(experiences: Experiences, action: str) -> Experiences:
 
 
 def run_diagnosis(
-    model: ExecutionModel, batch: FailureBatch, search: SearchParams, rng: np.random.Generator
+    model: ExecutionModel, logged: LoggedFailures, search: SearchParams, rng: np.random.Generator
 ) -> Diagnoses:
     """Algorithm 1 on every failure, with a progress bar on a terminal."""
-    with report.progress("Diagnosing", len(batch.failures)) as advance:
-        return diagnose_failures(
-            model.library,
-            batch.params,
-            batch.half_sizes,
-            model.thresholds,
-            batch.required,
-            batch.expected,
-            search,
-            rng,
-            progress=advance,
-        )
+    with report.progress("Diagnosing", len(logged.failures)) as advance:
+        return diagnose_failures(logged.batch, search, rng, progress=advance)
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
@@ -325,8 +334,8 @@ def load_logs(
 
 
 def annotated_failures(
-    batch: FailureBatch, library: RelationLibrary
-) -> tuple[FailureBatch, np.ndarray]:
+    batch: LoggedFailures, library: RelationLibrary
+) -> tuple[LoggedFailures, np.ndarray]:
     """The failures that carry a ground-truth annotation, and ``(F, n_relations)`` bool truth.
 
     No annotated failure, or a relation name outside the library, is bad input naming the file
@@ -351,14 +360,7 @@ def annotated_failures(
                 )
             truth[i, library.index(name)] = True
     rows = np.flatnonzero(annotated)
-    subset = FailureBatch(
-        failures.take(rows),
-        batch.params[rows],
-        batch.half_sizes[rows],
-        batch.required[rows],
-        batch.expected[rows],
-    )
-    return subset, truth[rows]
+    return batch.take(rows), truth[rows]
 
 
 def parse_values(text: str) -> list[float]:
@@ -445,7 +447,7 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
     return model, labelled
 
 
-def draw_failures(plot: Path, batch: FailureBatch, relations, corrected=None) -> None:
+def draw_failures(plot: Path, batch: LoggedFailures, relations, corrected=None) -> None:
     """``--plot``: the failed grasps around the normalised handle box, by diagnosed cause."""
     from execmodel.core.evaluation import causes_of
     from execmodel.core.handle_grasp import CAUSE_PHRASES

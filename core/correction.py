@@ -23,12 +23,12 @@ F(x*) is below ``min_success`` is not a correction.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from .relations import RelationLibrary, axis_segments
+from .batch import FailureBatch
 
 #: Why a failure has no correction.
 NO_DIAGNOSIS = "no diagnosis"
@@ -110,12 +110,7 @@ class Corrections:
 
 
 def correct_failures(
-    library: RelationLibrary,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    thresholds: Mapping[str, float],
-    required: np.ndarray,
-    expected: np.ndarray,
+    batch: FailureBatch,
     diagnosed: np.ndarray,
     falsifying: np.ndarray,
     success: Callable[[np.ndarray], np.ndarray],
@@ -127,9 +122,7 @@ def correct_failures(
 
     Parameters
     ----------
-    params: ``(F, P)`` failed parameters x, relative to the box centre, metres.
-    half_sizes: ``(F, P)`` half the detected box size, metres.
-    required, expected: ``(F, n_relations)`` preconditions R_q of each failure's mode.
+    batch: the failures x (relative to their box centres), boxes and preconditions R_q.
     diagnosed: ``(F, n_relations)`` bool, the accepted diagnoses D.
     falsifying: ``(F, P)`` x_f, relative to the box centre, metres.
     success: the success model F, ``(M, P) -> (M,)`` in [0, 1].
@@ -138,29 +131,24 @@ def correct_failures(
     successes: ``(S, P)`` the model's successful experiences, relative to their box centres;
         ``method="centre"`` aims at their median on an axis whose interval is open on one side.
     """
-    params = np.asarray(params, dtype=float)
+    library, params = batch.library, batch.params
     n_failures, n_params = params.shape
-    half_sizes = np.broadcast_to(np.asarray(half_sizes, dtype=float), params.shape)
-    required = np.broadcast_to(np.asarray(required, dtype=bool), (n_failures, len(library.names)))
-    expected = np.broadcast_to(np.asarray(expected, dtype=bool), required.shape)
     diagnosed = np.asarray(diagnosed, dtype=bool)
     on_axis = library.relation_parameters[:, None] == np.arange(n_params)[None, :]  # (R, P)
-    violated = required & (library.evaluate(params, half_sizes, thresholds) != expected)
-    lows, highs = _intervals(library, params, half_sizes, thresholds, required, expected)
+    violated = batch.violations(params)
+    lows, highs = _intervals(batch)
     start = np.clip(params, lows + _INSIDE, highs - _INSIDE)  # the nearest point where R holds
     from_violation = violated.any(axis=1)
     moved = ((diagnosed | violated).astype(np.int8) @ on_axis.astype(np.int8)) > 0  # (F, P)
 
     if correction.method == "centre":
-        targets = _centres(lows, highs, params, half_sizes, successes)
+        targets = _centres(lows, highs, params, successes)
         candidates = np.where(moved, targets, start)[:, None, :]  # one candidate each
     else:
         candidates = _algorithm_2(params, start, falsifying, moved, lows, highs, correction, rng)
     s_max = candidates.shape[1]
     flat = candidates.reshape(-1, n_params)
-    repeat = np.repeat(np.arange(n_failures), s_max)
-    values = library.evaluate(flat, half_sizes[repeat], thresholds)
-    satisfied = ~np.any(required[repeat] & (values != expected[repeat]), axis=1)
+    satisfied = ~batch.violations(flat, np.repeat(np.arange(n_failures), s_max)).any(axis=1)
     has_move = np.any(moved & (candidates[:, 0, :] != params), axis=1) | from_violation
     usable = satisfied.reshape(n_failures, s_max) & has_move[:, None]
 
@@ -201,14 +189,7 @@ def correct_failures(
     )
 
 
-def _intervals(
-    library: RelationLibrary,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    thresholds: Mapping[str, float],
-    required: np.ndarray,
-    expected: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
     """``(lows, highs)``, each ``(F, P)``: per axis, the interval where the preconditions on it
     hold that contains the parameter, or the nearest one (±inf where unbounded, NaN where the
     preconditions hold nowhere on the axis).
@@ -216,11 +197,12 @@ def _intervals(
     The breakpoints of all relations cut an axis into segments; adjacent segments where R holds
     form one interval.
     """
+    params = batch.params
     n, n_params = params.shape
     lows = np.full((n, n_params), np.nan)
     highs = np.full((n, n_params), np.nan)
     for axis in range(n_params):
-        segments = axis_segments(library, axis, half_sizes, thresholds, required, expected)
+        segments = batch.segments(axis)
         for i in range(n):
             inside, edges, x = segments.inside[i], segments.edges[i], params[i, axis]
             best = np.inf
@@ -241,11 +223,7 @@ def _intervals(
 
 
 def _centres(
-    lows: np.ndarray,
-    highs: np.ndarray,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    successes: np.ndarray | None,
+    lows: np.ndarray, highs: np.ndarray, params: np.ndarray, successes: np.ndarray | None
 ) -> np.ndarray:
     """``(F, P)``: the middle of each interval; on an interval open on one side, the median of
     the successes inside it (the finite end otherwise); unbounded: the parameter itself."""

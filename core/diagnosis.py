@@ -40,13 +40,13 @@ Everything is vectorized across failures and runs; step 4 loops over the sample 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
-from .relations import RelationLibrary, axis_segments
+from .batch import FailureBatch
 
 #: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
 #: a chunk grow with this product and nothing else (measured: about 480 bytes a cell, some
@@ -149,26 +149,8 @@ class RunResults:
     exhausted: np.ndarray  # (R,) bool, max_expansions reached without a diagnosis
 
 
-def violated_relations(
-    library: RelationLibrary,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    thresholds: Mapping[str, float],
-    required: np.ndarray,
-    expected: np.ndarray,
-) -> np.ndarray:
-    """``(N, n_relations)`` bool: preconditions whose value at ``params`` differs from R_q."""
-    values = library.evaluate(params, half_sizes, thresholds)
-    return required & (values != expected)
-
-
 def diagnose_failures(
-    library: RelationLibrary,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    thresholds: Mapping[str, float],
-    required: np.ndarray,
-    expected: np.ndarray,
+    batch: FailureBatch,
     search: SearchParams,
     rng: np.random.Generator,
     progress: Callable[[int], None] | None = None,
@@ -177,24 +159,20 @@ def diagnose_failures(
 
     Parameters
     ----------
-    library: the action's relations.
-    params: ``(F, n_parameters)`` failed parameters x, relative to the box centre, metres.
-    half_sizes: ``(F, n_parameters)`` half the detected box size, metres.
-    thresholds: relation thresholds, metres.
-    required, expected: ``(F, n_relations)`` bool, the preconditions R_q of each failure's mode
-        (whether each relation is a precondition, and its value).
-    search: search parameters.
-    rng: the only source of randomness.
-    progress: called with the number of failures done after each chunk (for progress bars).
+    batch : FailureBatch
+        The failures x (relative to their box centres), their boxes and preconditions R_q.
+    search : SearchParams
+        Σ, k_max, r, the bound on expansions, n and α.
+    rng : numpy.random.Generator
+        The only source of randomness.
+    progress : callable, optional
+        Called with the number of failures done after each chunk (for progress bars).
     """
-    params = np.asarray(params, dtype=float)
+    library, params = batch.library, batch.params
     n_failures, n_params = params.shape
     if len(search.sigma) != n_params:
         raise ValueError(f"sigma has {len(search.sigma)} entries, parameters have {n_params}")
     n_relations = len(library.relations)
-    half_sizes = np.broadcast_to(np.asarray(half_sizes, dtype=float), params.shape)
-    required = np.broadcast_to(np.asarray(required, dtype=bool), (n_failures, n_relations))
-    expected = np.broadcast_to(np.asarray(expected, dtype=bool), (n_failures, n_relations))
 
     support = np.zeros((n_failures, n_relations))
     accepted = np.zeros((n_failures, n_relations), dtype=bool)
@@ -206,16 +184,7 @@ def diagnose_failures(
     chunk = max(1, CHUNK_CELLS // (search.runs * (search.max_expansions + 1)))
     for start in range(0, n_failures, chunk):
         rows = slice(start, min(start + chunk, n_failures))
-        runs = run_algorithm_1(
-            library,
-            params[rows],
-            half_sizes[rows],
-            thresholds,
-            required[rows],
-            expected[rows],
-            search,
-            rng,
-        )
+        runs = run_algorithm_1(batch.take(rows), search, rng)
         n_chunk = rows.stop - rows.start
         found = runs.found.reshape(n_chunk, search.runs, n_relations)
         updates = runs.updates.reshape(n_chunk, search.runs, n_params)
@@ -243,9 +212,7 @@ def diagnose_failures(
         falsifying=falsifying,
         expansions=expansions,
         exhausted_runs=exhausted,
-        already_violated=violated_relations(
-            library, params, half_sizes, thresholds, required, expected
-        ),
+        already_violated=batch.violations(params),
     )
 
 
@@ -345,19 +312,13 @@ def _pattern_codes(violations: np.ndarray) -> np.ndarray:
 
 
 def run_algorithm_1(
-    library: RelationLibrary,
-    params: np.ndarray,
-    half_sizes: np.ndarray,
-    thresholds: Mapping[str, float],
-    required: np.ndarray,
-    expected: np.ndarray,
-    search: SearchParams,
-    rng: np.random.Generator,
+    batch: FailureBatch, search: SearchParams, rng: np.random.Generator
 ) -> RunResults:
     """The n single runs of Algorithm 1 for each of F failures: results for R = F × n runs.
 
     Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f.
     """
+    library, params, expected = batch.library, batch.params, batch.expected
     n_failures, n_params = params.shape
     n_relations = len(library.relations)
     n_rounds = search.max_expansions + 1
@@ -368,7 +329,7 @@ def run_algorithm_1(
     segments, masses, codes = [], [], []
     log_inside = np.zeros((n_failures, n_rounds, n_params))
     for p in range(n_params):
-        seg = axis_segments(library, p, half_sizes, thresholds, required, expected)
+        seg = batch.segments(p)
         mass = _segment_masses(seg.edges, params[:, p], sigma_rounds[:, p])
         inside = seg.inside[:, None, :]
         outside_mass = np.where(inside, 0.0, mass).sum(axis=2)

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .batch import FailureBatch
 from .relations import RelationLibrary
 from .success_model import SuccessModel
 
@@ -60,6 +61,10 @@ def sample_parameters(
         raise ValueError("the success model has no successful experience to sample around")
     # Predictive std at each successful point, computed once.
     spread = model.predict_std(successes)
+    # The handles' preconditions, as a batch (its parameters are not used: only the draws').
+    rules = FailureBatch(
+        library, np.zeros((n, n_params)), half_sizes, thresholds, required, expected
+    )
     params = np.full((n, n_params), np.nan)
     attempts = np.zeros(n, dtype=np.int64)
     pending = np.arange(n)
@@ -68,8 +73,7 @@ def sample_parameters(
             break
         pick = rng.integers(0, len(successes), size=len(pending))
         draws = successes[pick] + spread[pick, None] * rng.standard_normal((len(pending), n_params))
-        values = library.evaluate(draws, half_sizes[pending], thresholds)
-        ok = ~np.any(required[pending] & (values != expected[pending]), axis=1)
+        ok = ~rules.violations(draws, pending).any(axis=1)
         attempts[pending] += 1
         params[pending[ok]] = draws[ok]
         pending = pending[~ok]

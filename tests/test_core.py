@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import NO_DIAGNOSIS, CorrectionParams, correct_failures
 from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
@@ -126,12 +127,9 @@ def diagnose(gripper: list[list[float]], seed: int = 0, **search):
     params = np.array(gripper) - CENTRE
     required, expected = paper_masks(len(params))
     return diagnose_failures(
-        HANDLE_GRASP,
-        params,
-        np.tile(HALF, (len(params), 1)),
-        EPS,
-        required,
-        expected,
+        FailureBatch(
+            HANDLE_GRASP, params, np.tile(HALF, (len(params), 1)), EPS, required, expected
+        ),
         SearchParams(sigma=SIGMA, **search),
         np.random.default_rng(seed),
     )
@@ -181,12 +179,7 @@ def test_disjoint_group_rule_removes_both_relations() -> None:
     params = np.array([[0.560, 0.0, 0.70]]) - CENTRE
     required, expected = paper_masks()
     d = diagnose_failures(
-        HANDLE_GRASP,
-        params,
-        HALF,
-        EPS,
-        required,
-        expected,
+        FailureBatch(HANDLE_GRASP, params, HALF, EPS, required, expected),
         SearchParams(sigma=(0.0005, 0.0005, 0.05), samples=200, runs=50),
         np.random.default_rng(1),
     )
@@ -224,12 +217,7 @@ def test_correction_moves_away_from_x_f_and_satisfies_the_preconditions() -> Non
         np.array([1.0, 0.0, 0.0, 0.0]),
     )
     c = correct_failures(
-        HANDLE_GRASP,
-        grasps,
-        np.tile(HALF, (2, 1)),
-        EPS,
-        required,
-        expected,
+        FailureBatch(HANDLE_GRASP, grasps, np.tile(HALF, (2, 1)), EPS, required, expected),
         d.relations,
         d.falsifying,
         model.predict,
@@ -262,12 +250,7 @@ def test_correction_scores_the_corrected_point_not_the_step() -> None:
     diagnosed[0, HANDLE_GRASP.index("below")] = True
     falsifying = grasp + np.array([[0.0, 0.0, -0.002]])
     c = correct_failures(
-        HANDLE_GRASP,
-        grasp,
-        HALF,
-        EPS,
-        required,
-        expected,
+        FailureBatch(HANDLE_GRASP, grasp, HALF, EPS, required, expected),
         diagnosed,
         falsifying,
         model.predict,
@@ -291,12 +274,7 @@ def test_no_diagnosis_means_no_correction() -> None:
     required, expected = paper_masks()
     model = fit_success_model(np.array([[-0.04, 0, 0], [0.0, 0, 0]]), np.array([1.0, 0.0]))
     c = correct_failures(
-        HANDLE_GRASP,
-        grasp,
-        HALF,
-        EPS,
-        required,
-        expected,
+        FailureBatch(HANDLE_GRASP, grasp, HALF, EPS, required, expected),
         np.zeros((1, len(HANDLE_GRASP.names)), dtype=bool),
         grasp,
         model.predict,

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import (
     BELOW_MIN_SUCCESS,
     FROM_VIOLATION,
@@ -51,12 +52,7 @@ def correct(grasp, diagnosed, falsifying=None, params=DEFAULT, pre=None, **kw):
     required, expected = masks(pre or PAPER_PRECONDITIONS)
     grasp = np.array([grasp], dtype=float)
     return correct_failures(
-        HANDLE_GRASP,
-        grasp,
-        HALF,
-        EPS,
-        required,
-        expected,
+        FailureBatch(HANDLE_GRASP, grasp, HALF, EPS, required, expected),
         diagnosed,
         grasp if falsifying is None else np.array([falsifying]),
         kw.pop("F", constant(0.7)),
@@ -122,12 +118,7 @@ def test_corrections_satisfy_the_preconditions_on_random_failures() -> None:
     diagnosed = required & (values != expected)
     for method in ("centre", "paper"):
         c = correct_failures(
-            HANDLE_GRASP,
-            grasps,
-            HALF,
-            EPS,
-            required,
-            expected,
+            FailureBatch(HANDLE_GRASP, grasps, HALF, EPS, required, expected),
             diagnosed,
             grasps,
             constant(0.9),

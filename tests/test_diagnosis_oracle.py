@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pytest
+from execmodel.core.batch import FailureBatch
 from execmodel.core.diagnosis import (
     CHUNK_CELLS,
     RunResults,
@@ -327,12 +328,14 @@ def oracle_of(
 def fast_of(name: str) -> RunResults:
     s = SCENARIOS[name]
     return run_algorithm_1(
-        LIBRARY,
-        s.params[None, :],
-        s.half_sizes[None, :],
-        THRESHOLDS,
-        s.required_mask[None, :],
-        EXPECTED[None, :],
+        FailureBatch(
+            LIBRARY,
+            s.params[None, :],
+            s.half_sizes[None, :],
+            THRESHOLDS,
+            s.required_mask[None, :],
+            EXPECTED[None, :],
+        ),
         s.search(),
         np.random.default_rng(_seed(name, 2)),
     )
@@ -446,12 +449,14 @@ def test_batched_failures_match_oracle() -> None:
     scenarios = [SCENARIOS[name] for name in BATCH]
     n = min(s.runs for s in scenarios)
     fast = run_algorithm_1(
-        LIBRARY,
-        np.stack([s.params for s in scenarios]),
-        np.stack([s.half_sizes for s in scenarios]),
-        THRESHOLDS,
-        np.stack([s.required_mask for s in scenarios]),
-        np.tile(EXPECTED, (len(scenarios), 1)),
+        FailureBatch(
+            LIBRARY,
+            np.stack([s.params for s in scenarios]),
+            np.stack([s.half_sizes for s in scenarios]),
+            THRESHOLDS,
+            np.stack([s.required_mask for s in scenarios]),
+            np.tile(EXPECTED, (len(scenarios), 1)),
+        ),
         scenarios[0].search(runs=n),
         np.random.default_rng(12345),
     )
@@ -523,12 +528,14 @@ def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyP
         search.alpha,
     )
     fast = diagnose_failures(
-        LIBRARY,
-        np.tile(s.params, (AGG_FAILURES, 1)),
-        s.half_sizes,
-        THRESHOLDS,
-        s.required_mask,
-        EXPECTED,
+        FailureBatch(
+            LIBRARY,
+            np.tile(s.params, (AGG_FAILURES, 1)),
+            s.half_sizes,
+            THRESHOLDS,
+            s.required_mask,
+            EXPECTED,
+        ),
         search,
         np.random.default_rng(_seed(name, 3)),
     )
