@@ -1,7 +1,10 @@
-"""Running the execmodel command line from tests: real processes, real exit codes and streams.
+"""Running the execmodel command line from tests: exit codes and streams as a shell sees them.
 
-Each CLI process pays the imports (about a second), so tests run their independent commands
-concurrently with :func:`run_all`.
+By default each command runs in this process (``tests/inprocess.py``: the console entry point
+with ``sys.argv``, the working folder, the environment and the streams swapped for the call),
+one at a time, which spares every command the interpreter's start-up and imports. With
+``EXECMODEL_TEST_SUBPROCESS=1`` every command is a real process instead, run concurrently; CI
+runs a few modules that way too (``tests/test_subprocess.py``).
 """
 
 from __future__ import annotations
@@ -10,6 +13,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +36,39 @@ def job(*args: str, **env: str) -> Job:
     return Job(tuple(args), dict(env))
 
 
+#: Every command in a process of its own (what a shell sees) rather than in this one.
+SUBPROCESS = os.environ.get("EXECMODEL_TEST_SUBPROCESS") == "1"
+
+_IN_PROCESS = threading.Lock()  # in-process commands share sys.argv, the cwd and os.environ
+
+
+#: Read when the terminal console is made (at import), so a command that sets them needs its
+#: own process.
+TERMINAL = ("FORCE_COLOR", "NO_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")
+
+
 def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
+    if SUBPROCESS or set(command.env) & set(TERMINAL):
+        return run_process(cwd, command)
+    from inprocess import run
+
+    with _IN_PROCESS:
+        saved = dict(os.environ)
+        try:
+            for name in CONTROLLED:
+                os.environ.pop(name, None)
+            os.environ.update(command.env)
+            result = run(cwd, *command.args)
+        finally:
+            os.environ.clear()
+            os.environ.update(saved)
+    return subprocess.CompletedProcess(
+        [*CLI, *command.args], result.returncode, result.stdout, result.stderr
+    )
+
+
+def run_process(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
+    """The command as a real process."""
     env = {k: v for k, v in os.environ.items() if k not in CONTROLLED}
     env.update(command.env)
     return subprocess.run(
@@ -41,7 +77,9 @@ def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
 
 
 def run_all(cwd: Path, jobs: dict[str, Job]) -> dict[str, subprocess.CompletedProcess[str]]:
-    """Run independent commands concurrently (they only share read-only inputs)."""
+    """Run independent commands (concurrently when they are processes)."""
+    if not SUBPROCESS:
+        return {name: run_cli(cwd, command) for name, command in jobs.items()}
     workers = min(8, max(2, os.cpu_count() or 2))
     with ThreadPoolExecutor(max_workers=workers) as pool:
         futures = {name: pool.submit(run_cli, cwd, command) for name, command in jobs.items()}

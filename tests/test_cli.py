@@ -1,8 +1,8 @@
-"""End-to-end tests of the ``execmodel`` command line, run as a real subprocess.
+"""End-to-end tests of the ``execmodel`` command line: exit codes, stdout and stderr as a shell
+or a cron job sees them.
 
-Every command is ``python -m execmodel.cli.app ...`` in its own process, so exit codes, stdout and
-stderr are the ones a shell or a cron job sees. A process costs about 1.5 s of imports, so the
-commands of one stage of the pipeline (and all the bad-input cases) are started together.
+Commands run through ``tests/cli_runner.py``: in this process by default, each as a real
+``python -m execmodel.cli.app ...`` process with ``EXECMODEL_TEST_SUBPROCESS=1``.
 """
 
 from __future__ import annotations

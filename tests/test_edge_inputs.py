@@ -6,7 +6,7 @@
 - Rows of another action are left out (and said so), not learned from.
 - Outputs that cannot be written, out-of-range options, a mode the model has no preconditions
   for and a model with an empty training set exit 2 with one line, not 1 (a negative seed is a
-  usage error: exit 2 with typer's usage message).
+  usage error: exit 2, one line).
 - ``learn`` refuses data without a success, or whose boxes are flat along an axis (Σ anchor 0).
 - Zero corrections written as MCAP read back as zero corrections.
 - A file named twice (in two spellings) is read once; diagnoses written into a log folder are

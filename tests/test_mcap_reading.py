@@ -2,8 +2,8 @@
 
 Each fixture is a known list of attempts; the extracted Parquet must hold exactly the experiences
 they give (floats within 1e-12). Bad recordings must exit 2 with one line naming the file and
-write nothing; ``--salvage`` must read what is intact. Every command runs as a real subprocess,
-all of them started together once per module (a process costs about 1.5 s of imports).
+write nothing; ``--salvage`` must read what is intact. The commands run once per module, in
+this process or as real processes (``tests/cli_runner.py``).
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ import json
 import math
 import os
 import shutil
-import subprocess
 import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -22,6 +21,7 @@ import mcap_fixtures as F
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_runner import SUBPROCESS, job, run_cli
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -156,10 +156,7 @@ def _jobs(paths: dict[str, Path], out: Path) -> dict[str, list[str]]:
 
 
 def _run(args: list[str], output: Path, cwd: Path) -> Run:
-    env = {k: v for k, v in os.environ.items() if k not in ("FORCE_COLOR", "NO_COLOR")}
-    done = subprocess.run(
-        [*CLI, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600
-    )
+    done = run_cli(cwd, job(*args))  # in this process, or a real one (tests/cli_runner.py)
     return Run(tuple(args), output, done.returncode, done.stdout, done.stderr)
 
 
@@ -187,7 +184,9 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
     out = root / "out"
     out.mkdir()
     jobs = _jobs(paths, out)
-    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
+    with ThreadPoolExecutor(
+        max_workers=1 if not SUBPROCESS else max(2, os.cpu_count() or 2)
+    ) as pool:
         futures = {
             name: pool.submit(_run, args, Path(args[args.index("-o") + 1]), root)
             for name, args in jobs.items()
