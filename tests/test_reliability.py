@@ -32,7 +32,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from cli_runner import CONTROLLED
+from cli_runner import CONTROLLED, SUBPROCESS, job, run_cli
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.formats import atomic
 from execmodel.formats.atomic import (
@@ -860,14 +860,23 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> Corpus:
     inputs_before = _state(root / "in")
     outputs_before = {case.name: _state(root / "out" / case.name) for case in CASES}
     workers = max(2, os.cpu_count() or 2)
+    # Cases that may block or read a device run as processes under a memory cap and a timeout;
+    # the others in this process (tests/cli_runner.py), one after the other, while they wait.
+    apart = {c.name for c in CASES if c.hangs or any("/dev/" in a for a in c.args) or SUBPROCESS}
     with ThreadPoolExecutor(workers) as pool, ThreadPoolExecutor(8) as waiting:
         futures = {
             case.name: (waiting if case.hangs else pool).submit(
                 run_limited, root, case.command(), HANG_TIMEOUT if case.hangs else TIMEOUT
             )
             for case in sorted(CASES, key=lambda c: not c.hangs)
+            if case.name in apart
         }
-        results = {name: future.result() for name, future in futures.items()}
+        results = {
+            case.name: run_cli(root, job(*case.command()))
+            for case in CASES
+            if case.name not in apart
+        }
+        results |= {name: future.result() for name, future in futures.items()}
     return Corpus(root, results, inputs_before, _state(root / "in"), outputs_before)
 
 
