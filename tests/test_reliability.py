@@ -970,6 +970,7 @@ def _kill(process: subprocess.Popen[bytes]) -> None:
 LONG_WRITE = ("simulate", "--episodes", "50000", "--seed", "5")  # writes for seconds
 
 
+@pytest.mark.slow
 def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -11,7 +11,10 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
 from cli_runner import bad_input, job, only_json_line, run_process
+
+pytestmark = pytest.mark.slow
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
 
