@@ -305,63 +305,76 @@ def tuned(result, sigma, failures: int, output: Path) -> None:
 def described(descriptions: list[dict]) -> None:
     """``info``: a few lines per file, and a topic table for recordings."""
     for d in descriptions:
-        console.print(
-            f"[bold]{d['path']}[/bold]: {d['kind']}"
-            + (f" ({d['format']})" if "format" in d else "")
-        )
+        kind = f" ({d['format']})" if "format" in d else ""
+        console.print(f"[bold]{d['path']}[/bold]: {d['kind']}{kind}")
         if "problem" in d:
             console.print(f"  [yellow]{d['problem']}")
-        if d["kind"] == "unreadable":
-            continue
         if d["kind"] == "folder":
             described(d["logs"])
-            continue
-        if d["kind"] == "model":
-            training = d["training"]
-            console.print(
-                f"  {d['action']}, model id {d['model_id']}; F from {training['experiences']} "
-                f"experiences ({training['successes']} successes), constant × RBF (constant "
-                f"{d['kernel']['constant']:.3g}, length scale {d['kernel']['length_scale']:.3g} m)"
-            )
-            for mode, values in d["preconditions"].items():
-                required = ", ".join(f"{k}={v}" for k, v in values.items())
-                console.print(f"  preconditions {mode}: {required}")
-            if d["search"]:
-                sigma = ", ".join(f"{1000 * v:.1f}" for v in d["search"]["sigma"])
-                console.print(f"  tuned search: Σ = {sigma} mm, α = {d['search']['alpha']:g}")
-            console.print(f"  made by: {d['provenance'].get('command', '?')}")
-        elif d["kind"] == "recording":
-            if d.get("time_range"):
-                console.print(f"  {d['time_range']['start']} to {d['time_range']['end']}")
-            table = Table(title="topics")
-            for name in ("topic", "type", "messages"):
-                table.add_column(name, justify="right" if name == "messages" else "left")
-            for t in d["topics"]:
-                table.add_row(t["topic"], t["type"], str(t["messages"]))
-            console.print(table)
-            if d.get("frames"):
-                for topic, frames in d["frames"].items():
-                    console.print(f"  frames on {topic}: {', '.join(frames)}")
-            if d.get("attempts") is not None:
-                skipped = ", ".join(f"{n} {why}" for why, n in d["skipped"].items() if n)
-                console.print(
-                    f"  {d['attempts']} attempts, {d['failures']} failures"
-                    + (f"; skipped: {skipped}" if skipped else "")
-                )
-        elif d["kind"] == "diagnoses":
-            console.print(f"  {d['failures']} failures, {d['diagnosed']} diagnosed")
-            if "made_with" in d:
-                made = "; ".join(f"{k} {', '.join(map(str, v))}" for k, v in d["made_with"].items())
-                console.print(f"  made with {made}")
-        elif d["kind"] == "sweep":
-            console.print(
-                f"  {d['rows']} rows: {d['values']} values of {', '.join(d['parameter'])}"
-            )
-        else:
-            console.print(
-                f"  {d['rows']} rows: {d['successes']} successes, {d['failures']} failures "
-                f"({d['annotated_failures']} annotated), {d['synthetic']} synthetic"
-            )
+        elif d["kind"] != "unreadable":
+            _DESCRIBE.get(d["kind"], _describe_table)(d)
+
+
+def _describe_model(d: dict) -> None:
+    training, kernel = d["training"], d["kernel"]
+    console.print(
+        f"  {d['action']}, model id {d['model_id']}; F from {training['experiences']} "
+        f"experiences ({training['successes']} successes), constant × RBF (constant "
+        f"{kernel['constant']:.3g}, length scale {kernel['length_scale']:.3g} m)"
+    )
+    for mode, values in d["preconditions"].items():
+        required = ", ".join(f"{k}={v}" for k, v in values.items())
+        console.print(f"  preconditions {mode}: {required}")
+    if d["search"]:
+        sigma = ", ".join(f"{1000 * v:.1f}" for v in d["search"]["sigma"])
+        console.print(f"  tuned search: Σ = {sigma} mm, α = {d['search']['alpha']:g}")
+    console.print(f"  made by: {d['provenance'].get('command', '?')}")
+
+
+def _describe_recording(d: dict) -> None:
+    if d.get("time_range"):
+        console.print(f"  {d['time_range']['start']} to {d['time_range']['end']}")
+    table = Table(title="topics")
+    for name in ("topic", "type", "messages"):
+        table.add_column(name, justify="right" if name == "messages" else "left")
+    for t in d["topics"]:
+        table.add_row(t["topic"], t["type"], str(t["messages"]))
+    console.print(table)
+    for topic, frames in (d.get("frames") or {}).items():
+        console.print(f"  frames on {topic}: {', '.join(frames)}")
+    if d.get("attempts") is not None:
+        skipped = ", ".join(f"{n} {why}" for why, n in d["skipped"].items() if n)
+        console.print(
+            f"  {d['attempts']} attempts, {d['failures']} failures"
+            + (f"; skipped: {skipped}" if skipped else "")
+        )
+
+
+def _describe_diagnoses(d: dict) -> None:
+    console.print(f"  {d['failures']} failures, {d['diagnosed']} diagnosed")
+    if "made_with" in d:
+        made = "; ".join(f"{k} {', '.join(map(str, v))}" for k, v in d["made_with"].items())
+        console.print(f"  made with {made}")
+
+
+def _describe_sweep(d: dict) -> None:
+    swept = ", ".join(d["parameter"])
+    console.print(f"  {d['rows']} rows: {d['values']} values of {swept}")
+
+
+def _describe_table(d: dict) -> None:
+    console.print(
+        f"  {d['rows']} rows: {d['successes']} successes, {d['failures']} failures "
+        f"({d['annotated_failures']} annotated), {d['synthetic']} synthetic"
+    )
+
+
+_DESCRIBE = {
+    "model": _describe_model,
+    "recording": _describe_recording,
+    "diagnoses": _describe_diagnoses,
+    "sweep": _describe_sweep,
+}
 
 
 def nightly_markdown(summary: dict, columns: dict, logs) -> str:

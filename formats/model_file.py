@@ -272,6 +272,29 @@ def read_model(path: str | Path) -> ModelFile:
         raise InputError(path, f'not a model file (no "format": "{FORMAT}")')
     _check_keys(path, document)
     reader = _Reader(path, document)
+    library = _library(reader)
+    n_params = library.n_parameters
+    anchor = reader.numbers("sigma_anchor", None)
+    if anchor.shape != (n_params,) or np.any(anchor <= 0):
+        raise reader.fail("sigma_anchor", f"expected {n_params} positive numbers")
+    origin = document.get("provenance", {})
+    model = ExecutionModel(
+        action=library.action,
+        thresholds=_thresholds(reader, library),
+        preconditions=_preconditions(reader, library),
+        success_model=_success_model(reader.child("success_model"), n_params),
+        sigma_anchor=tuple(float(v) for v in anchor),
+        search=_search(reader.child("search"), n_params) if "search" in document else None,
+    )
+    return ModelFile(
+        model=model,
+        provenance=origin if isinstance(origin, dict) else {},
+        sha256=hashlib.sha256(raw).hexdigest(),
+    )
+
+
+def _library(reader: _Reader):
+    """The relation library of the file's action, checked against its parameter names."""
     file_version = reader.get("version", int)
     if file_version != FORMAT_VERSION:
         raise reader.fail("version", f"unsupported version {file_version}")
@@ -279,17 +302,21 @@ def read_model(path: str | Path) -> ModelFile:
     if action not in LIBRARIES:
         raise reader.fail("action", f"unknown action {action!r}")
     library = LIBRARIES[action]
-    n_params = library.n_parameters
     if reader.get("parameter_names", list) != list(library.parameter_names):
         raise reader.fail("parameter_names", f"expected {list(library.parameter_names)}")
+    return library
 
+
+def _thresholds(reader: _Reader, library) -> dict[str, float]:
     threshold_reader = reader.child("thresholds")
-    thresholds = {k: threshold_reader.number(k, positive=True) for k in threshold_reader.document}
+    values = {k: threshold_reader.number(k, positive=True) for k in threshold_reader.document}
     try:
-        thresholds = library.thresholds(thresholds)
+        return library.thresholds(values)
     except KeyError as error:
         raise reader.fail("thresholds", str(error)) from None
 
+
+def _preconditions(reader: _Reader, library) -> dict[str, PreconditionSet]:
     preconditions: dict[str, PreconditionSet] = {}
     for mode, values in reader.get("preconditions", dict).items():
         if not isinstance(values, dict):
@@ -298,12 +325,10 @@ def read_model(path: str | Path) -> ModelFile:
             if name not in library.names or not isinstance(value, bool):
                 raise reader.fail("preconditions", f"mode {mode!r}: bad entry {name!r}: {value!r}")
         preconditions[mode] = PreconditionSet(dict(values))
+    return preconditions
 
-    anchor = reader.numbers("sigma_anchor", None)
-    if anchor.shape != (n_params,) or np.any(anchor <= 0):
-        raise reader.fail("sigma_anchor", f"expected {n_params} positive numbers")
 
-    gp = reader.child("success_model")
+def _success_model(gp: _Reader, n_params: int) -> SuccessModel:
     if gp.document.get("kernel") != "constant * rbf":
         raise gp.fail("kernel", 'expected "constant * rbf"')
     train_params = gp.numbers("train_params", n_params)
@@ -312,34 +337,20 @@ def read_model(path: str | Path) -> ModelFile:
         raise gp.fail("train_success", "expected one label per training row (at least two)")
     if not np.all((train_success == 0) | (train_success == 1)):
         raise gp.fail("train_success", "labels must be 0 or 1")
-    success_model = SuccessModel(
+    return SuccessModel(
         constant=gp.number("constant", positive=True),
         length_scale=gp.number("length_scale", positive=True),
         jitter=gp.number("jitter", positive=True),
         train_params=train_params,
         train_success=train_success,
     )
-    search = None
-    if "search" in document:
-        settings = reader.child("search")
-        sigma = settings.numbers("sigma", None)
-        if sigma.shape != (n_params,) or np.any(sigma <= 0):
-            raise settings.fail("sigma", f"expected {n_params} positive numbers")
-        alpha = settings.number("alpha")
-        if not 0 <= alpha < 1:
-            raise settings.fail("alpha", "expected a fraction in [0, 1)")
-        search = SearchDefaults(sigma=tuple(float(v) for v in sigma), alpha=alpha)
-    origin = document.get("provenance", {})
-    model = ExecutionModel(
-        action=action,
-        thresholds=thresholds,
-        preconditions=preconditions,
-        success_model=success_model,
-        sigma_anchor=tuple(float(v) for v in anchor),
-        search=search,
-    )
-    return ModelFile(
-        model=model,
-        provenance=origin if isinstance(origin, dict) else {},
-        sha256=hashlib.sha256(raw).hexdigest(),
-    )
+
+
+def _search(settings: _Reader, n_params: int) -> SearchDefaults:
+    sigma = settings.numbers("sigma", None)
+    if sigma.shape != (n_params,) or np.any(sigma <= 0):
+        raise settings.fail("sigma", f"expected {n_params} positive numbers")
+    alpha = settings.number("alpha")
+    if not 0 <= alpha < 1:
+        raise settings.fail("alpha", "expected a fraction in [0, 1)")
+    return SearchDefaults(sigma=tuple(float(v) for v in sigma), alpha=alpha)
