@@ -197,25 +197,7 @@ def expand_inputs(
     for raw in paths:
         path = Path(raw)
         if path.is_dir():
-            inside = sorted(
-                p
-                for p in path.rglob("*")
-                if p.is_file()
-                and p.suffix.lower() in LOG_SUFFIXES
-                and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent))
-            )
-            logs = []
-            for p in inside:
-                ours = output_kind(p) or ("diagnoses" if _is_diagnoses_file(p) else None)
-                what = NOT_LOGS.get(ours) or NOT_RECORDED.get(ours)
-                if what is None:
-                    logs.append(p)
-                elif passed_over is not None:
-                    passed_over.append((p, what))
-            if not logs:
-                raise InputError(
-                    path, "the folder holds no log (.parquet, .mcap, .bag or rosbag2 folder)"
-                )
+            logs = _logs_in_folder(path, passed_over)
             for p in logs:
                 add(p)
         elif path.exists():
@@ -228,6 +210,30 @@ def expand_inputs(
     if not found:
         raise InputError(None, "no input logs given")
     return found
+
+
+def _logs_in_folder(folder: Path, passed_over: list[tuple[Path, str]] | None) -> list[Path]:
+    """The log files in a folder, recursively and sorted, less our own results."""
+    inside = sorted(
+        p
+        for p in folder.rglob("*")
+        if p.is_file()
+        and p.suffix.lower() in LOG_SUFFIXES
+        and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent))
+    )
+    logs = []
+    for p in inside:
+        ours = output_kind(p) or ("diagnoses" if _is_diagnoses_file(p) else None)
+        what = NOT_LOGS.get(ours) or NOT_RECORDED.get(ours)
+        if what is None:
+            logs.append(p)
+        elif passed_over is not None:
+            passed_over.append((p, what))
+    if not logs:
+        raise InputError(
+            folder, "the folder holds no log (.parquet, .mcap, .bag or rosbag2 folder)"
+        )
+    return logs
 
 
 def _is_diagnoses_file(path: Path) -> bool:

@@ -151,43 +151,15 @@ def _salvage(stream, path: Path, topics: list[str], sink: Sink) -> str:
     except _DAMAGE:
         summary = None
     if summary is None or not summary.chunk_indexes:
-        count = 0
-        stream.seek(0)
-        try:
-            reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=_decoders())
-            for _, channel, message, decoded in reader.iter_decoded_messages(
-                topics=topics, log_time_order=False
-            ):
-                sink(channel.topic, message.log_time, decoded)
-                count += 1
-        except _UNDECODABLE as error:
-            raise InputError(path, f"cannot decode: {_describe(error)}") from None
-        except _DAMAGE as error:
-            return f"read {count} messages up to the damage ({_describe(error)})"
-        except Exception as error:  # noqa: BLE001 - as in _decoded
-            raise InputError(path, f"cannot decode: {_describe(error)}") from None
-        return ""
-
+        return _salvage_in_order(stream, path, topics, sink)
     wanted = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
-    factories = _decoders()
-    decoders: dict[int, Any] = {}
+    decode = _ChannelDecoders(path, summary)
     skipped = []
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
         if not any(cid in wanted for cid in index.message_index_offsets):
             continue
         try:
-            stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and record length
-            chunk = Chunk.read(ReadDataStream(stream))
-            batch = []
-            for record in breakup_chunk(chunk, validate_crc=True):
-                if isinstance(record, Message) and record.channel_id in wanted:
-                    channel = wanted[record.channel_id]
-                    if record.channel_id not in decoders:
-                        decoders[record.channel_id] = _decoder_for(
-                            path, factories, channel, summary.schemas.get(channel.schema_id)
-                        )
-                    decoded = decoders[record.channel_id](record.data)
-                    batch.append((channel.topic, record.log_time, decoded))
+            batch = _chunk_messages(stream, index, wanted, decode)
         except InputError:
             raise
         except _UNDECODABLE as error:
@@ -202,6 +174,53 @@ def _salvage(stream, path: Path, topics: list[str], sink: Sink) -> str:
     if not skipped:
         return ""
     return f"skipped {len(skipped)} damaged chunk(s): " + "; ".join(skipped)
+
+
+def _salvage_in_order(stream, path: Path, topics: list[str], sink: Sink) -> str:
+    """A file without a readable summary: its records in order, up to the damage."""
+    count = 0
+    stream.seek(0)
+    try:
+        reader = NonSeekingReader(stream, validate_crcs=True, decoder_factories=_decoders())
+        for _, channel, message, decoded in reader.iter_decoded_messages(
+            topics=topics, log_time_order=False
+        ):
+            sink(channel.topic, message.log_time, decoded)
+            count += 1
+    except _UNDECODABLE as error:
+        raise InputError(path, f"cannot decode: {_describe(error)}") from None
+    except _DAMAGE as error:
+        return f"read {count} messages up to the damage ({_describe(error)})"
+    except Exception as error:  # noqa: BLE001 - as in _decoded
+        raise InputError(path, f"cannot decode: {_describe(error)}") from None
+    return ""
+
+
+class _ChannelDecoders:
+    """A decoder per channel of one file, made when the channel's first message is met."""
+
+    def __init__(self, path: Path, summary) -> None:
+        self.path, self.summary = path, summary
+        self.factories = _decoders()
+        self.made: dict[int, Any] = {}
+
+    def __call__(self, channel, data: bytes) -> Any:
+        if channel.id not in self.made:
+            schema = self.summary.schemas.get(channel.schema_id)
+            self.made[channel.id] = _decoder_for(self.path, self.factories, channel, schema)
+        return self.made[channel.id](data)
+
+
+def _chunk_messages(stream, index, wanted, decode: _ChannelDecoders) -> list:
+    """``[(topic, log_time, decoded)]`` of the wanted messages of one chunk (raises on damage)."""
+    stream.seek(index.chunk_start_offset + 1 + 8)  # past the opcode and record length
+    chunk = Chunk.read(ReadDataStream(stream))
+    batch = []
+    for record in breakup_chunk(chunk, validate_crc=True):
+        if isinstance(record, Message) and record.channel_id in wanted:
+            channel = wanted[record.channel_id]
+            batch.append((channel.topic, record.log_time, decode(channel, record.data)))
+    return batch
 
 
 def _lost_messages(stream, index, wanted) -> list[tuple[str, int, Any]]:
