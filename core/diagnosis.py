@@ -311,26 +311,35 @@ def _pattern_codes(violations: np.ndarray) -> np.ndarray:
     return violations.astype(np.int64) @ weights
 
 
-def run_algorithm_1(
-    batch: FailureBatch, search: SearchParams, rng: np.random.Generator
-) -> RunResults:
-    """The n single runs of Algorithm 1 for each of F failures: results for R = F × n runs.
+@dataclass(frozen=True)
+class _Rounds:
+    """What every search round of every failure of a chunk looks like, computed once.
 
-    Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f.
+    Per parameter p: ``segments[p]`` (its line cut where its relations change), ``masses[p]``
+    ``(F, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside),
+    ``codes[p]`` ``(F, S)`` the violation pattern of each segment. ``log_inside`` ``(F,
+    n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(F, n_rounds)``:
+    log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(F, n_rounds, P)``:
+    the sum of ``log_inside`` over parameters p and after.
     """
-    library, params, expected = batch.library, batch.params, batch.expected
-    n_failures, n_params = params.shape
-    n_relations = len(library.relations)
-    n_rounds = search.max_expansions + 1
-    k_max = search.samples
-    sigma_rounds = search.sigma_per_round()  # (n_rounds, P)
 
-    # Per parameter: segments, their masses per round, and log P(coordinate inside) per round.
+    sigma: np.ndarray  # (n_rounds, P) Σ of each round
+    segments: list
+    masses: list
+    codes: list
+    log_inside: np.ndarray
+    log_round_ok: np.ndarray
+    log_inside_from: np.ndarray
+
+
+def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
+    n_failures, n_params = batch.params.shape
+    sigma_rounds = search.sigma_per_round()
     segments, masses, codes = [], [], []
-    log_inside = np.zeros((n_failures, n_rounds, n_params))
+    log_inside = np.zeros((n_failures, len(sigma_rounds), n_params))
     for p in range(n_params):
         seg = batch.segments(p)
-        mass = _segment_masses(seg.edges, params[:, p], sigma_rounds[:, p])
+        mass = _segment_masses(seg.edges, batch.params[:, p], sigma_rounds[:, p])
         inside = seg.inside[:, None, :]
         outside_mass = np.where(inside, 0.0, mass).sum(axis=2)
         inside_mass = np.where(inside, mass, 0.0).sum(axis=2)
@@ -343,12 +352,29 @@ def run_algorithm_1(
         segments.append(seg)
         masses.append(np.where(inside, 0.0, mass))  # only outside segments are ever drawn
         codes.append(_pattern_codes(seg.violations))
-    log_round_ok = k_max * log_inside.sum(axis=2)  # (F, n_rounds): log P(round unproductive)
-    log_inside_from = np.cumsum(log_inside[:, :, ::-1], axis=2)[:, :, ::-1]
+    return _Rounds(
+        sigma=sigma_rounds,
+        segments=segments,
+        masses=masses,
+        codes=codes,
+        log_inside=log_inside,
+        log_round_ok=search.samples * log_inside.sum(axis=2),
+        log_inside_from=np.cumsum(log_inside[:, :, ::-1], axis=2)[:, :, ::-1],
+    )
 
-    to_parameter = library.relation_parameters[:, None] == np.arange(n_params)[None, :]
-    groups = library.group_matrix().astype(np.int8)  # (n_groups, n_rel)
 
+def run_algorithm_1(
+    batch: FailureBatch, search: SearchParams, rng: np.random.Generator
+) -> RunResults:
+    """The n single runs of Algorithm 1 for each of F failures: results for R = F × n runs.
+
+    Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f. Each pass
+    of the loop takes every active run to its next productive round (step 1) and draws that
+    round's outside coordinates (steps 2 to 4, :func:`_draw_round`).
+    """
+    n_failures, n_params = batch.params.shape
+    n_relations = len(batch.library.relations)
+    rounds_of = _rounds(batch, search)
     n_total = n_failures * search.runs
     failure_of = np.repeat(np.arange(n_failures), search.runs)
     found = np.zeros((n_total, n_relations), dtype=bool)
@@ -357,90 +383,18 @@ def run_algorithm_1(
     exhausted = np.zeros(n_total, dtype=bool)
     next_round = np.zeros(n_total, dtype=np.int64)
     active = np.ones(n_total, dtype=bool)
-    round_index = np.arange(n_rounds)
 
     while np.any(active):
         runs = np.flatnonzero(active)
-        f = failure_of[runs]
-        # 1. The first productive round at or after next_round: P(rounds i..j all unproductive)
-        #    is exp(sum of log_round_ok over i..j).
-        later = round_index[None, :] >= next_round[runs, None]
-        unproductive_through = np.where(later, log_round_ok[f], 0.0).cumsum(axis=1)
-        log_u = np.log1p(-rng.random(len(runs)))
-        hit = later & (unproductive_through < log_u[:, None])
-        has_round = hit.any(axis=1)
+        has_round, rounds = _next_productive_round(
+            rounds_of, failure_of[runs], next_round[runs], rng
+        )
         exhausted[runs[~has_round]] = True
         active[runs[~has_round]] = False
-        runs, f = runs[has_round], f[has_round]
+        runs = runs[has_round]
         if len(runs) == 0:
             break
-        rounds = hit[has_round].argmax(axis=1)
-
-        # 2. Outside coordinates per parameter, split over the outside segments.
-        counts = _draw_outside_counts(log_inside[f, rounds], log_inside_from[f, rounds], k_max, rng)
-        d_set = np.zeros((len(runs), n_relations), dtype=bool)
-        x_set = np.full((len(runs), n_params), np.nan)
-        sequences = []  # (run, segment, parameter) of coordinates that need step 4
-        for p in range(n_params):
-            with_p = np.flatnonzero(counts[:, p] > 0)
-            if len(with_p) == 0:
-                continue
-            fp, rp = f[with_p], rounds[with_p]
-            weights = masses[p][fp, rp]
-            total = weights.sum(axis=1, keepdims=True)
-            pvals = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
-            # Underflowed rows: spread evenly over the outside segments.
-            outside = ~segments[p].inside[fp]
-            pvals = np.where(total > 0, pvals, outside / outside.sum(axis=1, keepdims=True))
-            per_segment = rng.multinomial(counts[with_p, p], pvals)
-            code = codes[p][fp]
-            occupied = per_segment > 0
-            big = np.iinfo(np.int64).max
-            lowest = np.where(occupied, code, big).min(axis=1)
-            highest = np.where(occupied, code, -1).max(axis=1)
-            single = lowest == highest
-
-            # 3. One violation pattern: no conflict possible, X_φ is the nearest coordinate.
-            rows = with_p[single]
-            if len(rows):
-                occ = occupied[single]
-                r_idx, s_idx = np.nonzero(occ)
-                fr = f[rows][r_idx]
-                sigma = sigma_rounds[rounds[rows][r_idx], p]
-                edges = segments[p].edges[fr]
-                lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
-                hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
-                nearest = sigma * _nearest_of_truncated(
-                    lo, hi, per_segment[single][r_idx, s_idx], rng
-                )
-                best = np.full(occ.shape, np.inf)
-                best[r_idx, s_idx] = nearest
-                pick = np.argmin(np.abs(best), axis=1)
-                x_set[rows, p] = best[np.arange(len(rows)), pick]
-                d_set[rows] |= segments[p].violations[f[rows], pick]
-            # 4. Several patterns: the coordinates in a random order, for the exact updates.
-            rows = with_p[~single]
-            if len(rows):
-                r_idx, s_idx = np.nonzero(per_segment[~single])
-                reps = per_segment[~single][r_idx, s_idx]
-                sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
-
-        if sequences:
-            _replay_sequences(
-                sequences,
-                rng,
-                f,
-                rounds,
-                params,
-                sigma_rounds,
-                segments,
-                d_set,
-                x_set,
-                to_parameter,
-                groups,
-                ~expected,
-            )
-
+        d_set, x_set = _draw_round(batch, search, rounds_of, failure_of[runs], rounds, rng)
         done = d_set.any(axis=1)
         found[runs[done]] = d_set[done]
         updates[runs[done]] = x_set[done]
@@ -448,11 +402,107 @@ def run_algorithm_1(
         active[runs[done]] = False
         retry = runs[~done]
         next_round[retry] = rounds[~done] + 1
-        over = retry[next_round[retry] >= n_rounds]
+        over = retry[next_round[retry] >= search.max_expansions + 1]
         exhausted[over] = True
         active[over] = False
 
     return RunResults(found=found, updates=updates, expansions=expansions, exhausted=exhausted)
+
+
+def _next_productive_round(
+    rounds_of: _Rounds, f: np.ndarray, next_round: np.ndarray, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """1. The first productive round at or after ``next_round`` of each run of failure ``f``.
+
+    P(rounds i..j all unproductive) is exp(sum of log_round_ok over i..j). Returns whether a
+    run has one before Σ stops growing, and the round of those that do.
+    """
+    n_rounds = rounds_of.log_round_ok.shape[1]
+    later = np.arange(n_rounds)[None, :] >= next_round[:, None]
+    unproductive_through = np.where(later, rounds_of.log_round_ok[f], 0.0).cumsum(axis=1)
+    log_u = np.log1p(-rng.random(len(f)))
+    hit = later & (unproductive_through < log_u[:, None])
+    has_round = hit.any(axis=1)
+    return has_round, hit[has_round].argmax(axis=1)
+
+
+def _draw_round(
+    batch: FailureBatch,
+    search: SearchParams,
+    rounds_of: _Rounds,
+    f: np.ndarray,
+    rounds: np.ndarray,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 2 to 4 for runs of failures ``f`` in their productive ``rounds``: D and X.
+
+    2. The number of outside coordinates per parameter, split over the outside segments.
+    3. One violation pattern on a parameter: no conflict is possible, X_φ is the nearest of
+       the coordinates (an order statistic of the truncated normal).
+    4. Several patterns: the coordinates in a random order, replayed for the exact updates.
+    """
+    params, n_params = batch.params, batch.params.shape[1]
+    counts = _draw_outside_counts(
+        rounds_of.log_inside[f, rounds], rounds_of.log_inside_from[f, rounds], search.samples, rng
+    )
+    d_set = np.zeros((len(f), len(batch.library.relations)), dtype=bool)
+    x_set = np.full((len(f), n_params), np.nan)
+    sequences = []  # (run, segment, parameter) of coordinates that need step 4
+    for p in range(n_params):
+        with_p = np.flatnonzero(counts[:, p] > 0)
+        if len(with_p) == 0:
+            continue
+        segments = rounds_of.segments[p]
+        fp, rp = f[with_p], rounds[with_p]
+        weights = rounds_of.masses[p][fp, rp]
+        total = weights.sum(axis=1, keepdims=True)
+        pvals = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
+        # Underflowed rows: spread evenly over the outside segments.
+        outside = ~segments.inside[fp]
+        pvals = np.where(total > 0, pvals, outside / outside.sum(axis=1, keepdims=True))
+        per_segment = rng.multinomial(counts[with_p, p], pvals)
+        code = rounds_of.codes[p][fp]
+        occupied = per_segment > 0
+        lowest = np.where(occupied, code, np.iinfo(np.int64).max).min(axis=1)
+        single = lowest == np.where(occupied, code, -1).max(axis=1)
+
+        rows = with_p[single]  # 3.
+        if len(rows):
+            occ = occupied[single]
+            r_idx, s_idx = np.nonzero(occ)
+            fr = f[rows][r_idx]
+            sigma = rounds_of.sigma[rounds[rows][r_idx], p]
+            edges = segments.edges[fr]
+            lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
+            hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
+            nearest = sigma * _nearest_of_truncated(lo, hi, per_segment[single][r_idx, s_idx], rng)
+            best = np.full(occ.shape, np.inf)
+            best[r_idx, s_idx] = nearest
+            pick = np.argmin(np.abs(best), axis=1)
+            x_set[rows, p] = best[np.arange(len(rows)), pick]
+            d_set[rows] |= segments.violations[f[rows], pick]
+        rows = with_p[~single]  # 4.
+        if len(rows):
+            r_idx, s_idx = np.nonzero(per_segment[~single])
+            reps = per_segment[~single][r_idx, s_idx]
+            sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
+    if sequences:
+        library = batch.library
+        _replay_sequences(
+            sequences,
+            rng,
+            f,
+            rounds,
+            params,
+            rounds_of.sigma,
+            rounds_of.segments,
+            d_set,
+            x_set,
+            library.relation_parameters[:, None] == np.arange(n_params)[None, :],
+            library.group_matrix().astype(np.int8),
+            ~batch.expected,
+        )
+    return d_set, x_set
 
 
 def _replay_sequences(
