@@ -487,44 +487,37 @@ def _draw_round(
             reps = per_segment[~single][r_idx, s_idx]
             sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
     if sequences:
-        library = batch.library
-        _replay_sequences(
-            sequences,
-            rng,
-            f,
-            rounds,
-            params,
-            rounds_of.sigma,
-            rounds_of.segments,
-            d_set,
-            x_set,
-            library.relation_parameters[:, None] == np.arange(n_params)[None, :],
-            library.group_matrix().astype(np.int8),
-            ~batch.expected,
-        )
+        _replay_sequences(batch, rounds_of, sequences, f, rounds, d_set, x_set, rng)
     return d_set, x_set
 
 
 def _replay_sequences(
-    sequences,
-    rng,
-    f,
-    rounds,
-    params,
-    sigma_rounds,
-    segments,
-    d_set,
-    x_set,
-    to_parameter,
-    groups,
-    diagnosed_true,
+    batch: FailureBatch,
+    rounds_of: _Rounds,
+    sequences: list[tuple[np.ndarray, np.ndarray, int]],
+    f: np.ndarray,
+    rounds: np.ndarray,
+    d_set: np.ndarray,
+    x_set: np.ndarray,
+    rng: np.random.Generator,
 ) -> None:
     """Step 4: Algorithm 1's updates of D and X, coordinate by coordinate, in place.
 
     ``sequences`` lists, per parameter, the (run, segment) of each outside coordinate. Parameters
     are independent, so each run's coordinates are replayed parameter after parameter, in a random
-    order within a parameter.
+    order within a parameter. Rows of ``d_set`` ``(runs, n_relations)`` and ``x_set`` ``(runs,
+    P)`` are the runs of failures ``f`` in their ``rounds``.
     """
+    run, segment, parameter, delta, violations = _ordered_coordinates(
+        batch, rounds_of, sequences, f, rounds, rng
+    )
+    _apply_in_order(batch, run, parameter, delta, violations, f, d_set, x_set)
+
+
+def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, rng):
+    """The outside coordinates in a random order within each (run, parameter), with their
+    updates (drawn from the truncated normal of their segment) and their violations."""
+    params, segments = batch.params, rounds_of.segments
     run = np.concatenate([s[0] for s in sequences])
     segment = np.concatenate([s[1] for s in sequences])
     parameter = np.concatenate([np.full(len(s[0]), s[2]) for s in sequences])
@@ -532,11 +525,11 @@ def _replay_sequences(
     order = np.lexsort((rng.random(len(run)), parameter, run))
     run, segment, parameter = run[order], segment[order], parameter[order]
     fr = f[run]
-    sigma = sigma_rounds[rounds[run], parameter]
+    sigma = rounds_of.sigma[rounds[run], parameter]
     centre = params[fr, parameter]
     lo = np.empty(len(run))
     hi = np.empty(len(run))
-    violations = np.zeros((len(run), d_set.shape[1]), dtype=bool)
+    violations = np.zeros((len(run), len(batch.library.relations)), dtype=bool)
     for p in np.unique(parameter):
         at = parameter == p
         edges = segments[p].edges[fr[at]]
@@ -547,7 +540,17 @@ def _replay_sequences(
     delta = sigma * _truncated_quantile(
         (lo - centre) / sigma, (hi - centre) / sigma, rng.random(len(run))
     )
+    return run, segment, parameter, delta, violations
 
+
+def _apply_in_order(batch, run, parameter, delta, violations, f, d_set, x_set) -> None:
+    """D and X updated coordinate by coordinate, as Algorithm 1 does: D gains the coordinate's
+    violations, X keeps the smallest update, and two true relations of one disjoint group
+    leave D with their parameter's update."""
+    library = batch.library
+    to_parameter = library.relation_parameters[:, None] == np.arange(batch.params.shape[1])
+    groups = library.group_matrix().astype(np.int8)
+    diagnosed_true = ~batch.expected
     # Lay the coordinates out per run, runs with the longest sequences first, so that the runs
     # still going at step t are a prefix.
     unique_runs, start, length = np.unique(run, return_index=True, return_counts=True)
