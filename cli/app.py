@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated
 
@@ -680,17 +680,13 @@ def correct(
     """
     _set_quiet(quiet)
     import numpy as np
-    from execmodel.core.correction import (
-        BELOW_MIN_SUCCESS,
-        CORRECTION_ALPHA,
-        CorrectionParams,
-        correct_failures,
-    )
+    from execmodel.core.correction import BELOW_MIN_SUCCESS
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
     from . import report
     from .common import (
+        correct_logged,
         correction_words,
         draw_failures,
         failure_batch,
@@ -698,7 +694,6 @@ def correct(
         load_logs,
         of_action,
         resolve_profile,
-        run_diagnosis,
         usable_success_model,
         write_synthetic,
     )
@@ -711,13 +706,7 @@ def correct(
     row_output(output, inputs, as_json, force=force)
     if plot is not None:
         check_output(plot, [], (".png",), force=force)
-    try:
-        correction = CorrectionParams(
-            kappa=kappa, candidates=candidates, method=method, min_success=min_success
-        )
-    except ValueError as error:
-        option = str(error).split()[0].replace("_", "-")
-        raise InputError(None, f"--{option}: {error}") from None
+    correction = _correction_params(kappa, candidates, method, min_success)
     batch = failure_batch(of_action(experiences, model.action), model)
     failures = batch.failures
     rng = np.random.default_rng(seed)
@@ -726,21 +715,8 @@ def correct(
             diagnoses_path, failures, model.library, model_file.model_id, force
         )
     else:
-        # The paper's settings (SearchParams' defaults), Σ as the model has it.
-        if alpha is None and method == "centre":
-            alpha = CORRECTION_ALPHA
-        search = _search_params(model, 50, alpha, 200, None, 0.05, 200)
-        result = run_diagnosis(model, batch, search, rng)
-        diagnosed, falsifying = result.relations, result.falsifying
-    corrections = correct_failures(
-        batch.batch,
-        diagnosed,
-        falsifying,
-        model.success_model.predict,
-        correction,
-        rng,
-        successes=model.success_model.train_params[model.success_model.train_success >= 0.5],
-    )
+        diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, rng)
+    corrections = correct_logged(model, batch, diagnosed, falsifying, correction, rng)
     if plot is not None:
         draw_failures(
             plot,
@@ -762,6 +738,33 @@ def correct(
             "output": str(output),
         },
     )
+
+
+def _correction_params(kappa: float, candidates: int, method: str, min_success: float):
+    """CorrectionParams from the options; a value out of bounds names its option."""
+    from execmodel.core.correction import CorrectionParams
+
+    try:
+        return CorrectionParams(
+            kappa=kappa, candidates=candidates, method=method, min_success=min_success
+        )
+    except ValueError as error:
+        option = str(error).split()[0].replace("_", "-")
+        raise InputError(None, f"--{option}: {error}") from None
+
+
+def _diagnoses_to_correct(model, batch, alpha, method, rng):
+    """D and x_f for ``correct`` without --diagnoses: the paper's search settings, Σ as the
+    model has it, α = 0.2 for the middle-of-R method (CORRECTION_ALPHA)."""
+    from execmodel.core.correction import CORRECTION_ALPHA
+
+    from .common import run_diagnosis
+
+    if alpha is None and method == "centre":
+        alpha = CORRECTION_ALPHA
+    search = _search_params(model, 50, alpha, 200, None, 0.05, 200)
+    result = run_diagnosis(model, batch, search, rng)
+    return result.relations, result.falsifying
 
 
 def sweep(
@@ -1089,29 +1092,10 @@ def run(
     Example: execmodel run /data/hsr/2026-12-13/ --preconditions paper.toml -o nightly/
     """
     _set_quiet(quiet)
-    import numpy as np
-    from execmodel.core.correction import CORRECTION_ALPHA, CorrectionParams, correct_failures
-    from execmodel.core.handle_grasp import HANDLE_GRASP
-    from execmodel.core.model import retrain_model
-    from execmodel.formats.atomic import atomic_outputs
-    from execmodel.formats.diagnoses import diagnosis_columns
     from execmodel.formats.inputs import check_output
-    from execmodel.formats.model_file import ModelFile, provenance, read_model, write_model
 
     from . import report
-    from .common import (
-        draw_failures,
-        failure_batch,
-        learn_from,
-        load_logs,
-        of_action,
-        parse_preconditions,
-        resolve_profile,
-        run_diagnosis,
-        usable_success_model,
-        write_diagnoses,
-        write_synthetic,
-    )
+    from .common import load_logs
 
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
@@ -1126,6 +1110,44 @@ def run(
     inputs = [*files, *([model_path] if model_path else [])]
     for target in targets.values():
         check_output(target, inputs, (Path(target).suffix.lower(),), force=force)
+    nightly = _nightly(experiences, files, model_path, preconditions, seed, targets)
+    summary = _write_nightly(nightly, experiences, files, inputs, targets, profile, seed)
+    report.ran(summary, output_dir)
+    _emit_json(as_json, summary)
+
+
+@dataclass
+class _Nightly:
+    """What ``run`` computed, before anything is written."""
+
+    model_file: object
+    batch: object
+    search: object
+    diagnoses: object
+    moved: object
+    corrections: object
+    retrained: object
+
+
+def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _Nightly:
+    """Learn (or read) the model, diagnose, correct (the middle of R, from relations found in
+    a fifth of the runs) and retrain, in one pass over the logs' experiences."""
+    import numpy as np
+    from execmodel.core.correction import CORRECTION_ALPHA
+    from execmodel.core.handle_grasp import HANDLE_GRASP
+    from execmodel.core.model import retrain_model
+    from execmodel.formats.model_file import ModelFile, provenance, read_model
+
+    from .common import (
+        correct_logged,
+        failure_batch,
+        learn_from,
+        of_action,
+        parse_preconditions,
+        run_diagnosis,
+        usable_success_model,
+    )
+
     if model_path is None:
         model, _ = learn_from(experiences, files, parse_preconditions(preconditions, HANDLE_GRASP))
         model_file = ModelFile(model, provenance(files, "run"))
@@ -1137,58 +1159,57 @@ def run(
     rng = np.random.default_rng(seed)
     search = _search_params(model, 50, None, 200, None, 0.05, 200)
     diagnoses = run_diagnosis(model, batch, search, rng)
-    # Corrections move every parameter a relation was found on in a fifth of the runs.
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
-    sm = model.success_model
-    corrections = correct_failures(
-        batch.batch,
-        moved,
-        diagnoses.falsifying,
-        sm.predict,
-        CorrectionParams(),
-        rng,
-        successes=sm.train_params[sm.train_success >= 0.5],
-    )
+    corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, rng)
     ok = corrections.ok
     retrained = retrain_model(model, batch.params[ok], corrections.corrected[ok])
+    return _Nightly(model_file, batch, search, diagnoses, moved, corrections, retrained)
+
+
+def _write_nightly(n: _Nightly, experiences, files, inputs, targets, profile, seed) -> dict:
+    """Every output of ``run``, or none of them; returns the summary."""
+    from execmodel.formats.atomic import atomic_outputs
+    from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.model_file import ModelFile, provenance, write_model
+
+    from . import report
+    from .common import draw_failures, resolve_profile, write_diagnoses, write_synthetic
+
     frame = resolve_profile(profile).frame
+    model, model_file, batch = n.model_file.model, n.model_file, n.batch
     with atomic_outputs(list(targets.values())) as temporary:
         written = dict(zip(targets, temporary, strict=True))
         if "model.json" in written:
-            model_file = ModelFile(
-                model,
-                model_file.provenance,
-                write_model(written["model.json"], model, model_file.provenance),
-            )
+            sha = write_model(written["model.json"], model, model_file.provenance)
+            model_file = ModelFile(model, model_file.provenance, sha)
         columns = diagnosis_columns(
-            batch.failures, diagnoses, batch.expected, model_file, search, seed
+            batch.failures, n.diagnoses, batch.expected, model_file, n.search, seed
         )
         write_diagnoses(written["diagnoses.parquet"], columns, batch.failures, frame)
         write_synthetic(
             written["corrections.parquet"],
             batch.failures,
-            corrections,
-            moved,
-            diagnoses.falsifying,
+            n.corrections,
+            n.moved,
+            n.diagnoses.falsifying,
             frame,
         )
-        write_model(written["retrained.json"], retrained, provenance(inputs, "run"))
+        write_model(written["retrained.json"], n.retrained, provenance(inputs, "run"))
         summary = {
             "experiences": len(experiences),
             "failures": len(batch.failures),
-            "diagnosed": int(diagnoses.found.sum()),
+            "diagnosed": int(n.diagnoses.found.sum()),
             "relations": report.relation_counts(columns["relations"]),
             "causes": report.cause_counts(columns["relations"]),
-            "corrected": int(ok.sum()),
-            "corrected_from_violation": corrections.how.count("from_violation"),
-            "training_experiences": len(retrained.success_model.train_success),
+            "corrected": int(n.corrections.ok.sum()),
+            "corrected_from_violation": n.corrections.how.count("from_violation"),
+            "training_experiences": len(n.retrained.success_model.train_success),
             "outputs": [str(t) for t in targets.values()],
         }
         written["report.md"].write_text(report.nightly_markdown(summary, columns, files))
-        if plot is not None:
-            draw_failures(written["plot"], batch, columns["relations"], corrections.corrected)
-    report.ran(summary, output_dir)
-    _emit_json(as_json, summary)
+        if "plot" in written:
+            draw_failures(written["plot"], batch, columns["relations"], n.corrections.corrected)
+    return summary
 
 
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.

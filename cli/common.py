@@ -463,3 +463,19 @@ def draw_failures(plot: Path, batch: LoggedFailures, relations, corrected=None) 
         corrected,
         title=f"{len(batch.failures)} failed grasps, by diagnosed cause",
     )
+
+
+def correct_logged(model, logged: LoggedFailures, diagnosed, falsifying, correction, rng):
+    """Corrections of the logged failures with the model's F (``correction`` None: defaults)."""
+    from execmodel.core.correction import CorrectionParams, correct_failures
+
+    f = model.success_model
+    return correct_failures(
+        logged.batch,
+        diagnosed,
+        falsifying,
+        f.predict,
+        correction or CorrectionParams(),
+        rng,
+        successes=f.train_params[f.train_success >= 0.5],
+    )
