@@ -636,36 +636,11 @@ def correct(
     diagnoses_path: Annotated[
         Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.", metavar="FILE")
     ] = None,
-    method: Annotated[
-        str,
-        typer.Option(
-            help="'centre': moved parameters to the middle of the region where the "
-            "preconditions hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F).",
-            metavar="TEXT",
-        ),
-    ] = "centre",
-    min_success: Annotated[
-        float,
-        typer.Option(
-            help="Corrections whose predicted success F is below this are not made.",
-            metavar="FLOAT",
-        ),
-    ] = 0.0,
-    kappa: Annotated[
-        float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.", metavar="FLOAT")
-    ] = 2.0,
-    candidates: Annotated[
-        int, typer.Option(help="s_max: Algorithm 2's candidates.", metavar="N")
-    ] = 10,
-    alpha: Annotated[
-        float | None,
-        typer.Option(
-            help="α of the diagnosis run here when --diagnoses is not given (default: 0.2 with "
-            "--method centre, as moving a parameter that was not a cause to the middle of R "
-            "costs nothing; the model's α with --method paper).",
-            metavar="FLOAT",
-        ),
-    ] = None,
+    method: MethodOption = "centre",
+    min_success: MinSuccessOption = 0.0,
+    kappa: KappaOption = 2.0,
+    candidates: CandidatesOption = 10,
+    alpha: CorrectionAlphaOption = None,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -680,22 +655,16 @@ def correct(
     """
     _set_quiet(quiet)
     import numpy as np
-    from execmodel.core.correction import BELOW_MIN_SUCCESS
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
-    from . import report
     from .common import (
         correct_logged,
-        correction_words,
-        draw_failures,
         failure_batch,
         load_diagnoses_for,
         load_logs,
         of_action,
-        resolve_profile,
         usable_success_model,
-        write_synthetic,
     )
 
     model_file = read_model(model_path)
@@ -717,16 +686,27 @@ def correct(
     else:
         diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, rng)
     corrections = correct_logged(model, batch, diagnosed, falsifying, correction, rng)
-    if plot is not None:
-        draw_failures(
-            plot,
-            batch,
-            [[model.library.names[k] for k in np.flatnonzero(row)] for row in diagnosed],
-            corrections.corrected,
-        )
-    write_synthetic(
-        output, failures, corrections, diagnosed, falsifying, resolve_profile(profile).frame
+    _write_corrections(
+        output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
     )
+
+
+def _write_corrections(
+    output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
+) -> None:
+    """``correct``'s figure, synthetic experiences, report and summary."""
+    import numpy as np
+    from execmodel.core.correction import BELOW_MIN_SUCCESS
+
+    from . import report
+    from .common import correction_words, draw_failures, resolve_profile, write_synthetic
+
+    failures = batch.failures
+    if plot is not None:
+        relations = [[model.library.names[k] for k in np.flatnonzero(r)] for r in diagnosed]
+        draw_failures(plot, batch, relations, corrections.corrected)
+    frame = resolve_profile(profile).frame
+    write_synthetic(output, failures, corrections, diagnosed, falsifying, frame)
     report.corrected(failures, corrections, output, correction_words(failures, corrections))
     _emit_json(
         as_json,
@@ -738,6 +718,37 @@ def correct(
             "output": str(output),
         },
     )
+
+
+MethodOption = Annotated[
+    str,
+    typer.Option(
+        help="'centre': moved parameters to the middle of the region where the preconditions "
+        "hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F).",
+        metavar="TEXT",
+    ),
+]
+MinSuccessOption = Annotated[
+    float,
+    typer.Option(
+        help="Corrections whose predicted success F is below this are not made.", metavar="FLOAT"
+    ),
+]
+KappaOption = Annotated[
+    float, typer.Option(help="κ: gamma shape of Algorithm 2's steps.", metavar="FLOAT")
+]
+CandidatesOption = Annotated[
+    int, typer.Option(help="s_max: Algorithm 2's candidates.", metavar="N")
+]
+CorrectionAlphaOption = Annotated[
+    float | None,
+    typer.Option(
+        help="α of the diagnosis run here when --diagnoses is not given (default: 0.2 with "
+        "--method centre, as moving a parameter that was not a cause to the middle of R costs "
+        "nothing; the model's α with --method paper).",
+        metavar="FLOAT",
+    ),
+]
 
 
 def _correction_params(kappa: float, candidates: int, method: str, min_success: float):
@@ -807,14 +818,10 @@ def sweep(
     0.05:2:100 -o sweep.parquet --plot fig3a.png
     """
     _set_quiet(quiet)
-    import numpy as np
-    from execmodel.core.diagnosis import SearchParams, diagnose_failures
-    from execmodel.core.search_tuning import sweep as sweep_diagnoses
     from execmodel.core.search_tuning import sweep_values
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
-    from execmodel.formats.plots import write_sweep_figure
-    from execmodel.formats.tables import TABLE_SUFFIXES, sweep_table, write_table
+    from execmodel.formats.tables import TABLE_SUFFIXES
 
     from . import report
     from .common import annotated_failures, failure_batch, load_logs, of_action, parse_values
@@ -834,36 +841,8 @@ def sweep(
     base = _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     batch = failure_batch(of_action(experiences, model.action), model)
     batch, truth = annotated_failures(batch, model.library)
-    with report.progress("Sweeping", len(chosen) * repeats) as advance:
-
-        def diagnose_at(search: SearchParams, run_seed: int) -> np.ndarray:
-            found = diagnose_failures(
-                batch.batch,
-                search,
-                np.random.default_rng(run_seed),
-            ).relations
-            advance(1)
-            return found
-
-        try:
-            rows = sweep_diagnoses(
-                diagnose_at, truth, base, model.sigma_anchor, parameter, chosen, repeats, seed
-            )
-        except ValueError as error:
-            raise InputError(None, f"--values: {error}") from None
-    if plot is not None:  # first, so that a figure that cannot be drawn leaves no table
-        correct = np.array([r.counts.correct for r in rows]).reshape(len(chosen), repeats)
-        wrong = np.array([r.counts.false_positives for r in rows]).reshape(len(chosen), repeats)
-        write_sweep_figure(
-            plot,
-            parameter,
-            chosen,
-            correct,
-            wrong,
-            int(truth.sum()),
-            title=f"{len(batch.failures)} annotated failures",
-        )
-    write_table(output, sweep_table(rows))
+    rows = _sweep_rows(model, batch, truth, base, parameter, chosen, repeats, seed)
+    _write_sweep(output, plot, rows, parameter, chosen, repeats, truth, len(batch.failures))
     report.swept(parameter, rows, output, plot)
     _emit_json(
         as_json,
@@ -877,6 +856,53 @@ def sweep(
             "plot": None if plot is None else str(plot),
         },
     )
+
+
+def _sweep_rows(model, batch, truth, base, parameter, chosen, repeats, seed):
+    """The sweep's diagnoses, with a progress bar on a terminal."""
+    import numpy as np
+    from execmodel.core.diagnosis import diagnose_failures
+    from execmodel.core.search_tuning import sweep as sweep_diagnoses
+
+    from . import report
+
+    with report.progress("Sweeping", len(chosen) * repeats) as advance:
+
+        def diagnose_at(search, run_seed: int) -> np.ndarray:
+            found = diagnose_failures(batch.batch, search, np.random.default_rng(run_seed))
+            advance(1)
+            return found.relations
+
+        try:
+            return sweep_diagnoses(
+                diagnose_at, truth, base, model.sigma_anchor, parameter, chosen, repeats, seed
+            )
+        except ValueError as error:
+            raise InputError(None, f"--values: {error}") from None
+
+
+def _write_sweep(output, plot, rows, parameter, chosen, repeats, truth, failures) -> None:
+    """The table and, with ``plot``, the figure: both or neither."""
+    import numpy as np
+    from execmodel.formats.atomic import atomic_outputs
+    from execmodel.formats.plots import write_sweep_figure
+    from execmodel.formats.tables import sweep_table, write_table
+
+    targets = [output] if plot is None else [output, plot]
+    with atomic_outputs(targets) as temporary:
+        write_table(temporary[0], sweep_table(rows), like=output)
+        if plot is not None:
+            correct = np.array([r.counts.correct for r in rows]).reshape(len(chosen), repeats)
+            wrong = np.array([r.counts.false_positives for r in rows]).reshape(len(chosen), -1)
+            write_sweep_figure(
+                temporary[1],
+                parameter,
+                chosen,
+                correct,
+                wrong,
+                int(truth.sum()),
+                title=f"{failures} annotated failures",
+            )
 
 
 def tune(
@@ -914,10 +940,7 @@ def tune(
     Example: execmodel tune annotated.parquet -m model.json -o tuned.json
     """
     _set_quiet(quiet)
-    import numpy as np
-    from execmodel.core.diagnosis import diagnose_failures
     from execmodel.core.model import SearchDefaults
-    from execmodel.core.search_tuning import PER_PARAMETER_RATIOS, TUNING_RATIOS, tune_search
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import provenance, read_model, write_model
 
@@ -937,6 +960,25 @@ def tune(
     base = _search_params(model, runs, None, samples, 1.0, expansion, max_expansions)
     batch = failure_batch(of_action(experiences, model.action), model)
     batch, truth = annotated_failures(batch, model.library)
+    tuned = _tune(model, batch, truth, base, seed, min_precision, folds, per_parameter)
+    sigma = tuple(r * a for r, a in zip(tuned.ratios, model.sigma_anchor, strict=True))
+    new_model = replace(model, search=SearchDefaults(sigma=sigma, alpha=tuned.alpha))
+    origin = provenance([*files, model_path], "tune")
+    origin["tuning"] = tuning_summary(tuned, len(batch.failures))
+    write_model(output, new_model, origin)
+    report.tuned(tuned, sigma, len(batch.failures), output)
+    _emit_json(as_json, {**tuning_summary(tuned, len(batch.failures)), "model": str(output)})
+
+
+def _tune(model, batch, truth, base, seed, min_precision, folds, per_parameter):
+    """Algorithm 1's support at every Σ of the grid (one seed for all), then the choice by
+    cross-validation; a progress bar on a terminal."""
+    import numpy as np
+    from execmodel.core.diagnosis import diagnose_failures
+    from execmodel.core.search_tuning import PER_PARAMETER_RATIOS, TUNING_RATIOS, tune_search
+
+    from . import report
+
     n_params = len(model.sigma_anchor)
     grid = len(PER_PARAMETER_RATIOS) ** n_params if per_parameter else len(TUNING_RATIOS)
     with report.progress("Tuning", grid) as advance:
@@ -944,15 +986,11 @@ def tune(
         def support_of(ratios: tuple[float, ...]) -> np.ndarray:
             sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
             search = replace(base, sigma=sigma)
-            found = diagnose_failures(
-                batch.batch,
-                search,
-                np.random.default_rng(seed),
-            ).support
+            found = diagnose_failures(batch.batch, search, np.random.default_rng(seed))
             advance(1)
-            return found
+            return found.support
 
-        tuned = tune_search(
+        return tune_search(
             support_of,
             truth,
             n_params,
@@ -961,13 +999,6 @@ def tune(
             folds=folds,
             per_parameter=per_parameter,
         )
-    sigma = tuple(r * a for r, a in zip(tuned.ratios, model.sigma_anchor, strict=True))
-    new_model = replace(model, search=SearchDefaults(sigma=sigma, alpha=tuned.alpha))
-    origin = provenance([*files, model_path], "tune")
-    origin["tuning"] = tuning_summary(tuned, len(batch.failures))
-    write_model(output, new_model, origin)
-    report.tuned(tuned, sigma, len(batch.failures), output)
-    _emit_json(as_json, {**tuning_summary(tuned, len(batch.failures)), "model": str(output)})
 
 
 def retrain(

@@ -12,11 +12,12 @@ from .atomic import atomic_output
 TABLE_SUFFIXES = (".parquet", ".csv")
 
 
-def write_table(target: str | Path, table: pa.Table) -> None:
-    """Write ``table`` atomically as Parquet, or as CSV when ``target`` ends in ``.csv``."""
+def write_table(target: str | Path, table: pa.Table, like: str | Path | None = None) -> None:
+    """Write ``table`` atomically as Parquet, or as CSV when ``target`` (or ``like``, when the
+    target is a temporary file) ends in ``.csv``."""
     target = Path(target)
     with atomic_output(target) as temporary:
-        if target.suffix.lower() == ".csv":
+        if Path(like or target).suffix.lower() == ".csv":
             import pyarrow.csv as csv
 
             csv.write_csv(table, temporary)
