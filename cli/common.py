@@ -23,10 +23,10 @@ from execmodel.formats.experiences import (
     synthetic_experiences,
 )
 from execmodel.formats.logs import read_diagnoses_file, read_logs
-from execmodel.formats.mcap_results import AttemptScene
 from execmodel.formats.outputs import write_diagnoses_output, write_synthetic_output
 from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
 from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profile
+from execmodel.formats.scenes import attempt_scenes
 
 from . import report
 
@@ -137,38 +137,9 @@ def write_diagnoses(
     scenes are cheap to build, and the output module decides whether they are written)."""
     table = diagnoses_table(columns)
     falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
-    scenes = [
-        _scene(
-            failures,
-            i,
-            frame,
-            falsifying[i] if columns["relations"][i] else None,
-            None,
-            columns["explanation"][i],
-        )
-        for i in range(len(failures))
-    ]
+    falsifying[[not found for found in columns["relations"]]] = np.nan  # no x_f to draw
+    scenes = attempt_scenes(failures, frame, columns["explanation"], falsifying)
     write_diagnoses_output(target, table, scenes)
-
-
-def _scene(
-    failures: Experiences,
-    i: int,
-    frame: str,
-    falsifying: np.ndarray | None,
-    corrected: np.ndarray | None,
-    label: str,
-) -> AttemptScene:
-    return AttemptScene(
-        episode_id=str(failures.episode_id[i]),
-        stamp_ns=int(failures.stamp[i].astype("datetime64[ns]").astype(np.int64)),
-        frame=frame,
-        box=failures.boxes[i],
-        failed=failures.gripper[i],
-        falsifying=falsifying,
-        corrected=corrected,
-        label=label,
-    )
 
 
 def load_diagnoses_for(
@@ -245,20 +216,13 @@ def write_synthetic(
         },
         kind="synthetic",
     )
-    scenes = []
-    for i in range(len(failures)):
-        found = bool(np.any(diagnosed[i]))
-        label = words[i] if ok[i] else f"not corrected: {corrections.reason[i]}"
-        scenes.append(
-            _scene(
-                failures,
-                i,
-                frame,
-                falsifying[i] + centres[i] if found else None,
-                corrections.corrected[i] + centres[i] if ok[i] else None,
-                label,
-            )
-        )
+    labels = [
+        word if made else f"not corrected: {why}"
+        for word, made, why in zip(words, ok, corrections.reason, strict=True)
+    ]
+    found = np.asarray(diagnosed, dtype=bool).any(axis=1)
+    points = np.where(found[:, None], falsifying + centres, np.nan)
+    scenes = attempt_scenes(failures, frame, labels, points, corrections.corrected + centres)
     write_synthetic_output(target, table, scenes)
 
 
@@ -426,24 +390,19 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
 
     experiences = of_action(experiences, HANDLE_GRASP.action)
     labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
-    if len(labelled) < 2:
-        raise InputError(files[0], "fewer than two labelled experiences to learn from")
-    if not labelled.success.any():
-        raise InputError(files[0], "no successful experience: preconditions and F need some")
-    flat = np.flatnonzero(np.any(labelled.boxes[:, 3:] - labelled.boxes[:, :3] <= 0, axis=0))
-    if len(flat):
-        axes = ", ".join("xyz"[a] for a in flat)
-        raise InputError(files[0], f"every box has zero size along {axes}: Σ anchor would be 0")
     params, half = failure_arrays(labelled)
     with report.status(f"Fitting the success model on {len(labelled)} experiences"):
-        model = learn_model(
-            HANDLE_GRASP,
-            params,
-            half,
-            labelled.success,
-            labelled.mode.tolist(),
-            preconditions=given,
-        )
+        try:
+            model = learn_model(
+                HANDLE_GRASP,
+                params,
+                half,
+                labelled.success,
+                labelled.mode.tolist(),
+                preconditions=given,
+            )
+        except ValueError as error:  # the data cannot make a model: say so of the logs
+            raise InputError(files[0], str(error)) from None
     return model, labelled
 
 

@@ -106,7 +106,19 @@ def learn_model(
     modes: ``(N,)`` modes.
     thresholds: relation thresholds (library defaults where absent).
     preconditions: given preconditions, replacing the learned ones (the operator's hand-set R).
+
+    Raises ValueError for data that cannot make a model: fewer than two experiences, no
+    success, or boxes of zero size along an axis (the Σ anchor would be 0).
     """
+    success = np.asarray(success, dtype=bool)
+    if len(success) < 2:
+        raise ValueError("fewer than two labelled experiences to learn from")
+    if not success.any():
+        raise ValueError("no successful experience: preconditions and F need some")
+    flat = np.flatnonzero(np.all(np.asarray(half_sizes) <= 0, axis=0))
+    if len(flat):
+        axes = ", ".join(library.parameter_names[a] for a in flat)
+        raise ValueError(f"every box has zero size along {axes}: Σ anchor would be 0")
     values = library.thresholds(thresholds)
     if preconditions is None:
         relation_values = library.evaluate(params, half_sizes, values)
