@@ -1021,8 +1021,7 @@ def retrain(
     Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
     """
     _set_quiet(quiet)
-    import numpy as np
-    from execmodel.core.model import retrain_model
+    from execmodel.core.model import corrected_failures, retrain_model
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import provenance, read_model, write_model
 
@@ -1036,12 +1035,8 @@ def retrain(
     synthetic = experiences.take(experiences.synthetic)
     if len(synthetic) == 0:
         raise InputError(files[0], "no synthetic experiences (write them with `correct`)")
-    corrected_ids = set(synthetic.source_episode_id.tolist())
-    failed = experiences.take(
-        experiences.failed
-        & ~experiences.synthetic
-        & np.isin(experiences.episode_id, list(corrected_ids))
-    )
+    e = experiences
+    failed = e.take(corrected_failures(e.failed, e.synthetic, e.episode_id, e.source_episode_id))
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
     try:

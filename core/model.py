@@ -132,6 +132,19 @@ def learn_model(
     )
 
 
+def corrected_failures(
+    failed: np.ndarray, synthetic: np.ndarray, episode_ids: np.ndarray, source_ids: np.ndarray
+) -> np.ndarray:
+    """``(N,)`` bool: the real failures that a synthetic experience corrects.
+
+    ``failed`` and ``synthetic`` flag the N rows; ``episode_ids`` are their ids and
+    ``source_ids`` the failures the synthetic rows correct (None elsewhere). These failures go
+    into the retrained F as 0, their corrections as 1.
+    """
+    corrected = {s for s, is_synthetic in zip(source_ids, synthetic, strict=True) if is_synthetic}
+    return failed & ~synthetic & np.isin(episode_ids, list(corrected))
+
+
 def retrain_model(
     model: ExecutionModel,
     failed_params: np.ndarray,
