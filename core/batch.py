@@ -12,7 +12,7 @@ from .relations import AxisSegments, RelationLibrary, axis_segments
 
 @dataclass(frozen=True)
 class FailureBatch:
-    """F failed parameterisations, their boxes and the preconditions R_q of their modes.
+    """N failed parameterisations, their boxes and the preconditions R_q of their modes.
 
     Diagnosis (Algorithm 1) and correction (Algorithm 2) take one of these.
 
@@ -21,13 +21,13 @@ class FailureBatch:
     library : RelationLibrary
         The action's relations (M, disjoint groups).
     params : ndarray
-        ``(F, P)`` failed parameters x, relative to the box centre, metres.
+        ``(N, P)`` failed parameters x, relative to the box centre, metres.
     half_sizes : ndarray
-        ``(F, P)`` half the detected box size, metres.
+        ``(N, P)`` half the detected box size, metres.
     thresholds : mapping
         Relation thresholds, metres.
     required, expected : ndarray
-        ``(F, n_relations)`` bool: whether each relation is a precondition of the failure's
+        ``(N, n_relations)`` bool: whether each relation is a precondition of the failure's
         mode, and its precondition value.
     """
 
@@ -41,7 +41,7 @@ class FailureBatch:
     def __post_init__(self) -> None:
         params = np.asarray(self.params, dtype=float)
         if params.ndim != 2 or params.shape[1] != self.library.n_parameters:
-            raise ValueError(f"params must be (F, {self.library.n_parameters})")
+            raise ValueError(f"params must be (N, {self.library.n_parameters})")
         shape = (params.shape[0], len(self.library.relations))
         object.__setattr__(self, "params", params)
         object.__setattr__(

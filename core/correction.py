@@ -87,15 +87,15 @@ class CorrectionParams:
 
 @dataclass(frozen=True)
 class Corrections:
-    """Corrections of F failures.
+    """Corrections of N failures.
 
     Attributes
     ----------
-    corrected: ``(F, n_parameters)`` x*, relative to the box centre, metres (NaN when none).
-    predicted_success: ``(F,)`` F(x*) (NaN when none).
-    valid_candidates: ``(F,)`` number of candidates that satisfied R_q.
-    reason: ``(F,)`` why there is no correction, "" when there is one.
-    how: ``(F,)`` ``"local"`` or ``"from_violation"`` (how the correction started).
+    corrected: ``(N, n_parameters)`` x*, relative to the box centre, metres (NaN when none).
+    predicted_success: ``(N,)`` F(x*) (NaN when none).
+    valid_candidates: ``(N,)`` number of candidates that satisfied R_q.
+    reason: ``(N,)`` why there is no correction, "" when there is one.
+    how: ``(N,)`` ``"local"`` or ``"from_violation"`` (how the correction started).
     """
 
     corrected: np.ndarray
@@ -113,7 +113,7 @@ def correct_failures(
     batch: FailureBatch,
     diagnosed: np.ndarray,
     falsifying: np.ndarray,
-    success: Callable[[np.ndarray], np.ndarray],
+    predict_success: Callable[[np.ndarray], np.ndarray],
     correction: CorrectionParams,
     rng: np.random.Generator,
     successes: np.ndarray | None = None,
@@ -123,9 +123,9 @@ def correct_failures(
     Parameters
     ----------
     batch: the failures x (relative to their box centres), boxes and preconditions R_q.
-    diagnosed: ``(F, n_relations)`` bool, the accepted diagnoses D.
-    falsifying: ``(F, P)`` x_f, relative to the box centre, metres.
-    success: the success model F, ``(M, P) -> (M,)`` in [0, 1].
+    diagnosed: ``(N, n_relations)`` bool, the accepted diagnoses D.
+    falsifying: ``(N, P)`` x_f, relative to the box centre, metres.
+    predict_success: the success model F, ``(M, P) -> (M,)`` in [0, 1].
     correction: the method, κ, s_max and the least predicted success.
     rng: the only source of randomness (``method="paper"``).
     successes: ``(S, P)`` the model's successful experiences, relative to their box centres;
@@ -139,7 +139,7 @@ def correct_failures(
     lows, highs = _intervals(batch)
     start = np.clip(params, lows + _INSIDE, highs - _INSIDE)  # the nearest point where R holds
     from_violation = violated.any(axis=1)
-    moved = ((diagnosed | violated).astype(np.int8) @ on_axis.astype(np.int8)) > 0  # (F, P)
+    moved = ((diagnosed | violated).astype(np.int8) @ on_axis.astype(np.int8)) > 0  # (N, P)
 
     if correction.method == "centre":
         targets = _centres(lows, highs, params, successes)
@@ -155,7 +155,7 @@ def correct_failures(
     scores = np.full(n_failures * s_max, -np.inf)
     chosen = usable.reshape(-1)
     if chosen.any():
-        scores[chosen] = success(flat[chosen])
+        scores[chosen] = predict_success(flat[chosen])
     scores = scores.reshape(n_failures, s_max)
     best = np.argmax(scores, axis=1)
     rows = np.arange(n_failures)
@@ -190,7 +190,7 @@ def correct_failures(
 
 
 def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
-    """``(lows, highs)``, each ``(F, P)``: per axis, the interval where the preconditions on it
+    """``(lows, highs)``, each ``(N, P)``: per axis, the interval where the preconditions on it
     hold that contains the parameter, or the nearest one (±inf where unbounded, NaN where the
     preconditions hold nowhere on the axis).
 
@@ -225,7 +225,7 @@ def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
 def _centres(
     lows: np.ndarray, highs: np.ndarray, params: np.ndarray, successes: np.ndarray | None
 ) -> np.ndarray:
-    """``(F, P)``: the middle of each interval; on an interval open on one side, the median of
+    """``(N, P)``: the middle of each interval; on an interval open on one side, the median of
     the successes inside it (the finite end otherwise); unbounded: the parameter itself."""
     centres = (lows + highs) / 2
     for axis in range(params.shape[1]):
@@ -253,7 +253,7 @@ def _algorithm_2(
     correction: CorrectionParams,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """``(F, s_max, P)`` candidates start + Q_j, Q_jφ = -sgn(Δx_φ)·Γ(κ, |Δx_φ|).
+    """``(N, s_max, P)`` candidates start + Q_j, Q_jφ = -sgn(Δx_φ)·Γ(κ, |Δx_φ|).
 
     A parameter that violates R as commanded has no Δx (x_f = x): its steps go on into the
     interval, with θ = the distance from the start to the interval's middle.

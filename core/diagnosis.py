@@ -113,16 +113,16 @@ class SearchParams:
 
 @dataclass(frozen=True)
 class Diagnoses:
-    """Diagnosis of F failures.
+    """Diagnosis of N failures.
 
     Attributes
     ----------
-    relations: ``(F, n_relations)`` bool, the accepted diagnoses D.
-    support: ``(F, n_relations)`` fraction of the n runs whose D held each relation.
-    falsifying: ``(F, n_parameters)`` x_f, relative to the box centre, metres.
-    expansions: ``(F,)`` median number of search-region growths the runs needed.
-    exhausted_runs: ``(F,)`` runs that reached ``max_expansions`` without a diagnosis.
-    already_violated: ``(F, n_relations)`` preconditions the failed parameters violate as
+    relations: ``(N, n_relations)`` bool, the accepted diagnoses D.
+    support: ``(N, n_relations)`` fraction of the n runs whose D held each relation.
+    falsifying: ``(N, n_parameters)`` x_f, relative to the box centre, metres.
+    expansions: ``(N,)`` median number of search-region growths the runs needed.
+    exhausted_runs: ``(N,)`` runs that reached ``max_expansions`` without a diagnosis.
+    already_violated: ``(N, n_relations)`` preconditions the failed parameters violate as
         they stand.
     """
 
@@ -135,7 +135,7 @@ class Diagnoses:
 
     @property
     def found(self) -> np.ndarray:
-        """``(F,)`` bool: at least one relation was accepted."""
+        """``(N,)`` bool: at least one relation was accepted."""
         return self.relations.any(axis=1)
 
 
@@ -217,9 +217,9 @@ def diagnose_failures(
 
 
 def _segment_masses(edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray) -> np.ndarray:
-    """Gaussian mass of each segment: ``(F, n_rounds, S)`` for edges ``(F, S + 1)``.
+    """Gaussian mass of each segment: ``(N, n_rounds, S)`` for edges ``(N, S + 1)``.
 
-    ``centre`` is ``(F,)`` and ``sigma`` ``(n_rounds,)``. Upper-tail segments are computed from the
+    ``centre`` is ``(N,)`` and ``sigma`` ``(n_rounds,)``. Upper-tail segments are computed from the
     survival function so that small masses far from the mean keep their precision.
     """
     z = (edges[:, None, :] - centre[:, None, None]) / sigma[None, :, None]
@@ -316,10 +316,10 @@ class _Rounds:
     """What every search round of every failure of a chunk looks like, computed once.
 
     Per parameter p: ``segments[p]`` (its line cut where its relations change), ``masses[p]``
-    ``(F, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside),
-    ``codes[p]`` ``(F, S)`` the violation pattern of each segment. ``log_inside`` ``(F,
-    n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(F, n_rounds)``:
-    log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(F, n_rounds, P)``:
+    ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside),
+    ``codes[p]`` ``(N, S)`` the violation pattern of each segment. ``log_inside`` ``(F,
+    n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(N, n_rounds)``:
+    log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(N, n_rounds, P)``:
     the sum of ``log_inside`` over parameters p and after.
     """
 
@@ -366,7 +366,7 @@ def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
 def run_algorithm_1(
     batch: FailureBatch, search: SearchParams, rng: np.random.Generator
 ) -> RunResults:
-    """The n single runs of Algorithm 1 for each of F failures: results for R = F × n runs.
+    """The n single runs of Algorithm 1 for each of N failures: results for R = N × n runs.
 
     Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f. Each pass
     of the loop takes every active run to its next productive round (step 1) and draws that

@@ -43,7 +43,7 @@ class Counts(RelationScores):
 
 
 def count(found: np.ndarray, truth: np.ndarray) -> Counts:
-    """Counts of ``(F, n_relations)`` diagnosed relations against annotated ones (both bool)."""
+    """Counts of ``(N, n_relations)`` diagnosed relations against annotated ones (both bool)."""
     return Counts(
         correct=int((found & truth).sum()),
         false_positives=int((found & ~truth).sum()),
@@ -98,9 +98,9 @@ def sweep(
     Parameters
     ----------
     diagnose : callable
-        ``(search, seed) -> (F, n_relations)`` bool accepted diagnoses of the failures.
+        ``(search, seed) -> (N, n_relations)`` bool accepted diagnoses of the failures.
     truth : ndarray
-        ``(F, n_relations)`` bool, the annotated relations.
+        ``(N, n_relations)`` bool, the annotated relations.
     base : SearchParams
         The settings that the sweep does not vary.
     anchor : sequence of float
@@ -166,9 +166,9 @@ def tune_search(
     Parameters
     ----------
     support_of : callable
-        ``(ratios per parameter) -> (F, n_relations)`` support of each relation over the n runs.
+        ``(ratios per parameter) -> (N, n_relations)`` support of each relation over the n runs.
     truth : ndarray
-        ``(F, n_relations)`` bool, the annotated relations.
+        ``(N, n_relations)`` bool, the annotated relations.
     rng : numpy.random.Generator
         Assigns failures to folds.
     min_precision : float, optional
@@ -189,13 +189,13 @@ def tune_search(
         grid = list(product(per_parameter_ratios, repeat=n_parameters))
     else:
         grid = [(r,) * n_parameters for r in ratios]
-    supports = np.stack([support_of(tuple(r)) for r in grid])  # (G, F, R)
+    supports = np.stack([support_of(tuple(r)) for r in grid])  # (G, N, R)
     thresholds = np.asarray(alphas, dtype=float)
     # found[g, a, f, r]: diagnoses with Σ g and α a; per-failure counts then sum over any fold.
     found = supports[:, None] > thresholds[None, :, None, None]
-    correct = (found & truth).sum(axis=3)  # (G, A, F)
+    correct = (found & truth).sum(axis=3)  # (G, A, N)
     false_positives = (found & ~truth).sum(axis=3)
-    ground = truth.sum(axis=1)  # (F,)
+    ground = truth.sum(axis=1)  # (N,)
     fold_of = rng.permutation(n_failures) % folds
 
     def best(members: np.ndarray) -> tuple[int, int]:

@@ -199,12 +199,10 @@ def _as_positions(positions: np.ndarray, n: int) -> np.ndarray:
     return positions
 
 
-def sample_handles(
-    n: int, rng: np.random.Generator, params: WorldParams = WorldParams()
-) -> Handles:
+def sample_handles(n: int, rng: np.random.Generator, world: WorldParams = WorldParams()) -> Handles:
     """Draw ``n`` real handles and the detector's noisy reports of them.
 
-    True handles have sizes and centres uniform in the ``handle_*_range`` of ``params``. The
+    True handles have sizes and centres uniform in the ``handle_*_range`` of ``world``. The
     detector adds Gaussian noise to the centre (std ``detection_centre_noise`` per axis, or
     ``detection_outlier_noise`` for a fraction ``detection_outlier_rate`` of detections) and
     multiplies each size by a log-normal factor ``exp(N(0, detection_size_noise))``, so detected
@@ -212,7 +210,7 @@ def sample_handles(
     """
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
-    p = params
+    p = world
     size_low = np.array(
         [p.handle_depth_range[0], p.handle_width_range[0], p.handle_height_range[0]]
     )
@@ -272,17 +270,17 @@ def nominal_grasp(boxes: np.ndarray, *, standoff: float = _FINGER_REACH / 2) -> 
     return np.column_stack([boxes[:, 0] - standoff, centre[:, 1], centre[:, 2]])
 
 
-def _cause_mask(true_boxes: np.ndarray, reached: np.ndarray, params: WorldParams) -> np.ndarray:
+def _cause_mask(true_boxes: np.ndarray, reached: np.ndarray, world: WorldParams) -> np.ndarray:
     """(N, len(CAUSES)) bool, which causes of failure hold for palms at ``reached``."""
     min_x, min_y, min_z, max_x, max_y, max_z = true_boxes.T
     x, y, z = reached.T
     centre_z = (min_z + max_z) / 2
-    pad = params.finger_pad_tolerance + params.finger_pad_fraction * (max_z - min_z) / 2
+    pad = world.finger_pad_tolerance + world.finger_pad_fraction * (max_z - min_z) / 2
     columns = {
-        "too_far": x < min_x - params.finger_reach,
-        "collision": x > min_x - params.palm_clearance,
-        "too_left": y > max_y - params.finger_margin,
-        "too_right": y < min_y + params.finger_margin,
+        "too_far": x < min_x - world.finger_reach,
+        "collision": x > min_x - world.palm_clearance,
+        "too_left": y > max_y - world.finger_margin,
+        "too_right": y < min_y + world.finger_margin,
         "too_high": z - centre_z > pad,
         "too_low": centre_z - z > pad,
     }
@@ -309,7 +307,7 @@ def execute_grasps(
     true_boxes: np.ndarray,
     commanded: np.ndarray,
     rng: np.random.Generator,
-    params: WorldParams = WorldParams(),
+    world: WorldParams = WorldParams(),
 ) -> GraspOutcomes:
     """Move the palm to ``commanded`` (N, 3) and grasp the real handles ``true_boxes`` (N, 6).
 
@@ -328,10 +326,10 @@ def execute_grasps(
     true_boxes = _as_boxes(true_boxes)
     n = true_boxes.shape[0]
     commanded = _as_positions(commanded, n)
-    reached = commanded + np.asarray(params.positioning_noise) * rng.standard_normal((n, 3))
-    slipped = rng.random(n) < params.slip_rate
+    reached = commanded + np.asarray(world.positioning_noise) * rng.standard_normal((n, 3))
+    slipped = rng.random(n) < world.slip_rate
 
-    mask = _cause_mask(true_boxes, reached, params)
+    mask = _cause_mask(true_boxes, reached, world)
     codes = mask.astype(np.int64) @ (1 << np.arange(len(CAUSES)))
     success = (codes == 0) & ~slipped
     return GraspOutcomes(
@@ -381,7 +379,7 @@ def simulate_session(
     seed: int,
     handles_seed: int | None = None,
     policy=None,
-    params: WorldParams = WorldParams(),
+    world: WorldParams = WorldParams(),
 ) -> Session:
     """A session of ``episodes`` attempts, the way ``execmodel simulate`` runs it.
 
@@ -394,12 +392,12 @@ def simulate_session(
         raise ValueError(f"episodes must be in [1, {MAX_EPISODES}]")
     handle_rng = np.random.default_rng(seed if handles_seed is None else handles_seed)
     rng = np.random.default_rng([seed, 1])  # policy and execution: independent of the handles
-    handles = sample_handles(episodes, handle_rng, params)
+    handles = sample_handles(episodes, handle_rng, world)
     if policy is None:
         commanded = random_policy(handles.detected_boxes, rng)
         proposed = np.ones(episodes, dtype=bool)
     else:
         commanded, proposed = policy(handles.detected_boxes, rng)
-    outcomes = execute_grasps(handles.true_boxes, np.nan_to_num(commanded), rng, params)
+    outcomes = execute_grasps(handles.true_boxes, np.nan_to_num(commanded), rng, world)
     others = other_handles_in_view(handles.detected_boxes, handle_rng)
     return Session(handles, commanded, proposed, outcomes, others)
