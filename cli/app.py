@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from execmodel.core.settings import CorrectionParams, SearchParams, SettingError
 from execmodel.formats.errors import InputError
 
 
@@ -114,46 +115,67 @@ MaxExpansionsOption = Annotated[int, typer.Option(metavar="N", help="Bound on re
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
 
 
-#: α when neither the command line nor the model's tuned settings give one (the paper's).
-DEFAULT_ALPHA = 0.8
-
-#: SearchParams' fields and the options that set them.
-SEARCH_OPTIONS = {
+#: The settings' fields and the options that set them (an error names the field).
+OPTION_OF_FIELD = {
     "sigma": "--sigma-ratio",
     "samples": "--samples",
     "expansion": "--expansion",
     "max_expansions": "--max-expansions",
     "runs": "--runs",
     "alpha": "--alpha",
+    "kappa": "--kappa",
+    "candidates": "--candidates",
+    "method": "--method",
+    "min_success": "--min-success",
+}
+
+
+def _settings(kind, **values):
+    """A settings object (SearchParams, CorrectionParams); a field out of bounds is bad input
+    naming the option that set it."""
+    try:
+        return kind(**values)
+    except SettingError as error:
+        option = OPTION_OF_FIELD.get(error.field)
+        raise InputError(None, f"{option}: {error}" if option else str(error)) from None
+
+
+#: The paper's search settings, as the command line's defaults (SearchParams' own).
+PAPER_SEARCH = {
+    "runs": SearchParams.runs,
+    "samples": SearchParams.samples,
+    "expansion": SearchParams.expansion,
+    "max_expansions": SearchParams.max_expansions,
 }
 
 
 def _search_params(model, runs, alpha, samples, sigma_ratio, expansion, max_expansions):
     """SearchParams from the options; Σ and α not given come from the model's tuned settings,
-    or else Σ = the anchor and α = 0.8 (the paper's)."""
-    from execmodel.core.diagnosis import SearchParams
-
+    or else Σ = the anchor and SearchParams' α (the paper's 0.8)."""
     tuned = model.search
     if sigma_ratio is not None:
         sigma = tuple(sigma_ratio * s for s in model.sigma_anchor)
     else:
         sigma = tuple(model.sigma_anchor) if tuned is None else tuned.sigma
     if alpha is None:
-        alpha = DEFAULT_ALPHA if tuned is None else tuned.alpha
-    try:
-        return SearchParams(
-            sigma=sigma,
-            samples=samples,
-            expansion=expansion,
-            max_expansions=max_expansions,
-            runs=runs,
-            alpha=alpha,
-        )
-    except ValueError as error:
-        # SearchParams' messages start with the field's name; say which option sets it.
-        message = str(error)
-        option = SEARCH_OPTIONS.get(message.split()[0], "")
-        raise InputError(None, f"{option}: {message}" if option else message) from None
+        alpha = SearchParams.alpha if tuned is None else tuned.alpha
+    return _settings(
+        SearchParams,
+        sigma=sigma,
+        samples=samples,
+        expansion=expansion,
+        max_expansions=max_expansions,
+        runs=runs,
+        alpha=alpha,
+    )
+
+
+def _paper_search(model, alpha):
+    """The paper's search settings, Σ (and α, unless given) as the model has them."""
+    p = PAPER_SEARCH
+    return _search_params(
+        model, p["runs"], alpha, p["samples"], None, p["expansion"], p["max_expansions"]
+    )
 
 
 def row_output(
@@ -564,12 +586,12 @@ def diagnose(
     output: Annotated[
         Path, typer.Option("--output", "-o", metavar="FILE", help="Diagnoses file to write.")
     ],
-    runs: RunsOption = 50,
+    runs: RunsOption = SearchParams.runs,
     alpha: AlphaOption = None,
-    samples: SamplesOption = 200,
+    samples: SamplesOption = SearchParams.samples,
     sigma_ratio: SigmaRatioOption = None,
-    expansion: ExpansionOption = 0.05,
-    max_expansions: MaxExpansionsOption = 200,
+    expansion: ExpansionOption = SearchParams.expansion,
+    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -636,10 +658,10 @@ def correct(
     diagnoses_path: Annotated[
         Path | None, typer.Option("--diagnoses", help="Reuse these diagnoses.", metavar="FILE")
     ] = None,
-    method: MethodOption = "centre",
-    min_success: MinSuccessOption = 0.0,
-    kappa: KappaOption = 2.0,
-    candidates: CandidatesOption = 10,
+    method: MethodOption = CorrectionParams.method,
+    min_success: MinSuccessOption = CorrectionParams.min_success,
+    kappa: KappaOption = CorrectionParams.kappa,
+    candidates: CandidatesOption = CorrectionParams.candidates,
     alpha: CorrectionAlphaOption = None,
     seed: Seed = 0,
     profile: ProfileOption = None,
@@ -753,15 +775,9 @@ CorrectionAlphaOption = Annotated[
 
 def _correction_params(kappa: float, candidates: int, method: str, min_success: float):
     """CorrectionParams from the options; a value out of bounds names its option."""
-    from execmodel.core.correction import CorrectionParams
-
-    try:
-        return CorrectionParams(
-            kappa=kappa, candidates=candidates, method=method, min_success=min_success
-        )
-    except ValueError as error:
-        option = str(error).split()[0].replace("_", "-")
-        raise InputError(None, f"--{option}: {error}") from None
+    return _settings(
+        CorrectionParams, kappa=kappa, candidates=candidates, method=method, min_success=min_success
+    )
 
 
 def _diagnoses_to_correct(model, batch, alpha, method, rng):
@@ -773,7 +789,7 @@ def _diagnoses_to_correct(model, batch, alpha, method, rng):
 
     if alpha is None and method == "centre":
         alpha = CORRECTION_ALPHA
-    search = _search_params(model, 50, alpha, 200, None, 0.05, 200)
+    search = _paper_search(model, alpha)
     result = run_diagnosis(model, batch, search, rng)
     return result.relations, result.falsifying
 
@@ -799,12 +815,12 @@ def sweep(
         Path | None,
         typer.Option(help="Also draw the paper's Fig. 3 into this PNG.", metavar="FILE"),
     ] = None,
-    runs: RunsOption = 50,
+    runs: RunsOption = SearchParams.runs,
     alpha: AlphaOption = None,
-    samples: SamplesOption = 200,
+    samples: SamplesOption = SearchParams.samples,
     sigma_ratio: SigmaRatioOption = None,
-    expansion: ExpansionOption = 0.05,
-    max_expansions: MaxExpansionsOption = 200,
+    expansion: ExpansionOption = SearchParams.expansion,
+    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -924,10 +940,10 @@ def tune(
     per_parameter: Annotated[
         bool, typer.Option(help="Tune each parameter's Σ on its own (a grid of 125 settings).")
     ] = False,
-    runs: RunsOption = 50,
-    samples: SamplesOption = 200,
-    expansion: ExpansionOption = 0.05,
-    max_expansions: MaxExpansionsOption = 200,
+    runs: RunsOption = SearchParams.runs,
+    samples: SamplesOption = SearchParams.samples,
+    expansion: ExpansionOption = SearchParams.expansion,
+    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
     seed: Seed = 0,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
@@ -1183,7 +1199,7 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _N
     usable_success_model(model, model_path or targets["model.json"])
     batch = failure_batch(of_action(experiences, model.action), model)
     rng = np.random.default_rng(seed)
-    search = _search_params(model, 50, None, 200, None, 0.05, 200)
+    search = _paper_search(model, None)
     diagnoses = run_diagnosis(model, batch, search, rng)
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
     corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, rng)

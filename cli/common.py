@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import Corrections
-from execmodel.core.diagnosis import Diagnoses, SearchParams, diagnose_failures
+from execmodel.core.diagnosis import Diagnoses, diagnose_failures
 from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
 from execmodel.core.sampling import sample_parameters
+from execmodel.core.settings import SearchParams
 from execmodel.formats.diagnoses import diagnoses_table
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import (

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch import FailureBatch
+from .settings import CorrectionParams
 
 #: Why a failure has no correction.
 NO_DIAGNOSIS = "no diagnosis"
@@ -39,50 +40,13 @@ BELOW_MIN_SUCCESS = "the predicted success is below --min-success"
 #: How a correction was made: from the failed grasp itself, or from the nearest point of R.
 LOCAL, FROM_VIOLATION = "local", "from_violation"
 
-METHODS = ("centre", "paper")
-
 #: α for the diagnoses a correction is made from (``method="centre"``): a relation found in a
 #: fifth of the runs is worth moving for. Moving a parameter that was not a cause to the middle
 #: of R costs nothing, while leaving a real cause in place makes the correction fail.
 CORRECTION_ALPHA = 0.2
 
-#: The most candidates per failure (s_max) one correction may draw.
-MAX_CANDIDATES = 100_000
-
 #: How far inside R a projected point is put, metres: strict bounds exclude the boundary.
 _INSIDE = 1e-9
-
-
-@dataclass(frozen=True)
-class CorrectionParams:
-    """Settings of the correction.
-
-    Attributes
-    ----------
-    kappa : float
-        κ, the gamma shape of Algorithm 2's steps (κ >= 1); ``method="paper"`` only.
-    candidates : int
-        s_max, candidates per failure; ``method="paper"`` only.
-    method : str
-        ``"centre"`` (middle of the interval where R holds) or ``"paper"`` (Algorithm 2).
-    min_success : float
-        A correction whose predicted success F(x*) is below this is not made, in [0, 1].
-    """
-
-    kappa: float = 2.0
-    candidates: int = 10
-    method: str = "centre"
-    min_success: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.kappa) and self.kappa >= 1.0):
-            raise ValueError("kappa must be >= 1")
-        if not 1 <= self.candidates <= MAX_CANDIDATES:
-            raise ValueError(f"candidates (s_max) must be in [1, {MAX_CANDIDATES}]")
-        if self.method not in METHODS:
-            raise ValueError(f"method must be one of {', '.join(METHODS)}")
-        if not 0.0 <= self.min_success <= 1.0:
-            raise ValueError("min_success must be in [0, 1]")
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ import numpy as np
 from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .batch import FailureBatch
+from .settings import SearchParams
 
 #: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
 #: a chunk grow with this product and nothing else (measured: about 480 bytes a cell, some
@@ -56,59 +57,9 @@ from .batch import FailureBatch
 #: failures, as before.
 CHUNK_CELLS = 3200 * 201
 
-#: Bounds on the search parameters. One failure's runs are never split between chunks, so
-#: n × (max_expansions + 1) is bounded too: a chunk of one failure stays within about 1 GB.
-MAX_SAMPLES = 100_000
-MAX_EXPANSIONS = 10_000
-MAX_RUNS = 100_000
-MAX_RUNS_TIMES_ROUNDS = 2_000_000
-
-
-@dataclass(frozen=True)
-class SearchParams:
-    """Parameters of the diagnosis search (defaults: the paper's experiment 1).
-
-    Attributes
-    ----------
-    sigma: ``(n_parameters,)`` initial standard deviations of the search region Σ, metres.
-    samples: k_max, samples per search region.
-    expansion: r, the ratio by which Σ grows when a region yields no diagnosis.
-    max_expansions: bound on the number of times Σ grows; a run that reaches it finds nothing.
-    runs: n, repetitions of Algorithm 1 per failure.
-    alpha: α, a relation is accepted when found in more than this fraction of the runs.
-    """
-
-    sigma: tuple[float, ...]
-    samples: int = 200
-    expansion: float = 0.05
-    max_expansions: int = 200
-    runs: int = 50
-    alpha: float = 0.8
-
-    def __post_init__(self) -> None:
-        if len(self.sigma) == 0 or not all(np.isfinite(s) and s > 0 for s in self.sigma):
-            raise ValueError("sigma must be positive and finite")
-        if not 1 <= self.samples <= MAX_SAMPLES:
-            raise ValueError(f"samples (k_max) must be in [1, {MAX_SAMPLES}]")
-        if not (np.isfinite(self.expansion) and 0 <= self.expansion <= 10):
-            raise ValueError("expansion (r) must be in [0, 10]")
-        if not 0 <= self.max_expansions <= MAX_EXPANSIONS:
-            raise ValueError(f"max_expansions must be in [0, {MAX_EXPANSIONS}]")
-        if not 1 <= self.runs <= MAX_RUNS:
-            raise ValueError(f"runs (n) must be in [1, {MAX_RUNS}]")
-        if self.runs * (self.max_expansions + 1) > MAX_RUNS_TIMES_ROUNDS:
-            raise ValueError(
-                f"runs (n) × (max_expansions + 1) must be at most {MAX_RUNS_TIMES_ROUNDS:,}"
-            )
-        if not 0 <= self.alpha < 1:
-            raise ValueError("alpha must be in [0, 1)")
-
-    def sigma_per_round(self) -> np.ndarray:
-        """``(max_expansions + 1, n_parameters)``: Σ of each search round, metres."""
-        # In log space, capped: (1 + r)^i overflows for large r and i.
-        log_growth = np.arange(self.max_expansions + 1) * np.log1p(self.expansion)
-        growth = np.exp(np.minimum(log_growth, 600.0))
-        return growth[:, None] * np.asarray(self.sigma, dtype=float)[None, :]
+# The bounds of the search settings (core/settings.py) bound one chunk too: one failure's runs
+# are never split between chunks, and n × (max_expansions + 1) ≤ 2,000,000 keeps a chunk of one
+# failure within about 1 GB.
 
 
 @dataclass(frozen=True)

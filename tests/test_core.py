@@ -343,3 +343,27 @@ def test_runs_times_search_rounds_is_bounded() -> None:
     SearchParams(sigma=SIGMA, runs=1000, max_expansions=1999)  # 2,000,000 cells: allowed
     with pytest.raises(ValueError, match="runs"):
         SearchParams(sigma=SIGMA, runs=1000, max_expansions=2000)
+
+
+@pytest.mark.parametrize(
+    ("kind", "values", "field"),
+    [
+        ("search", {"samples": 0}, "samples"),
+        ("search", {"samples": 2.5}, "samples"),  # k_max is a whole number
+        ("search", {"alpha": 1.0}, "alpha"),
+        ("search", {"expansion": float("nan")}, "expansion"),
+        ("correction", {"kappa": 0.5}, "kappa"),
+        ("correction", {"method": "nearest"}, "method"),
+    ],
+)
+def test_settings_errors_name_their_field(kind: str, values: dict, field: str) -> None:
+    """Each field's bounds are declared once; an error carries the field (the command line
+    turns it into the option's name)."""
+    from execmodel.core.settings import CorrectionParams, SettingError
+
+    with pytest.raises(SettingError) as raised:
+        if kind == "search":
+            SearchParams(sigma=SIGMA, **values)
+        else:
+            CorrectionParams(**values)
+    assert raised.value.field == field and str(raised.value).startswith(field)
