@@ -127,6 +127,20 @@ def read_regular_text(path: str | Path, limit: int = READ_WHOLE_LIMIT) -> str:
         raise InputError(path, f"not UTF-8 text (byte {error.start})") from None
 
 
+def read_toml(path: str | Path, what: str) -> dict:
+    """A TOML document from a regular UTF-8 file of at most 64 MiB; ``what`` names it in the
+    error ("cannot read the profile: ...")."""
+    import tomllib
+
+    from .errors import one_line
+
+    text = read_regular_text(path)
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as error:
+        raise InputError(path, f"cannot read {what}: {one_line(error, 200)}") from None
+
+
 def is_bag_folder(folder: Path) -> bool:
     """A rosbag2 folder: its ``metadata.yaml`` lists the storage files beside it."""
     return (folder / "metadata.yaml").is_file()

@@ -3,14 +3,13 @@ per mode (``[preconditions.MODE]``)."""
 
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary
 
 from .errors import InputError, one_line
-from .inputs import read_regular_text
+from .inputs import read_toml
 
 
 def read_preconditions_toml(path: Path, library: RelationLibrary) -> dict[str, PreconditionSet]:
@@ -20,11 +19,7 @@ def read_preconditions_toml(path: Path, library: RelationLibrary) -> dict[str, P
     mix. The file must be a regular file of at most 64 MiB (``inputs.READ_WHOLE_LIMIT``).
     """
     path = Path(path)
-    text = read_regular_text(path)
-    try:
-        document = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as error:
-        raise InputError(path, f"cannot read preconditions: {one_line(error, 200)}") from None
+    document = read_toml(path, "preconditions")
     table = document.get("preconditions", document)
     if not isinstance(table, dict):
         raise InputError(

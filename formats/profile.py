@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
-from .errors import InputError, one_line
-from .inputs import read_regular_text
+from .errors import InputError
+from .inputs import read_toml
 
 
 @dataclass(frozen=True)
@@ -43,11 +42,7 @@ def read_profile(path: str | Path) -> TopicProfile:
     The file must be a regular file of at most 64 MiB (``inputs.READ_WHOLE_LIMIT``).
     """
     path = Path(path)
-    text = read_regular_text(path)
-    try:
-        document = tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, RecursionError) as error:
-        raise InputError(path, f"cannot read the profile: {one_line(error, 200)}") from None
+    document = read_toml(path, "the profile")
     values = document.get("profile", document)
     if not isinstance(values, dict):
         raise InputError(path, "[profile] must be a table of keys")

@@ -523,7 +523,11 @@ WRONG_FIELDS = [
 ]
 
 
-@pytest.mark.parametrize("key, value", WRONG_FIELDS, ids=[f"{k}={v!r}" for k, v in WRONG_FIELDS])
+@pytest.mark.parametrize(
+    "key, value",
+    WRONG_FIELDS,
+    ids=[f"{k}={'deleted' if v is _DELETE else repr(v)}" for k, v in WRONG_FIELDS],
+)
 def test_wrong_fields_are_input_errors(
     tmp_path: Path, model_path: Path, key: str, value: object
 ) -> None:
