@@ -55,11 +55,16 @@ class Corrections:
 
     Attributes
     ----------
-    corrected: ``(N, n_parameters)`` x*, relative to the box centre, metres (NaN when none).
-    predicted_success: ``(N,)`` F(x*) (NaN when none).
-    valid_candidates: ``(N,)`` number of candidates that satisfied R_q.
-    reason: ``(N,)`` why there is no correction, "" when there is one.
-    how: ``(N,)`` ``"local"`` or ``"from_violation"`` (how the correction started).
+    corrected : ndarray
+        ``(N, n_parameters)`` x*, relative to the box centre, metres (NaN when none).
+    predicted_success : ndarray
+        ``(N,)`` F(x*) (NaN when none).
+    valid_candidates : ndarray
+        ``(N,)`` number of candidates that satisfied R_q.
+    reason : tuple[str, ...]
+        ``(N,)`` why there is no correction, "" when there is one.
+    how : tuple[str, ...]
+        ``(N,)`` ``"local"`` or ``"from_violation"`` (how the correction started).
     """
 
     corrected: np.ndarray
@@ -86,13 +91,20 @@ def correct_failures(
 
     Parameters
     ----------
-    batch: the failures x (relative to their box centres), boxes and preconditions R_q.
-    diagnosed: ``(N, n_relations)`` bool, the accepted diagnoses D.
-    falsifying: ``(N, P)`` x_f, relative to the box centre, metres.
-    predict_success: the success model F, ``(M, P) -> (M,)`` in [0, 1].
-    correction: the method, κ, s_max and the least predicted success.
-    rng: the only source of randomness (``method="paper"``).
-    successes: ``(S, P)`` the model's successful experiences, relative to their box centres;
+    batch : FailureBatch
+        the failures x (relative to their box centres), boxes and preconditions R_q.
+    diagnosed : ndarray
+        ``(N, n_relations)`` bool, the accepted diagnoses D.
+    falsifying : ndarray
+        ``(N, P)`` x_f, relative to the box centre, metres.
+    predict_success : callable
+        the success model F, ``(M, P) -> (M,)`` in [0, 1].
+    correction : CorrectionParams
+        the method, κ, s_max and the least predicted success.
+    rng : numpy.random.Generator
+        the only source of randomness (``method="paper"``).
+    successes : ndarray, optional
+        ``(S, P)`` the model's successful experiences, relative to their box centres;
         ``method="centre"`` aims at their median on an axis whose interval is open on one side.
     """
     library, params = batch.library, batch.params

@@ -68,12 +68,18 @@ class Diagnoses:
 
     Attributes
     ----------
-    relations: ``(N, n_relations)`` bool, the accepted diagnoses D.
-    support: ``(N, n_relations)`` fraction of the n runs whose D held each relation.
-    falsifying: ``(N, n_parameters)`` x_f, relative to the box centre, metres.
-    expansions: ``(N,)`` median number of search-region growths the runs needed.
-    exhausted_runs: ``(N,)`` runs that reached ``max_expansions`` without a diagnosis.
-    already_violated: ``(N, n_relations)`` preconditions the failed parameters violate as
+    relations : ndarray
+        ``(N, n_relations)`` bool, the accepted diagnoses D.
+    support : ndarray
+        ``(N, n_relations)`` fraction of the n runs whose D held each relation.
+    falsifying : ndarray
+        ``(N, n_parameters)`` x_f, relative to the box centre, metres.
+    expansions : ndarray
+        ``(N,)`` median number of search-region growths the runs needed.
+    exhausted_runs : ndarray
+        ``(N,)`` runs that reached ``max_expansions`` without a diagnosis.
+    already_violated : ndarray
+        ``(N, n_relations)`` preconditions the failed parameters violate as
         they stand.
     """
 

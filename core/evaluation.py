@@ -55,11 +55,16 @@ class Evaluation(RelationScores):
 
     Attributes
     ----------
-    failures: failures compared (those with an annotation and a diagnosis row).
-    ground_truth, correct, false_positives: relation counts over all failures.
-    by_category: Table I's categories -> counts of their relations in failures with that cause.
-    false_positives_by_relation: relation -> times diagnosed without being annotated.
-    missing: annotated failures that have no diagnosis row.
+    failures : int
+        failures compared (those with an annotation and a diagnosis row).
+    ground_truth, correct, false_positives : int
+        relation counts over all failures.
+    by_category : Mapping[str, CategoryCounts]
+        Table I's categories -> counts of their relations in failures with that cause.
+    false_positives_by_relation : Mapping[str, int]
+        relation -> times diagnosed without being annotated.
+    missing : int
+        annotated failures that have no diagnosis row.
     """
 
     failures: int

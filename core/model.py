@@ -22,8 +22,10 @@ class SearchDefaults:
 
     Attributes
     ----------
-    sigma: ``(n_parameters,)`` initial Σ of the search region, standard deviations in metres.
-    alpha: α, the fraction of runs a relation must be found in.
+    sigma : tuple[float, ...]
+        ``(n_parameters,)`` initial Σ of the search region, standard deviations in metres.
+    alpha : float
+        α, the fraction of runs a relation must be found in.
     """
 
     sigma: tuple[float, ...]
@@ -36,12 +38,18 @@ class ExecutionModel:
 
     Attributes
     ----------
-    action: the relation library's action name (e.g. ``"grasp_handle"``).
-    thresholds: relation thresholds, metres.
-    preconditions: mode q -> R_q.
-    success_model: F, on parameters relative to the box centre.
-    sigma_anchor: ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
-    search: search settings for diagnosis, when they were tuned; None: Σ anchor and α = 0.8.
+    action : str
+        the relation library's action name (e.g. ``"grasp_handle"``).
+    thresholds : mapping of str to float
+        relation thresholds, metres.
+    preconditions : Mapping[str, PreconditionSet]
+        mode q -> R_q.
+    success_model : SuccessModel
+        F, on parameters relative to the box centre.
+    sigma_anchor : tuple[float, ...]
+        ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
+    search : SearchDefaults, optional
+        search settings for diagnosis, when they were tuned; None: Σ anchor and α = 0.8.
     """
 
     action: str
@@ -100,15 +108,21 @@ def learn_model(
 
     Parameters
     ----------
-    params: ``(N, P)`` parameters relative to the box centre, metres.
-    half_sizes: ``(N, P)`` half box sizes, metres.
-    success: ``(N,)`` bool outcomes.
-    modes: ``(N,)`` modes.
-    thresholds: relation thresholds (library defaults where absent).
-    preconditions: given preconditions, replacing the learned ones (the operator's hand-set R).
+    params : ndarray
+        ``(N, P)`` parameters relative to the box centre, metres.
+    half_sizes : ndarray
+        ``(N, P)`` half box sizes, metres.
+    success : ndarray
+        ``(N,)`` bool outcomes.
+    modes : Sequence[str]
+        ``(N,)`` modes.
+    thresholds : mapping of str to float, optional
+        relation thresholds (library defaults where absent).
+    preconditions : Mapping[str, PreconditionSet], optional
+        given preconditions, replacing the learned ones (the operator's hand-set R).
 
-    Raises ValueError for data that cannot make a model: fewer than two experiences, no
-    success, or boxes of zero size along an axis (the Σ anchor would be 0).
+        Raises ValueError for data that cannot make a model: fewer than two experiences, no
+        success, or boxes of zero size along an axis (the Σ anchor would be 0).
     """
     success = np.asarray(success, dtype=bool)
     if len(success) < 2:

@@ -55,10 +55,14 @@ def learn_preconditions(
 
     Parameters
     ----------
-    relation_values: ``(N, n_relations)`` bool relation values of the experiences.
-    success: ``(N,)`` bool outcome; only successful experiences are used.
-    modes: ``(N,)`` mode of each experience (:data:`DEFAULT_MODE` when none).
-    threshold: entropy threshold in bits.
+    relation_values : ndarray
+        ``(N, n_relations)`` bool relation values of the experiences.
+    success : ndarray
+        ``(N,)`` bool outcome; only successful experiences are used.
+    modes : Sequence[str]
+        ``(N,)`` mode of each experience (:data:`DEFAULT_MODE` when none).
+    threshold : float
+        entropy threshold in bits.
 
     Returns
     -------

@@ -69,11 +69,16 @@ class RelationLibrary:
 
     Attributes
     ----------
-    action: action name, e.g. ``"grasp_handle"``.
-    parameter_names: names of the action parameters Φ, e.g. ``("x", "y", "z")``.
-    relations: the relations, in a fixed canonical order (columns of :meth:`evaluate`).
-    disjoint_groups: groups of relations of which at most one can be true at a time.
-    default_thresholds: threshold name -> value in metres.
+    action : str
+        action name, e.g. ``"grasp_handle"``.
+    parameter_names : tuple[str, ...]
+        names of the action parameters Φ, e.g. ``("x", "y", "z")``.
+    relations : tuple[Relation, ...]
+        the relations, in a fixed canonical order (columns of :meth:`evaluate`).
+    disjoint_groups : tuple[tuple[str, ...], ...]
+        groups of relations of which at most one can be true at a time.
+    default_thresholds : mapping of str to float
+        threshold name -> value in metres.
     """
 
     action: str
@@ -160,9 +165,12 @@ class RelationLibrary:
 
         Parameters
         ----------
-        params: ``(N, n_parameters)`` gripper position relative to the box centre, metres.
-        half_sizes: ``(N, n_parameters)`` half the box size per axis, metres (broadcastable).
-        thresholds: threshold name -> metres.
+        params : ndarray
+            ``(N, n_parameters)`` gripper position relative to the box centre, metres.
+        half_sizes : ndarray
+            ``(N, n_parameters)`` half the box size per axis, metres (broadcastable).
+        thresholds : mapping of str to float
+            threshold name -> metres.
 
         Returns
         -------

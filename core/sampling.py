@@ -27,9 +27,12 @@ class Proposals:
 
     Attributes
     ----------
-    params: ``(N, P)`` relative to the box centre, metres; NaN where no draw was accepted.
-    attempts: ``(N,)`` draws made until acceptance (``MAX_ATTEMPTS`` when none was).
-    accepted: ``(N,)`` bool.
+    params : ndarray
+        ``(N, P)`` relative to the box centre, metres; NaN where no draw was accepted.
+    attempts : ndarray
+        ``(N,)`` draws made until acceptance (``MAX_ATTEMPTS`` when none was).
+    accepted : ndarray
+        ``(N,)`` bool.
     """
 
     params: np.ndarray
@@ -51,8 +54,10 @@ def sample_parameters(
 
     Parameters
     ----------
-    half_sizes: ``(N, P)`` half sizes of the detected boxes, metres.
-    required, expected: ``(N, n_relations)`` preconditions R_q for each handle's mode.
+    half_sizes : ndarray
+        ``(N, P)`` half sizes of the detected boxes, metres.
+    required, expected : ndarray
+        ``(N, n_relations)`` preconditions R_q for each handle's mode.
     """
     half_sizes = np.asarray(half_sizes, dtype=float)
     n, n_params = half_sizes.shape

@@ -86,12 +86,18 @@ class SearchParams(Validated):
 
     Attributes
     ----------
-    sigma: ``(n_parameters,)`` initial standard deviations of the search region Σ, metres.
-    samples: k_max, samples per search region.
-    expansion: r, the ratio by which Σ grows when a region yields no diagnosis.
-    max_expansions: bound on the number of times Σ grows; a run that reaches it finds nothing.
-    runs: n, repetitions of Algorithm 1 per failure.
-    alpha: α, a relation is accepted when found in more than this fraction of the runs.
+    sigma : tuple[float, ...]
+        ``(n_parameters,)`` initial standard deviations of the search region Σ, metres.
+    samples : int
+        k_max, samples per search region.
+    expansion : float
+        r, the ratio by which Σ grows when a region yields no diagnosis.
+    max_expansions : int
+        bound on the number of times Σ grows; a run that reaches it finds nothing.
+    runs : int
+        n, repetitions of Algorithm 1 per failure.
+    alpha : float
+        α, a relation is accepted when found in more than this fraction of the runs.
     """
 
     sigma: tuple[float, ...]

@@ -26,11 +26,16 @@ class SuccessModel:
 
     Attributes
     ----------
-    constant: kernel amplitude (constant kernel value), dimensionless.
-    length_scale: RBF length scale, metres.
-    jitter: value added to the kernel diagonal (scikit-learn's ``alpha``).
-    train_params: ``(N, n_parameters)`` training inputs, metres (relative to the box centre).
-    train_success: ``(N,)`` training labels in {0, 1}.
+    constant : float
+        kernel amplitude (constant kernel value), dimensionless.
+    length_scale : float
+        RBF length scale, metres.
+    jitter : float
+        value added to the kernel diagonal (scikit-learn's ``alpha``).
+    train_params : ndarray
+        ``(N, n_parameters)`` training inputs, metres (relative to the box centre).
+    train_success : ndarray
+        ``(N,)`` training labels in {0, 1}.
     """
 
     constant: float

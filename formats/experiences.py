@@ -52,17 +52,28 @@ class Experiences:
 
     Attributes
     ----------
-    episode_id, action, object_type: ``(N,)`` str.
-    stamp: ``(N,)`` datetime64[ns], UTC.
-    gripper: ``(N, 3)`` commanded gripper position, metres, robot base frame.
-    boxes: ``(N, 6)`` detected handle box (min_x, min_y, min_z, max_x, max_y, max_z), metres.
-    success: ``(N,)`` bool; meaningful where ``labelled``.
-    labelled: ``(N,)`` bool, the outcome is known.
-    mode: ``(N,)`` str, "" where the row has none.
-    failure_relations: per row, the ground-truth relation names, or None where not annotated.
-    synthetic: ``(N,)`` bool.
-    source_episode_id: ``(N,)`` object, str or None.
-    source: ``(N,)`` str, the file each row was read from.
+    episode_id, action, object_type : ndarray
+        ``(N,)`` str.
+    stamp : ndarray
+        ``(N,)`` datetime64[ns], UTC.
+    gripper : ndarray
+        ``(N, 3)`` commanded gripper position, metres, robot base frame.
+    boxes : ndarray
+        ``(N, 6)`` detected handle box (min_x, min_y, min_z, max_x, max_y, max_z), metres.
+    success : ndarray
+        ``(N,)`` bool; meaningful where ``labelled``.
+    labelled : ndarray
+        ``(N,)`` bool, the outcome is known.
+    mode : ndarray
+        ``(N,)`` str, "" where the row has none.
+    failure_relations : tuple[tuple[str, ...] | None, ...]
+        per row, the ground-truth relation names, or None where not annotated.
+    synthetic : ndarray
+        ``(N,)`` bool.
+    source_episode_id : ndarray
+        ``(N,)`` object, str or None.
+    source : ndarray
+        ``(N,)`` str, the file each row was read from.
     """
 
     episode_id: np.ndarray
