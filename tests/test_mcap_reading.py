@@ -9,7 +9,6 @@ this process or as real processes (``tests/cli_runner.py``).
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import sys
@@ -18,10 +17,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import mcap_fixtures as F
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 from cli_runner import SUBPROCESS, job, run_cli
+from experience_rows import assert_same_rows, read_rows, write_parquet_rows
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -29,29 +27,6 @@ from rosbags.highlevel import AnyReader
 
 CLI = [sys.executable, "-m", "execmodel.cli.app"]
 TOLERANCE = 1e-12
-FLOAT_COLUMNS = (
-    "gripper_x",
-    "gripper_y",
-    "gripper_z",
-    "handle_min_x",
-    "handle_min_y",
-    "handle_min_z",
-    "handle_max_x",
-    "handle_max_y",
-    "handle_max_z",
-)
-SCHEMA_TYPES = {
-    "episode_id": pa.string(),
-    "stamp": pa.timestamp("ns", tz="UTC"),
-    "action": pa.string(),
-    "object_type": pa.string(),
-    **{name: pa.float64() for name in FLOAT_COLUMNS},
-    "success": pa.bool_(),
-    "mode": pa.string(),
-    "failure_relations": pa.list_(pa.string()),
-    "synthetic": pa.bool_(),
-    "source_episode_id": pa.string(),
-}
 
 
 # --------------------------------------------------------------------------------------------
@@ -88,15 +63,6 @@ class World:
     paths: dict[str, Path]
     parquet_rows: list[dict]
     runs: dict[str, Run]
-
-
-def write_parquet_rows(path: Path, rows: list[dict]) -> Path:
-    """An experience table as another tool writes it: pyarrow, the experience schema."""
-    schema = pa.schema([pa.field(name, kind) for name, kind in SCHEMA_TYPES.items()])
-    columns = {name: [row[name] for row in rows] for name in SCHEMA_TYPES}
-    columns["stamp"] = pa.array(columns["stamp"], pa.int64()).cast(SCHEMA_TYPES["stamp"])
-    pq.write_table(pa.table(columns, schema=schema), path)
-    return path
 
 
 def _jobs(paths: dict[str, Path], out: Path) -> dict[str, list[str]]:
@@ -198,41 +164,6 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
 # --------------------------------------------------------------------------------------------
 # Comparing tables
 # --------------------------------------------------------------------------------------------
-
-
-def read_rows(path: Path) -> list[dict]:
-    """The schema columns of an experience table, stamps as int ns, sorted by episode id."""
-    table = pq.read_table(path)
-    missing = [name for name in SCHEMA_TYPES if name not in table.column_names]
-    assert not missing, f"{path.name}: missing columns {missing}"
-    wrong = {
-        name: str(table.schema.field(name).type)
-        for name, kind in SCHEMA_TYPES.items()
-        if not table.schema.field(name).type.equals(kind)
-    }
-    assert not wrong, f"{path.name}: column types differ from the schema: {wrong}"
-    columns = {name: table.column(name).to_pylist() for name in SCHEMA_TYPES if name != "stamp"}
-    columns["stamp"] = table.column("stamp").cast(pa.int64()).to_pylist()
-    rows = [{name: columns[name][i] for name in SCHEMA_TYPES} for i in range(table.num_rows)]
-    return sorted(rows, key=lambda row: row["episode_id"])
-
-
-def assert_same_rows(actual: list[dict], expected: list[dict], what: str) -> None:
-    expected = sorted(expected, key=lambda row: row["episode_id"])
-    actual_ids = [row["episode_id"] for row in actual]
-    expected_ids = [row["episode_id"] for row in expected]
-    assert actual_ids == expected_ids, f"{what}: episode ids {actual_ids} != {expected_ids}"
-    problems = []
-    for got, want in zip(actual, expected, strict=True):
-        for name in SCHEMA_TYPES:
-            a, b = got[name], want[name]
-            if name in FLOAT_COLUMNS:
-                same = a is not None and math.isfinite(a) and abs(a - b) <= TOLERANCE
-            else:
-                same = a == b
-            if not same:
-                problems.append(f"{want['episode_id']}.{name}: got {a!r}, expected {b!r}")
-    assert not problems, f"{what}: {len(problems)} differences:\n" + "\n".join(problems[:40])
 
 
 def assert_bad_input(run: Run, file: Path, *words: str) -> None:
@@ -353,7 +284,7 @@ def test_extract_gives_exactly_the_recorded_attempts(world: World, case: str) ->
     run = world.runs[case]
     summary = run.summary()
     expected = F.expected_rows(attempts, stem)
-    assert_same_rows(run.rows(), expected, case)
+    assert_same_rows(run.rows(), expected, case, TOLERANCE)
     assert summary["experiences"] == len(expected), summary
     assert summary["skipped_without_outcome"] == F.skipped_without_outcome(attempts), summary
 
@@ -370,7 +301,7 @@ def test_message_compressed_bag_is_read_or_refused_clearly(world: World) -> None
         return
     summary = run.summary()
     expected = F.expected_rows(F.ROS2_ATTEMPTS, "hsr_session_msgzstd")
-    assert_same_rows(read_rows(run.output), expected, "message-compressed bag")
+    assert_same_rows(read_rows(run.output), expected, "message-compressed bag", TOLERANCE)
     assert summary["experiences"] == len(expected)
 
 
@@ -434,7 +365,7 @@ def test_mixed_folder_bag_json_and_parquet(world: World) -> None:
         + world.parquet_rows
         + F.expected_rows(F.ROS1_ATTEMPTS, "noetic_converted")
     )
-    assert_same_rows(read_rows(run.output), expected, "mixed inputs")
+    assert_same_rows(read_rows(run.output), expected, "mixed inputs", TOLERANCE)
     assert summary["experiences"] == len(expected)
     assert summary["skipped_without_outcome"] == 2  # one in the bag, one in the JSON file
 
@@ -454,7 +385,7 @@ def test_recordings_whose_schema_ids_differ_in_one_run(world: World, case: str, 
     """Schema id 3 is PoseStamped in one file and String in the other: each file is its own."""
     run = world.runs[case]
     expected = [row for attempts, stem in parts for row in F.expected_rows(attempts, stem)]
-    assert_same_rows(run.rows(), expected, case)
+    assert_same_rows(run.rows(), expected, case, TOLERANCE)
 
 
 def test_other_subcommands_read_recordings(world: World) -> None:
@@ -517,7 +448,7 @@ def test_salvage_of_a_file_cut_in_half_gives_a_prefix(world: World) -> None:
         f"salvage gave {len(rows)} rows; the intact chunks hold the first {fewest} attempts "
         f"({len(candidates[fewest])} rows), at most {most} ({len(candidates[most])} rows)"
     )
-    assert_same_rows(rows, candidates[matching[0]], "salvaged prefix")
+    assert_same_rows(rows, candidates[matching[0]], "salvaged prefix", TOLERANCE)
     assert summary["experiences"] == len(rows)
     assert "cut_half.mcap" in run.stderr, "salvage does not say what it skipped"
 
@@ -526,7 +457,9 @@ def test_salvage_of_a_file_cut_in_its_summary_gives_everything(world: World) -> 
     """The data section is whole; only the summary (indexes, footer) is missing."""
     run = world.runs["cut_summary_salvage"]
     summary, rows = _salvaged(run)
-    assert_same_rows(rows, F.expected_rows(F.ROS2_ATTEMPTS, "cut_summary"), "summary cut")
+    assert_same_rows(
+        rows, F.expected_rows(F.ROS2_ATTEMPTS, "cut_summary"), "summary cut", TOLERANCE
+    )
     assert summary["skipped_without_outcome"] == 1
     assert "cut_summary.mcap" in run.stderr
 
@@ -550,7 +483,7 @@ def test_salvage_of_a_corrupt_chunk_returns_no_damaged_values(world: World) -> N
     got_ids = [row["episode_id"] for row in rows]
     assert rows, "salvage returned nothing"
     assert set(got_ids) <= set(expected), f"unexpected rows: {set(got_ids) - set(expected)}"
-    assert_same_rows(rows, [expected[i] for i in got_ids], "corrupt chunk salvage")
+    assert_same_rows(rows, [expected[i] for i in got_ids], "corrupt chunk salvage", TOLERANCE)
     assert summary["experiences"] == len(rows)
     assert "corrupt_chunk.mcap" in run.stderr
 
@@ -562,4 +495,6 @@ def test_salvage_of_a_corrupt_chunk_keeps_the_intact_chunks_after_it(world: Worl
     """
     run = world.runs["corrupt_salvage"]
     _, rows = _salvaged(run)
-    assert_same_rows(rows, _corrupt_expected(), "corrupt chunk salvage (intact chunks after it)")
+    assert_same_rows(
+        rows, _corrupt_expected(), "corrupt chunk salvage (intact chunks after it)", TOLERANCE
+    )

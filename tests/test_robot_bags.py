@@ -21,39 +21,16 @@ from pathlib import Path
 import hsr_fixtures as H
 import mcap_fixtures as F
 import numpy as np
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
+from experience_rows import FLOAT_COLUMNS, assert_same_rows, read_rows, write_parquet_rows
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Bag1Reader
 from scipy.spatial.transform import Rotation, Slerp
 
 TOLERANCE = 1e-6  # metres: the extracted values against the analytic motion
 FIXTURE_TOLERANCE = 1e-9  # metres: the analytic motion against the recorded TF, interpolated
-FLOAT_COLUMNS = (
-    "gripper_x",
-    "gripper_y",
-    "gripper_z",
-    "handle_min_x",
-    "handle_min_y",
-    "handle_min_z",
-    "handle_max_x",
-    "handle_max_y",
-    "handle_max_z",
-)
-SCHEMA_TYPES = {
-    "episode_id": pa.string(),
-    "stamp": pa.timestamp("ns", tz="UTC"),
-    "action": pa.string(),
-    "object_type": pa.string(),
-    **{name: pa.float64() for name in FLOAT_COLUMNS},
-    "success": pa.bool_(),
-    "mode": pa.string(),
-    "failure_relations": pa.list_(pa.string()),
-    "synthetic": pa.bool_(),
-    "source_episode_id": pa.string(),
-}
 CLEAN = H.clean_cases()
 #: Goal 7 of the past-tolerance session: TF stopped 1 s before it.
 LAST = len(H.GRASPS) - 1
@@ -74,15 +51,6 @@ class World:
 
     def output(self, name: str) -> Path:
         return self.out / f"{name}.parquet"
-
-
-def write_parquet_rows(path: Path, rows: list[dict]) -> Path:
-    """An experience table as another tool writes it: pyarrow, the experience schema."""
-    schema = pa.schema([pa.field(name, kind) for name, kind in SCHEMA_TYPES.items()])
-    columns = {name: [row[name] for row in rows] for name in SCHEMA_TYPES}
-    columns["stamp"] = pa.array(columns["stamp"], pa.int64()).cast(SCHEMA_TYPES["stamp"])
-    pq.write_table(pa.table(columns, schema=schema), path)
-    return path
 
 
 @pytest.fixture(scope="module")
@@ -150,35 +118,6 @@ def world(tmp_path_factory: pytest.TempPathFactory) -> World:
 # --------------------------------------------------------------------------------------------
 # Tables
 # --------------------------------------------------------------------------------------------
-
-
-def read_rows(path: Path) -> list[dict]:
-    """The schema columns of an experience table, stamps as int ns, sorted by episode id."""
-    table = pq.read_table(path)
-    missing = [name for name in SCHEMA_TYPES if name not in table.column_names]
-    assert not missing, f"{path.name}: missing columns {missing}"
-    columns = {name: table.column(name).to_pylist() for name in SCHEMA_TYPES if name != "stamp"}
-    columns["stamp"] = table.column("stamp").cast(pa.int64()).to_pylist()
-    rows = [{name: columns[name][i] for name in SCHEMA_TYPES} for i in range(table.num_rows)]
-    return sorted(rows, key=lambda row: row["episode_id"])
-
-
-def assert_same_rows(actual: list[dict], expected: list[dict], what: str, tol=TOLERANCE) -> None:
-    expected = sorted(expected, key=lambda row: row["episode_id"])
-    actual_ids = [row["episode_id"] for row in actual]
-    expected_ids = [row["episode_id"] for row in expected]
-    assert actual_ids == expected_ids, f"{what}: episode ids {actual_ids} != {expected_ids}"
-    problems = []
-    for got, want in zip(actual, expected, strict=True):
-        for name in SCHEMA_TYPES:
-            a, b = got[name], want[name]
-            if name in FLOAT_COLUMNS:
-                same = a is not None and math.isfinite(a) and abs(a - b) <= tol
-            else:
-                same = a == b
-            if not same:
-                problems.append(f"{want['episode_id']}.{name}: got {a!r}, expected {b!r}")
-    assert not problems, f"{what}: {len(problems)} differences:\n" + "\n".join(problems[:40])
 
 
 def extracted(world: World, name: str) -> tuple[dict, list[dict]]:
@@ -621,7 +560,7 @@ def test_extract_gives_the_base_link_values_of_the_moving_robot(world: World, ca
     """Grippers and boxes in base_link within 1e-6 m, the nearer handle, labels, relations."""
     summary, rows = extracted(world, case)
     want = expected(case)
-    assert_same_rows(rows, want, case)
+    assert_same_rows(rows, want, case, TOLERANCE)
     assert summary["experiences"] == len(want)
     assert summary["skipped_without_outcome"] == H.skipped_without_outcome(H.SESSION) == 1
     assert summary.get("skipped_untransformable", 0) == 0
@@ -644,7 +583,7 @@ def test_bag_db3_and_mcap_folders_give_identical_experiences(world: World) -> No
 def test_a_bag_a_db3_folder_and_a_parquet_in_one_call(world: World) -> None:
     summary, rows = extracted(world, "mixed")
     want = expected("bag") + expected("db3") + world.parquet_rows
-    assert_same_rows(rows, want, "mixed")
+    assert_same_rows(rows, want, "mixed", TOLERANCE)
     assert summary["experiences"] == len(want)
 
 
@@ -656,7 +595,7 @@ def test_tolerance_from_the_profile_uses_the_nearest_sample(world: World) -> Non
         session, "hsr_past_tolerance", tolerance=H.TOLERANT_TOLERANCE
     )
     assert untransformable == 0
-    assert_same_rows(rows, want, "tolerant profile")
+    assert_same_rows(rows, want, "tolerant profile", TOLERANCE)
     last = {_index(r): r for r in want}[LAST]
     truth = np.array(H.GRASPS[LAST].gripper)
     assert np.abs(row_values(last)[:3] - truth).max() > 0.05  # the base moved on meanwhile
@@ -669,7 +608,7 @@ def test_renamed_topics_with_their_own_tf_topics(world: World) -> None:
     summary, rows = extracted(world, "renamed")
     want, untransformable = H.expected_rows(H.renamed_session(), "hsr_renamed")
     assert untransformable == 0
-    assert_same_rows(rows, want, "renamed profile")
+    assert_same_rows(rows, want, "renamed profile", TOLERANCE)
     in_base_link = {_index(r): row_values(r) for r in expected("bag")}
     for row in want:  # base_footprint is not base_link: the frame is the profile's
         assert np.abs(row_values(row) - in_base_link[_index(row)]).max() > 0.01
@@ -759,7 +698,7 @@ def test_salvage_skips_and_counts_untransformable_attempts(world, case, session,
     summary, rows = extracted(world, case)
     want, untransformable = H.expected_rows(session, stem)
     assert untransformable == 1
-    assert_same_rows(rows, want, case)
+    assert_same_rows(rows, want, case, TOLERANCE)
     assert summary["skipped_untransformable"] == 1
     assert summary["experiences"] == len(want) == len(expected("bag")) - 1
     assert summary["skipped_without_outcome"] == 1
