@@ -907,41 +907,16 @@ class Builder:
         )
 
     def detection(self, key: str, box: WrittenBox, msg: Msg, k: int):
-        T = self.T
-        pose = self.pose(box.centre, box.orientation)
-        with_cov = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=pose, covariance=np.zeros(36, dtype=np.float64)
+        return F.detection_3d(
+            self.T,
+            self.version,
+            self.pose(box.centre, box.orientation),
+            self.vector(box.size),
+            0.91,
+            self.header(key, msg.stamp, msg.frame),
+            self.header(key + "/cloud", msg.stamp, msg.frame),
+            k,
         )
-        if self.version == 1:
-            hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
-                id=17, score=0.91, pose=with_cov
-            )
-        else:
-            hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
-                hypothesis=T["vision_msgs/msg/ObjectHypothesis"](class_id="handle", score=0.91),
-                pose=with_cov,
-            )
-        bbox = T["vision_msgs/msg/BoundingBox3D"](center=pose, size=self.vector(box.size))
-        fields = {
-            "header": self.header(key, msg.stamp, msg.frame),
-            "results": [hypothesis],
-            "bbox": bbox,
-        }
-        if self.version == 1:
-            fields["source_cloud"] = T["sensor_msgs/msg/PointCloud2"](
-                header=self.header(key + "/cloud", msg.stamp, msg.frame),
-                height=0,
-                width=0,
-                fields=[],
-                is_bigendian=False,
-                point_step=0,
-                row_step=0,
-                data=np.zeros(0, dtype=np.uint8),
-                is_dense=False,
-            )
-        else:
-            fields["id"] = f"handle-{k}"
-        return T["vision_msgs/msg/Detection3D"](**fields)
 
     def build(self, msg: Msg):
         T = self.T

@@ -558,6 +558,40 @@ def typename_of(event: Event) -> str:
     }.get(event.kind, STRING_TYPE)
 
 
+def detection_3d(T, version: int, pose, size, score: float, header, cloud_header, k: int):
+    """A ``vision_msgs/Detection3D`` of handle ``k`` in the layout of ROS ``version`` (1: Noetic,
+    with an empty source cloud; 2: Humble, with an id), built from the typestore's classes ``T``."""
+    with_cov = T["geometry_msgs/msg/PoseWithCovariance"](
+        pose=pose, covariance=np.zeros(36, dtype=np.float64)
+    )
+    if version == 1:
+        hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
+            id=17, score=score, pose=with_cov
+        )
+    else:
+        hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
+            hypothesis=T["vision_msgs/msg/ObjectHypothesis"](class_id="handle", score=score),
+            pose=with_cov,
+        )
+    bbox = T["vision_msgs/msg/BoundingBox3D"](center=pose, size=size)
+    fields = {"header": header, "results": [hypothesis], "bbox": bbox}
+    if version == 1:
+        fields["source_cloud"] = T["sensor_msgs/msg/PointCloud2"](
+            header=cloud_header,
+            height=0,
+            width=0,
+            fields=[],
+            is_bigendian=False,
+            point_step=0,
+            row_step=0,
+            data=np.zeros(0, dtype=np.uint8),
+            is_dense=False,
+        )
+    else:
+        fields["id"] = f"handle-{k}"
+    return T["vision_msgs/msg/Detection3D"](**fields)
+
+
 class RosMessages:
     """Builds the rosbags message objects of the events, for ROS 1 or ROS 2."""
 
@@ -596,41 +630,13 @@ class RosMessages:
         )
 
     def detection(self, handle: Handle, ns: int, frame: str, k: int):
-        T = self.T
-        with_cov = T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=self.pose(handle.centre), covariance=np.zeros(36, dtype=np.float64)
+        size = self.T["geometry_msgs/msg/Vector3"](
+            x=handle.size[0], y=handle.size[1], z=handle.size[2]
         )
-        if self.version == 1:
-            hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
-                id=17, score=0.93, pose=with_cov
-            )
-        else:
-            hypothesis = T["vision_msgs/msg/ObjectHypothesisWithPose"](
-                hypothesis=T["vision_msgs/msg/ObjectHypothesis"](class_id="handle", score=0.93),
-                pose=with_cov,
-            )
-        bbox = T["vision_msgs/msg/BoundingBox3D"](
-            center=self.pose(handle.centre),
-            size=T["geometry_msgs/msg/Vector3"](
-                x=handle.size[0], y=handle.size[1], z=handle.size[2]
-            ),
-        )
-        fields = {"header": self.header(ns, frame), "results": [hypothesis], "bbox": bbox}
-        if self.version == 1:
-            fields["source_cloud"] = T["sensor_msgs/msg/PointCloud2"](
-                header=self.header(ns, frame),
-                height=0,
-                width=0,
-                fields=[],
-                is_bigendian=False,
-                point_step=0,
-                row_step=0,
-                data=np.zeros(0, dtype=np.uint8),
-                is_dense=False,
-            )
-        else:
-            fields["id"] = f"handle-{k}"
-        return T["vision_msgs/msg/Detection3D"](**fields)
+        pose = self.pose(handle.centre)
+        # Two headers, as the message has two (ROS 1 numbers each one: seq goes up twice).
+        header, cloud_header = self.header(ns, frame), self.header(ns, frame)
+        return detection_3d(self.T, self.version, pose, size, 0.93, header, cloud_header, k)
 
     def build(self, event: Event):
         """``(typename, message object)``."""
