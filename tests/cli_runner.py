@@ -50,7 +50,7 @@ TERMINAL = ("FORCE_COLOR", "NO_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")
 def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
     if SUBPROCESS or set(command.env) & set(TERMINAL):
         return run_process(cwd, command)
-    from inprocess import run
+    import inprocess
 
     with _IN_PROCESS:
         saved = dict(os.environ)
@@ -58,13 +58,18 @@ def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
             for name in CONTROLLED:
                 os.environ.pop(name, None)
             os.environ.update(command.env)
-            result = run(cwd, *command.args)
+            result = inprocess.run(cwd, *command.args)
         finally:
             os.environ.clear()
             os.environ.update(saved)
     return subprocess.CompletedProcess(
         [*CLI, *command.args], result.returncode, result.stdout, result.stderr
     )
+
+
+def run(cwd: Path, *args: str | Path, **env: str) -> subprocess.CompletedProcess[str]:
+    """``execmodel ARGS...`` in ``cwd`` (in this process unless told otherwise, as above)."""
+    return run_cli(cwd, job(*map(str, args), **env))
 
 
 def run_process(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from cli_runner import run
 from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import (
     BELOW_MIN_SUCCESS,
@@ -22,7 +23,6 @@ from execmodel.core.correction import (
 )
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.preconditions import PreconditionSet
-from inprocess import run
 
 HALF = np.array([[0.01, 0.06, 0.012]])
 EPS = {"eps": 0.05}

@@ -1,9 +1,9 @@
 """The paper's experiments as commands: ``sweep`` (Fig. 3) and ``tune`` (search settings).
 
-The commands run in-process (tests/inprocess.py) on the checked-in sample session, whose
-failures carry ground-truth annotations; counts are re-derived here from the diagnoses that
-``diagnose`` writes for the same settings, so the sweep is checked against the product's own
-independent path, and the scoring against a plain count written in this file.
+The commands run through tests/cli_runner.py (in-process by default) on the checked-in sample
+session, whose failures carry ground-truth annotations; counts are re-derived here from the
+diagnoses that ``diagnose`` writes for the same settings, so the sweep is checked against the
+product's own independent path, and the scoring against a plain count written in this file.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from cli_runner import run
 from execmodel.core.search_tuning import Counts, count, sweep, tune_search
-from inprocess import run
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
 PRECONDITIONS = SAMPLE / "paper_preconditions.toml"

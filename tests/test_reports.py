@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from inprocess import run
+from cli_runner import run
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
 ANSI = re.compile(r"\x1b\[")
