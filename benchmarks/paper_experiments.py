@@ -109,7 +109,7 @@ def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
         )
         elapsed = time.perf_counter() - started
         curve = mean_curve(table)
-        best = max(curve, key=lambda v: f1(*curve[v]))
+        best = max(curve, key=lambda v: tuning.f1(*curve[v]))
         lines += [
             f"### Fig. 3{'abc'[SWEEPS.index((parameter, values, figure, paper_range))]}: "
             f"`{parameter}`, {len(curve)} values × 5 repeats",
@@ -126,10 +126,6 @@ def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
         facts[parameter] = (curve, elapsed)
     facts["false_positives_by_relation"] = accuracy["false_positives_by_relation"]
     return lines, facts
-
-
-def f1(correct: float, false_positives: float, ground_truth: int) -> float:
-    return tuning.f1(correct, false_positives, ground_truth)
 
 
 def main() -> None:
@@ -177,7 +173,7 @@ def write(experiment1, facts, tuned, fixed, loop, seeds) -> None:
         "correct diagnoses beyond 400, more false positives)."
     )
     gap = np.mean([r["tuned_f1"] - r["best_f1"] for r in tuned])
-    f1_curve = {v: f1(*sigma_curve[v]) for v in sigma_curve}
+    f1_curve = {v: tuning.f1(*sigma_curve[v]) for v in sigma_curve}
     near = [v for v, score in f1_curve.items() if score >= max(f1_curve.values()) - 0.01]
     flat = f"{min(near):.2f}-{max(near):.2f} on the session of Fig. 3a"
     kappa = [
