@@ -49,10 +49,6 @@ class LoggedFailures:
         return self.batch.half_sizes
 
     @property
-    def required(self) -> np.ndarray:
-        return self.batch.required
-
-    @property
     def expected(self) -> np.ndarray:
         return self.batch.expected
 
