@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,22 +24,14 @@ import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
-from execmodel.core.evaluation import RelationScores  # noqa: E402
+from execmodel.core.search_tuning import Counts  # noqa: E402
 
 SWEEP = "0.3:1.5:25"
 
 
-@dataclass(frozen=True)
-class MeanCounts(RelationScores):
-    """Relation counts averaged over seeds, scored as ``execmodel evaluate`` scores them."""
-
-    correct: float
-    false_positives: float
-    ground_truth: float
-
-
 def f1(correct: float, false_positives: float, ground_truth: float) -> float:
-    return MeanCounts(correct, false_positives, ground_truth).f1
+    """F1 of relation counts (here means over seeds), as ``execmodel evaluate`` scores them."""
+    return Counts(correct, false_positives, ground_truth).f1
 
 
 def held_out(work: Path, log: Path, model: Path, repeats: int) -> tuple[float, float, float]:
@@ -62,7 +53,7 @@ def held_out(work: Path, log: Path, model: Path, repeats: int) -> tuple[float, f
     )
     t = pq.read_table(out).to_pydict()
     c, fp, g = (np.mean(t[k]) for k in ("correct", "false_positives", "ground_truth"))
-    scores = MeanCounts(c, fp, g)
+    scores = Counts(c, fp, g)
     return scores.f1, scores.recall, scores.precision
 
 
