@@ -605,7 +605,6 @@ def diagnose(
     Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
     """
     _set_quiet(quiet)
-    import numpy as np
     from execmodel.formats.diagnoses import diagnosis_columns
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
@@ -631,7 +630,7 @@ def diagnose(
     )
     batch = failure_batch(of_action(experiences, model_file.model.action), model_file.model)
     failures = batch.failures
-    diagnoses = run_diagnosis(model_file.model, batch, search, np.random.default_rng(seed))
+    diagnoses = run_diagnosis(model_file.model, batch, search, seed)
     columns = diagnosis_columns(failures, diagnoses, batch.expected, model_file, search, seed)
     if plot is not None:  # first: a figure that cannot be drawn leaves no result
         draw_failures(plot, batch, columns["relations"])
@@ -676,7 +675,6 @@ def correct(
     Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
     """
     _set_quiet(quiet)
-    import numpy as np
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
@@ -700,14 +698,13 @@ def correct(
     correction = _correction_params(kappa, candidates, method, min_success)
     batch = failure_batch(of_action(experiences, model.action), model)
     failures = batch.failures
-    rng = np.random.default_rng(seed)
     if diagnoses_path is not None:
         diagnosed, falsifying = load_diagnoses_for(
             diagnoses_path, failures, model.library, model_file.model_id, force
         )
     else:
-        diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, rng)
-    corrections = correct_logged(model, batch, diagnosed, falsifying, correction, rng)
+        diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, seed)
+    corrections = correct_logged(model, batch, diagnosed, falsifying, correction, seed)
     _write_corrections(
         output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
     )
@@ -780,7 +777,7 @@ def _correction_params(kappa: float, candidates: int, method: str, min_success: 
     )
 
 
-def _diagnoses_to_correct(model, batch, alpha, method, rng):
+def _diagnoses_to_correct(model, batch, alpha, method, seed):
     """D and x_f for ``correct`` without --diagnoses: the paper's search settings, Σ as the
     model has it, α = 0.2 for the middle-of-R method (CORRECTION_ALPHA)."""
     from execmodel.core.correction import CORRECTION_ALPHA
@@ -790,7 +787,7 @@ def _diagnoses_to_correct(model, batch, alpha, method, rng):
     if alpha is None and method == "centre":
         alpha = CORRECTION_ALPHA
     search = _paper_search(model, alpha)
-    result = run_diagnosis(model, batch, search, rng)
+    result = run_diagnosis(model, batch, search, seed)
     return result.relations, result.falsifying
 
 
@@ -885,7 +882,7 @@ def _sweep_rows(model, batch, truth, base, parameter, chosen, repeats, seed):
     with report.progress("Sweeping", len(chosen) * repeats) as advance:
 
         def diagnose_at(search, run_seed: int) -> np.ndarray:
-            found = diagnose_failures(batch.batch, search, np.random.default_rng(run_seed))
+            found = diagnose_failures(batch.batch, search, batch.streams(run_seed, "diagnosis"))
             advance(1)
             return found.relations
 
@@ -1002,7 +999,7 @@ def _tune(model, batch, truth, base, seed, min_precision, folds, per_parameter):
         def support_of(ratios: tuple[float, ...]) -> np.ndarray:
             sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
             search = replace(base, sigma=sigma)
-            found = diagnose_failures(batch.batch, search, np.random.default_rng(seed))
+            found = diagnose_failures(batch.batch, search, batch.streams(seed, "diagnosis"))
             advance(1)
             return found.support
 
@@ -1174,7 +1171,6 @@ class _Nightly:
 def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _Nightly:
     """Learn (or read) the model, diagnose, correct (the middle of R, from relations found in
     a fifth of the runs) and retrain, in one pass over the logs' experiences."""
-    import numpy as np
     from execmodel.core.correction import CORRECTION_ALPHA
     from execmodel.core.handle_grasp import HANDLE_GRASP
     from execmodel.core.model import retrain_model
@@ -1198,11 +1194,10 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _N
         model = model_file.model
     usable_success_model(model, model_path or targets["model.json"])
     batch = failure_batch(of_action(experiences, model.action), model)
-    rng = np.random.default_rng(seed)
     search = _paper_search(model, None)
-    diagnoses = run_diagnosis(model, batch, search, rng)
+    diagnoses = run_diagnosis(model, batch, search, seed)
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
-    corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, rng)
+    corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, seed)
     ok = corrections.ok
     retrained = retrain_model(model, batch.params[ok], corrections.corrected[ok])
     return _Nightly(model_file, batch, search, diagnoses, moved, corrections, retrained)

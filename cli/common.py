@@ -16,6 +16,7 @@ from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
 from execmodel.core.sampling import sample_parameters
 from execmodel.core.settings import SearchParams
+from execmodel.core.streams import FailureStreams
 from execmodel.formats.diagnoses import diagnoses_table
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import (
@@ -54,6 +55,10 @@ class LoggedFailures:
 
     def take(self, rows) -> LoggedFailures:
         return LoggedFailures(self.failures.take(rows), self.batch.take(rows))
+
+    def streams(self, seed: int, purpose: str) -> FailureStreams:
+        """One random stream per failure, from the seed and its episode id."""
+        return FailureStreams(seed, tuple(self.failures.episode_id.tolist()), purpose)
 
 
 def failure_batch(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:
@@ -97,11 +102,13 @@ def of_action(experiences: Experiences, action: str) -> Experiences:
 
 
 def run_diagnosis(
-    model: ExecutionModel, logged: LoggedFailures, search: SearchParams, rng: np.random.Generator
+    model: ExecutionModel, logged: LoggedFailures, search: SearchParams, seed: int
 ) -> Diagnoses:
-    """Algorithm 1 on every failure, with a progress bar on a terminal."""
+    """Algorithm 1 on every failure, each from its own stream of ``seed``, with a progress bar
+    on a terminal."""
+    streams = logged.streams(seed, "diagnosis")
     with report.progress("Diagnosing", len(logged.failures)) as advance:
-        return diagnose_failures(logged.batch, search, rng, progress=advance)
+        return diagnose_failures(logged.batch, search, streams, progress=advance)
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
@@ -421,7 +428,7 @@ def draw_failures(plot: Path, batch: LoggedFailures, relations, corrected=None) 
     )
 
 
-def correct_logged(model, logged: LoggedFailures, diagnosed, falsifying, correction, rng):
+def correct_logged(model, logged: LoggedFailures, diagnosed, falsifying, correction, seed: int):
     """Corrections of the logged failures with the model's F (``correction`` None: defaults)."""
     from execmodel.core.correction import CorrectionParams, correct_failures
 
@@ -432,6 +439,6 @@ def correct_logged(model, logged: LoggedFailures, diagnosed, falsifying, correct
         falsifying,
         f.predict,
         correction or CorrectionParams(),
-        rng,
+        logged.streams(seed, "correction"),
         successes=f.train_params[f.train_success >= 0.5],
     )

@@ -30,6 +30,7 @@ import numpy as np
 
 from .batch import FailureBatch
 from .settings import CorrectionParams
+from .streams import FailureStreams
 
 #: Why a failure has no correction.
 NO_DIAGNOSIS = "no diagnosis"
@@ -84,7 +85,7 @@ def correct_failures(
     falsifying: np.ndarray,
     predict_success: Callable[[np.ndarray], np.ndarray],
     correction: CorrectionParams,
-    rng: np.random.Generator,
+    streams: FailureStreams,
     successes: np.ndarray | None = None,
 ) -> Corrections:
     """Correct failed parameterisations.
@@ -101,14 +102,17 @@ def correct_failures(
         the success model F, ``(M, P) -> (M,)`` in [0, 1].
     correction : CorrectionParams
         the method, κ, s_max and the least predicted success.
-    rng : numpy.random.Generator
-        the only source of randomness (``method="paper"``).
+    streams : FailureStreams
+        one random stream per failure, the only source of randomness (``method="paper"``): a
+        failure's candidates do not depend on the other failures.
     successes : ndarray, optional
         ``(S, P)`` the model's successful experiences, relative to their box centres;
         ``method="centre"`` aims at their median on an axis whose interval is open on one side.
     """
     library, params = batch.library, batch.params
     n_failures, n_params = params.shape
+    if len(streams) != n_failures:
+        raise ValueError(f"{len(streams)} random streams for {n_failures} failures")
     diagnosed = np.asarray(diagnosed, dtype=bool)
     on_axis = library.relation_parameters[:, None] == np.arange(n_params)[None, :]  # (R, P)
     violated = batch.violations(params)
@@ -121,7 +125,9 @@ def correct_failures(
         targets = _centres(lows, highs, params, successes)
         candidates = np.where(moved, targets, start)[:, None, :]  # one candidate each
     else:
-        candidates = _algorithm_2(params, start, falsifying, moved, lows, highs, correction, rng)
+        candidates = _algorithm_2(
+            params, start, falsifying, moved, lows, highs, correction, streams
+        )
     s_max = candidates.shape[1]
     flat = candidates.reshape(-1, n_params)
     satisfied = ~batch.violations(flat, np.repeat(np.arange(n_failures), s_max)).any(axis=1)
@@ -227,7 +233,7 @@ def _algorithm_2(
     lows: np.ndarray,
     highs: np.ndarray,
     correction: CorrectionParams,
-    rng: np.random.Generator,
+    streams: FailureStreams,
 ) -> np.ndarray:
     """``(N, s_max, P)`` candidates start + Q_j, Q_jφ = -sgn(Δx_φ)·Γ(κ, |Δx_φ|).
 
@@ -240,6 +246,9 @@ def _algorithm_2(
     middle = np.where(np.isfinite(lows) & np.isfinite(highs), (lows + highs) / 2, start)
     direction = np.where(projected, np.sign(start - params), -np.sign(delta))
     scale = np.where(projected, np.abs(middle - start), np.abs(delta))
-    draws = rng.gamma(correction.kappa, 1.0, size=(n_failures, correction.candidates, n_params))
+    shape = (correction.candidates, n_params)
+    draws = np.zeros((n_failures, *shape))
+    for i in range(n_failures):
+        draws[i] = streams.generator(i).gamma(correction.kappa, 1.0, size=shape)
     steps = np.where(moved[:, None, :], direction[:, None, :] * draws * scale[:, None, :], 0)
     return start[:, None, :] + steps

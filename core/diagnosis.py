@@ -48,6 +48,7 @@ from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .batch import FailureBatch
 from .settings import SearchParams
+from .streams import FailureStreams, UniformPool
 
 #: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
 #: a chunk grow with this product and nothing else (measured: about 480 bytes a cell, some
@@ -109,7 +110,7 @@ class RunResults:
 def diagnose_failures(
     batch: FailureBatch,
     search: SearchParams,
-    rng: np.random.Generator,
+    streams: FailureStreams,
     progress: Callable[[int], None] | None = None,
 ) -> Diagnoses:
     """Diagnose failed parameterisations (Algorithm 1 run n times, stability threshold α).
@@ -120,8 +121,9 @@ def diagnose_failures(
         The failures x (relative to their box centres), their boxes and preconditions R_q.
     search : SearchParams
         Σ, k_max, r, the bound on expansions, n and α.
-    rng : numpy.random.Generator
-        The only source of randomness.
+    streams : FailureStreams
+        One random stream per failure, the only source of randomness: a failure's diagnosis
+        depends on its stream alone, not on the other failures or the chunking.
     progress : callable, optional
         Called with the number of failures done after each chunk (for progress bars).
     """
@@ -130,6 +132,8 @@ def diagnose_failures(
     if len(search.sigma) != n_params:
         raise ValueError(f"sigma has {len(search.sigma)} entries, parameters have {n_params}")
     n_relations = len(library.relations)
+    if len(streams) != n_failures:
+        raise ValueError(f"{len(streams)} random streams for {n_failures} failures")
 
     support = np.zeros((n_failures, n_relations))
     accepted = np.zeros((n_failures, n_relations), dtype=bool)
@@ -141,7 +145,7 @@ def diagnose_failures(
     chunk = max(1, CHUNK_CELLS // (search.runs * (search.max_expansions + 1)))
     for start in range(0, n_failures, chunk):
         rows = slice(start, min(start + chunk, n_failures))
-        runs = run_algorithm_1(batch.take(rows), search, rng)
+        runs = run_algorithm_1(batch.take(rows), search, streams.take(rows).pool())
         n_chunk = rows.stop - rows.start
         found = runs.found.reshape(n_chunk, search.runs, n_relations)
         updates = runs.updates.reshape(n_chunk, search.runs, n_params)
@@ -204,14 +208,15 @@ def _truncated_quantile(lo: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.nda
 
 
 def _nearest_of_truncated(
-    lo: np.ndarray, hi: np.ndarray, count: np.ndarray, rng: np.random.Generator
+    lo: np.ndarray, hi: np.ndarray, count: np.ndarray, pool: UniformPool, owner: np.ndarray
 ) -> np.ndarray:
     """Of ``count`` i.i.d. draws of N(0, 1) restricted to [lo, hi], the one of smallest magnitude.
 
     Drawn directly: with G the CDF of |Z|, the minimum of ``count`` draws has CDF
-    1 - (1 - G)^count, so G(min) = v = 1 - (1 - u)^(1 / count) for u uniform.
+    1 - (1 - G)^count, so G(min) = v = 1 - (1 - u)^(1 / count) for u uniform. ``owner``: the
+    failure (pool row) of each element.
     """
-    u = rng.random(lo.shape)
+    u = pool.uniform(owner)
     v = -np.expm1(np.log1p(-u) / count)
     above = lo >= 0
     below = hi <= 0
@@ -224,14 +229,18 @@ def _nearest_of_truncated(
         symmetric = ndtri(0.5 + 0.5 * v * mass)
         upper_tail = ndtri(v * mass + ndtr(lo))  # beyond the near end, only +t remains
         lower_tail = -ndtri(ndtr(hi) - v * mass)  # only -t remains
-    sign = np.where(rng.random(lo.shape) < 0.5, -1.0, 1.0)
+    sign = np.where(pool.uniform(owner) < 0.5, -1.0, 1.0)
     straddling = np.where(v <= inner, sign * symmetric, np.where(hi > -lo, upper_tail, -lower_tail))
     straddling = np.clip(np.nan_to_num(straddling, nan=0.0), lo, hi)
     return np.where(above | below, one_sided, straddling)
 
 
 def _draw_outside_counts(
-    log_inside: np.ndarray, log_inside_from: np.ndarray, k_max: int, rng: np.random.Generator
+    log_inside: np.ndarray,
+    log_inside_from: np.ndarray,
+    k_max: int,
+    pool: UniformPool,
+    owner: np.ndarray,
 ) -> np.ndarray:
     """Per run and parameter, the number of a round's k_max coordinates outside the set.
 
@@ -240,6 +249,7 @@ def _draw_outside_counts(
     zero, drawn parameter by parameter: a count is forced positive with probability
     P(N_φ > 0) / P(some N_φ.. > 0) while all earlier counts were zero. A positive count is
     1 + Binomial(k_max - m, q) after its first outside coordinate at truncated-geometric index m.
+    ``owner`` ``(R,)``: the failure (pool row) of each run.
     """
     n_runs, n_params = log_inside.shape
     counts = np.zeros((n_runs, n_params), dtype=np.int64)
@@ -250,15 +260,58 @@ def _draw_outside_counts(
         with np.errstate(divide="ignore", invalid="ignore"):
             forced = p_positive / -np.expm1(k_max * log_inside_from[:, p])
         chance = np.where(must, np.nan_to_num(forced, nan=1.0), p_positive)
-        positive = rng.random(n_runs) < chance
+        positive = pool.uniform(owner) < chance
         must &= ~positive
+        rows = np.flatnonzero(positive)
+        u = pool.uniform(owner[rows])
         with np.errstate(divide="ignore", invalid="ignore"):
-            first = np.ceil(np.log1p(-rng.random(n_runs) * p_positive) / log_in)
+            first = np.ceil(np.log1p(-u * p_positive[rows]) / log_in[rows])
         first = np.clip(np.nan_to_num(first, nan=1.0, posinf=k_max), 1, k_max).astype(np.int64)
-        q = np.clip(-np.expm1(log_in), 0.0, 1.0)
-        later = rng.binomial(k_max - first, q)
-        counts[:, p] = np.where(positive, 1 + later, 0)
+        later = _count_after(first, log_in[rows], k_max, pool, owner[rows])
+        counts[rows, p] = 1 + later
     return counts
+
+
+def _count_after(
+    first: np.ndarray, log_inside: np.ndarray, k_max: int, pool: UniformPool, owner: np.ndarray
+) -> np.ndarray:
+    """Binomial(k_max - first, 1 - exp(log_inside)), elementwise: the outside coordinates among
+    the samples after index ``first``.
+
+    Counted by geometric jumps from one outside coordinate to the next (one uniform per outside
+    coordinate, plus one), which is exact and costs what the round's coordinates cost anyway.
+    """
+    count = np.zeros(len(first), dtype=np.int64)
+    position = first.astype(np.int64)
+    live = np.flatnonzero(position < k_max)
+    while live.size:
+        u = pool.uniform(owner[live])
+        log_in = log_inside[live]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            gap = np.where(log_in < 0, np.ceil(np.log1p(-u) / log_in), np.inf)
+        gap = np.maximum(np.nan_to_num(gap, nan=1.0, posinf=k_max + 1.0), 1.0)
+        position[live] += np.minimum(gap, k_max + 1.0).astype(np.int64)
+        hit = position[live] <= k_max
+        count[live[hit]] += 1
+        live = live[hit & (position[live] < k_max)]
+    return count
+
+
+def _split_over_segments(
+    counts: np.ndarray, weights: np.ndarray, pool: UniformPool, owner: np.ndarray
+) -> np.ndarray:
+    """Multinomial(counts, weights / their sum) row by row: ``(M, S)`` from ``(M,)`` counts and
+    ``(M, S)`` non-negative weights with a positive sum; each coordinate picks its segment."""
+    element = np.repeat(np.arange(len(counts)), counts)
+    cumulative = np.cumsum(weights, axis=1)
+    u = pool.uniform(owner[element]) * cumulative[element, -1]
+    pick = (u[:, None] >= cumulative[element]).sum(axis=1)
+    # Rounding can put u on the total: it belongs to the last segment of positive weight.
+    last = weights.shape[1] - 1 - np.argmax(weights[:, ::-1] > 0, axis=1)
+    pick = np.minimum(pick, last[element])
+    per_segment = np.zeros(weights.shape, dtype=np.int64)
+    np.add.at(per_segment, (element, pick), 1)
+    return per_segment
 
 
 def _pattern_codes(violations: np.ndarray) -> np.ndarray:
@@ -320,12 +373,11 @@ def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
     )
 
 
-def run_algorithm_1(
-    batch: FailureBatch, search: SearchParams, rng: np.random.Generator
-) -> RunResults:
+def run_algorithm_1(batch: FailureBatch, search: SearchParams, pool: UniformPool) -> RunResults:
     """The n single runs of Algorithm 1 for each of N failures: results for R = N × n runs.
 
-    Arguments as :func:`diagnose_failures`; run ``f * n + k`` is run k of failure f. Each pass
+    Arguments as :func:`diagnose_failures`, with ``pool`` drawing from the failures' streams
+    (row f of the pool is failure f); run ``f * n + k`` is run k of failure f. Each pass
     of the loop takes every active run to its next productive round (step 1) and draws that
     round's outside coordinates (steps 2 to 4, :func:`_draw_round`).
     """
@@ -344,14 +396,14 @@ def run_algorithm_1(
     while np.any(active):
         runs = np.flatnonzero(active)
         has_round, rounds = _next_productive_round(
-            rounds_of, failure_of[runs], next_round[runs], rng
+            rounds_of, failure_of[runs], next_round[runs], pool
         )
         exhausted[runs[~has_round]] = True
         active[runs[~has_round]] = False
         runs = runs[has_round]
         if len(runs) == 0:
             break
-        d_set, x_set = _draw_round(batch, search, rounds_of, failure_of[runs], rounds, rng)
+        d_set, x_set = _draw_round(batch, search, rounds_of, failure_of[runs], rounds, pool)
         done = d_set.any(axis=1)
         found[runs[done]] = d_set[done]
         updates[runs[done]] = x_set[done]
@@ -367,7 +419,7 @@ def run_algorithm_1(
 
 
 def _next_productive_round(
-    rounds_of: _Rounds, f: np.ndarray, next_round: np.ndarray, rng: np.random.Generator
+    rounds_of: _Rounds, f: np.ndarray, next_round: np.ndarray, pool: UniformPool
 ) -> tuple[np.ndarray, np.ndarray]:
     """1. The first productive round at or after ``next_round`` of each run of failure ``f``.
 
@@ -377,7 +429,7 @@ def _next_productive_round(
     n_rounds = rounds_of.log_round_ok.shape[1]
     later = np.arange(n_rounds)[None, :] >= next_round[:, None]
     unproductive_through = np.where(later, rounds_of.log_round_ok[f], 0.0).cumsum(axis=1)
-    log_u = np.log1p(-rng.random(len(f)))
+    log_u = np.log1p(-pool.uniform(f))
     hit = later & (unproductive_through < log_u[:, None])
     has_round = hit.any(axis=1)
     return has_round, hit[has_round].argmax(axis=1)
@@ -389,7 +441,7 @@ def _draw_round(
     rounds_of: _Rounds,
     f: np.ndarray,
     rounds: np.ndarray,
-    rng: np.random.Generator,
+    pool: UniformPool,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Steps 2 to 4 for runs of failures ``f`` in their productive ``rounds``: D and X.
 
@@ -400,7 +452,11 @@ def _draw_round(
     """
     params, n_params = batch.params, batch.params.shape[1]
     counts = _draw_outside_counts(
-        rounds_of.log_inside[f, rounds], rounds_of.log_inside_from[f, rounds], search.samples, rng
+        rounds_of.log_inside[f, rounds],
+        rounds_of.log_inside_from[f, rounds],
+        search.samples,
+        pool,
+        f,
     )
     d_set = np.zeros((len(f), len(batch.library.relations)), dtype=bool)
     x_set = np.full((len(f), n_params), np.nan)
@@ -417,7 +473,7 @@ def _draw_round(
         # Underflowed rows: spread evenly over the outside segments.
         outside = ~segments.inside[fp]
         pvals = np.where(total > 0, pvals, outside / outside.sum(axis=1, keepdims=True))
-        per_segment = rng.multinomial(counts[with_p, p], pvals)
+        per_segment = _split_over_segments(counts[with_p, p], pvals, pool, fp)
         code = rounds_of.codes[p][fp]
         occupied = per_segment > 0
         lowest = np.where(occupied, code, np.iinfo(np.int64).max).min(axis=1)
@@ -432,7 +488,8 @@ def _draw_round(
             edges = segments.edges[fr]
             lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
             hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
-            nearest = sigma * _nearest_of_truncated(lo, hi, per_segment[single][r_idx, s_idx], rng)
+            count = per_segment[single][r_idx, s_idx]
+            nearest = sigma * _nearest_of_truncated(lo, hi, count, pool, fr)
             best = np.full(occ.shape, np.inf)
             best[r_idx, s_idx] = nearest
             pick = np.argmin(np.abs(best), axis=1)
@@ -444,7 +501,7 @@ def _draw_round(
             reps = per_segment[~single][r_idx, s_idx]
             sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
     if sequences:
-        _replay_sequences(batch, rounds_of, sequences, f, rounds, d_set, x_set, rng)
+        _replay_sequences(batch, rounds_of, sequences, f, rounds, d_set, x_set, pool)
     return d_set, x_set
 
 
@@ -456,7 +513,7 @@ def _replay_sequences(
     rounds: np.ndarray,
     d_set: np.ndarray,
     x_set: np.ndarray,
-    rng: np.random.Generator,
+    pool: UniformPool,
 ) -> None:
     """Step 4: Algorithm 1's updates of D and X, coordinate by coordinate, in place.
 
@@ -466,12 +523,12 @@ def _replay_sequences(
     P)`` are the runs of failures ``f`` in their ``rounds``.
     """
     run, segment, parameter, delta, violations = _ordered_coordinates(
-        batch, rounds_of, sequences, f, rounds, rng
+        batch, rounds_of, sequences, f, rounds, pool
     )
     _apply_in_order(batch, run, parameter, delta, violations, f, d_set, x_set)
 
 
-def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, rng):
+def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, pool):
     """The outside coordinates in a random order within each (run, parameter), with their
     updates (drawn from the truncated normal of their segment) and their violations."""
     params, segments = batch.params, rounds_of.segments
@@ -479,7 +536,7 @@ def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, rng):
     segment = np.concatenate([s[1] for s in sequences])
     parameter = np.concatenate([np.full(len(s[0]), s[2]) for s in sequences])
     # Random order within (run, parameter): sort by run, then parameter, then a random key.
-    order = np.lexsort((rng.random(len(run)), parameter, run))
+    order = np.lexsort((pool.uniform(f[run]), parameter, run))
     run, segment, parameter = run[order], segment[order], parameter[order]
     fr = f[run]
     sigma = rounds_of.sigma[rounds[run], parameter]
@@ -495,7 +552,7 @@ def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, rng):
         hi[at] = edges[idx, segment[at] + 1]
         violations[at] = segments[p].violations[fr[at], segment[at]]
     delta = sigma * _truncated_quantile(
-        (lo - centre) / sigma, (hi - centre) / sigma, rng.random(len(run))
+        (lo - centre) / sigma, (hi - centre) / sigma, pool.uniform(fr)
     )
     return run, segment, parameter, delta, violations
 

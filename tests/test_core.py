@@ -11,6 +11,7 @@ from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.model import learn_model, retrain_model, sigma_anchor
 from execmodel.core.preconditions import PreconditionSet, learn_preconditions, relation_entropy
 from execmodel.core.relations import Bound, Relation, RelationLibrary, centres_of, half_sizes_of
+from execmodel.core.streams import FailureStreams
 from execmodel.core.success_model import fit_success_model
 
 EPS = {"eps": 0.05}
@@ -131,7 +132,7 @@ def diagnose(gripper: list[list[float]], seed: int = 0, **search):
             HANDLE_GRASP, params, np.tile(HALF, (len(params), 1)), EPS, required, expected
         ),
         SearchParams(sigma=SIGMA, **search),
-        np.random.default_rng(seed),
+        FailureStreams.numbered(seed, len(params)),
     )
 
 
@@ -181,7 +182,7 @@ def test_disjoint_group_rule_removes_both_relations() -> None:
     d = diagnose_failures(
         FailureBatch(HANDLE_GRASP, params, HALF, EPS, required, expected),
         SearchParams(sigma=(0.0005, 0.0005, 0.05), samples=200, runs=50),
-        np.random.default_rng(1),
+        FailureStreams.numbered(1, 1),
     )
     assert found(d) == {"centered_along_z"}
     assert d.support[0, HANDLE_GRASP.index("centered_along_z")] == 1.0
@@ -222,7 +223,7 @@ def test_correction_moves_away_from_x_f_and_satisfies_the_preconditions() -> Non
         d.falsifying,
         model.predict,
         CorrectionParams(kappa=2, candidates=10, method="paper"),
-        np.random.default_rng(0),
+        FailureStreams.numbered(0, 2),
     )
     assert c.ok.all()
     delta_f = d.falsifying - grasps
@@ -255,12 +256,12 @@ def test_correction_scores_the_corrected_point_not_the_step() -> None:
         falsifying,
         model.predict,
         CorrectionParams(kappa=2, candidates=50, method="paper"),
-        np.random.default_rng(3),
+        FailureStreams.numbered(3, 1),
     )
     assert c.ok[0]
-    # The best-scoring candidate by F(x + Q), re-derived from the same draws.
-    rng = np.random.default_rng(3)
-    draws = rng.gamma(2.0, 1.0, size=(1, 50, 3))[0, :, 2] * 0.002
+    # The best-scoring candidate by F(x + Q), re-derived from the failure's own stream.
+    rng = FailureStreams.numbered(3, 1).generator(0)
+    draws = rng.gamma(2.0, 1.0, size=(50, 3))[:, 2] * 0.002
     candidates = np.tile(grasp, (50, 1))
     candidates[:, 2] += draws
     values = HANDLE_GRASP.evaluate(candidates, np.tile(HALF, (50, 1)), EPS)
@@ -279,7 +280,7 @@ def test_no_diagnosis_means_no_correction() -> None:
         grasp,
         model.predict,
         CorrectionParams(),
-        np.random.default_rng(0),
+        FailureStreams.numbered(0, 1),
     )
     assert not c.ok[0]
     assert c.reason[0] == NO_DIAGNOSIS

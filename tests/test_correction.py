@@ -23,6 +23,7 @@ from execmodel.core.correction import (
 )
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.preconditions import PreconditionSet
+from execmodel.core.streams import FailureStreams
 
 HALF = np.array([[0.01, 0.06, 0.012]])
 EPS = {"eps": 0.05}
@@ -57,7 +58,7 @@ def correct(grasp, diagnosed, falsifying=None, params=DEFAULT, pre=None, **kw):
         grasp if falsifying is None else np.array([falsifying]),
         kw.pop("F", constant(0.7)),
         params,
-        np.random.default_rng(0),
+        FailureStreams.numbered(0, 1),
         **kw,
     )
 
@@ -123,7 +124,7 @@ def test_corrections_satisfy_the_preconditions_on_random_failures() -> None:
             grasps,
             constant(0.9),
             CorrectionParams(method=method),
-            np.random.default_rng(1),
+            FailureStreams.numbered(1, len(grasps)),
         )
         fixed = c.corrected[c.ok]
         violating = int(diagnosed.any(axis=1).sum())

@@ -36,6 +36,7 @@ from execmodel.core.diagnosis import (
 )
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.preconditions import PreconditionSet
+from execmodel.core.streams import FailureStreams
 from scipy.stats import chi2_contingency, ks_2samp
 
 LIBRARY = HANDLE_GRASP
@@ -337,7 +338,7 @@ def fast_of(name: str) -> RunResults:
             EXPECTED[None, :],
         ),
         s.search(),
-        np.random.default_rng(_seed(name, 2)),
+        FailureStreams.numbered(_seed(name, 2), 1).pool(),
     )
 
 
@@ -458,7 +459,7 @@ def test_batched_failures_match_oracle() -> None:
             np.tile(EXPECTED, (len(scenarios), 1)),
         ),
         scenarios[0].search(runs=n),
-        np.random.default_rng(12345),
+        FailureStreams.numbered(12345, len(scenarios)).pool(),
     )
     problems = []
     for i, name in enumerate(BATCH):
@@ -537,7 +538,7 @@ def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyP
             EXPECTED,
         ),
         search,
-        np.random.default_rng(_seed(name, 3)),
+        FailureStreams.numbered(_seed(name, 3), AGG_FAILURES),
     )
     problems = []
     for j, rel in enumerate(NAMES):
