@@ -87,6 +87,41 @@ SalvageFlag = Annotated[
     ),
 ]
 
+
+def _jobs(value: int) -> int:
+    if not 0 <= value <= MAX_JOBS:
+        raise typer.BadParameter(f"must be a whole number in [0, {MAX_JOBS}] (0: one per core)")
+    return value
+
+
+#: The most local processes --jobs may start.
+MAX_JOBS = 256
+JobsOption = Annotated[
+    int,
+    typer.Option(
+        "--jobs",
+        "-j",
+        metavar="N",
+        callback=_jobs,
+        help="Local processes to run on (0: one per core); the output is the same for every N.",
+    ),
+]
+SchedulerOption = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="Run on this Dask distributed scheduler (tcp://host:8786); the same output.",
+    ),
+]
+
+
+def _workers(jobs: int, scheduler: str | None):
+    from .parallel import Workers
+
+    return Workers(jobs=jobs, scheduler=scheduler)
+
+
 RunsOption = Annotated[
     int, typer.Option(metavar="N", help="n: repetitions of the search per failure.")
 ]
@@ -365,6 +400,8 @@ def predict(
     ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    jobs: JobsOption = 1,
+    scheduler: SchedulerOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -389,10 +426,12 @@ def predict(
         precondition_masks,
         usable_success_model,
     )
+    from .tasks import predict_in_chunks
 
+    workers = _workers(jobs, scheduler)
     model = read_model(model_path).model
     usable_success_model(model, model_path)
-    experiences, files = load_logs(logs, profile, salvage)
+    experiences, files = load_logs(logs, profile, salvage, workers=workers)
     row_output(output, [*files, model_path], as_json, force=force)
     experiences = of_action(experiences, model.action)
     params, half = failure_arrays(experiences)
@@ -400,8 +439,7 @@ def predict(
     values = model.library.evaluate(params, half, model.thresholds)
     holds = ~np.any(required & (values != expected), axis=1)
     with report.status(f"Scoring {len(experiences)} experiences"):
-        success = model.success_model.predict(params)
-        spread = model.success_model.predict_std(params)
+        success, spread = predict_in_chunks(workers, model.success_model, params)
     labels = [
         bool(s) if known else None
         for s, known in zip(experiences.success, experiences.labelled, strict=True)
@@ -489,6 +527,8 @@ def extract(
     ],
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    jobs: JobsOption = 1,
+    scheduler: SchedulerOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -504,7 +544,10 @@ def extract(
     from . import report
     from .common import load_logs
 
-    experiences, files, reports = load_logs(logs, profile, salvage, with_reports=True)
+    workers = _workers(jobs, scheduler)
+    experiences, files, reports = load_logs(
+        logs, profile, salvage, with_reports=True, workers=workers
+    )
     row_output(output, files, as_json, mcap=False, force=force)
     write_rows(output, experiences_to_table(experiences, kind="experiences"))
     report.extracted(len(experiences), output)
@@ -596,6 +639,8 @@ def diagnose(
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
     plot: PlotOption = None,
+    jobs: JobsOption = 1,
+    scheduler: SchedulerOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -620,8 +665,9 @@ def diagnose(
         write_diagnoses,
     )
 
+    workers = _workers(jobs, scheduler)
     model_file = read_model(model_path)
-    experiences, files = load_logs(logs, profile, salvage)
+    experiences, files = load_logs(logs, profile, salvage, workers=workers)
     row_output(output, [*files, model_path], as_json, force=force)
     if plot is not None:
         check_output(plot, [], (".png",), force=force)
@@ -630,7 +676,7 @@ def diagnose(
     )
     batch = failure_batch(of_action(experiences, model_file.model.action), model_file.model)
     failures = batch.failures
-    diagnoses = run_diagnosis(model_file.model, batch, search, seed)
+    diagnoses = run_diagnosis(model_file.model, batch, search, seed, workers)
     columns = diagnosis_columns(failures, diagnoses, batch.expected, model_file, search, seed)
     if plot is not None:  # first: a figure that cannot be drawn leaves no result
         draw_failures(plot, batch, columns["relations"])
@@ -666,6 +712,8 @@ def correct(
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
     plot: PlotOption = None,
+    jobs: JobsOption = 1,
+    scheduler: SchedulerOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
@@ -690,7 +738,8 @@ def correct(
     model_file = read_model(model_path)
     model = model_file.model
     usable_success_model(model, model_path)
-    experiences, files = load_logs(logs, profile, salvage)
+    workers = _workers(jobs, scheduler)
+    experiences, files = load_logs(logs, profile, salvage, workers=workers)
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     row_output(output, inputs, as_json, force=force)
     if plot is not None:
@@ -703,8 +752,8 @@ def correct(
             diagnoses_path, failures, model.library, model_file.model_id, force
         )
     else:
-        diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, seed)
-    corrections = correct_logged(model, batch, diagnosed, falsifying, correction, seed)
+        diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, seed, workers)
+    corrections = correct_logged(model, batch, diagnosed, falsifying, correction, seed, workers)
     _write_corrections(
         output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
     )
@@ -777,7 +826,7 @@ def _correction_params(kappa: float, candidates: int, method: str, min_success: 
     )
 
 
-def _diagnoses_to_correct(model, batch, alpha, method, seed):
+def _diagnoses_to_correct(model, batch, alpha, method, seed, workers):
     """D and x_f for ``correct`` without --diagnoses: the paper's search settings, Σ as the
     model has it, α = 0.2 for the middle-of-R method (CORRECTION_ALPHA)."""
     from execmodel.core.correction import CORRECTION_ALPHA
@@ -787,7 +836,7 @@ def _diagnoses_to_correct(model, batch, alpha, method, seed):
     if alpha is None and method == "centre":
         alpha = CORRECTION_ALPHA
     search = _paper_search(model, alpha)
-    result = run_diagnosis(model, batch, search, seed)
+    result = run_diagnosis(model, batch, search, seed, workers)
     return result.relations, result.falsifying
 
 

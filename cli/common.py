@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import Corrections
-from execmodel.core.diagnosis import Diagnoses, diagnose_failures
+from execmodel.core.diagnosis import Diagnoses
 from execmodel.core.evaluation import Evaluation
 from execmodel.core.model import ExecutionModel
 from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
@@ -31,6 +31,8 @@ from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profi
 from execmodel.formats.scenes import attempt_scenes
 
 from . import report
+from .parallel import IN_THIS_PROCESS, Workers
+from .tasks import correct_in_chunks, diagnose_in_chunks, mapper_of
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,13 +104,17 @@ def of_action(experiences: Experiences, action: str) -> Experiences:
 
 
 def run_diagnosis(
-    model: ExecutionModel, logged: LoggedFailures, search: SearchParams, seed: int
+    model: ExecutionModel,
+    logged: LoggedFailures,
+    search: SearchParams,
+    seed: int,
+    workers: Workers = IN_THIS_PROCESS,
 ) -> Diagnoses:
-    """Algorithm 1 on every failure, each from its own stream of ``seed``, with a progress bar
-    on a terminal."""
+    """Algorithm 1 on every failure, each from its own stream of ``seed``, where ``workers``
+    run, with a progress bar on a terminal."""
     streams = logged.streams(seed, "diagnosis")
     with report.progress("Diagnosing", len(logged.failures)) as advance:
-        return diagnose_failures(logged.batch, search, streams, progress=advance)
+        return diagnose_in_chunks(workers, logged.batch, search, streams, advance)
 
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
@@ -286,13 +292,14 @@ def load_logs(
     profile_path: Path | None,
     salvage: bool,
     with_reports: bool = False,
+    workers: Workers = IN_THIS_PROCESS,
 ):
     """Experiences from LOG... (Parquet and MCAP) with a profile; reports what was skipped.
 
     Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
     """
     profile = resolve_profile(profile_path)
-    read = read_logs(logs, profile, salvage)
+    read = read_logs(logs, profile, salvage, mapper_of(workers))
     report.extraction(read.reports)
     report.copies(read.copies)
     report.passed_over(read.passed_over)
@@ -428,17 +435,27 @@ def draw_failures(plot: Path, batch: LoggedFailures, relations, corrected=None) 
     )
 
 
-def correct_logged(model, logged: LoggedFailures, diagnosed, falsifying, correction, seed: int):
-    """Corrections of the logged failures with the model's F (``correction`` None: defaults)."""
-    from execmodel.core.correction import CorrectionParams, correct_failures
+def correct_logged(
+    model,
+    logged: LoggedFailures,
+    diagnosed,
+    falsifying,
+    correction,
+    seed: int,
+    workers: Workers = IN_THIS_PROCESS,
+):
+    """Corrections of the logged failures with the model's F (``correction`` None: defaults),
+    each from its own stream of ``seed``, where ``workers`` run."""
+    from execmodel.core.correction import CorrectionParams
 
     f = model.success_model
-    return correct_failures(
+    return correct_in_chunks(
+        workers,
         logged.batch,
-        diagnosed,
-        falsifying,
-        f.predict,
+        np.asarray(diagnosed, dtype=bool),
+        np.asarray(falsifying, dtype=float),
+        f,
         correction or CorrectionParams(),
         logged.streams(seed, "correction"),
-        successes=f.train_params[f.train_success >= 0.5],
+        f.train_params[f.train_success >= 0.5],
     )

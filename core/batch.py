@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import TypeVar
 
 import numpy as np
 
 from .relations import AxisSegments, RelationLibrary, axis_segments
+
+Row = TypeVar("Row")
 
 
 @dataclass(frozen=True)
@@ -80,3 +83,21 @@ class FailureBatch:
         return axis_segments(
             self.library, parameter, self.half_sizes, self.thresholds, self.required, self.expected
         )
+
+
+def concatenate_rows(parts: Sequence[Row]) -> Row:
+    """One result from per-chunk results of the same dataclass, row after row.
+
+    Every field of a result (a frozen dataclass such as ``Diagnoses`` or ``Corrections``) has
+    one entry per failure along its first axis: an array or a tuple.
+    """
+    if not parts:
+        raise ValueError("no parts to concatenate")
+    values = {}
+    for f in fields(parts[0]):
+        column = [getattr(part, f.name) for part in parts]
+        is_tuple = isinstance(column[0], tuple)
+        values[f.name] = (
+            tuple(x for c in column for x in c) if is_tuple else np.concatenate(column, axis=0)
+        )
+    return type(parts[0])(**values)

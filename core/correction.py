@@ -134,11 +134,11 @@ def correct_failures(
     has_move = np.any(moved & (candidates[:, 0, :] != params), axis=1) | from_violation
     usable = satisfied.reshape(n_failures, s_max) & has_move[:, None]
 
-    scores = np.full(n_failures * s_max, -np.inf)
-    chosen = usable.reshape(-1)
-    if chosen.any():
-        scores[chosen] = predict_success(flat[chosen])
-    scores = scores.reshape(n_failures, s_max)
+    scores = np.full((n_failures, s_max), -np.inf)
+    for i in np.flatnonzero(usable.any(axis=1)):
+        # One call per failure: a GP's prediction for a point changes in its last bits with the
+        # other points of the call, so a failure's correction must see only its own candidates.
+        scores[i, usable[i]] = predict_success(candidates[i, usable[i]])
     best = np.argmax(scores, axis=1)
     rows = np.arange(n_failures)
     any_valid = usable.any(axis=1)

@@ -34,3 +34,8 @@ class InputError(Exception):
         self.problem = one_line(problem)
         shown = None if self.path is None else _printable(self.path)
         super().__init__(self.problem if shown is None else f"{shown}: {self.problem}")
+
+    def __reduce__(self):
+        # Rebuilt from (path, problem), so that an error raised in a worker process or on a
+        # cluster reaches the client as the same one-line error.
+        return (type(self), (self.path, self.problem))

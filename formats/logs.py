@@ -7,7 +7,7 @@ storage); each becomes one :class:`~.recording.Recording` read through the topic
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -52,13 +52,16 @@ def read_logs(
     paths: Iterable[str | Path],
     profile: TopicProfile = HSR_HANDLE_GRASP,
     salvage: bool = False,
+    mapper: Callable[[Callable, list], list] | None = None,
 ) -> LogsRead:
     """All experiences in the given files and folders, the files read, and per-recording reports.
 
     Parquet tables are read as they are; robot recordings through ``profile`` (a rosbag2
     folder's files together); MCAP files of synthetic experiences that ``correct`` wrote, as
     they are. A file or recording that is a byte-identical copy of one read before is read once.
-    Rows keep the order of the files.
+    Rows keep the order of the files. ``mapper(read_unit, units)`` reads the files (default: one
+    after the other, here); it may read them elsewhere, in any order, but returns the results in
+    order.
     """
     passed_over: list[tuple[Path, str]] = []
     files = expand_inputs(paths, passed_over)
@@ -81,24 +84,43 @@ def read_logs(
         seen.update(group)
         units.append(group)
     copies = _copies(units)
-    parts: list[Experiences] = []
-    reports: list[ExtractionReport] = []
+    reads = []
     for group in units:
         path = group[0]
         if path in copies:
             continue
-        if path in ours:
-            parts.append(read_experiences_mcap(path))
-        elif path not in recording_of:
-            parts.append(read_parquet_experiences(path))
-        else:
-            experiences, report = read_recording_experiences(
-                recording_of[path][0], profile, salvage
-            )
-            parts.append(experiences)
-            reports.append(report)
+        kind = "ours" if path in ours else "parquet" if path not in recording_of else "recording"
+        recording = recording_of[path][0] if kind == "recording" else None
+        reads.append(_UnitRead(path, kind, recording, profile, salvage))
+    done = (mapper or _in_order)(read_unit, reads)
+    parts = [experiences for experiences, _ in done]
+    reports = [report for _, report in done if report is not None]
     copied = [(path, copies[path]) for path in copies]
     return LogsRead(concatenate(parts), files, reports, copied, passed_over)
+
+
+@dataclass(frozen=True)
+class _UnitRead:
+    """One file, or one rosbag2 folder's files, to read, and how."""
+
+    path: Path
+    kind: str  # "ours" (an MCAP file we wrote), "parquet" or "recording"
+    recording: Recording | None
+    profile: TopicProfile
+    salvage: bool
+
+
+def read_unit(unit: _UnitRead) -> tuple[Experiences, ExtractionReport | None]:
+    """The experiences of one unit, and its extraction report if it is a robot recording."""
+    if unit.kind == "ours":
+        return read_experiences_mcap(unit.path), None
+    if unit.kind == "parquet":
+        return read_parquet_experiences(unit.path), None
+    return read_recording_experiences(unit.recording, unit.profile, unit.salvage)
+
+
+def _in_order(function, items: list) -> list:
+    return [function(item) for item in items]
 
 
 def _copies(units: list[list[Path]]) -> dict[Path, Path]:

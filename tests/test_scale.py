@@ -1,0 +1,134 @@
+"""Fleet scale: the same bytes with --jobs N and on a Dask cluster, and a failure's rows do not
+depend on the other failures of the run."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from cli_runner import bad_input, run  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLE = ROOT / "sample_logs"
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory) -> Path:
+    """The sample logs, a model learned from them, and the Parquet log cut in two files."""
+    folder = tmp_path_factory.mktemp("scale")
+    for name in ("handle_grasps.parquet", "handle_grasps.mcap", "paper_preconditions.toml"):
+        shutil.copy(SAMPLE / name, folder / name)
+    result = run(
+        folder,
+        "learn",
+        "handle_grasps.parquet",
+        "--preconditions",
+        "paper_preconditions.toml",
+        "-o",
+        "model.json",
+    )
+    assert result.returncode == 0, result.stderr
+    table = pq.read_table(folder / "handle_grasps.parquet")
+    half = table.num_rows // 2
+    pq.write_table(table.slice(0, half), folder / "monday.parquet")
+    pq.write_table(table.slice(half), folder / "tuesday.parquet")
+    for day in (1, 2, 3):  # robot recordings, as the robot writes them
+        recording = f"robot-{day}.mcap"
+        result = run(folder, "simulate", "--episodes", "30", "--seed", str(day), "-o", recording)
+        assert result.returncode == 0, result.stderr
+    return folder
+
+
+def _bytes_of(work: Path, *args: str) -> bytes:
+    output = Path(args[args.index("-o") + 1])
+    result = run(work, *args, "--force")
+    assert result.returncode == 0, result.stderr
+    return (work / output).read_bytes()
+
+
+COMMANDS = {
+    "diagnose": ("diagnose", "monday.parquet", "tuesday.parquet", "-m", "model.json"),
+    "correct": (
+        "correct",
+        "monday.parquet",
+        "tuesday.parquet",
+        "-m",
+        "model.json",
+        "--method",
+        "paper",
+    ),
+    "predict": ("predict", "monday.parquet", "tuesday.parquet", "-m", "model.json"),
+    "extract": ("extract", "robot-1.mcap", "robot-2.mcap", "robot-3.mcap", "monday.parquet"),
+}
+
+
+@pytest.mark.parametrize("command", list(COMMANDS))
+def test_jobs_2_writes_the_bytes_of_jobs_1(work: Path, command: str) -> None:
+    args = COMMANDS[command]
+    one = _bytes_of(work, *args, "-o", f"{command}-1.parquet", "--jobs", "1")
+    two = _bytes_of(work, *args, "-o", f"{command}-2.parquet", "--jobs", "2")
+    assert one == two
+    assert len(pq.read_table(work / f"{command}-1.parquet")) > 40
+
+
+def test_a_days_failures_get_the_same_rows_alone_as_with_the_week(work: Path) -> None:
+    both = ("diagnose", "tuesday.parquet", "monday.parquet", "-m", "model.json")
+    _bytes_of(work, *both, "-o", "week.parquet", "--seed", "3")
+    _bytes_of(
+        work, "diagnose", "monday.parquet", "-m", "model.json", "-o", "day.parquet", "--seed", "3"
+    )
+    week = pq.read_table(work / "week.parquet").to_pylist()
+    day = pq.read_table(work / "day.parquet").to_pylist()
+    by_id = {row["episode_id"]: row for row in week}
+    assert len(day) > 20 and len(week) > len(day)
+    assert [by_id[row["episode_id"]] for row in day] == day
+
+
+def test_corrections_of_a_subset_are_the_same_alone(work: Path) -> None:
+    common = ("-m", "model.json", "--method", "paper", "--seed", "5")
+    _bytes_of(work, "correct", "monday.parquet", "tuesday.parquet", *common, "-o", "all.parquet")
+    _bytes_of(work, "correct", "monday.parquet", *common, "-o", "mon.parquet")
+    everything = {r["episode_id"]: r for r in pq.read_table(work / "all.parquet").to_pylist()}
+    alone = pq.read_table(work / "mon.parquet").to_pylist()
+    assert len(alone) > 20
+    assert [everything[row["episode_id"]] for row in alone] == alone
+
+
+def test_jobs_out_of_range_is_a_usage_error(work: Path) -> None:
+    result = run(work, *COMMANDS["diagnose"], "-o", "x.parquet", "--jobs", "-1")
+    assert result.returncode == 2
+    assert "--jobs" in result.stderr and "Traceback" not in result.stderr
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",
+        host="127.0.0.1",
+        dashboard_address=None,
+    ) as local:
+        yield local.scheduler_address
+
+
+@pytest.mark.parametrize("command", ["diagnose", "correct", "extract"])
+def test_a_dask_cluster_writes_the_bytes_of_one_process(work: Path, cluster, command) -> None:
+    args = COMMANDS[command]
+    here = _bytes_of(work, *args, "-o", f"{command}-here.parquet")
+    there = _bytes_of(work, *args, "-o", f"{command}-dask.parquet", "--scheduler", cluster)
+    assert here == there
+
+
+def test_an_unreachable_scheduler_is_bad_input(work: Path) -> None:
+    args = ("-o", "x.parquet", "--scheduler", "tcp://127.0.0.1:9")
+    result = run(work, *COMMANDS["diagnose"], *args, EXECMODEL_CONNECT_TIMEOUT="0.5")
+    assert "--scheduler tcp://127.0.0.1:9: cannot connect" in bad_input(result)
+    assert not (work / "x.parquet").exists()
