@@ -44,7 +44,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import log_ndtr, ndtr, ndtri, ndtri_exp
+from scipy.special import bdtr, log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .batch import FailureBatch
 from .settings import SearchParams
@@ -272,45 +272,63 @@ def _draw_outside_counts(
     return counts
 
 
+def _binomial_quantile(u: np.ndarray, n: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """The ``u``-quantile of Binomial(n, q), elementwise: the least k with P(X <= k) >= u.
+
+    Inversion of scipy's binomial CDF (``bdtr``): from the normal approximation's guess, step
+    up or down until the CDF brackets ``u`` (a step or two; the CDF is evaluated, never summed).
+    """
+    n = np.asarray(n, dtype=np.int64)
+    q = np.clip(q, 0.0, 1.0)
+    spread = np.sqrt(n * q * (1.0 - q))
+    with np.errstate(invalid="ignore"):
+        guess = np.floor(n * q + spread * ndtri(np.clip(u, 1e-12, 1.0 - 1e-12)) + 0.5)
+    k = np.clip(np.nan_to_num(guess), 0, n).astype(np.int64)
+    cdf = bdtr(k, n, q)
+    up = np.flatnonzero((cdf < u) & (k < n))
+    while up.size:
+        k[up] += 1
+        cdf[up] = bdtr(k[up], n[up], q[up])
+        up = up[(cdf[up] < u[up]) & (k[up] < n[up])]
+    down = np.flatnonzero(k > 0)
+    while down.size:
+        below = bdtr(k[down] - 1, n[down], q[down])
+        down = down[below >= u[down]]
+        k[down] -= 1
+        down = down[k[down] > 0]
+    return k
+
+
 def _count_after(
     first: np.ndarray, log_inside: np.ndarray, k_max: int, pool: UniformPool, owner: np.ndarray
 ) -> np.ndarray:
     """Binomial(k_max - first, 1 - exp(log_inside)), elementwise: the outside coordinates among
-    the samples after index ``first``.
-
-    Counted by geometric jumps from one outside coordinate to the next (one uniform per outside
-    coordinate, plus one), which is exact and costs what the round's coordinates cost anyway.
-    """
-    count = np.zeros(len(first), dtype=np.int64)
-    position = first.astype(np.int64)
-    live = np.flatnonzero(position < k_max)
-    while live.size:
-        u = pool.uniform(owner[live])
-        log_in = log_inside[live]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gap = np.where(log_in < 0, np.ceil(np.log1p(-u) / log_in), np.inf)
-        gap = np.maximum(np.nan_to_num(gap, nan=1.0, posinf=k_max + 1.0), 1.0)
-        position[live] += np.minimum(gap, k_max + 1.0).astype(np.int64)
-        hit = position[live] <= k_max
-        count[live[hit]] += 1
-        live = live[hit & (position[live] < k_max)]
-    return count
+    the samples after index ``first``."""
+    return _binomial_quantile(pool.uniform(owner), k_max - first, -np.expm1(log_inside))
 
 
 def _split_over_segments(
     counts: np.ndarray, weights: np.ndarray, pool: UniformPool, owner: np.ndarray
 ) -> np.ndarray:
     """Multinomial(counts, weights / their sum) row by row: ``(M, S)`` from ``(M,)`` counts and
-    ``(M, S)`` non-negative weights with a positive sum; each coordinate picks its segment."""
-    element = np.repeat(np.arange(len(counts)), counts)
-    cumulative = np.cumsum(weights, axis=1)
-    u = pool.uniform(owner[element]) * cumulative[element, -1]
-    pick = (u[:, None] >= cumulative[element]).sum(axis=1)
-    # Rounding can put u on the total: it belongs to the last segment of positive weight.
-    last = weights.shape[1] - 1 - np.argmax(weights[:, ::-1] > 0, axis=1)
-    pick = np.minimum(pick, last[element])
+    ``(M, S)`` non-negative weights with a positive sum.
+
+    Segment by segment, a binomial of the coordinates left with the segment's share of the
+    weight left; a uniform is drawn only where that share is strictly between 0 and 1.
+    """
+    left_weight = np.cumsum(weights[:, ::-1], axis=1)[:, ::-1]  # the last positive one: p = 1
     per_segment = np.zeros(weights.shape, dtype=np.int64)
-    np.add.at(per_segment, (element, pick), 1)
+    left = np.asarray(counts, dtype=np.int64).copy()
+    for s in range(weights.shape[1]):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(left_weight[:, s] > 0, weights[:, s] / left_weight[:, s], 0.0)
+        share = np.clip(share, 0.0, 1.0)
+        per_segment[:, s] = np.where(share >= 1.0, left, 0)
+        drawn = np.flatnonzero((left > 0) & (share > 0.0) & (share < 1.0))
+        if drawn.size:
+            u = pool.uniform(owner[drawn])
+            per_segment[drawn, s] = _binomial_quantile(u, left[drawn], share[drawn])
+        left -= per_segment[:, s]
     return per_segment
 
 

@@ -110,3 +110,16 @@ def test_streams_must_match_the_failures() -> None:
         diagnose_failures(
             batch, SearchParams(sigma=(0.003, 0.012, 0.002)), FailureStreams(0, keys[:2])
         )
+
+
+def test_binomial_quantile_is_scipys() -> None:
+    from execmodel.core.diagnosis import _binomial_quantile
+    from scipy.stats import binom
+
+    rng = np.random.default_rng(0)
+    n = rng.integers(0, 300, 50_000)
+    q = rng.random(50_000) ** 3
+    u = rng.random(50_000)
+    q[:500], q[500:1000], u[:10] = 0.0, 1.0, 0.0
+    expected = np.maximum(binom.ppf(u, n, q), 0)  # scipy's ppf(0) is -1
+    np.testing.assert_array_equal(_binomial_quantile(u, n, q), expected)
