@@ -5,34 +5,29 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-from execmodel.core.batch import FailureBatch
-from execmodel.core.correction import Corrections
-from execmodel.core.diagnosis import Diagnoses
-from execmodel.core.evaluation import Evaluation
-from execmodel.core.model import ExecutionModel
-from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
-from execmodel.core.relations import RelationLibrary, centres_of, half_sizes_of
-from execmodel.core.sampling import sample_parameters
-from execmodel.core.settings import SearchParams
-from execmodel.core.streams import FailureStreams
-from execmodel.formats.diagnoses import diagnoses_table
 from execmodel.formats.errors import InputError
-from execmodel.formats.experiences import (
-    Experiences,
-    experiences_to_table,
-    synthetic_experiences,
-)
-from execmodel.formats.logs import read_diagnoses_file, read_logs
-from execmodel.formats.outputs import write_diagnoses_output, write_synthetic_output
-from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
 from execmodel.formats.profile import HSR_HANDLE_GRASP, TopicProfile, read_profile
-from execmodel.formats.scenes import attempt_scenes
 
 from . import report
 from .parallel import IN_THIS_PROCESS, Workers
 from .tasks import correct_in_chunks, diagnose_in_chunks, mapper_of
+
+# numpy, core and the other formats are imported in the functions that use them, so that a
+# command whose input is bad says so before it imports them.
+if TYPE_CHECKING:
+    import numpy as np
+    from execmodel.core.batch import FailureBatch
+    from execmodel.core.correction import Corrections
+    from execmodel.core.diagnosis import Diagnoses
+    from execmodel.core.evaluation import Evaluation
+    from execmodel.core.model import ExecutionModel
+    from execmodel.core.preconditions import PreconditionSet
+    from execmodel.core.relations import RelationLibrary
+    from execmodel.core.settings import SearchParams
+    from execmodel.core.streams import FailureStreams
+    from execmodel.formats.experiences import Experiences
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,11 +55,15 @@ class LoggedFailures:
 
     def streams(self, seed: int, purpose: str) -> FailureStreams:
         """One random stream per failure, from the seed and its episode id."""
+        from execmodel.core.streams import FailureStreams
+
         return FailureStreams(seed, tuple(self.failures.episode_id.tolist()), purpose)
 
 
 def failure_batch(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:
     """The model's action's labelled, non-synthetic failures."""
+    from execmodel.core.batch import FailureBatch
+
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     params, half = failure_arrays(failures)
     required, expected = precondition_masks(model, failures.mode.tolist(), failures.source)
@@ -119,6 +118,8 @@ def run_diagnosis(
 
 def failure_arrays(experiences: Experiences) -> tuple[np.ndarray, np.ndarray]:
     """``(params, half_sizes)``: gripper relative to the box centre, and half box sizes (N, 3)."""
+    from execmodel.core.relations import centres_of, half_sizes_of
+
     return experiences.gripper - centres_of(experiences.boxes), half_sizes_of(experiences.boxes)
 
 
@@ -128,6 +129,9 @@ def parse_preconditions(
     """``--preconditions``: ``name=0|1,...``, or a TOML file (see formats.preconditions_file)."""
     if text is None:
         return None
+    from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
+    from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
+
     path = Path(text)
     if text.endswith(".toml") or path.is_file():
         return read_preconditions_toml(path, library)
@@ -145,6 +149,11 @@ def write_diagnoses(
 ) -> None:
     """The diagnoses table as Parquet, or as MCAP with one 3D scene per failed attempt (the
     scenes are cheap to build, and the output module decides whether they are written)."""
+    import numpy as np
+    from execmodel.formats.diagnoses import diagnoses_table
+    from execmodel.formats.outputs import write_diagnoses_output
+    from execmodel.formats.scenes import attempt_scenes
+
     table = diagnoses_table(columns)
     falsifying = np.column_stack([columns[f"falsifying_{a}"] for a in "xyz"])
     falsifying[[not found for found in columns["relations"]]] = np.nan  # no x_f to draw
@@ -164,6 +173,10 @@ def load_diagnoses_for(
     Every failure must have a row; relation names must belong to the library. Diagnoses made
     with another model than ``model_id`` are bad input unless ``force``.
     """
+    import numpy as np
+    from execmodel.core.relations import centres_of
+    from execmodel.formats.logs import read_diagnoses_file
+
     records = read_diagnoses_file(path)
     others = sorted(records.model_ids - {model_id}) if model_id else []
     if others and not force:
@@ -191,6 +204,7 @@ def load_diagnoses_for(
 def correction_words(failures: Experiences, corrections: Corrections) -> list[str]:
     """Per failure: "moved 14 mm back and 6 mm down; predicted success 0.82", or ""."""
     from execmodel.core.explain import explain_correction
+    from execmodel.core.relations import centres_of
 
     params = failures.gripper - centres_of(failures.boxes)
     return [
@@ -213,6 +227,12 @@ def write_synthetic(
 
     ``falsifying`` is x_f relative to the box centre.
     """
+    import numpy as np
+    from execmodel.core.relations import centres_of
+    from execmodel.formats.experiences import experiences_to_table, synthetic_experiences
+    from execmodel.formats.outputs import write_synthetic_output
+    from execmodel.formats.scenes import attempt_scenes
+
     centres = centres_of(failures.boxes)
     ok = corrections.ok
     synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
@@ -243,6 +263,10 @@ def propose_grasps(
     modes: Sequence[str] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grasps the model proposes for detected boxes: absolute ``(N, 3)`` and accepted ``(N,)``."""
+    from execmodel.core.preconditions import DEFAULT_MODE
+    from execmodel.core.relations import centres_of, half_sizes_of
+    from execmodel.core.sampling import sample_parameters
+
     half = half_sizes_of(boxes)
     modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
     required, expected = precondition_masks(model, modes)
@@ -299,6 +323,9 @@ def load_logs(
     Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
     """
     profile = resolve_profile(profile_path)
+    _check_named_files(logs)
+    from execmodel.formats.logs import read_logs  # pyarrow, mcap, scipy: once the names pass
+
     read = read_logs(logs, profile, salvage, mapper_of(workers))
     report.extraction(read.reports)
     report.copies(read.copies)
@@ -306,6 +333,19 @@ def load_logs(
     if with_reports:
         return read.experiences, read.files, read.reports
     return read.experiences, read.files
+
+
+def _check_named_files(logs: Sequence[Path]) -> None:
+    """When LOG... names only files: the first error ``read_logs`` would report about them (a
+    missing file, a result of ours that is no log, a pipe, a device, a file that is no log),
+    found with ``formats.inputs`` alone, the same checks in the same order. Folders are left to
+    ``read_logs``."""
+    from execmodel.formats.inputs import expand_inputs, sniff_format
+
+    if any(Path(log).is_dir() for log in logs):
+        return
+    for path in expand_inputs(logs):
+        sniff_format(path)
 
 
 def annotated_failures(
@@ -316,6 +356,8 @@ def annotated_failures(
     No annotated failure, or a relation name outside the library, is bad input naming the file
     and the first offending row (its index in that file and its episode id).
     """
+    import numpy as np
+
     failures = batch.failures
     annotated = np.array([r is not None for r in failures.failure_relations], dtype=bool)
     if not annotated.any():
@@ -340,6 +382,8 @@ def annotated_failures(
 
 def parse_values(text: str) -> list[float]:
     """``--values``: a list ``0.1,0.5,1`` or a range ``start:stop:count`` (inclusive, linear)."""
+    import numpy as np
+
     try:
         if ":" in text:
             start, stop, count = text.split(":")
@@ -446,6 +490,7 @@ def correct_logged(
 ):
     """Corrections of the logged failures with the model's F (``correction`` None: defaults),
     each from its own stream of ``seed``, where ``workers`` run."""
+    import numpy as np
     from execmodel.core.correction import CorrectionParams
 
     f = model.success_model

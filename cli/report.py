@@ -3,23 +3,35 @@
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import sys
 from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from execmodel.core.correction import Corrections
-from execmodel.core.diagnosis import Diagnoses
-from execmodel.core.evaluation import Evaluation, causes_of
-from execmodel.core.handle_grasp import CAUSE_PHRASES
-from execmodel.core.model import ExecutionModel
-from execmodel.formats.experiences import Experiences
-from execmodel.formats.recording import ExtractionReport
-from rich import box
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
-from rich.table import Table
+if TYPE_CHECKING:  # imported where used: a command that fails on its input imports neither
+    from execmodel.core.correction import Corrections
+    from execmodel.core.diagnosis import Diagnoses
+    from execmodel.core.evaluation import Evaluation
+    from execmodel.core.model import ExecutionModel
+    from execmodel.formats.experiences import Experiences
+    from execmodel.formats.recording import ExtractionReport
+    from rich.console import Console
+
+
+def _table(title: str):
+    """A rich table (rich is imported by the first report that draws one)."""
+    from rich.table import Table
+
+    return Table(title=title)
+
+
+def _cause_phrases() -> dict[str, str]:
+    from execmodel.core.handle_grasp import CAUSE_PHRASES
+
+    return CAUSE_PHRASES
 
 
 class Report:
@@ -32,7 +44,13 @@ class Report:
 
     def __init__(self) -> None:
         self.quiet = False
-        self.terminal = Console(stderr=True, highlight=False)
+
+    @functools.cached_property
+    def terminal(self) -> Console:
+        """The console on stderr, made at its first use (it reads the environment then)."""
+        from rich.console import Console
+
+        return Console(stderr=True, highlight=False)
 
     @property
     def is_terminal(self) -> bool:
@@ -44,6 +62,10 @@ class Report:
         if self.is_terminal:
             self.terminal.print(*objects, **options)
             return
+        from rich import box
+        from rich.console import Console
+        from rich.table import Table
+
         plain = Console(
             file=io.StringIO(),
             width=10_000,
@@ -72,6 +94,8 @@ def progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
     if not console.is_terminal or console.quiet or total == 0:
         yield lambda done: None
         return
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
     columns = (f"[bold]{label}", BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
     with Progress(*columns, console=console.terminal, transient=True) as bar:
         task = bar.add_task(label, total=total)
@@ -93,7 +117,7 @@ def learned(
 ) -> None:
     origin = "given (--preconditions)" if given else "learned"
     title = f"Preconditions {origin}; F from {n} experiences ({successes} successes)"
-    table = Table(title=title)
+    table = _table(title)
     table.add_column("mode")
     table.add_column("relation")
     table.add_column("required value", justify="right")
@@ -115,6 +139,8 @@ def learned(
 
 def cause_counts(relations: list) -> dict[str, int]:
     """Failures each cause explains (a failure may have several), most frequent first."""
+    from execmodel.core.evaluation import causes_of
+
     counts = Counter(cause for names in relations for cause in causes_of(names))
     return dict(counts.most_common())
 
@@ -128,17 +154,17 @@ def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output
     n = len(failures)
     found = int(diagnoses.found.sum())
     causes = cause_counts(columns["relations"])
-    table = Table(title=f"Diagnoses of {n} failed attempts ({found} diagnosed), by cause")
+    table = _table(f"Diagnoses of {n} failed attempts ({found} diagnosed), by cause")
     table.add_column("the gripper was")
     table.add_column("failures", justify="right")
     for cause, count in causes.items():
-        table.add_row(CAUSE_PHRASES.get(cause, cause), str(count))
+        table.add_row(_cause_phrases().get(cause, cause), str(count))
     if n - found:
         table.add_row("(no diagnosis)", str(n - found))
     console.print(table)
     shown = min(n, 10)
     if shown:
-        detail = Table(title=f"First {shown} failures")
+        detail = _table(f"First {shown} failures")
         detail.add_column("episode")
         detail.add_column("explanation")
         for i in range(shown):
@@ -151,7 +177,7 @@ def corrected(
     failures: Experiences, corrections: Corrections, output: Path, words: list[str] | None = None
 ) -> None:
     reasons = Counter(r for r in corrections.reason if r)
-    table = Table(title=f"Corrections of {len(failures)} failed attempts")
+    table = _table(f"Corrections of {len(failures)} failed attempts")
     table.add_column("outcome")
     table.add_column("failures", justify="right")
     local = corrections.how.count("local")
@@ -163,7 +189,7 @@ def corrected(
         table.add_row(f"not corrected: {reason}", str(count))
     console.print(table)
     if words:
-        detail = Table(title=f"First {min(10, len(words))} failures")
+        detail = _table(f"First {min(10, len(words))} failures")
         detail.add_column("episode")
         detail.add_column("correction")
         for i in range(min(10, len(words))):
@@ -192,7 +218,7 @@ def sampled(handles: int, proposals: int, output: Path) -> None:
 
 
 def evaluated(result: Evaluation) -> None:
-    table = Table(title=f"Diagnoses against ground truth ({result.failures} failures)")
+    table = _table(f"Diagnoses against ground truth ({result.failures} failures)")
     for name, justify in (
         ("cause", "left"),
         ("failures", "right"),
@@ -266,7 +292,7 @@ def extracted(n: int, output: Path) -> None:
 
 def swept(parameter: str, rows, output: Path, plot: Path | None) -> None:
     """Mean counts per value of a sweep."""
-    table = Table(title=f"Sweep of {parameter}")
+    table = _table(f"Sweep of {parameter}")
     for name in ("value", "correct", "false positives", "ground truth", "recall"):
         table.add_column(name, justify="right")
     by_value: dict[float, list] = {}
@@ -334,7 +360,7 @@ def _describe_model(d: dict) -> None:
 def _describe_recording(d: dict) -> None:
     if d.get("time_range"):
         console.print(f"  {d['time_range']['start']} to {d['time_range']['end']}")
-    table = Table(title="topics")
+    table = _table("topics")
     for name in ("topic", "type", "messages"):
         table.add_column(name, justify="right" if name == "messages" else "left")
     for t in d["topics"]:
@@ -392,7 +418,7 @@ def nightly_markdown(summary: dict, columns: dict, logs) -> str:
         "",
         "| the gripper was | failures |",
         "|---|---|",
-        *[f"| {CAUSE_PHRASES.get(c, c)} | {n} |" for c, n in summary["causes"].items()],
+        *[f"| {_cause_phrases().get(c, c)} | {n} |" for c, n in summary["causes"].items()],
         "",
         "## Failures",
         "",
@@ -408,11 +434,11 @@ def nightly_markdown(summary: dict, columns: dict, logs) -> str:
 
 
 def ran(summary: dict, folder: Path) -> None:
-    table = Table(title=f"{summary['failures']} failures, by cause")
+    table = _table(f"{summary['failures']} failures, by cause")
     table.add_column("the gripper was")
     table.add_column("failures", justify="right")
     for cause, count in summary["causes"].items():
-        table.add_row(CAUSE_PHRASES.get(cause, cause), str(count))
+        table.add_row(_cause_phrases().get(cause, cause), str(count))
     console.print(table)
     console.print(
         f"Diagnosed {summary['diagnosed']} of {summary['failures']} failures, corrected "
