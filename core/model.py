@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -10,7 +10,13 @@ import numpy as np
 from .handle_grasp import LIBRARIES
 from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
 from .relations import RelationLibrary
-from .success_model import SuccessModel, fit_success_model
+from .success_model import (
+    AnySuccessModel,
+    SparseSuccessModel,
+    add_experiences,
+    fit_success_model,
+    fit_work,
+)
 
 #: Σ anchor: this fraction of the mean detected box size, per axis (the paper's 10%).
 SIGMA_ANCHOR_FRACTION = 0.1
@@ -44,7 +50,7 @@ class ExecutionModel:
         relation thresholds, metres.
     preconditions : Mapping[str, PreconditionSet]
         mode q -> R_q.
-    success_model : SuccessModel
+    success_model : SuccessModel or SparseSuccessModel
         F, on parameters relative to the box centre.
     sigma_anchor : tuple[float, ...]
         ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
@@ -55,7 +61,7 @@ class ExecutionModel:
     action: str
     thresholds: Mapping[str, float]
     preconditions: Mapping[str, PreconditionSet]
-    success_model: SuccessModel
+    success_model: AnySuccessModel
     sigma_anchor: tuple[float, ...]
     search: SearchDefaults | None = None
 
@@ -103,6 +109,7 @@ def learn_model(
     modes: Sequence[str],
     thresholds: Mapping[str, float] | None = None,
     preconditions: Mapping[str, PreconditionSet] | None = None,
+    progress: Callable[[int], None] | None = None,
 ) -> ExecutionModel:
     """Learn an execution model from labelled experiences.
 
@@ -120,6 +127,8 @@ def learn_model(
         relation thresholds (library defaults where absent).
     preconditions : Mapping[str, PreconditionSet], optional
         given preconditions, replacing the learned ones (the operator's hand-set R).
+    progress : callable, optional
+        called with rows done while F is fitted, ``success_model.fit_work(N)`` in all.
 
         Raises ValueError for data that cannot make a model: fewer than two experiences, no
         success, or boxes of zero size along an axis (the Σ anchor would be 0).
@@ -141,7 +150,9 @@ def learn_model(
         action=library.action,
         thresholds=values,
         preconditions=dict(preconditions),
-        success_model=fit_success_model(params, np.asarray(success, dtype=float)),
+        success_model=fit_success_model(
+            params, np.asarray(success, dtype=float), progress=progress
+        ),
         sigma_anchor=sigma_anchor(half_sizes),
     )
 
@@ -159,37 +170,90 @@ def corrected_failures(
     return failed & ~synthetic & np.isin(episode_ids, list(corrected))
 
 
+def _rows_among(rows: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """``(K,)`` bool: which of the ``(K, P)`` rows equal one of the ``(N, P)`` known rows (as
+    ``==`` compares them), by sorting rather than comparing every pair."""
+
+    def as_records(values: np.ndarray) -> np.ndarray:
+        values = np.ascontiguousarray(values, dtype=float) + 0.0  # -0.0 becomes 0.0
+        return values.view(np.dtype((np.void, values.itemsize * values.shape[1]))).ravel()
+
+    if len(rows) == 0 or len(known) == 0:
+        return np.zeros(len(rows), dtype=bool)
+    return np.isin(as_records(rows), as_records(known))
+
+
+def _retraining_set(
+    model: ExecutionModel, failed_params, synthetic_params, only_corrections: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, P)`` parameters and ``(N,)`` 0/1 outcomes an exact F is refitted on."""
+    n_params = len(model.sigma_anchor)
+    failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
+    synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
+    parts_x = [failed_params, synthetic_params]
+    parts_y = [np.zeros(len(failed_params)), np.ones(len(synthetic_params))]
+    if not only_corrections:
+        old = model.success_model
+        failed_params = failed_params[~_rows_among(failed_params, old.train_params)]
+        parts_x = [old.train_params, failed_params, synthetic_params]
+        parts_y = [old.train_success, np.zeros(len(failed_params)), parts_y[1]]
+    return np.concatenate(parts_x), np.concatenate(parts_y)
+
+
+def retrain_work(
+    model: ExecutionModel,
+    failed_params: np.ndarray,
+    synthetic_params: np.ndarray,
+    only_corrections: bool = False,
+) -> int:
+    """The rows :func:`retrain_model` reports to its ``progress`` in all, for the same inputs."""
+    if isinstance(model.success_model, SparseSuccessModel) and not only_corrections:
+        return len(np.asarray(synthetic_params).reshape(-1, len(model.sigma_anchor)))
+    _, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
+    return fit_work(len(success))
+
+
 def retrain_model(
     model: ExecutionModel,
     failed_params: np.ndarray,
     synthetic_params: np.ndarray,
     only_corrections: bool = False,
+    progress: Callable[[int], None] | None = None,
 ) -> ExecutionModel:
     """A new model whose F is refitted: failed experiences labelled 0, synthetic ones 1.
 
     The old model's training experiences are kept unless ``only_corrections``; a failed
     experience that is already among them (the same parameters) is not added a second time. The
     preconditions, thresholds, Σ anchor and search settings are kept from the old model.
+
+    A sparse F holds no training rows: its experiences are kept as its sums over rows, the
+    synthetic ones are added to them with its hyperparameters and inducing points
+    (``success_model.add_experiences``), and the failures are taken to be among its
+    experiences (they come from the logs it was learned from). ``only_corrections`` fits a new
+    F on the failures and corrections alone, as for an exact F.
+
+    Parameters
+    ----------
+    failed_params, synthetic_params : ndarray
+        ``(K, P)`` and ``(S, P)`` parameters relative to the box centre, metres.
+    progress : callable, optional
+        called with rows done while F is fitted, ``success_model.fit_work`` of its rows in all.
     """
     n_params = len(model.sigma_anchor)
-    failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
     synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
-    old_x, old_y = model.success_model.train_params, model.success_model.train_success
-    if not only_corrections:
-        known = (failed_params[:, None, :] == old_x[None, :, :]).all(axis=2).any(axis=1)
-        failed_params = failed_params[~known]
-    parts_x = [failed_params, synthetic_params]
-    parts_y = [np.zeros(len(failed_params)), np.ones(len(synthetic_params))]
-    if not only_corrections:
-        parts_x.insert(0, old_x)
-        parts_y.insert(0, old_y)
+    old = model.success_model
+    if isinstance(old, SparseSuccessModel) and not only_corrections:
+        refitted = add_experiences(old, synthetic_params, np.ones(len(synthetic_params)))
+        if progress is not None:
+            progress(len(synthetic_params))
+    else:
+        params, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
+        refitted = fit_success_model(params, success, old.jitter, progress=progress)
     return ExecutionModel(
         action=model.action,
         thresholds=dict(model.thresholds),
         preconditions=dict(model.preconditions),
-        success_model=fit_success_model(
-            np.concatenate(parts_x), np.concatenate(parts_y), jitter=model.success_model.jitter
-        ),
+        success_model=refitted,
         sigma_anchor=model.sigma_anchor,
         search=model.search,
     )

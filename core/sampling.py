@@ -15,7 +15,7 @@ import numpy as np
 
 from .batch import FailureBatch
 from .relations import RelationLibrary
-from .success_model import SuccessModel
+from .success_model import AnySuccessModel
 
 #: Attempts per handle before giving up (a handle whose R_q no draw satisfies).
 MAX_ATTEMPTS = 1000
@@ -42,7 +42,7 @@ class Proposals:
 
 def sample_parameters(
     library: RelationLibrary,
-    model: SuccessModel,
+    model: AnySuccessModel,
     half_sizes: np.ndarray,
     thresholds: Mapping[str, float],
     required: np.ndarray,
@@ -61,7 +61,7 @@ def sample_parameters(
     """
     half_sizes = np.asarray(half_sizes, dtype=float)
     n, n_params = half_sizes.shape
-    successes = model.train_params[model.train_success >= 0.5]
+    successes = model.successes
     if len(successes) == 0:
         raise ValueError("the success model has no successful experience to sample around")
     # Predictive std at each successful point, computed once.

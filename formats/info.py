@@ -69,6 +69,8 @@ def _kind_by_columns(path: Path) -> str | None:
 
 
 def _model(path: Path) -> dict[str, Any]:
+    from execmodel.core.success_model import SparseSuccessModel
+
     from .model_file import read_model
 
     loaded = read_model(path)
@@ -89,10 +91,11 @@ def _model(path: Path) -> dict[str, Any]:
             "constant": f.constant,
             "length_scale": f.length_scale,
             "jitter": f.jitter,
+            **({"inducing_points": len(f.weights)} if isinstance(f, SparseSuccessModel) else {}),
         },
         "training": {
-            "experiences": int(len(f.train_success)),
-            "successes": int(np.sum(f.train_success >= 0.5)),
+            "experiences": int(f.n_experiences),
+            "successes": int(f.n_successes),
         },
         "sigma_anchor": list(model.sigma_anchor),
         "search": None

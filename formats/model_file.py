@@ -18,13 +18,18 @@ import numpy as np
 from execmodel.core.handle_grasp import LIBRARIES
 from execmodel.core.model import ExecutionModel, SearchDefaults
 from execmodel.core.preconditions import PreconditionSet
-from execmodel.core.success_model import SuccessModel
+from execmodel.core.success_model import AnySuccessModel, SparseSuccessModel, SuccessModel
 
 from .atomic import write_bytes_atomically
 from .errors import InputError
 
 FORMAT = "execmodel-model"
 FORMAT_VERSION = 1
+
+#: The version of files whose F is the sparse GP (``success_model.kind`` below); files with the
+#: exact GP keep version 1, byte for byte.
+SPARSE_FORMAT_VERSION = 2
+SPARSE_KIND = "sparse_gaussian_process_regression"
 
 
 def tool_version() -> str:
@@ -86,9 +91,10 @@ class ModelFile:
 
 def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[str, Any]:
     f = model.success_model
+    sparse = isinstance(f, SparseSuccessModel)
     return {
         "format": FORMAT,
-        "version": FORMAT_VERSION,
+        "version": SPARSE_FORMAT_VERSION if sparse else FORMAT_VERSION,
         "action": model.action,
         "parameter_names": list(model.library.parameter_names),
         "thresholds": {k: float(v) for k, v in sorted(model.thresholds.items())},
@@ -97,16 +103,7 @@ def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[
             for mode, pre in sorted(model.preconditions.items())
         },
         "sigma_anchor": [float(v) for v in model.sigma_anchor],
-        "success_model": {
-            "kind": "gaussian_process_regression",
-            "kernel": "constant * rbf",
-            "constant": f.constant,
-            "length_scale": f.length_scale,
-            "jitter": f.jitter,
-            "prediction_clip": [0.0, 1.0],
-            "train_params": f.train_params.tolist(),
-            "train_success": f.train_success.tolist(),
-        },
+        "success_model": _sparse_document(f) if sparse else _exact_document(f),
         **(
             {}
             if model.search is None
@@ -118,6 +115,39 @@ def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[
             }
         ),
         "provenance": dict(origin),
+    }
+
+
+def _exact_document(f: SuccessModel) -> dict[str, Any]:
+    return {
+        "kind": "gaussian_process_regression",
+        "kernel": "constant * rbf",
+        "constant": f.constant,
+        "length_scale": f.length_scale,
+        "jitter": f.jitter,
+        "prediction_clip": [0.0, 1.0],
+        "train_params": f.train_params.tolist(),
+        "train_success": f.train_success.tolist(),
+    }
+
+
+def _sparse_document(f: SparseSuccessModel) -> dict[str, Any]:
+    """The sparse F: no training rows; the M × M factor as its lower triangle, row by row."""
+    return {
+        "kind": SPARSE_KIND,
+        "approximation": "dtc",
+        "kernel": "constant * rbf",
+        "constant": f.constant,
+        "length_scale": f.length_scale,
+        "jitter": f.jitter,
+        "inducing_jitter": f.inducing_jitter,
+        "prediction_clip": [0.0, 1.0],
+        "experiences": f.n_experiences,
+        "successes": f.n_successes,
+        "inducing_params": f.inducing_params.tolist(),
+        "weights": f.weights.tolist(),
+        "posterior_factor": f.posterior_factor[np.tril_indices(len(f.weights))].tolist(),
+        "success_sample": f.successes.tolist(),
     }
 
 
@@ -192,8 +222,8 @@ class _Reader:
         return array if columns is not None else array.reshape(-1)
 
 
-#: The largest model file read, bytes: a model stores its training set, and 100,000 rows of
-#: JSON take about 10 MB.
+#: The largest model file read, bytes: an exact model stores its training set, and 100,000 rows
+#: of JSON take about 10 MB (a sparse one, whatever its N, about 13 MB).
 MAX_MODEL_BYTES = 512 * 2**20
 
 #: The keys a model file may hold, per object; any other key is an error naming it.
@@ -223,6 +253,24 @@ KNOWN_KEYS = {
     "search": {"sigma", "alpha"},
 }
 
+#: The keys of a sparse success model (version 2 files), instead of KNOWN_KEYS' success_model.
+SPARSE_KEYS = {
+    "kind",
+    "approximation",
+    "kernel",
+    "constant",
+    "length_scale",
+    "jitter",
+    "inducing_jitter",
+    "prediction_clip",
+    "experiences",
+    "successes",
+    "inducing_params",
+    "weights",
+    "posterior_factor",
+    "success_sample",
+}
+
 
 def _read_bounded(path: Path) -> bytes:
     """The file's bytes: a regular file no larger than MAX_MODEL_BYTES (never a pipe or a
@@ -247,7 +295,10 @@ def _no_block(path: str, flags: int) -> int:
 
 
 def _check_keys(path: Path, document: Mapping[str, Any]) -> None:
-    for prefix, known in KNOWN_KEYS.items():
+    known_keys = dict(KNOWN_KEYS)
+    if document.get("version") == SPARSE_FORMAT_VERSION:
+        known_keys["success_model"] = SPARSE_KEYS
+    for prefix, known in known_keys.items():
         part = document if not prefix else document.get(prefix, {})
         if not isinstance(part, dict):
             continue
@@ -282,7 +333,11 @@ def read_model(path: str | Path) -> ModelFile:
         action=library.action,
         thresholds=_thresholds(reader, library),
         preconditions=_preconditions(reader, library),
-        success_model=_success_model(reader.child("success_model"), n_params),
+        success_model=(
+            _sparse_success_model(reader.child("success_model"), n_params)
+            if document["version"] == SPARSE_FORMAT_VERSION
+            else _success_model(reader.child("success_model"), n_params)
+        ),
         sigma_anchor=tuple(float(v) for v in anchor),
         search=_search(reader.child("search"), n_params) if "search" in document else None,
     )
@@ -296,7 +351,7 @@ def read_model(path: str | Path) -> ModelFile:
 def _library(reader: _Reader):
     """The relation library of the file's action, checked against its parameter names."""
     file_version = reader.get("version", int)
-    if file_version != FORMAT_VERSION:
+    if file_version not in (FORMAT_VERSION, SPARSE_FORMAT_VERSION):
         raise reader.fail("version", f"unsupported version {file_version}")
     action = reader.get("action", str)
     if action not in LIBRARIES:
@@ -343,6 +398,51 @@ def _success_model(gp: _Reader, n_params: int) -> SuccessModel:
         jitter=gp.number("jitter", positive=True),
         train_params=train_params,
         train_success=train_success,
+    )
+
+
+def _sparse_success_model(gp: _Reader, n_params: int) -> AnySuccessModel:
+    """A version 2 file's F; every array checked against M, the inducing points' count."""
+    if gp.document.get("kind") != SPARSE_KIND:
+        raise gp.fail("kind", f"expected {SPARSE_KIND!r}")
+    if gp.document.get("approximation") != "dtc":
+        raise gp.fail("approximation", 'expected "dtc"')
+    if gp.document.get("kernel") != "constant * rbf":
+        raise gp.fail("kernel", 'expected "constant * rbf"')
+    inducing = gp.numbers("inducing_params", n_params)
+    m = len(inducing)
+    if m == 0:
+        raise gp.fail("inducing_params", "expected at least one inducing point")
+    weights = gp.numbers("weights", None)
+    if len(weights) != m:
+        raise gp.fail("weights", f"expected {m} numbers, one per inducing point")
+    packed = gp.numbers("posterior_factor", None)
+    if len(packed) != m * (m + 1) // 2:
+        raise gp.fail("posterior_factor", f"expected {m * (m + 1) // 2} numbers (M = {m})")
+    factor = np.zeros((m, m))
+    factor[np.tril_indices(m)] = packed
+    if np.any(np.diag(factor) <= 0):
+        raise gp.fail("posterior_factor", "not a Cholesky factor (a diagonal entry <= 0)")
+    experiences = gp.get("experiences", int)
+    if experiences < 2:
+        raise gp.fail("experiences", "expected at least two")
+    successes = gp.get("successes", int)
+    if not 0 <= successes <= experiences:
+        raise gp.fail("successes", f"expected 0 to {experiences}")
+    sample = gp.numbers("success_sample", n_params)
+    if len(sample) > successes:
+        raise gp.fail("success_sample", f"more rows than the {successes} successes")
+    return SparseSuccessModel(
+        constant=gp.number("constant", positive=True),
+        length_scale=gp.number("length_scale", positive=True),
+        jitter=gp.number("jitter", positive=True),
+        inducing_jitter=gp.number("inducing_jitter", positive=True),
+        inducing_params=inducing,
+        weights=weights,
+        posterior_factor=factor,
+        n_experiences=experiences,
+        n_successes=successes,
+        successes=sample,
     )
 
 
