@@ -126,8 +126,9 @@ def learned(
             table.add_row(mode or "(default)", name, "1" if value else "0")
     console.print(table)
     f = model.success_model
+    sparse = f"sparse ({len(f.weights)} inducing points) " if hasattr(f, "weights") else ""
     console.print(
-        f"Success model: GP, constant × RBF (constant {f.constant:.3g}, "
+        f"Success model: {sparse}GP, constant × RBF (constant {f.constant:.3g}, "
         f"length scale {f.length_scale:.3g} m); Σ anchor "
         + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
         + f" mm. Wrote {output}"
@@ -201,7 +202,7 @@ def corrected(
 def retrained(model: ExecutionModel, failed: int, synthetic: int, output: Path) -> None:
     f = model.success_model
     console.print(
-        f"Retrained the success model on {len(f.train_success)} experiences "
+        f"Retrained the success model on {f.n_experiences} experiences "
         f"({failed} failures as 0, {synthetic} corrections as 1). Wrote {output}"
     )
 
