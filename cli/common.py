@@ -442,11 +442,12 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
     those experiences; data that cannot make one is bad input naming the first file."""
     from execmodel.core.handle_grasp import HANDLE_GRASP
     from execmodel.core.model import learn_model
+    from execmodel.core.success_model import fit_work
 
     experiences = of_action(experiences, HANDLE_GRASP.action)
     labelled = experiences.take(experiences.labelled & ~experiences.synthetic)
     params, half = failure_arrays(labelled)
-    with report.status(f"Fitting the success model on {len(labelled)} experiences"):
+    with report.progress("Fitting the success model", fit_work(len(labelled))) as advance:
         try:
             model = learn_model(
                 HANDLE_GRASP,
@@ -455,6 +456,7 @@ def learn_from(experiences: Experiences, files: Sequence[Path], given):
                 labelled.success,
                 labelled.mode.tolist(),
                 preconditions=given,
+                progress=advance,
             )
         except ValueError as error:  # the data cannot make a model: say so of the logs
             raise InputError(files[0], str(error)) from None
@@ -502,5 +504,5 @@ def correct_logged(
         f,
         correction or CorrectionParams(),
         logged.streams(seed, "correction"),
-        f.train_params[f.train_success >= 0.5],
+        f.successes,
     )
