@@ -186,8 +186,10 @@ def _segment_masses(edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray) ->
     survival function so that small masses far from the mean keep their precision.
     """
     z = (edges[:, None, :] - centre[:, None, None]) / sigma[None, :, None]
-    lo, hi = z[..., :-1], z[..., 1:]
-    return np.where(lo > 0, ndtr(-lo) - ndtr(-hi), ndtr(hi) - ndtr(lo))
+    below, above = ndtr(z), ndtr(-z)  # once per edge: each inner edge bounds two segments
+    return np.where(
+        z[..., :-1] > 0, above[..., :-1] - above[..., 1:], below[..., 1:] - below[..., :-1]
+    )
 
 
 def _truncated_quantile(lo: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.ndarray:
