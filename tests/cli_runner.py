@@ -42,8 +42,8 @@ SUBPROCESS = os.environ.get("EXECMODEL_TEST_SUBPROCESS") == "1"
 _IN_PROCESS = threading.Lock()  # in-process commands share sys.argv, the cwd and os.environ
 
 
-#: Read when the terminal console is made (at import), so a command that sets them needs its
-#: own process.
+#: Read when the terminal console is made (at the first report of the process), so a command
+#: that sets them needs its own process.
 TERMINAL = ("FORCE_COLOR", "NO_COLOR", "TTY_COMPATIBLE", "TTY_INTERACTIVE")
 
 

@@ -15,7 +15,21 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from execmodel.cli.app import main
+import typer.main
+from execmodel.cli.app import app, main
+
+_build_command = typer.main.get_command
+_COMMAND = _build_command(app)
+
+
+def _built_once(typer_instance: typer.Typer):
+    """typer builds the click command from the functions' signatures on every call (about
+    20 ms); here the command line's is built once, as a process that ran many commands would
+    (click commands hold no state between invocations)."""
+    return _COMMAND if typer_instance is app else _build_command(typer_instance)
+
+
+typer.main.get_command = _built_once
 
 
 @dataclass(frozen=True)

@@ -658,7 +658,9 @@ def run_limited(cwd: Path, args: list[str], timeout: float) -> subprocess.Comple
 
 
 def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
-    result = run_limited(cwd, list(args), TIMEOUT)
+    """A command that makes an input (not a case): through ``cli_runner``, in this process
+    unless every command runs as a process."""
+    result = run_cli(cwd, job(*args))
     assert result.returncode == 0, (args, result.stderr)
     return result
 
