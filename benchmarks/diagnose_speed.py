@@ -1,10 +1,15 @@
-"""Time `execmodel diagnose` on 1,000 simulated failures at the paper's settings, through the CLI.
+"""Time `execmodel diagnose` on 2,000 simulated failures at the paper's settings, through the CLI,
+against the plain per-sample Algorithm 1 of tests/test_diagnosis_oracle.py.
 
-    python benchmarks/diagnose_speed.py [--failures 1000] [--repeat 3]
+    python benchmarks/diagnose_speed.py [--failures 2000] [--repeat 3] [--plain-failures 50]
 
 Prints the wall time of the whole command (process start, reading, diagnosis, writing), the best
-of --repeat runs, and the time per failure. The paper's implementation needs about 0.9 s per
-failure on this project's machines.
+of --repeat runs, and the time per failure; then the time per failure of the plain
+implementation (the test's oracle: one sample after the other, n runs and the α vote per
+failure) on the first --plain-failures of the same failures, with the same model, R_q, Σ and
+settings, and the ratio of the two per-failure times. The paper's implementation needs about
+0.9 s per failure on this project's machines; the target is at most 0.95 ms per failure
+(1,000 times faster).
 """
 
 from __future__ import annotations
@@ -15,14 +20,54 @@ import tempfile
 import time
 from pathlib import Path
 
+ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
+sys.path.insert(0, str(ROOT / "tests"))  # the plain Algorithm 1: tests/test_diagnosis_oracle.py
 from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+
+
+def plain_ms_per_failure(log: Path, model_path: Path, failures: int, seed: int) -> tuple:
+    """``(ms per failure, failures timed)`` of the oracle's Algorithm 1 on the log's first
+    ``failures`` failures, with the model's library, thresholds, R_q and Σ (the anchor) and
+    the paper's search settings, as ``execmodel diagnose`` runs them by default."""
+    import numpy as np
+    import test_diagnosis_oracle as oracle
+    from execmodel.cli.common import failure_batch, of_action
+    from execmodel.core.settings import SearchParams
+    from execmodel.formats.experiences import read_parquet_experiences
+    from execmodel.formats.model_file import read_model
+
+    model = read_model(model_path).model
+    batch = failure_batch(of_action(read_parquet_experiences(log), model.action), model).batch
+    # The oracle reads its library and thresholds from module globals: the model's.
+    oracle.LIBRARY, oracle.THRESHOLDS = model.library, dict(model.thresholds)
+    search = SearchParams(sigma=tuple(model.sigma_anchor))
+    n = min(failures, len(batch.params))
+    rng = np.random.default_rng(seed)
+    start = time.perf_counter()
+    for i in range(n):
+        x, half = batch.params[i], batch.half_sizes[i]
+        runs = [
+            oracle.oracle_run(x, half, batch.required[i], batch.expected[i], search, rng)
+            for _ in range(search.runs)
+        ]
+        found = oracle.RunResults(
+            found=np.stack([r[0] for r in runs]),
+            updates=np.stack([r[1] for r in runs]),
+            expansions=np.array([r[2] for r in runs], dtype=np.int64),
+            exhausted=np.array([r[3] for r in runs], dtype=bool),
+        )
+        oracle.oracle_aggregate(found, x, search.runs, search.alpha)
+    return 1000 * (time.perf_counter() - start) / n, n
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--failures", type=int, default=1000)
+    parser.add_argument("--failures", type=int, default=2000)
     parser.add_argument("--repeat", type=int, default=3)
+    parser.add_argument(
+        "--plain-failures", type=int, default=50, help="failures for the plain implementation"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
@@ -44,12 +89,16 @@ def main() -> None:
                 str(work / "diagnoses.parquet"),
             )
             times.append(time.perf_counter() - start)
+        plain_ms, plain_n = plain_ms_per_failure(log, work / "model.json", args.plain_failures, 0)
     best = min(times)
+    ours_ms = 1000 * best / result["failures"]
     print(f"attempts simulated:     {sim['episodes']}")
     print(f"failures diagnosed:     {result['failures']} ({result['diagnosed']} with a diagnosis)")
     print("settings:               n=50, alpha=0.8, k_max=200, Σ=anchor, r=0.05")
     print(f"CLI wall time (best):   {best:.2f} s   (all: {', '.join(f'{t:.2f}' for t in times)})")
-    print(f"per failure:            {1000 * best / result['failures']:.2f} ms")
+    print(f"per failure:            {ours_ms:.2f} ms")
+    print(f"plain Algorithm 1:      {plain_ms:.0f} ms per failure ({plain_n} failures, in process)")
+    print(f"ratio plain / ours:     {plain_ms / ours_ms:.0f}×")
 
 
 if __name__ == "__main__":
