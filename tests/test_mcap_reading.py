@@ -127,9 +127,9 @@ def _run(args: list[str], output: Path, cwd: Path) -> Run:
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory: pytest.TempPathFactory) -> World:
+def world(tmp_path_factory: pytest.TempPathFactory, fixture_files) -> World:
     root = tmp_path_factory.mktemp("recordings")
-    paths = dict(F.write_all(root).paths)
+    paths = fixture_files(F, root)  # F.write_all(root), written in the background (conftest)
     paths["root"] = root
     paths["damaged"] = root / "damaged"
     # The same bytes under a name that says nothing: the format is sniffed.

@@ -54,9 +54,9 @@ class World:
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory: pytest.TempPathFactory) -> World:
+def world(tmp_path_factory: pytest.TempPathFactory, fixture_files) -> World:
     root = tmp_path_factory.mktemp("robot_bags")
-    paths = dict(H.write_all(root).paths)
+    paths = fixture_files(H, root)  # H.write_all(root), written in the background (conftest)
     parquet_rows = F.expected_rows(F.JSON_ATTEMPTS, "earlier_day")
     paths["parquet"] = write_parquet_rows(root / "earlier_day.parquet", parquet_rows)
     out = root / "out"
