@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -161,6 +162,9 @@ def write_model(target: str | Path, model: ExecutionModel, origin: Mapping[str, 
 _KIND_NAMES = {int: "an integer", str: "a string", list: "a list", dict: "an object"}
 
 
+_NUMBER_TYPES = {int, float}
+
+
 def _is_number(value: object) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool)
 
@@ -211,7 +215,9 @@ class _Reader:
         )
         if not shape_ok:
             raise self.fail(key, f"expected rows of {columns} numbers")
-        if not all(_is_number(v) for row in rows for v in row):
+        # Exact types (bool is not a number here), checked without a Python call per value: a
+        # sparse model holds half a million of them.
+        if not set(map(type, itertools.chain.from_iterable(rows))) <= _NUMBER_TYPES:
             raise self.fail(key, "expected numbers only")
         try:
             array = np.array(value, dtype=float).reshape(-1, columns or max(len(value), 1))
