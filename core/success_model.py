@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
 
-# scikit-learn is imported where a GP is built, not at module import: it costs about half a
-# second, and commands that never evaluate F (diagnose) should not pay for it.
+# scikit-learn and scipy.linalg are imported where a GP is built or evaluated, not at module
+# import: they cost about half a second, and commands that never evaluate F (diagnose) should
+# not pay for them.
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
 INITIAL_CONSTANT, CONSTANT_BOUNDS = 1.0, (0.1, 100.0)
@@ -228,6 +228,8 @@ class SparseSuccessModel:
         self.inducing_factor  # noqa: B018 - the factorisation is the check
 
     def _mean_and_variance(self, params: np.ndarray, with_variance: bool):
+        from scipy.linalg import solve_triangular
+
         mean = np.empty(len(params))
         variance = np.empty(len(params)) if with_variance else None
         for start in range(0, len(params), BLOCK_ROWS):
@@ -262,6 +264,8 @@ AnySuccessModel = SuccessModel | SparseSuccessModel
 def _inducing_factor(
     inducing: np.ndarray, constant: float, length_scale: float, inducing_jitter: float
 ) -> np.ndarray:
+    from scipy.linalg import cholesky
+
     gram = kernel_matrix(inducing, inducing, constant, length_scale)
     gram[np.diag_indices_from(gram)] += inducing_jitter
     try:
@@ -430,6 +434,7 @@ def fit_sparse_success_model(
 
 def _accumulate(params, success, inducing, constant, length_scale, factor, jitter, report):
     """Σ over blocks of rows of V Vᵀ and V y, V = L⁻¹ K_mn (M × block): ``(M, M)``, ``(M,)``."""
+    from scipy.linalg import solve_triangular
     from scipy.linalg.blas import dsyrk
 
     m = len(inducing)
@@ -464,6 +469,8 @@ def _sparse_model(
     successes,
 ) -> SparseSuccessModel:
     """The model from B − I (``gram``, M × M) and L⁻¹ K_mn y / σ² (``projected_targets``)."""
+    from scipy.linalg import cho_solve, cholesky, solve_triangular
+
     system = gram.copy()
     system[np.diag_indices_from(system)] += 1.0
     try:

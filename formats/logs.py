@@ -10,15 +10,17 @@ import hashlib
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .diagnoses import DiagnosisRecords, read_diagnoses
 from .experiences import Experiences, concatenate, read_parquet_experiences
 from .inputs import expand_inputs, is_bag_folder, sniff_format
-from .mcap_reader import McapRecording, mcap_topics
-from .mcap_results import EXPERIENCES_TOPIC, read_diagnoses_mcap, read_experiences_mcap
 from .profile import HSR_HANDLE_GRASP, TopicProfile
-from .recording import ExtractionReport, Recording, read_recording_experiences
-from .rosbag_reader import RosbagsRecording
+
+# The readers of MCAP files and robot recordings (mcap, rosbags, the TF buffer's scipy) are
+# imported where a file needs them: a command on Parquet tables does not pay for them.
+if TYPE_CHECKING:
+    from .recording import ExtractionReport, Recording
 
 
 @dataclass(frozen=True)
@@ -66,9 +68,7 @@ def read_logs(
     passed_over: list[tuple[Path, str]] = []
     files = expand_inputs(paths, passed_over)
     kinds = {path: sniff_format(path) for path in files}
-    ours = {
-        p for p in files if kinds[p] == "mcap" and EXPERIENCES_TOPIC in (mcap_topics(p) or set())
-    }
+    ours = {p for p in files if kinds[p] == "mcap" and _holds_our_experiences(p)}
     recorded = [p for p in files if kinds[p] != "parquet" and p not in ours]
     # Each recording file -> its recording (all files of a rosbag2 folder).
     recording_of: dict[Path, tuple[Recording, list[Path]]] = {}
@@ -112,11 +112,23 @@ class _UnitRead:
 
 def read_unit(unit: _UnitRead) -> tuple[Experiences, ExtractionReport | None]:
     """The experiences of one unit, and its extraction report if it is a robot recording."""
-    if unit.kind == "ours":
-        return read_experiences_mcap(unit.path), None
     if unit.kind == "parquet":
         return read_parquet_experiences(unit.path), None
+    if unit.kind == "ours":
+        from .mcap_results import read_experiences_mcap
+
+        return read_experiences_mcap(unit.path), None
+    from .recording import read_recording_experiences
+
     return read_recording_experiences(unit.recording, unit.profile, unit.salvage)
+
+
+def _holds_our_experiences(path: Path) -> bool:
+    """An MCAP file of synthetic experiences that ``correct`` wrote (not a robot recording)."""
+    from .mcap_reader import mcap_topics
+    from .mcap_results import EXPERIENCES_TOPIC
+
+    return EXPERIENCES_TOPIC in (mcap_topics(path) or set())
 
 
 def _in_order(function, items: list) -> list:
@@ -164,6 +176,9 @@ def group_recordings(
     would share a name (the same file name in two daily folders), each such name gets the first
     8 hex digits of its recording's content hash.
     """
+    from .mcap_reader import McapRecording
+    from .rosbag_reader import RosbagsRecording
+
     groups: dict[Path, list[Path]] = {}
     for path in paths:
         key = path.parent if is_bag_folder(path.parent) else path
@@ -188,5 +203,7 @@ def read_diagnoses_file(path: str | Path) -> DiagnosisRecords:
     """Diagnoses written by ``execmodel diagnose``, as Parquet or MCAP (sniffed from the bytes)."""
     path = Path(path)
     if sniff_format(path) == "mcap":
+        from .mcap_results import read_diagnoses_mcap
+
         return read_diagnoses_mcap(path)
     return read_diagnoses(path)

@@ -13,14 +13,17 @@ import math
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pyarrow as pa
 
 from .atomic import atomic_output, write_bytes_atomically
 from .experiences import Experiences, experiences_to_table, write_parquet
-from .mcap_results import AttemptScene, write_diagnoses_mcap, write_experiences_mcap
-from .mcap_session import write_session_mcap
+
+# MCAP writing (mcap, the scenes) is imported where an .mcap target needs it.
+if TYPE_CHECKING:
+    from .mcap_results import AttemptScene
 
 #: The target that means stdout.
 STDOUT = "-"
@@ -44,6 +47,8 @@ def is_mcap(target: Path) -> bool:
 def write_diagnoses_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
     """The diagnoses table in the target's format (MCAP with its 3D scenes)."""
     if is_mcap(target):
+        from .mcap_results import write_diagnoses_mcap
+
         write_diagnoses_mcap(target, table, scenes)
     else:
         write_rows(target, table)
@@ -52,6 +57,8 @@ def write_diagnoses_output(target: Path, table: pa.Table, scenes: Sequence[Attem
 def write_synthetic_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
     """Synthetic experiences in the target's format (MCAP with its 3D scenes)."""
     if is_mcap(target):
+        from .mcap_results import write_experiences_mcap
+
         write_experiences_mcap(target, table, scenes)
     else:
         write_rows(target, table)
@@ -113,6 +120,8 @@ def write_session_output(
     ``like``: the path whose ending decides the format (when ``target`` is a temporary file).
     """
     if is_mcap(like or target):
+        from .mcap_session import write_session_mcap
+
         write_session_mcap(target, experiences, other_boxes)
     else:
         write_parquet(experiences_to_table(experiences, kind="simulated"), target)
