@@ -296,11 +296,7 @@ def simulate(
     """
     _set_quiet(quiet)
     from execmodel.core import world
-    from execmodel.formats.atomic import atomic_outputs
-    from execmodel.formats.experiences import simulated_experiences
     from execmodel.formats.inputs import check_output
-    from execmodel.formats.model_file import read_model
-    from execmodel.formats.outputs import write_session_output
 
     from . import report
     from .common import propose_grasps, usable_success_model
@@ -311,6 +307,11 @@ def simulate(
     inputs = [] if model_path is None else [model_path]
     for output in outputs:
         check_output(output, inputs, (".parquet", ".mcap"), force=force)
+    from execmodel.formats.atomic import atomic_outputs
+    from execmodel.formats.experiences import simulated_experiences
+    from execmodel.formats.model_file import read_model
+    from execmodel.formats.outputs import write_session_output
+
     model = None if model_path is None else read_model(model_path).model
     if model is not None:
         usable_success_model(model, model_path)
@@ -365,12 +366,6 @@ def sample(
     """
     _set_quiet(quiet)
     import numpy as np
-    from execmodel.formats.experiences import (
-        experiences_to_table,
-        proposal_experiences,
-        read_handle_table,
-        write_parquet,
-    )
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
@@ -380,6 +375,13 @@ def sample(
     model = read_model(model_path).model
     usable_success_model(model, model_path)
     check_output(output, [model_path, handles_path], (".parquet",), force=force)
+    from execmodel.formats.experiences import (
+        experiences_to_table,
+        proposal_experiences,
+        read_handle_table,
+        write_parquet,
+    )
+
     handles = read_handle_table(handles_path)
     commanded, accepted = propose_grasps(
         model, handles.boxes, np.random.default_rng(seed), modes=handles.mode
@@ -413,10 +415,7 @@ def predict(
     """
     _set_quiet(quiet)
     import numpy as np
-    import pyarrow as pa
-    from execmodel.formats.experiences import with_kind
     from execmodel.formats.model_file import read_model
-    from execmodel.formats.outputs import write_rows
 
     from . import report
     from .common import (
@@ -433,6 +432,10 @@ def predict(
     usable_success_model(model, model_path)
     experiences, files = load_logs(logs, profile, salvage, workers=workers)
     row_output(output, [*files, model_path], as_json, force=force)
+    import pyarrow as pa
+    from execmodel.formats.experiences import with_kind
+    from execmodel.formats.outputs import write_rows
+
     experiences = of_action(experiences, model.action)
     params, half = failure_arrays(experiences)
     required, expected = precondition_masks(model, experiences.mode.tolist(), experiences.source)
@@ -497,13 +500,13 @@ def evaluate(
     Example: execmodel evaluate diagnoses.parquet --truth session.parquet
     """
     _set_quiet(quiet)
-    from execmodel.core.evaluation import evaluate_diagnoses
-    from execmodel.formats.logs import read_diagnoses_file
-
     from . import report
     from .common import evaluation_summary, load_logs
 
     experiences, _ = load_logs(truth, profile, salvage)
+    from execmodel.core.evaluation import evaluate_diagnoses
+    from execmodel.formats.logs import read_diagnoses_file
+
     records = read_diagnoses_file(diagnoses_path)
     annotated = {
         eid: rels
@@ -538,9 +541,6 @@ def extract(
     Example: execmodel extract /data/hsr/2026-12-13/ -o experiences.parquet
     """
     _set_quiet(quiet)
-    from execmodel.formats.experiences import experiences_to_table
-    from execmodel.formats.outputs import write_rows
-
     from . import report
     from .common import load_logs
 
@@ -549,6 +549,9 @@ def extract(
         logs, profile, salvage, with_reports=True, workers=workers
     )
     row_output(output, files, as_json, mcap=False, force=force)
+    from execmodel.formats.experiences import experiences_to_table
+    from execmodel.formats.outputs import write_rows
+
     write_rows(output, experiences_to_table(experiences, kind="experiences"))
     report.extracted(len(experiences), output)
     _emit_json(
@@ -590,16 +593,17 @@ def learn(
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
     _set_quiet(quiet)
-    from execmodel.core.handle_grasp import HANDLE_GRASP
-    from execmodel.core.preconditions import DEFAULT_MODE
     from execmodel.formats.inputs import check_output
-    from execmodel.formats.model_file import provenance, write_model
 
     from . import report
     from .common import learn_from, load_logs, parse_preconditions
 
     experiences, files = load_logs(logs, profile, salvage)
     check_output(output, files, (".json",), force=force)
+    from execmodel.core.handle_grasp import HANDLE_GRASP
+    from execmodel.core.preconditions import DEFAULT_MODE
+    from execmodel.formats.model_file import provenance, write_model
+
     given = parse_preconditions(preconditions, HANDLE_GRASP)
     model, labelled = learn_from(experiences, files, given)
     write_model(output, model, provenance(files, "learn"))
@@ -650,7 +654,6 @@ def diagnose(
     Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
     """
     _set_quiet(quiet)
-    from execmodel.formats.diagnoses import diagnosis_columns
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import read_model
 
@@ -671,6 +674,8 @@ def diagnose(
     row_output(output, [*files, model_path], as_json, force=force)
     if plot is not None:
         check_output(plot, [], (".png",), force=force)
+    from execmodel.formats.diagnoses import diagnosis_columns
+
     search = _search_params(
         model_file.model, runs, alpha, samples, sigma_ratio, expansion, max_expansions
     )
@@ -1083,7 +1088,7 @@ def retrain(
     Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
     """
     _set_quiet(quiet)
-    from execmodel.core.model import corrected_failures, retrain_model
+    from execmodel.core.model import corrected_failures, retrain_model, retrain_work
     from execmodel.formats.inputs import check_output
     from execmodel.formats.model_file import provenance, read_model, write_model
 
@@ -1102,9 +1107,10 @@ def retrain(
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
     try:
-        with report.status(f"Refitting the success model ({len(synthetic_params)} corrections)"):
+        work = retrain_work(model_file.model, failed_params, synthetic_params, only_corrections)
+        with report.progress("Refitting the success model", work) as advance:
             model = retrain_model(
-                model_file.model, failed_params, synthetic_params, only_corrections
+                model_file.model, failed_params, synthetic_params, only_corrections, advance
             )
     except ValueError as error:
         raise InputError(model_path, f"cannot refit the success model: {error}") from None
@@ -1117,7 +1123,7 @@ def retrain(
         {
             "failed": len(failed),
             "synthetic": len(synthetic),
-            "training_experiences": len(model.success_model.train_success),
+            "training_experiences": model.success_model.n_experiences,
             "model": str(output),
         },
     )
@@ -1136,12 +1142,12 @@ def info(
     Example: execmodel info sample_logs/handle_grasps.mcap model.json diagnoses.parquet
     """
     _set_quiet(quiet)
-    from execmodel.formats.info import describe
-
     from . import report
     from .common import resolve_profile
 
     chosen = resolve_profile(profile)
+    from execmodel.formats.info import describe
+
     described = [describe(path, chosen) for path in paths]
     report.described(described)
     _emit_json(as_json, {"files": described})
@@ -1289,7 +1295,7 @@ def _write_nightly(n: _Nightly, experiences, files, inputs, targets, profile, se
             "causes": report.cause_counts(columns["relations"]),
             "corrected": int(n.corrections.ok.sum()),
             "corrected_from_violation": n.corrections.how.count("from_violation"),
-            "training_experiences": len(n.retrained.success_model.train_success),
+            "training_experiences": n.retrained.success_model.n_experiences,
             "outputs": [str(t) for t in targets.values()],
         }
         written["report.md"].write_text(report.nightly_markdown(summary, columns, files))
