@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import datetime as dt
 import hashlib
 import itertools
@@ -147,9 +148,15 @@ def _sparse_document(f: SparseSuccessModel) -> dict[str, Any]:
         "successes": f.n_successes,
         "inducing_params": f.inducing_params.tolist(),
         "weights": f.weights.tolist(),
-        "posterior_factor": f.posterior_factor[np.tril_indices(len(f.weights))].tolist(),
+        "posterior_factor": packed_floats(f.posterior_factor[np.tril_indices(len(f.weights))]),
         "success_sample": f.successes.tolist(),
     }
+
+
+def packed_floats(values: np.ndarray) -> str:
+    """Base64 of the values as little-endian float64: how the model file stores an array too
+    large to read fast as JSON numbers (a sparse F's M(M + 1)/2 factor entries)."""
+    return base64.b64encode(np.ascontiguousarray(values, dtype="<f8").tobytes()).decode("ascii")
 
 
 def write_model(target: str | Path, model: ExecutionModel, origin: Mapping[str, Any]) -> str:
@@ -206,6 +213,20 @@ class _Reader:
             raise self.fail(key, f"expected a {'positive ' if positive else ''}finite number")
         return number
 
+    def packed_floats(self, key: str) -> np.ndarray:
+        """An array stored by :func:`packed_floats`: finite numbers only."""
+        text = self.get(key, str)
+        try:
+            data = base64.b64decode(text, validate=True)
+        except ValueError:
+            raise self.fail(key, "expected base64 (little-endian float64 values)") from None
+        if len(data) % 8:
+            raise self.fail(key, f"{len(data)} bytes is not a whole number of float64 values")
+        array = np.frombuffer(data, dtype="<f8").astype(float)
+        if not np.all(np.isfinite(array)):
+            raise self.fail(key, "NaN or infinite value")
+        return array
+
     def numbers(self, key: str, columns: int | None) -> np.ndarray:
         """A list of numbers (``columns`` None) or of rows of ``columns`` numbers."""
         value = self.get(key, list)
@@ -229,7 +250,7 @@ class _Reader:
 
 
 #: The largest model file read, bytes: an exact model stores its training set, and 100,000 rows
-#: of JSON take about 10 MB (a sparse one, whatever its N, about 13 MB).
+#: of JSON take about 10 MB (a sparse one, whatever its N, about 5.5 MB).
 MAX_MODEL_BYTES = 512 * 2**20
 
 #: The keys a model file may hold, per object; any other key is an error naming it.
@@ -422,7 +443,7 @@ def _sparse_success_model(gp: _Reader, n_params: int) -> AnySuccessModel:
     weights = gp.numbers("weights", None)
     if len(weights) != m:
         raise gp.fail("weights", f"expected {m} numbers, one per inducing point")
-    packed = gp.numbers("posterior_factor", None)
+    packed = gp.packed_floats("posterior_factor")
     if len(packed) != m * (m + 1) // 2:
         raise gp.fail("posterior_factor", f"expected {m * (m + 1) // 2} numbers (M = {m})")
     factor = np.zeros((m, m))

@@ -6,6 +6,7 @@ that every fit takes a fraction of a second; `benchmarks/learn_scale.py` measure
 
 from __future__ import annotations
 
+import base64
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -25,7 +26,7 @@ from execmodel.core.success_model import (
     fit_work,
 )
 from execmodel.formats.errors import InputError
-from execmodel.formats.model_file import read_model, write_model
+from execmodel.formats.model_file import packed_floats, read_model, write_model
 
 HALF = np.array([0.015, 0.07, 0.0115])
 
@@ -179,6 +180,9 @@ BAD_SPARSE = [
     ("weights", [1.0, 2.0]),
     ("posterior_factor", [1.0, 0.0, 1.0]),
     ("posterior_factor", "AAAA"),
+    ("posterior_factor", "not base64!"),
+    ("posterior_factor", "AAAAAAAA+H8="),  # NaN
+    ("posterior_factor", "AAAAAAAA8D8A"),  # 9 bytes
     ("experiences", 1),
     ("experiences", 1.5),
     ("successes", -1),
@@ -204,7 +208,8 @@ def test_a_negative_factor_diagonal_exits_2_through_the_command_line(
     tmp_path: Path, sparse_text: str
 ) -> None:
     document = json.loads(sparse_text)
-    document["success_model"]["posterior_factor"][0] = -1.0
+    factor = np.frombuffer(base64.b64decode(document["success_model"]["posterior_factor"]), "<f8")
+    document["success_model"]["posterior_factor"] = packed_floats(np.r_[-1.0, factor[1:]])
     (tmp_path / "bad.json").write_text(json.dumps(document))
     result = run(tmp_path, "simulate", "--policy", "bad.json", "-o", "s.parquet", "--episodes", "5")
     assert result.returncode == 2
