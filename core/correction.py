@@ -99,7 +99,9 @@ def correct_failures(
     falsifying : ndarray
         ``(N, P)`` x_f, relative to the box centre, metres.
     predict_success : callable
-        the success model F, ``(M, P) -> (M,)`` in [0, 1].
+        the success model F, ``(M, P) -> (M,)`` in [0, 1], each point's value independent of
+        the other points of the call (as ``SuccessModel.predict``), or a failure's correction
+        would depend on the other failures.
     correction : CorrectionParams
         the method, κ, s_max and the least predicted success.
     streams : FailureStreams
@@ -134,11 +136,11 @@ def correct_failures(
     has_move = np.any(moved & (candidates[:, 0, :] != params), axis=1) | from_violation
     usable = satisfied.reshape(n_failures, s_max) & has_move[:, None]
 
-    scores = np.full((n_failures, s_max), -np.inf)
-    for i in np.flatnonzero(usable.any(axis=1)):
-        # One call per failure: a GP's prediction for a point changes in its last bits with the
-        # other points of the call, so a failure's correction must see only its own candidates.
-        scores[i, usable[i]] = predict_success(candidates[i, usable[i]])
+    scores = np.full(n_failures * s_max, -np.inf)
+    chosen = usable.reshape(-1)
+    if chosen.any():
+        scores[chosen] = predict_success(flat[chosen])
+    scores = scores.reshape(n_failures, s_max)
     best = np.argmax(scores, axis=1)
     rows = np.arange(n_failures)
     any_valid = usable.any(axis=1)
@@ -185,8 +187,9 @@ def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
     highs = np.full((n, n_params), np.nan)
     for axis in range(n_params):
         segments = batch.segments(axis)
+        inside_all = segments.inside  # computed from all N rows: once per axis, not per row
         for i in range(n):
-            inside, edges, x = segments.inside[i], segments.edges[i], params[i, axis]
+            inside, edges, x = inside_all[i], segments.edges[i], params[i, axis]
             best = np.inf
             s = 0
             while s < len(inside):

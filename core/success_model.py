@@ -140,11 +140,19 @@ class SuccessModel:
         self._regressor  # noqa: B018 - fitting is the check
 
     def predict(self, params: np.ndarray) -> np.ndarray:
-        """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``."""
+        """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``.
+
+        The GP's mean k(x, X) α (α = (K + jitter I)⁻¹ y, scikit-learn's ``alpha_``), each
+        point's value independent of the others in the call (:func:`pointwise_mean`).
+        """
         params = _as_points(params)
         if params.shape[0] == 0:
             return np.zeros(0)
-        return np.clip(self._regressor.predict(params), 0.0, 1.0)
+        regressor = self._regressor
+        mean = pointwise_mean(
+            params, self.train_params, regressor.alpha_, self.constant, self.length_scale
+        )
+        return np.clip(mean, 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
@@ -153,6 +161,36 @@ class SuccessModel:
             return np.zeros(0)
         _, std = self._regressor.predict(params, return_std=True)
         return std
+
+
+#: Rows of a pointwise prediction evaluated together (bounds its (rows × M) kernel block).
+POINTWISE_ROWS = 1024
+
+
+def pointwise_mean(
+    points: np.ndarray,
+    centres: np.ndarray,
+    weights: np.ndarray,
+    constant: float,
+    length_scale: float,
+) -> np.ndarray:
+    """Σ_j k(x, c_j) w_j for each of ``(K, P)`` points x: ``(K,)``, centres ``(L, P)``, metres.
+
+    Computed with elementwise operations and a sum along each row, no matrix product, so that a
+    point's value has the same bits whatever other points share the call: a failure's
+    correction, scored by F, then does not depend on the other failures of the run or on how
+    the work is cut (a matrix product's blocking changes the last bits with the shapes).
+    """
+    scale = -0.5 / length_scale**2
+    out = np.empty(len(points))
+    for start in range(0, len(points), POINTWISE_ROWS):
+        block = points[start : start + POINTWISE_ROWS]
+        squared = np.zeros((len(block), len(centres)))
+        for p in range(points.shape[1]):
+            difference = block[:, p, None] - centres[None, :, p]
+            squared += difference * difference
+        out[start : start + len(block)] = (constant * np.exp(scale * squared) * weights).sum(axis=1)
+    return out
 
 
 def kernel_matrix(a: np.ndarray, b: np.ndarray, constant: float, length_scale: float) -> np.ndarray:
@@ -227,33 +265,35 @@ class SparseSuccessModel:
         """Raise ValueError now if the inducing points do not give a usable GP."""
         self.inducing_factor  # noqa: B018 - the factorisation is the check
 
-    def _mean_and_variance(self, params: np.ndarray, with_variance: bool):
+    def _variance(self, params: np.ndarray) -> np.ndarray:
+        """DTC's predictive variance at ``(K, P)`` points, ``BLOCK_ROWS`` at a time: ``(K,)``."""
         from scipy.linalg import solve_triangular
 
-        mean = np.empty(len(params))
-        variance = np.empty(len(params)) if with_variance else None
+        variance = np.empty(len(params))
         for start in range(0, len(params), BLOCK_ROWS):
             block = params[start : start + BLOCK_ROWS]
             cross = kernel_matrix(self.inducing_params, block, self.constant, self.length_scale)
-            mean[start : start + len(block)] = cross.T @ self.weights
-            if variance is not None:
-                projected = solve_triangular(self.inducing_factor, cross, lower=True)
-                posterior = solve_triangular(self.posterior_factor, projected, lower=True)
-                variance[start : start + len(block)] = (
-                    self.constant
-                    - np.einsum("ij,ij->j", projected, projected)
-                    + np.einsum("ij,ij->j", posterior, posterior)
-                )
-        return mean, variance
+            projected = solve_triangular(self.inducing_factor, cross, lower=True)
+            posterior = solve_triangular(self.posterior_factor, projected, lower=True)
+            variance[start : start + len(block)] = (
+                self.constant
+                - np.einsum("ij,ij->j", projected, projected)
+                + np.einsum("ij,ij->j", posterior, posterior)
+            )
+        return variance
 
     def predict(self, params: np.ndarray) -> np.ndarray:
-        """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``."""
-        mean, _ = self._mean_and_variance(_as_points(params), with_variance=False)
+        """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``;
+        each point's value independent of the others in the call (:func:`pointwise_mean`)."""
+        params = _as_points(params)
+        mean = pointwise_mean(
+            params, self.inducing_params, self.weights, self.constant, self.length_scale
+        )
         return np.clip(mean, 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
-        _, variance = self._mean_and_variance(_as_points(params), with_variance=True)
+        variance = self._variance(_as_points(params))
         return np.sqrt(np.maximum(variance, 0.0))
 
 

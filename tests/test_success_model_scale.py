@@ -214,3 +214,18 @@ def test_a_negative_factor_diagonal_exits_2_through_the_command_line(
     result = run(tmp_path, "simulate", "--policy", "bad.json", "-o", "s.parquet", "--episodes", "5")
     assert result.returncode == 2
     assert "posterior_factor" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.usefixtures("small_sizes")
+def test_a_points_prediction_does_not_depend_on_the_other_points() -> None:
+    """Bit for bit, so that corrections and --jobs chunks do not change F's value of a point."""
+    exact = sm.fit_success_model(*experiences(200, 5))
+    sparse = sparse_model(800).success_model
+    assert isinstance(sparse, sm.SparseSuccessModel)
+    points, _ = experiences(3000, 6)  # more rows than one pointwise block
+    for model in (exact, sparse):
+        together = model.predict(points)
+        alone = np.concatenate([model.predict(points[i : i + 1]) for i in range(0, 3000, 7)])
+        np.testing.assert_array_equal(together[::7], alone)
+        shifted = model.predict(points[3:])  # other block boundaries
+        np.testing.assert_array_equal(together[3:], shifted)
