@@ -196,13 +196,15 @@ def pointwise_mean(
 def kernel_matrix(a: np.ndarray, b: np.ndarray, constant: float, length_scale: float) -> np.ndarray:
     """The kernel constant × RBF between ``(K, P)`` and ``(L, P)`` points (metres): ``(K, L)``.
 
-    The same kernel as the exact GP's (scikit-learn's ``ConstantKernel * RBF``) to about 1e-12 of
-    the constant, computed by ``sklearn.metrics.pairwise.rbf_kernel`` (distances through a matrix
-    product), which is several times faster than the kernel objects on large blocks.
+    Computed as scikit-learn's ``ConstantKernel * RBF`` computes it (squared distances of the
+    points divided by the length scale, by ``scipy.spatial.distance.cdist``), without importing
+    scikit-learn, which costs most of a second: reading a sparse model needs this kernel.
     """
-    from sklearn.metrics.pairwise import rbf_kernel
+    from scipy.spatial.distance import cdist
 
-    gram = rbf_kernel(a, b, gamma=0.5 / length_scale**2)
+    gram = cdist(a / length_scale, b / length_scale, "sqeuclidean")
+    gram *= -0.5
+    np.exp(gram, out=gram)
     gram *= constant
     return gram
 
