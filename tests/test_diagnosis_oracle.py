@@ -306,12 +306,19 @@ def _seed(name: str, salt: int) -> int:
     return (sum((i + 1) * ord(ch) for i, ch in enumerate(name)) * 7919 + salt) % (2**31)
 
 
+#: Oracle samples made before the module's tests run, by a process of its own (see
+#: tests/conftest.py and ``__main__`` below): the same calls, seeds and results as here.
+_PRECOMPUTED: dict[tuple[str, OracleOptions, int], RunResults] = {}
+
+
 @functools.cache
 def oracle_of(
     name: str,
     options: OracleOptions = OracleOptions(),  # noqa: B008
     salt: int = 1,
 ) -> RunResults:
+    if (name, options, salt) in _PRECOMPUTED:
+        return _PRECOMPUTED[name, options, salt]
     s = SCENARIOS[name]
     return oracle_runs(
         s.params,
@@ -566,21 +573,65 @@ def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyP
 # Negative controls: the comparison must detect plausible departures from Algorithm 1.
 
 
+WRONG_ALGORITHMS = [
+    (OracleOptions(conflicts=False), "conflict_z"),
+    (OracleOptions(per_sample=False), "conflict_z"),
+    (OracleOptions(conflicts=False), "conflict_y_k2"),
+    (OracleOptions(smallest_update=False), "near_edges_k10"),
+]
+SECOND_SAMPLES = ["conflict_z", "conflict_y_k2", "near_edges_k10"]
+
+
 @pytest.mark.parametrize(
     ("options", "name"),
-    [
-        (OracleOptions(conflicts=False), "conflict_z"),
-        (OracleOptions(per_sample=False), "conflict_z"),
-        (OracleOptions(conflicts=False), "conflict_y_k2"),
-        (OracleOptions(smallest_update=False), "near_edges_k10"),
-    ],
+    WRONG_ALGORITHMS,
     ids=["no-conflict-rule", "conflicts-once-per-round", "no-conflict-small-k", "first-update"],
 )
 def test_comparison_detects_wrong_algorithm(options: OracleOptions, name: str) -> None:
     assert compare_runs(oracle_of(name, options, salt=4), oracle_of(name))
 
 
-@pytest.mark.parametrize("name", ["conflict_z", "conflict_y_k2", "near_edges_k10"])
+@pytest.mark.parametrize("name", SECOND_SAMPLES)
 def test_comparison_accepts_the_oracle_itself(name: str) -> None:
     """The other side of the controls: two independent oracle samples are not told apart."""
     assert not compare_runs(oracle_of(name, salt=4), oracle_of(name))
+
+
+# --------------------------------------------------------------------------------------------
+# The oracle samples, made ahead in a process of their own.
+# --------------------------------------------------------------------------------------------
+
+#: Every ``oracle_of`` call of the tests above: (scenario, options, salt).
+ORACLE_CALLS = (
+    [(name, OracleOptions(), 1) for name in SCENARIOS]
+    + [(name, options, 4) for options, name in WRONG_ALGORITHMS]
+    + [(name, OracleOptions(), 4) for name in SECOND_SAMPLES]
+)
+FIELDS = ("found", "updates", "expansions", "exhausted")
+
+
+def save_oracle_samples(path: str) -> None:
+    """``python tests/test_diagnosis_oracle.py OUT.npz``: every oracle sample of the tests."""
+    arrays = {}
+    for i, call in enumerate(ORACLE_CALLS):
+        runs = oracle_of(*call)
+        arrays |= {f"{i}.{field}": getattr(runs, field) for field in FIELDS}
+    np.savez(path, **arrays)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _oracle_samples_made_ahead(oracle_samples) -> None:
+    path = oracle_samples()
+    if path is not None:
+        with np.load(path) as saved:
+            for i, call in enumerate(ORACLE_CALLS):
+                _PRECOMPUTED[call] = RunResults(*(saved[f"{i}.{field}"] for field in FIELDS))
+    oracle_of.cache_clear()
+    yield
+    _PRECOMPUTED.clear()
+
+
+if __name__ == "__main__":
+    import sys
+
+    save_oracle_samples(sys.argv[1])
