@@ -148,8 +148,21 @@ def correct_failures(
     high_enough = any_valid & (predicted >= correction.min_success)
     corrected = np.where(high_enough[:, None], candidates[rows, best], np.nan)
 
-    found = diagnosed.any(axis=1) | from_violation
-    reason = tuple(
+    return Corrections(
+        corrected=corrected,
+        predicted_success=np.where(high_enough, predicted, np.nan),
+        valid_candidates=usable.sum(axis=1),
+        reason=_reasons(high_enough, diagnosed.any(axis=1) | from_violation, has_move, any_valid),
+        how=tuple(
+            "" if not ok else FROM_VIOLATION if v else LOCAL
+            for ok, v in zip(high_enough, from_violation, strict=True)
+        ),
+    )
+
+
+def _reasons(corrected, found, has_move, any_valid) -> tuple[str, ...]:
+    """Why each failure has no correction (the first reason that applies), "" if it has one."""
+    return tuple(
         ""
         if ok
         else NO_DIAGNOSIS
@@ -159,17 +172,7 @@ def correct_failures(
         else NO_VALID_CANDIDATE
         if not v
         else BELOW_MIN_SUCCESS
-        for ok, f, m, v in zip(high_enough, found, has_move, any_valid, strict=True)
-    )
-    return Corrections(
-        corrected=corrected,
-        predicted_success=np.where(high_enough, predicted, np.nan),
-        valid_candidates=usable.sum(axis=1),
-        reason=reason,
-        how=tuple(
-            "" if not ok else FROM_VIOLATION if v else LOCAL
-            for ok, v in zip(high_enough, from_violation, strict=True)
-        ),
+        for ok, f, m, v in zip(corrected, found, has_move, any_valid, strict=True)
     )
 
 
