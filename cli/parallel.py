@@ -81,18 +81,25 @@ class Workers:
 
 def _in_processes(jobs, function, items, done) -> list:
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import ProcessPoolExecutor, as_completed, wait
 
     # fork: the workers start with this process's imports, not a second start-up each.
     context = multiprocessing.get_context("fork")
     with ProcessPoolExecutor(max_workers=min(jobs, len(items)), mp_context=context) as pool:
-        futures = {pool.submit(function, item): i for i, item in enumerate(items)}
+        futures = [pool.submit(function, item) for item in items]
+        index = {future: i for i, future in enumerate(futures)}
         results: list = [None] * len(items)
         try:
             for future in as_completed(futures):
-                results[futures[future]] = future.result()
+                i = index[future]
+                if future.exception() is not None:
+                    # The error one process meets: that of the first failing chunk in order.
+                    wait(futures[:i])
+                    first = next(f for f in futures[: i + 1] if f.exception() is not None)
+                    raise first.exception()
+                results[i] = future.result()
                 if done is not None:
-                    done(futures[future])
+                    done(i)
         except BaseException:
             for future in futures:
                 future.cancel()
@@ -107,6 +114,14 @@ def _on_cluster(address, function, items, done) -> list:
         raise InputError(
             None, "--scheduler needs Dask distributed: pip install 'execmodel[dask]'"
         ) from None
+    from distributed.comm.addressing import parse_address, parse_host_port
+
+    try:  # checked first: a Client made from a malformed address hangs as it is collected
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls", "ws", "wss"):
+            parse_host_port(location)
+    except ValueError as error:
+        raise InputError(None, f"--scheduler {address}: not an address ({error})") from None
     try:
         timeout = float(os.environ.get("EXECMODEL_CONNECT_TIMEOUT", CONNECT_TIMEOUT))
         client = Client(address, timeout=timeout, set_as_default=False)

@@ -24,10 +24,10 @@ if TYPE_CHECKING:
 #: costs little against computing it, small enough to keep both cores busy to the end.
 FAILURES_PER_CHUNK = 512
 EXPERIENCES_PER_CHUNK = 20_000
-#: Rows F is evaluated on in one call. A GP's prediction for a row changes in its last bits
-#: with the other rows of the call (the linear algebra's blocking), so the rows are always cut
-#: into these blocks from the first row on, and chunks hold whole blocks: the same calls, the
-#: same bytes, however the chunks run.
+#: Rows F is evaluated on in one call. F's mean is computed pointwise, but its predictive
+#: standard deviation changes in its last bits with the other rows of the call (the triangular
+#: solves' blocking), so the rows are always cut into these blocks from the first row on, and
+#: chunks hold whole blocks: the same calls, the same bytes, however the chunks run.
 PREDICT_BLOCK = 4096
 
 

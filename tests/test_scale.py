@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
+from execmodel.formats.errors import InputError
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cli_runner import bad_input, run  # noqa: E402
@@ -132,3 +134,29 @@ def test_an_unreachable_scheduler_is_bad_input(work: Path) -> None:
     result = run(work, *COMMANDS["diagnose"], *args, EXECMODEL_CONNECT_TIMEOUT="0.5")
     assert "--scheduler tcp://127.0.0.1:9: cannot connect" in bad_input(result)
     assert not (work / "x.parquet").exists()
+
+
+@pytest.mark.parametrize("address", ["nonsense", "tcp://[::1", "tcp://host"])
+def test_a_malformed_scheduler_address_is_bad_input_at_once(work: Path, address: str) -> None:
+    result = run(work, *COMMANDS["diagnose"], "-o", "x.parquet", "--scheduler", address)
+    assert f"--scheduler {address}: not an address" in bad_input(result)
+
+
+def _fail_slowly_first(item: int) -> int:
+    """Chunk 0 fails after a while, chunk 1 at once, the others succeed."""
+    if item == 0:
+        time.sleep(0.5)
+        raise InputError(f"chunk-{item}", "slow failure")
+    if item == 1:
+        raise InputError(f"chunk-{item}", "fast failure")
+    return item
+
+
+def test_with_jobs_the_error_is_that_of_the_first_failing_chunk() -> None:
+    """The chunk that fails first in time is not the first in order: one process's error."""
+    from execmodel.cli.parallel import Workers
+
+    for workers in (Workers(jobs=1), Workers(jobs=2)):
+        with pytest.raises(InputError, match="chunk-0: slow failure"):
+            workers.map(_fail_slowly_first, [0, 1, 2, 3])
+    assert Workers(jobs=2).map(_fail_slowly_first, [2, 3, 4]) == [2, 3, 4]
