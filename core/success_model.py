@@ -28,6 +28,8 @@ INITIAL_LENGTH_SCALE, LENGTH_SCALE_BOUNDS = 1.0, (1e-2, 1e2)
 #: Added to the kernel diagonal. Larger than scikit-learn's 1e-10 so that repeated parameters with
 #: different outcomes (common in robot logs) keep the kernel matrix positive definite.
 DEFAULT_JITTER = 1e-6
+#: The jitters a stored model may have (the fits use 1e-6, and 1e-6 × the constant for K_mm).
+JITTER_BOUNDS = (1e-12, 1.0)
 
 #: Exact GP up to this many experiences (learn takes about 3 s and 300 MB at 2,000); above it
 #: the sparse GP.
@@ -181,7 +183,8 @@ def pointwise_mean(
     correction, scored by F, then does not depend on the other failures of the run or on how
     the work is cut (a matrix product's blocking changes the last bits with the shapes).
     """
-    scale = -0.5 / length_scale**2
+    points = np.asarray(points, dtype=float) / length_scale  # as the kernel does: scaled first
+    centres = np.asarray(centres, dtype=float) / length_scale
     out = np.empty(len(points))
     for start in range(0, len(points), POINTWISE_ROWS):
         block = points[start : start + POINTWISE_ROWS]
@@ -189,7 +192,7 @@ def pointwise_mean(
         for p in range(points.shape[1]):
             difference = block[:, p, None] - centres[None, :, p]
             squared += difference * difference
-        out[start : start + len(block)] = (constant * np.exp(scale * squared) * weights).sum(axis=1)
+        out[start : start + len(block)] = (constant * np.exp(-0.5 * squared) * weights).sum(axis=1)
     return out
 
 

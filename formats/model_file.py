@@ -20,7 +20,14 @@ import numpy as np
 from execmodel.core.handle_grasp import LIBRARIES
 from execmodel.core.model import ExecutionModel, SearchDefaults
 from execmodel.core.preconditions import PreconditionSet
-from execmodel.core.success_model import AnySuccessModel, SparseSuccessModel, SuccessModel
+from execmodel.core.success_model import (
+    CONSTANT_BOUNDS,
+    JITTER_BOUNDS,
+    LENGTH_SCALE_BOUNDS,
+    AnySuccessModel,
+    SparseSuccessModel,
+    SuccessModel,
+)
 
 from .atomic import write_bytes_atomically
 from .errors import InputError
@@ -211,6 +218,15 @@ class _Reader:
             number = math.inf
         if not math.isfinite(number) or (positive and number <= 0):
             raise self.fail(key, f"expected a {'positive ' if positive else ''}finite number")
+        return number
+
+    def hyperparameter(self, key: str, bounds: tuple[float, float]) -> float:
+        """A kernel hyperparameter: within the range the fit searches (a hair beyond, for the
+        round trip through its logarithm), so that no file makes F overflow or divide by 0."""
+        number = self.number(key, positive=True)
+        low, high = bounds
+        if not low * (1 - 1e-9) <= number <= high * (1 + 1e-9):
+            raise self.fail(key, f"expected a number in [{low:g}, {high:g}], found {number:g}")
         return number
 
     def packed_floats(self, key: str) -> np.ndarray:
@@ -420,9 +436,9 @@ def _success_model(gp: _Reader, n_params: int) -> SuccessModel:
     if not np.all((train_success == 0) | (train_success == 1)):
         raise gp.fail("train_success", "labels must be 0 or 1")
     return SuccessModel(
-        constant=gp.number("constant", positive=True),
-        length_scale=gp.number("length_scale", positive=True),
-        jitter=gp.number("jitter", positive=True),
+        constant=gp.hyperparameter("constant", CONSTANT_BOUNDS),
+        length_scale=gp.hyperparameter("length_scale", LENGTH_SCALE_BOUNDS),
+        jitter=gp.hyperparameter("jitter", JITTER_BOUNDS),
         train_params=train_params,
         train_success=train_success,
     )
@@ -460,10 +476,10 @@ def _sparse_success_model(gp: _Reader, n_params: int) -> AnySuccessModel:
     if len(sample) > successes:
         raise gp.fail("success_sample", f"more rows than the {successes} successes")
     return SparseSuccessModel(
-        constant=gp.number("constant", positive=True),
-        length_scale=gp.number("length_scale", positive=True),
-        jitter=gp.number("jitter", positive=True),
-        inducing_jitter=gp.number("inducing_jitter", positive=True),
+        constant=gp.hyperparameter("constant", CONSTANT_BOUNDS),
+        length_scale=gp.hyperparameter("length_scale", LENGTH_SCALE_BOUNDS),
+        jitter=gp.hyperparameter("jitter", JITTER_BOUNDS),
+        inducing_jitter=gp.hyperparameter("inducing_jitter", JITTER_BOUNDS),
         inducing_params=inducing,
         weights=weights,
         posterior_factor=factor,

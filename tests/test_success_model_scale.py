@@ -188,6 +188,11 @@ BAD_SPARSE = [
     ("successes", -1),
     ("success_sample", [[0.0, 0.0, float("nan")]]),
     ("inducing_jitter", 0.0),
+    ("inducing_jitter", 1e-300),
+    ("length_scale", 1e-200),
+    ("length_scale", 1e200),
+    ("constant", 1e308),
+    ("jitter", 1e-300),
     ("train_params", [[0.0, 0.0, 0.0]]),
 ]
 
@@ -229,3 +234,17 @@ def test_a_points_prediction_does_not_depend_on_the_other_points() -> None:
         np.testing.assert_array_equal(together[::7], alone)
         shifted = model.predict(points[3:])  # other block boundaries
         np.testing.assert_array_equal(together[3:], shifted)
+
+
+@pytest.mark.parametrize("key, value", [("length_scale", 1e-200), ("constant", 1e308)])
+def test_an_exact_model_with_hyperparameters_out_of_range_is_an_input_error(
+    tmp_path: Path, key: str, value: float
+) -> None:
+    params, success = experiences(60, 3)
+    model = learn_model(HANDLE_GRASP, params, np.tile(HALF, (60, 1)), success > 0, [""] * 60)
+    write_model(tmp_path / "m.json", model, {})
+    document = json.loads((tmp_path / "m.json").read_text())
+    document["success_model"][key] = value
+    (tmp_path / "bad.json").write_text(json.dumps(document))
+    with pytest.raises(InputError, match=f"success_model.{key}'. expected a number in"):
+        read_model(tmp_path / "bad.json")
