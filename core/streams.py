@@ -78,13 +78,15 @@ class UniformPool:
     ``uniform(owner)`` returns one uniform per element of ``owner`` (row indices into the pool's
     failures); failure i's elements receive the next numbers of stream i, in their order in
     ``owner``. The pool is the only mutable object of the core: like a numpy Generator, each
-    call moves the streams on.
+    call moves the streams on. It holds at most :data:`BLOCK` numbers per failure; a failure that
+    needs more in one call gets the rest straight from its stream, so one heavy failure does not
+    widen the buffer of all the others.
     """
 
     def __init__(self, generators: list[np.random.Generator]) -> None:
         self._generators = generators
-        self._buffer = np.empty((len(generators), 0))
-        self._cursor = np.zeros(len(generators), dtype=np.int64)
+        self._buffer = np.empty((len(generators), BLOCK))
+        self._cursor = np.full(len(generators), BLOCK, dtype=np.int64)  # all used up
 
     def uniform(self, owner: np.ndarray) -> np.ndarray:
         """``(M,)`` uniforms for ``(M,)`` owners."""
@@ -92,10 +94,9 @@ class UniformPool:
         if owner.size == 0:
             return np.empty(0)
         counts = np.bincount(owner, minlength=len(self._generators))
-        end = self._cursor + counts
-        if end.max() > self._buffer.shape[1]:
-            self._draw_ahead(int((end - self._cursor).max()))
-            end = self._cursor + counts
+        for i in np.flatnonzero((self._cursor >= BLOCK) & (counts > 0)):
+            self._buffer[i] = self._generators[i].random(BLOCK)
+            self._cursor[i] = 0
         start = np.cumsum(counts) - counts
         if np.all(owner[1:] >= owner[:-1]):
             rank = np.arange(owner.size) - start[owner]
@@ -103,18 +104,17 @@ class UniformPool:
             order = np.argsort(owner, kind="stable")
             rank = np.empty(owner.size, dtype=np.int64)
             rank[order] = np.arange(owner.size) - start[owner[order]]
-        values = self._buffer[owner, self._cursor[owner] + rank]
-        self._cursor = end
+        available = BLOCK - self._cursor
+        buffered = rank < available[owner]
+        values = np.empty(owner.size)
+        values[buffered] = self._buffer[
+            owner[buffered], self._cursor[owner[buffered]] + rank[buffered]
+        ]
+        beyond = np.flatnonzero(~buffered)
+        if beyond.size:  # the rest of a failure's numbers: its stream goes on after the buffer
+            for i in np.unique(owner[beyond]):
+                mine = beyond[owner[beyond] == i]
+                more = self._generators[i].random(int(counts[i] - available[i]))
+                values[mine] = more[rank[mine] - available[i]]
+        self._cursor += np.minimum(counts, available)
         return values
-
-    def _draw_ahead(self, needed: int) -> None:
-        """Keep each failure's unused uniforms and draw more, so every failure has ``needed``."""
-        unused = self._buffer.shape[1] - self._cursor
-        width = max(needed + BLOCK, int(unused.max()))
-        buffer = np.empty((len(self._generators), width))
-        for i, generator in enumerate(self._generators):
-            left = self._buffer[i, self._cursor[i] :]
-            buffer[i, : len(left)] = left
-            buffer[i, len(left) :] = generator.random(width - len(left))
-        self._buffer = buffer
-        self._cursor = np.zeros(len(self._generators), dtype=np.int64)
