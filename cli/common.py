@@ -54,10 +54,26 @@ class LoggedFailures:
         return LoggedFailures(self.failures.take(rows), self.batch.take(rows))
 
     def streams(self, seed: int, purpose: str) -> FailureStreams:
-        """One random stream per failure, from the seed and its episode id."""
+        """One random stream per failure, from the seed and the failure's own record."""
         from execmodel.core.streams import FailureStreams
 
-        return FailureStreams(seed, tuple(self.failures.episode_id.tolist()), purpose)
+        return FailureStreams(seed, failure_keys(self.failures), purpose)
+
+
+def failure_keys(failures: Experiences) -> tuple[str, ...]:
+    """What names each failure for its random stream: its time stamp (ns) and its episode id as
+    its recording names it alone.
+
+    Not the episode id as read: a recording's ids gain a content digest when another recording
+    of the same name is read with it (``day1/grasps.bag`` and ``day2/grasps.bag``), and a
+    failure's draws must not depend on what else was read. Not its numbers either: the same
+    attempt read from a recording and from a table agrees only to rounding.
+    """
+    from execmodel.formats.logs import name_alone
+
+    stamps = failures.stamp.astype("datetime64[ns]").astype("int64").tolist()
+    ids = failures.episode_id.tolist()
+    return tuple(f"{stamp}|{name_alone(str(eid))}" for stamp, eid in zip(stamps, ids, strict=True))
 
 
 def failure_batch(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:

@@ -1,10 +1,11 @@
 """A random stream of its own for every failure.
 
 A failure's diagnosis and correction draw only from a stream derived from the seed, the purpose
-of the draws (``"diagnosis"``, ``"correction"``) and the failure's episode id. So its result does
-not depend on which other failures share the run, the vectorized chunk or the worker, nor on the
-order of the files: diagnosing Monday's logs alone and Monday to Friday together give Monday the
-same rows, and ``--jobs`` or a cluster give the same bytes as one process.
+of the draws (``"diagnosis"``, ``"correction"``) and a key naming the failure (the command line
+uses its time stamp and episode id). So its result does not depend on which other
+failures share the run, the vectorized chunk or the worker, nor on the order of the files:
+diagnosing Monday's logs alone and Monday to Friday together give Monday the same rows, and
+``--jobs`` or a cluster give the same bytes as one process.
 
 Vectorized code draws through a :class:`UniformPool`: one call hands out one uniform per element
 of an ``owner`` array (the failure each element belongs to), taking each failure's uniforms from
@@ -25,21 +26,22 @@ BLOCK = 256
 
 
 def stream_seed(seed: int, key: str, purpose: str) -> np.random.SeedSequence:
-    """The seed sequence of the stream of ``key`` (an episode id) for ``purpose``."""
+    """The seed sequence of the stream of ``key`` (one failure's) for ``purpose``."""
     digest = hashlib.sha256(f"{purpose}\x00{key}".encode()).digest()
     return np.random.SeedSequence([seed, *np.frombuffer(digest, dtype="<u4").tolist()])
 
 
 @dataclass(frozen=True)
 class FailureStreams:
-    """The streams of N failures: the seed, their keys (episode ids) and the draws' purpose.
+    """The streams of N failures: the seed, their keys and the draws' purpose.
 
     Attributes
     ----------
     seed : int
         The run's seed (``--seed``).
     keys : tuple[str, ...]
-        ``(N,)`` one key per failure, its episode id; keys are unique within a run.
+        ``(N,)`` one key per failure, naming it whatever else is in the run (two failures with
+        the same key draw the same numbers).
     purpose : str
         What the draws are for; streams of different purposes are independent.
     """

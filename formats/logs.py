@@ -7,6 +7,7 @@ storage); each becomes one :class:`~.recording.Recording` read through the topic
 from __future__ import annotations
 
 import hashlib
+import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -163,6 +164,17 @@ def content_digest(files: Sequence[Path]) -> str:
             for block in iter(lambda s=stream: s.read(1 << 20), b""):
                 digest.update(block)
     return digest.hexdigest()
+
+
+#: The content digest a recording's name gains when another recording of the same name is read
+#: with it (``grasps-1a2b3c4d-00001``), just before the goal number.
+_CLASH_DIGEST = re.compile(r"-[0-9a-f]{8}(?=-\d+$)")
+
+
+def name_alone(episode_id: str) -> str:
+    """The episode id as its recording names it when read alone: without the content digest of
+    a name clash (an id of another form is returned as it is)."""
+    return _CLASH_DIGEST.sub("", episode_id)
 
 
 def group_recordings(

@@ -11,6 +11,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 from execmodel.formats.errors import InputError
+from execmodel.formats.logs import content_digest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cli_runner import bad_input, run  # noqa: E402
@@ -89,6 +90,30 @@ def test_a_days_failures_get_the_same_rows_alone_as_with_the_week(work: Path) ->
     by_id = {row["episode_id"]: row for row in week}
     assert len(day) > 20 and len(week) > len(day)
     assert [by_id[row["episode_id"]] for row in day] == day
+
+
+def test_same_named_recordings_of_two_days_keep_their_rows(work: Path) -> None:
+    """day1/grasps.mcap read alone, or with day2/grasps.mcap (which gives both ids a digest):
+    the same diagnoses for day 1's failures, episode ids aside."""
+    for day, recording in (("day1", "robot-1.mcap"), ("day2", "robot-2.mcap")):
+        (work / day).mkdir(exist_ok=True)
+        shutil.copy(work / recording, work / day / "grasps.mcap")
+    model = ("-m", "model.json", "--seed", "2")
+    _bytes_of(work, "diagnose", "day1/grasps.mcap", *model, "-o", "day1.parquet")
+    both = ("day2/grasps.mcap", "day1/grasps.mcap")
+    _bytes_of(work, "diagnose", *both, *model, "-o", "days.parquet")
+    alone = pq.read_table(work / "day1.parquet").to_pylist()
+    together = pq.read_table(work / "days.parquet").to_pylist()
+    ids = {row["episode_id"] for row in alone}
+    assert ids and not ids & {row["episode_id"] for row in together}  # renamed with a digest
+
+    def without_id(row: dict) -> dict:
+        return {k: v for k, v in row.items() if k != "episode_id"}
+
+    digest = content_digest([work / "day1" / "grasps.mcap"])[:8]
+    of_day1 = {r["episode_id"]: without_id(r) for r in together}
+    renamed = [r["episode_id"].replace("grasps-", f"grasps-{digest}-") for r in alone]
+    assert [of_day1[i] for i in renamed] == [without_id(r) for r in alone]
 
 
 def test_corrections_of_a_subset_are_the_same_alone(work: Path) -> None:
