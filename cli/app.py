@@ -1093,7 +1093,7 @@ def retrain(
     from execmodel.formats.model_file import provenance, read_model, write_model
 
     from . import report
-    from .common import failure_arrays, load_logs, of_action
+    from .common import failure_arrays, learned_from, load_logs, of_action
 
     model_file = read_model(model_path)
     experiences, files = load_logs(logs, profile, salvage)
@@ -1106,11 +1106,15 @@ def retrain(
     failed = e.take(corrected_failures(e.failed, e.synthetic, e.episode_id, e.source_episode_id))
     failed_params, _ = failure_arrays(failed)
     synthetic_params, _ = failure_arrays(synthetic)
+    # A sparse F keeps no rows: the failures are added unless they come from its own logs.
+    known = learned_from(model_file, sorted({Path(p) for p in failed.source}))
     try:
-        work = retrain_work(model_file.model, failed_params, synthetic_params, only_corrections)
+        work = retrain_work(
+            model_file.model, failed_params, synthetic_params, only_corrections, known
+        )
         with report.progress("Refitting the success model", work) as advance:
             model = retrain_model(
-                model_file.model, failed_params, synthetic_params, only_corrections, advance
+                model_file.model, failed_params, synthetic_params, only_corrections, advance, known
             )
     except ValueError as error:
         raise InputError(model_path, f"cannot refit the success model: {error}") from None
@@ -1235,6 +1239,7 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _N
         correct_logged,
         failure_batch,
         learn_from,
+        learned_from,
         of_action,
         parse_preconditions,
         run_diagnosis,
@@ -1254,7 +1259,10 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _N
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
     corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, seed)
     ok = corrections.ok
-    retrained = retrain_model(model, batch.params[ok], corrections.corrected[ok])
+    known = model_path is None or learned_from(model_file, files)
+    retrained = retrain_model(
+        model, batch.params[ok], corrections.corrected[ok], failures_learned=known
+    )
     return _Nightly(model_file, batch, search, diagnoses, moved, corrections, retrained)
 
 

@@ -60,6 +60,14 @@ class LoggedFailures:
         return FailureStreams(seed, failure_keys(self.failures), purpose)
 
 
+def learned_from(model_file, paths: Sequence[Path]) -> bool:
+    """Whether every file is one the model was made from (its SHA-256 in the provenance)."""
+    from execmodel.formats.model_file import sha256_of
+
+    known = {entry.get("sha256") for entry in model_file.provenance.get("inputs", [])}
+    return all(sha256_of(path) in known for path in paths)
+
+
 def failure_keys(failures: Experiences) -> tuple[str, ...]:
     """What names each failure for its random stream: its time stamp (ns) and its episode id as
     its recording names it alone.

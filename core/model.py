@@ -205,10 +205,14 @@ def retrain_work(
     failed_params: np.ndarray,
     synthetic_params: np.ndarray,
     only_corrections: bool = False,
+    failures_learned: bool = True,
 ) -> int:
     """The rows :func:`retrain_model` reports to its ``progress`` in all, for the same inputs."""
     if isinstance(model.success_model, SparseSuccessModel) and not only_corrections:
-        return len(np.asarray(synthetic_params).reshape(-1, len(model.sigma_anchor)))
+        added = len(np.asarray(synthetic_params).reshape(-1, len(model.sigma_anchor)))
+        if not failures_learned:
+            added += len(np.asarray(failed_params).reshape(-1, len(model.sigma_anchor)))
+        return added
     _, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
     return fit_work(len(success))
 
@@ -219,6 +223,7 @@ def retrain_model(
     synthetic_params: np.ndarray,
     only_corrections: bool = False,
     progress: Callable[[int], None] | None = None,
+    failures_learned: bool = True,
 ) -> ExecutionModel:
     """A new model whose F is refitted: failed experiences labelled 0, synthetic ones 1.
 
@@ -226,11 +231,12 @@ def retrain_model(
     experience that is already among them (the same parameters) is not added a second time. The
     preconditions, thresholds, Σ anchor and search settings are kept from the old model.
 
-    A sparse F holds no training rows: its experiences are kept as its sums over rows, the
+    A sparse F holds no training rows: its experiences are kept as its sums over rows, and the
     synthetic ones are added to them with its hyperparameters and inducing points
-    (``success_model.add_experiences``), and the failures are taken to be among its
-    experiences (they come from the logs it was learned from). ``only_corrections`` fits a new
-    F on the failures and corrections alone, as for an exact F.
+    (``success_model.add_experiences``), the failures too unless ``failures_learned`` (they come
+    from the logs F was learned from, so they are among its experiences already: the caller
+    knows, F cannot tell). ``only_corrections`` fits a new F on the failures and corrections
+    alone, as for an exact F.
 
     Parameters
     ----------
@@ -243,9 +249,14 @@ def retrain_model(
     synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
     old = model.success_model
     if isinstance(old, SparseSuccessModel) and not only_corrections:
-        refitted = add_experiences(old, synthetic_params, np.ones(len(synthetic_params)))
+        added, labels = synthetic_params, np.ones(len(synthetic_params))
+        if not failures_learned:
+            failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
+            added = np.concatenate([failed_params, synthetic_params])
+            labels = np.concatenate([np.zeros(len(failed_params)), labels])
+        refitted = add_experiences(old, added, labels)
         if progress is not None:
-            progress(len(synthetic_params))
+            progress(len(added))
     else:
         params, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
         refitted = fit_success_model(params, success, old.jitter, progress=progress)

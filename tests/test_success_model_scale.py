@@ -161,6 +161,33 @@ def test_retraining_a_sparse_model_adds_the_corrections() -> None:
     assert isinstance(only, SuccessModel) and only.train_success.tolist() == [0, 1, 1]
 
 
+@pytest.mark.usefixtures("small_sizes")
+def test_failures_from_logs_a_sparse_model_has_not_seen_are_added_as_0() -> None:
+    model = sparse_model()
+    failed = np.array([[-0.1, 0.0, 0.0], [-0.12, 0.02, 0.0]])
+    synthetic = np.array([[-0.05, 0.0, 0.0]])
+    new = retrain_model(model, failed, synthetic, failures_learned=False).success_model
+    assert new.n_experiences == 800 + 3
+    assert new.n_successes == model.success_model.n_successes + 1
+    assert retrain_work(model, failed, synthetic, failures_learned=False) == 3
+    points = np.array([[-0.1, 0.0, 0.0]])
+    assert new.predict(points) < retrain_model(model, failed, synthetic).success_model.predict(
+        points
+    )
+
+
+def test_learned_from_compares_the_files_with_the_models_inputs(tmp_path: Path) -> None:
+    from execmodel.cli.common import learned_from
+    from execmodel.formats.model_file import ModelFile, provenance
+
+    old, new = tmp_path / "monday.parquet", tmp_path / "tuesday.parquet"
+    old.write_bytes(b"monday")
+    new.write_bytes(b"tuesday")
+    model_file = ModelFile(None, provenance([old], "learn"))  # only the provenance is read
+    assert learned_from(model_file, [old])
+    assert not learned_from(model_file, [old, new])
+
+
 @pytest.fixture(scope="module")
 def sparse_text(tmp_path_factory: pytest.TempPathFactory) -> str:
     """A sparse model file's text (small sizes), written once for the bad-content tests."""
