@@ -344,9 +344,11 @@ def described(descriptions: list[dict]) -> None:
 
 def _describe_model(d: dict) -> None:
     training, kernel = d["training"], d["kernel"]
+    inducing = kernel.get("inducing_points")
+    sparse = f"sparse GP on {inducing} inducing points, " if inducing else ""
     console.print(
         f"  {d['action']}, model id {d['model_id']}; F from {training['experiences']} "
-        f"experiences ({training['successes']} successes), constant × RBF (constant "
+        f"experiences ({training['successes']} successes), {sparse}constant × RBF (constant "
         f"{kernel['constant']:.3g}, length scale {kernel['length_scale']:.3g} m)"
     )
     for mode, values in d["preconditions"].items():
