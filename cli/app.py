@@ -1180,6 +1180,8 @@ def run(
     force: Annotated[bool, typer.Option(help="Replace results already in the folder.")] = False,
     profile: ProfileOption = None,
     salvage: SalvageFlag = False,
+    jobs: JobsOption = 1,
+    scheduler: SchedulerOption = None,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -1197,7 +1199,8 @@ def run(
 
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
-    experiences, files = load_logs(logs, profile, salvage)
+    workers = _workers(jobs, scheduler)
+    experiences, files = load_logs(logs, profile, salvage, workers=workers)
     output_dir.mkdir(parents=True, exist_ok=True)
     names = ["diagnoses.parquet", "corrections.parquet", "retrained.json", "report.md"]
     if model_path is None:
@@ -1208,7 +1211,7 @@ def run(
     inputs = [*files, *([model_path] if model_path else [])]
     for target in targets.values():
         check_output(target, inputs, (Path(target).suffix.lower(),), force=force)
-    nightly = _nightly(experiences, files, model_path, preconditions, seed, targets)
+    nightly = _nightly(experiences, files, model_path, preconditions, seed, targets, workers)
     summary = _write_nightly(nightly, experiences, files, inputs, targets, profile, seed)
     report.ran(summary, output_dir)
     _emit_json(as_json, summary)
@@ -1227,7 +1230,7 @@ class _Nightly:
     retrained: object
 
 
-def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _Nightly:
+def _nightly(experiences, files, model_path, preconditions, seed, targets, workers) -> _Nightly:
     """Learn (or read) the model, diagnose, correct (the middle of R, from relations found in
     a fifth of the runs) and retrain, in one pass over the logs' experiences."""
     from execmodel.core.correction import CORRECTION_ALPHA
@@ -1255,9 +1258,9 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets) -> _N
     usable_success_model(model, model_path or targets["model.json"])
     batch = failure_batch(of_action(experiences, model.action), model)
     search = _paper_search(model, None)
-    diagnoses = run_diagnosis(model, batch, search, seed)
+    diagnoses = run_diagnosis(model, batch, search, seed, workers)
     moved = diagnoses.relations | (diagnoses.support > CORRECTION_ALPHA)
-    corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, seed)
+    corrections = correct_logged(model, batch, moved, diagnoses.falsifying, None, seed, workers)
     ok = corrections.ok
     known = model_path is None or learned_from(model_file, files)
     retrained = retrain_model(

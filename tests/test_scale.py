@@ -79,6 +79,16 @@ def test_jobs_2_writes_the_bytes_of_jobs_1(work: Path, command: str) -> None:
     assert len(pq.read_table(work / f"{command}-1.parquet")) > 40
 
 
+def test_the_nightly_job_with_jobs_2_writes_the_bytes_of_one_process(work: Path) -> None:
+    outputs = {}
+    for jobs in ("1", "2"):
+        args = ("run", "monday.parquet", "tuesday.parquet", "-m", "model.json")
+        result = run(work, *args, "-o", f"night-{jobs}", "--jobs", jobs, "--force")
+        assert result.returncode == 0, result.stderr
+        outputs[jobs] = {p.name: p.read_bytes() for p in sorted((work / f"night-{jobs}").iterdir())}
+    assert outputs["1"] == outputs["2"] and len(outputs["1"]) == 4
+
+
 def test_a_days_failures_get_the_same_rows_alone_as_with_the_week(work: Path) -> None:
     both = ("diagnose", "tuesday.parquet", "monday.parquet", "-m", "model.json")
     _bytes_of(work, *both, "-o", "week.parquet", "--seed", "3")
