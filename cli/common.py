@@ -350,6 +350,8 @@ def load_logs(
     _check_named_files(logs)
     from execmodel.formats.logs import read_logs  # pyarrow, mcap, scipy: once the names pass
 
+    if workers.scheduler is not None:  # cluster workers open the files from their own folder
+        logs = [Path(log).absolute() for log in logs]
     read = read_logs(logs, profile, salvage, mapper_of(workers))
     report.extraction(read.reports)
     report.copies(read.copies)

@@ -14,7 +14,7 @@ from execmodel.formats.errors import InputError
 from execmodel.formats.logs import content_digest
 
 sys.path.insert(0, str(Path(__file__).parent))
-from cli_runner import bad_input, run  # noqa: E402
+from cli_runner import bad_input, job, run, run_process  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs"
@@ -162,6 +162,17 @@ def test_a_dask_cluster_writes_the_bytes_of_one_process(work: Path, cluster, com
     here = _bytes_of(work, *args, "-o", f"{command}-here.parquet")
     there = _bytes_of(work, *args, "-o", f"{command}-dask.parquet", "--scheduler", cluster)
     assert here == there
+
+
+def test_a_client_in_another_folder_than_the_workers_names_its_logs_absolutely(
+    work: Path, cluster
+) -> None:
+    """A real process in the logs' folder; the workers run in this one, elsewhere."""
+    args = (*COMMANDS["extract"], "-o", "far.parquet", "--scheduler", cluster, "--force")
+    result = run_process(work, job(*args))
+    assert result.returncode == 0, result.stderr
+    here = _bytes_of(work, *COMMANDS["extract"], "-o", "near.parquet")
+    assert (work / "far.parquet").read_bytes() == here
 
 
 def test_an_unreachable_scheduler_is_bad_input(work: Path) -> None:
