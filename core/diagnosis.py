@@ -491,12 +491,10 @@ def _draw_round(
         segments = rounds_of.segments[p]
         fp, rp = f[with_p], rounds[with_p]
         weights = rounds_of.masses[p][fp, rp]
-        total = weights.sum(axis=1, keepdims=True)
-        pvals = np.where(total > 0, weights / np.where(total > 0, total, 1.0), 0.0)
         # Underflowed rows: spread evenly over the outside segments.
-        outside = ~segments.inside[fp]
-        pvals = np.where(total > 0, pvals, outside / outside.sum(axis=1, keepdims=True))
-        per_segment = _split_over_segments(counts[with_p, p], pvals, pool, fp)
+        underflowed = weights.sum(axis=1, keepdims=True) == 0
+        weights = np.where(underflowed, ~segments.inside[fp], weights)
+        per_segment = _split_over_segments(counts[with_p, p], weights, pool, fp)
         code = rounds_of.codes[p][fp]
         occupied = per_segment > 0
         lowest = np.where(occupied, code, np.iinfo(np.int64).max).min(axis=1)
