@@ -38,7 +38,7 @@ EXACT_LIMIT = 2000
 #: Experiences of the seeded subsample on which a sparse model's hyperparameters are fitted.
 HYPERPARAMETER_ROWS = 2000
 
-#: M, the sparse model's inducing points (its M × M posterior factor is about 13 MB of JSON).
+#: M, the sparse model's inducing points (its M × M posterior factor is about 4 MB of base64).
 INDUCING_POINTS = 1000
 
 #: k-means++ chooses the inducing points among a seeded subsample of this many rows per point.
@@ -178,21 +178,18 @@ def pointwise_mean(
 ) -> np.ndarray:
     """Σ_j k(x, c_j) w_j for each of ``(K, P)`` points x: ``(K,)``, centres ``(L, P)``, metres.
 
-    Computed with elementwise operations and a sum along each row, no matrix product, so that a
-    point's value has the same bits whatever other points share the call: a failure's
-    correction, scored by F, then does not depend on the other failures of the run or on how
-    the work is cut (a matrix product's blocking changes the last bits with the shapes).
+    The kernel comes from :func:`kernel_matrix`, whose distances are computed pair by pair, and
+    the sum runs along each row, with no matrix product, so that a point's value has the same
+    bits whatever other points share the call: a failure's correction, scored by F, then does
+    not depend on the other failures of the run or on how the work is cut (a matrix product's
+    blocking changes the last bits with the shapes).
     """
-    points = np.asarray(points, dtype=float) / length_scale  # as the kernel does: scaled first
-    centres = np.asarray(centres, dtype=float) / length_scale
+    points = np.asarray(points, dtype=float)
     out = np.empty(len(points))
     for start in range(0, len(points), POINTWISE_ROWS):
         block = points[start : start + POINTWISE_ROWS]
-        squared = np.zeros((len(block), len(centres)))
-        for p in range(points.shape[1]):
-            difference = block[:, p, None] - centres[None, :, p]
-            squared += difference * difference
-        out[start : start + len(block)] = (constant * np.exp(-0.5 * squared) * weights).sum(axis=1)
+        kernel = kernel_matrix(block, centres, constant, length_scale)
+        out[start : start + len(block)] = (kernel * weights).sum(axis=1)
     return out
 
 
