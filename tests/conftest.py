@@ -19,6 +19,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -28,11 +29,11 @@ HERE = Path(__file__).parent
 #: Test module -> the fixture writer whose ``write_all`` makes its folder.
 WRITERS = {"test_robot_bags.py": "hsr_fixtures", "test_mcap_reading.py": "mcap_fixtures"}
 
-_BACKGROUND: dict[str, tuple[subprocess.Popen[str], Path]] = {}
-
-_LEFT: list[Path] = []  # folders of finished background work, removed at the end
-
 ORACLE_MODULE = "test_diagnosis_oracle.py"
+
+#: Background work by name: its process and its temporary folder (removed at the end).
+_BACKGROUND: dict[str, tuple[subprocess.Popen[str], Path]] = {}
+_FINISHED: list[Path] = []  # the folders of background work already taken
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config, items: list) -> None:
@@ -43,26 +44,36 @@ def pytest_collection_modifyitems(session: pytest.Session, config, items: list) 
 def pytest_collection_finish(session: pytest.Session) -> None:
     collected = {Path(str(item.fspath)).name for item in session.items}
     if ORACLE_MODULE in collected:
-        folder = Path(tempfile.mkdtemp(prefix="execmodel-oracle-"))
-        process = subprocess.Popen(
-            [sys.executable, str(HERE / ORACLE_MODULE), str(folder / "samples.npz")],
-            cwd=HERE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        _BACKGROUND["oracle"] = (process, folder / "files")
+        _start("oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
     for module, writer in WRITERS.items():
         if module in collected:
-            folder = Path(tempfile.mkdtemp(prefix=f"execmodel-{writer}-")) / "files"
-            process = subprocess.Popen(
-                [sys.executable, str(HERE / f"{writer}.py"), str(folder)],
-                cwd=HERE,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
-            _BACKGROUND[writer] = (process, folder)
+            _start(writer, f"{writer}.py", lambda folder: folder / "files")
+
+
+def _start(name: str, script: str, output: Callable[[Path], Path]) -> None:
+    """``python tests/SCRIPT OUTPUT`` in the background, OUTPUT inside a new temporary folder."""
+    folder = Path(tempfile.mkdtemp(prefix=f"execmodel-{name}-"))
+    process = subprocess.Popen(
+        [sys.executable, str(HERE / script), str(output(folder))],
+        cwd=HERE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    _BACKGROUND[name] = (process, folder)
+
+
+def _finished(name: str) -> tuple[str, Path] | None:
+    """Background work ``name`` once done: its standard output and its folder; None when it
+    was not started."""
+    started = _BACKGROUND.pop(name, None)
+    if started is None:
+        return None
+    process, folder = started
+    _FINISHED.append(folder)
+    out, err = process.communicate()
+    assert process.returncode == 0, err
+    return out, folder
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
@@ -70,8 +81,8 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
         if process.poll() is None:
             process.kill()
         process.communicate()
-        shutil.rmtree(folder.parent, ignore_errors=True)
-    for folder in _LEFT:
+        shutil.rmtree(folder, ignore_errors=True)
+    for folder in _FINISHED:
         shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -81,14 +92,8 @@ def oracle_samples():
     are made, or None when no process was started (then the module makes them itself)."""
 
     def wait() -> Path | None:
-        started = _BACKGROUND.pop("oracle", None)
-        if started is None:
-            return None
-        process, folder = started
-        _LEFT.append(folder.parent)
-        _, err = process.communicate()
-        assert process.returncode == 0, err
-        return folder.parent / "samples.npz"
+        done = _finished("oracle")
+        return None if done is None else done[1] / "samples.npz"
 
     return wait
 
@@ -102,17 +107,15 @@ def fixture_files():
 def _fixture_files(writer, root: Path) -> dict[str, Path]:
     """``writer.write_all(root).paths``: the folder the background process wrote, moved into
     ``root`` (empty), or, without one, written here and now."""
-    started = _BACKGROUND.pop(writer.__name__, None)
-    if started is None:
+    done = _finished(writer.__name__)
+    if done is None:
         return dict(writer.write_all(root).paths)
-    process, folder = started
-    out, err = process.communicate()
-    assert process.returncode == 0, err
-    for entry in folder.iterdir():
+    out, folder = done
+    files = folder / "files"
+    for entry in files.iterdir():
         shutil.move(entry, root / entry.name)
-    shutil.rmtree(folder.parent)
     paths = {}
     for line in out.splitlines():
         name, path = line.split(None, 1)
-        paths[name] = root / Path(path).relative_to(folder)
+        paths[name] = root / Path(path).relative_to(files)
     return paths
