@@ -1048,12 +1048,13 @@ def _tune(model, batch, truth, base, seed, min_precision, folds, per_parameter):
 
     n_params = len(model.sigma_anchor)
     grid = len(PER_PARAMETER_RATIOS) ** n_params if per_parameter else len(TUNING_RATIOS)
+    streams = batch.streams(seed, "diagnosis")  # one seed for every Σ of the grid
     with report.progress("Tuning", grid) as advance:
 
         def support_of(ratios: tuple[float, ...]) -> np.ndarray:
             sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
             search = replace(base, sigma=sigma)
-            found = diagnose_failures(batch.batch, search, batch.streams(seed, "diagnosis"))
+            found = diagnose_failures(batch.batch, search, streams)
             advance(1)
             return found.support
 

@@ -54,16 +54,24 @@ class LoggedFailures:
         return LoggedFailures(self.failures.take(rows), self.batch.take(rows))
 
     def streams(self, seed: int, purpose: str) -> FailureStreams:
-        """One random stream per failure, from the seed and the failure's own record."""
+        """One random stream per failure, from the seed and its key (:func:`failure_keys`)."""
         from execmodel.core.streams import FailureStreams
 
         return FailureStreams(seed, failure_keys(self.failures), purpose)
 
 
 def learned_from(model_file, paths: Sequence[Path]) -> bool:
-    """Whether every file is one the model was made from (its SHA-256 in the provenance)."""
+    """Whether the model's F already counts the experiences of these files, for retraining.
+
+    An exact F keeps its rows and skips the failures among them itself, so the answer does not
+    matter and no file is hashed; a sparse F keeps none, and counts them when every file is one
+    the model was made from (its SHA-256 in the provenance).
+    """
+    from execmodel.core.success_model import SparseSuccessModel
     from execmodel.formats.model_file import sha256_of
 
+    if not isinstance(model_file.model.success_model, SparseSuccessModel):
+        return True
     known = {entry.get("sha256") for entry in model_file.provenance.get("inputs", [])}
     return all(sha256_of(path) in known for path in paths)
 

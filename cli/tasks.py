@@ -119,9 +119,7 @@ def predict_in_chunks(
 
 def mapper_of(workers: Workers) -> Callable[[Callable, Sequence], list] | None:
     """How ``read_logs`` reads its files: here, or where ``workers`` run (None: here)."""
-    if not workers.parallel:
-        return None
-    return lambda function, items: workers.map(function, items)
+    return workers.map if workers.parallel else None
 
 
 def _length(rows: slice) -> int:

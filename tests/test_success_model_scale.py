@@ -176,6 +176,7 @@ def test_failures_from_logs_a_sparse_model_has_not_seen_are_added_as_0() -> None
     )
 
 
+@pytest.mark.usefixtures("small_sizes")
 def test_learned_from_compares_the_files_with_the_models_inputs(tmp_path: Path) -> None:
     from execmodel.cli.common import learned_from
     from execmodel.formats.model_file import ModelFile, provenance
@@ -183,9 +184,13 @@ def test_learned_from_compares_the_files_with_the_models_inputs(tmp_path: Path) 
     old, new = tmp_path / "monday.parquet", tmp_path / "tuesday.parquet"
     old.write_bytes(b"monday")
     new.write_bytes(b"tuesday")
-    model_file = ModelFile(None, provenance([old], "learn"))  # only the provenance is read
+    model_file = ModelFile(sparse_model(), provenance([old], "learn"))
     assert learned_from(model_file, [old])
     assert not learned_from(model_file, [old, new])
+    # An exact F skips known rows itself: nothing to hash, whatever the files.
+    exact = ModelFile(sparse_model(200), provenance([old], "learn"))
+    assert isinstance(exact.model.success_model, SuccessModel)
+    assert learned_from(exact, [old, new, tmp_path / "missing.parquet"])
 
 
 @pytest.fixture(scope="module")
