@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
 
 PAPER_PRECONDITIONS = (
     "in_front_of_x=1,far_in_front_of_x=0,behind_x=0,in_front_of_y=0,behind_y=0,"
@@ -30,3 +32,15 @@ def execmodel(*args: str) -> dict:
         text=True,
     )
     return json.loads(out.stdout)
+
+
+def measured(*args: str, stdout=None, stderr=None) -> tuple[int, float, float]:
+    """Run ``execmodel ARGS`` as a process of its own: ``(exit code, wall s, peak RSS MB)``,
+    the peak from that process's own rusage (``os.wait4``; ``ru_maxrss`` is KiB on Linux)."""
+    started = time.perf_counter()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "execmodel.cli.app", *args], stdout=stdout, stderr=stderr
+    )
+    _, status, usage = os.wait4(process.pid, 0)
+    process.returncode = os.waitstatus_to_exitcode(status)  # reaped here, not by Popen
+    return process.returncode, time.perf_counter() - started, usage.ru_maxrss / 1024

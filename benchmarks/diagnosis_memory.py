@@ -12,28 +12,22 @@ number of rounds.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+from _cli import PAPER_PRECONDITIONS, execmodel, measured  # noqa: E402
 
 SETTINGS = ((50, 200), (1, 1000), (1, 5000), (10, 2000))
 
 
 def peak_of(command: list[str]) -> tuple[float, float]:
-    """Wall time (s) and peak RSS (MB) of one command run in a child process of its own."""
-    started = time.perf_counter()
-    pid = os.fork()
-    if pid == 0:  # the child runs the command, so its rusage is the command's alone
-        os.execv(sys.executable, [sys.executable, "-m", "execmodel.cli.app", *command])
-    _, status, usage = os.wait4(pid, 0)
-    if os.waitstatus_to_exitcode(status) != 0:
+    """Wall time (s) and peak RSS (MB) of one command run as a process of its own."""
+    code, wall, peak = measured(*command)
+    if code != 0:
         raise SystemExit(f"failed: {command}")
-    return time.perf_counter() - started, usage.ru_maxrss / 1024  # KiB on Linux
+    return wall, peak
 
 
 def main() -> None:

@@ -13,11 +13,9 @@ and 4 GB; a model file under 20 MB; AUC no worse than the subsample's exact GP.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +24,9 @@ from execmodel.core.success_model import SuccessModel, fit_success_model
 from execmodel.formats.logs import read_logs
 from execmodel.formats.model_file import read_model
 from sklearn.metrics import roc_auc_score
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _cli import measured  # noqa: E402
 
 SUBSAMPLE = 2000
 
@@ -38,14 +39,10 @@ def simulate(path: Path, episodes: int, seed: int) -> None:
 
 def learn(log: Path, model: Path) -> tuple[float, float]:
     """Wall time (s) and peak RSS (MB) of `execmodel learn LOG -o MODEL` as its own process."""
-    command = [sys.executable, "-m", "execmodel.cli.app", "learn", str(log), "-o", str(model)]
-    start = time.perf_counter()
-    process = subprocess.Popen([*command, "--force", "-q"])
-    _, status, usage = os.wait4(process.pid, 0)
-    elapsed = time.perf_counter() - start
-    if os.waitstatus_to_exitcode(status) != 0:
+    code, elapsed, peak = measured("learn", str(log), "-o", str(model), "--force", "-q")
+    if code != 0:
         raise SystemExit(f"learn failed on {log}")
-    return elapsed, usage.ru_maxrss / 1024  # ru_maxrss is in KiB on Linux
+    return elapsed, peak
 
 
 def labelled(log: Path) -> tuple[np.ndarray, np.ndarray]:

@@ -22,9 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -32,8 +30,10 @@ from dataclasses import replace
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+sys.path.insert(0, str(Path(__file__).parent))
 
 import mcap_fixtures as F  # noqa: E402
+from _cli import measured as execmodel_measured  # noqa: E402
 from rosbags.rosbag1 import Writer as Ros1Writer  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin  # noqa: E402
 from rosbags.typesys import get_types_from_msg  # noqa: E402
@@ -155,19 +155,13 @@ def size_of(path: Path) -> int:
 def measured(args: list[str], log: Path) -> tuple[int, float, float, str]:
     """Run ``execmodel ARGS``; ``(exit code, peak RSS MB, wall s, stdout)``."""
     with open(log, "w+b") as out, open(log.with_suffix(".err"), "w+b") as err:
-        started = time.perf_counter()
-        process = subprocess.Popen(
-            [sys.executable, "-m", "execmodel.cli.app", *args], stdout=out, stderr=err
-        )
-        _, status, usage = os.wait4(process.pid, 0)
-        wall = time.perf_counter() - started
-        process.returncode = os.waitstatus_to_exitcode(status)
+        code, wall, peak = execmodel_measured(*args, stdout=out, stderr=err)
         out.seek(0)
         err.seek(0)
         stdout, stderr = out.read().decode(), err.read().decode()
-    if process.returncode != 0:
+    if code != 0:
         print(stderr, file=sys.stderr)
-    return process.returncode, usage.ru_maxrss / 1024, wall, stdout  # ru_maxrss: KiB on Linux
+    return code, peak, wall, stdout
 
 
 def main() -> None:

@@ -52,9 +52,9 @@ from .streams import FailureStreams, UniformPool
 
 #: Runs × search rounds (failures × n × (max_expansions + 1)) computed together. The arrays of
 #: a chunk grow with this product, so peak memory does not grow with --max-expansions: measured
-#: by ``benchmarks/diagnosis_memory.py`` on 3,200 failures at k_max = 200, 455 MB with n = 1 and
-#: 1,000 expansions, 444 MB with n = 1 and 5,000, 206 MB with n = 10 and 2,000 (a baseline
-#: process is 117 MB). The replay of step 4 also grows with k_max, the coordinates of a round:
+#: by ``benchmarks/diagnosis_memory.py`` on 3,200 failures at k_max = 200, 530 MB with n = 1 and
+#: 1,000 expansions, 526 MB with n = 1 and 5,000, 195 MB with n = 10 and 2,000 (a baseline
+#: process is 91 MB). The replay of step 4 also grows with k_max, the coordinates of a round:
 #: 64 failures at k_max = 100,000 and n = 50 peak at 2 GB. With --jobs N, each of the N
 #: processes holds one chunk. A fixed number, so that results never depend on the machine (they
 #: do not depend on the chunking either: each failure draws from its own stream); at the
