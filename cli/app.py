@@ -430,7 +430,8 @@ def predict(
     workers = _workers(jobs, scheduler)
     model = read_model(model_path).model
     usable_success_model(model, model_path)
-    experiences, files = load_logs(logs, profile, salvage, workers=workers)
+    loaded = load_logs(logs, profile, salvage, workers=workers)
+    experiences, files = loaded.experiences, loaded.files
     row_output(output, [*files, model_path], as_json, force=force)
     import pyarrow as pa
     from execmodel.formats.experiences import with_kind
@@ -466,6 +467,7 @@ def predict(
             "preconditions_hold": int(holds.sum()),
             "mean_predicted_success": round(float(success.mean()), 6) if len(success) else None,
             "auc": None if auc is None else round(auc, 6),
+            "skipped": loaded.skipped,
             "output": str(output),
         },
     )
@@ -503,7 +505,8 @@ def evaluate(
     from . import report
     from .common import evaluation_summary, load_logs
 
-    experiences, _ = load_logs(truth, profile, salvage)
+    loaded = load_logs(truth, profile, salvage)
+    experiences = loaded.experiences
     from execmodel.core.evaluation import evaluate_diagnoses
     from execmodel.formats.logs import read_diagnoses_file
 
@@ -520,7 +523,7 @@ def evaluate(
     found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
     result = evaluate_diagnoses(annotated, found)
     report.evaluated(result)
-    _emit_json(as_json, evaluation_summary(result))
+    _emit_json(as_json, {**evaluation_summary(result), "skipped": loaded.skipped})
 
 
 def extract(
@@ -545,9 +548,8 @@ def extract(
     from .common import load_logs
 
     workers = _workers(jobs, scheduler)
-    experiences, files, reports = load_logs(
-        logs, profile, salvage, with_reports=True, workers=workers
-    )
+    loaded = load_logs(logs, profile, salvage, workers=workers)
+    experiences, files, reports = loaded.experiences, loaded.files, loaded.reports
     row_output(output, files, as_json, mcap=False, force=force)
     from execmodel.formats.experiences import experiences_to_table
     from execmodel.formats.outputs import write_rows
@@ -559,11 +561,7 @@ def extract(
         {
             "experiences": len(experiences),
             "failures": int(experiences.failed.sum()),
-            "skipped_without_outcome": sum(r.skipped_without_outcome for r in reports),
-            "skipped_without_detection": sum(r.skipped_without_detection for r in reports),
-            "skipped_unknown_outcome": sum(r.skipped_unknown_outcome for r in reports),
-            "skipped_damaged": sum(r.skipped_damaged for r in reports),
-            "skipped_untransformable": sum(r.skipped_untransformable for r in reports),
+            "skipped": loaded.skipped,
             "salvaged": [r.salvage for r in reports if r.salvage],
             "files": [str(f) for f in files],
             "output": str(output),
@@ -598,7 +596,8 @@ def learn(
     from . import report
     from .common import learn_from, load_logs, parse_preconditions
 
-    experiences, files = load_logs(logs, profile, salvage)
+    loaded = load_logs(logs, profile, salvage)
+    experiences, files = loaded.experiences, loaded.files
     check_output(output, files, (".json",), force=force)
     from execmodel.core.handle_grasp import HANDLE_GRASP
     from execmodel.core.preconditions import DEFAULT_MODE
@@ -622,6 +621,7 @@ def learn(
                 mode: {k: int(v) for k, v in pre.values.items()}
                 for mode, pre in model.preconditions.items()
             },
+            "skipped": loaded.skipped,
             "model": str(output),
         },
     )
@@ -670,7 +670,8 @@ def diagnose(
 
     workers = _workers(jobs, scheduler)
     model_file = read_model(model_path)
-    experiences, files = load_logs(logs, profile, salvage, workers=workers)
+    loaded = load_logs(logs, profile, salvage, workers=workers)
+    experiences, files = loaded.experiences, loaded.files
     row_output(output, [*files, model_path], as_json, force=force)
     if plot is not None:
         check_output(plot, [], (".png",), force=force)
@@ -694,6 +695,7 @@ def diagnose(
             "diagnosed": int(diagnoses.found.sum()),
             "relations": report.relation_counts(columns["relations"]),
             "causes": report.cause_counts(columns["relations"]),
+            "skipped": loaded.skipped,
             "output": str(output),
         },
     )
@@ -744,7 +746,8 @@ def correct(
     model = model_file.model
     usable_success_model(model, model_path)
     workers = _workers(jobs, scheduler)
-    experiences, files = load_logs(logs, profile, salvage, workers=workers)
+    loaded = load_logs(logs, profile, salvage, workers=workers)
+    experiences, files = loaded.experiences, loaded.files
     inputs = [*files, model_path, *([diagnoses_path] if diagnoses_path else [])]
     row_output(output, inputs, as_json, force=force)
     if plot is not None:
@@ -760,12 +763,12 @@ def correct(
         diagnosed, falsifying = _diagnoses_to_correct(model, batch, alpha, method, seed, workers)
     corrections = correct_logged(model, batch, diagnosed, falsifying, correction, seed, workers)
     _write_corrections(
-        output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
+        output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json, loaded
     )
 
 
 def _write_corrections(
-    output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json
+    output, plot, model, batch, corrections, diagnosed, falsifying, profile, as_json, loaded
 ) -> None:
     """``correct``'s figure, synthetic experiences, report and summary."""
     import numpy as np
@@ -788,6 +791,7 @@ def _write_corrections(
             "corrected": int(corrections.ok.sum()),
             "corrected_from_violation": corrections.how.count("from_violation"),
             "below_min_success": corrections.reason.count(BELOW_MIN_SUCCESS),
+            "skipped": loaded.skipped,
             "output": str(output),
         },
     )
@@ -894,7 +898,8 @@ def sweep(
     from .common import annotated_failures, failure_batch, load_logs, of_action, parse_values
 
     model = read_model(model_path).model
-    experiences, files = load_logs(logs, profile, salvage)
+    loaded = load_logs(logs, profile, salvage)
+    experiences, files = loaded.experiences, loaded.files
     check_output(output, [*files, model_path], TABLE_SUFFIXES, force=force)
     if plot is not None:
         check_output(plot, [*files, model_path], (".png",), force=force)
@@ -919,6 +924,7 @@ def sweep(
             "repeats": repeats,
             "failures": len(batch.failures),
             "ground_truth": int(truth.sum()),
+            "skipped": loaded.skipped,
             "output": str(output),
             "plot": None if plot is None else str(plot),
         },
@@ -1016,7 +1022,8 @@ def tune(
 
     model_file = read_model(model_path)
     model = model_file.model
-    experiences, files = load_logs(logs, profile, salvage)
+    loaded = load_logs(logs, profile, salvage)
+    experiences, files = loaded.experiences, loaded.files
     check_output(output, [*files, model_path], (".json",), force=force)
     if objective != "f1":
         raise InputError(None, f"--objective: unknown objective {objective!r} (f1)")
@@ -1034,7 +1041,8 @@ def tune(
     origin["tuning"] = tuning_summary(tuned, len(batch.failures))
     write_model(output, new_model, origin)
     report.tuned(tuned, sigma, len(batch.failures), output)
-    _emit_json(as_json, {**tuning_summary(tuned, len(batch.failures)), "model": str(output)})
+    summary = tuning_summary(tuned, len(batch.failures))
+    _emit_json(as_json, {**summary, "skipped": loaded.skipped, "model": str(output)})
 
 
 def _tune(model, batch, truth, base, seed, min_precision, folds, per_parameter):
@@ -1097,7 +1105,8 @@ def retrain(
     from .common import failure_arrays, learned_from, load_logs, of_action
 
     model_file = read_model(model_path)
-    experiences, files = load_logs(logs, profile, salvage)
+    loaded = load_logs(logs, profile, salvage)
+    experiences, files = loaded.experiences, loaded.files
     experiences = of_action(experiences, model_file.model.action)
     check_output(output, [*files, model_path], (".json",), force=force)
     synthetic = experiences.take(experiences.synthetic)
@@ -1129,6 +1138,7 @@ def retrain(
             "failed": len(failed),
             "synthetic": len(synthetic),
             "training_experiences": model.success_model.n_experiences,
+            "skipped": loaded.skipped,
             "model": str(output),
         },
     )
@@ -1142,7 +1152,9 @@ def info(
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """What a log, a recording, a model or a result file holds (like `mcap info`).
+    """What a log, a recording, a model or a result file holds (like `mcap info`), on stdout;
+    with --json, stdout is the JSON alone (the description goes to stderr). A path that cannot
+    be read is described too, and named on stderr: then the exit code is 2.
 
     Example: execmodel info sample_logs/handle_grasps.mcap model.json diagnoses.parquet
     """
@@ -1151,11 +1163,16 @@ def info(
     from .common import resolve_profile
 
     chosen = resolve_profile(profile)
-    from execmodel.formats.info import describe
+    from execmodel.formats.info import describe, unreadable
 
     described = [describe(path, chosen) for path in paths]
-    report.described(described)
+    report.described(described, to_stdout=not as_json)
     _emit_json(as_json, {"files": described})
+    failed = unreadable(described)
+    for path, problem in failed:
+        typer.echo(f"execmodel: error: {InputError(path, problem)}", err=True)
+    if failed:
+        raise typer.Exit(2)
 
 
 def run(
@@ -1201,7 +1218,8 @@ def run(
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
     workers = _workers(jobs, scheduler)
-    experiences, files = load_logs(logs, profile, salvage, workers=workers)
+    loaded = load_logs(logs, profile, salvage, workers=workers)
+    experiences, files = loaded.experiences, loaded.files
     output_dir.mkdir(parents=True, exist_ok=True)
     names = ["diagnoses.parquet", "corrections.parquet", "retrained.json", "report.md"]
     if model_path is None:
@@ -1213,7 +1231,7 @@ def run(
     for target in targets.values():
         check_output(target, inputs, (Path(target).suffix.lower(),), force=force)
     nightly = _nightly(experiences, files, model_path, preconditions, seed, targets, workers)
-    summary = _write_nightly(nightly, experiences, files, inputs, targets, profile, seed)
+    summary = _write_nightly(nightly, loaded, inputs, targets, profile, seed)
     report.ran(summary, output_dir)
     _emit_json(as_json, summary)
 
@@ -1270,7 +1288,7 @@ def _nightly(experiences, files, model_path, preconditions, seed, targets, worke
     return _Nightly(model_file, batch, search, diagnoses, moved, corrections, retrained)
 
 
-def _write_nightly(n: _Nightly, experiences, files, inputs, targets, profile, seed) -> dict:
+def _write_nightly(n: _Nightly, loaded, inputs, targets, profile, seed) -> dict:
     """Every output of ``run``, or none of them; returns the summary."""
     from execmodel.formats.atomic import atomic_outputs
     from execmodel.formats.diagnoses import diagnosis_columns
@@ -1300,7 +1318,7 @@ def _write_nightly(n: _Nightly, experiences, files, inputs, targets, profile, se
         )
         write_model(written["retrained.json"], n.retrained, provenance(inputs, "run"))
         summary = {
-            "experiences": len(experiences),
+            "experiences": len(loaded.experiences),
             "failures": len(batch.failures),
             "diagnosed": int(n.diagnoses.found.sum()),
             "relations": report.relation_counts(columns["relations"]),
@@ -1308,9 +1326,11 @@ def _write_nightly(n: _Nightly, experiences, files, inputs, targets, profile, se
             "corrected": int(n.corrections.ok.sum()),
             "corrected_from_violation": n.corrections.how.count("from_violation"),
             "training_experiences": n.retrained.success_model.n_experiences,
+            "skipped": loaded.skipped,
             "outputs": [str(t) for t in targets.values()],
         }
-        written["report.md"].write_text(report.nightly_markdown(summary, columns, files))
+        markdown = report.nightly_markdown(summary, columns, loaded.files, loaded.reports)
+        written["report.md"].write_text(markdown)
         if "plot" in written:
             draw_failures(written["plot"], batch, columns["relations"], n.corrections.corrected)
     return summary

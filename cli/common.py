@@ -77,13 +77,12 @@ def learned_from(model_file, paths: Sequence[Path]) -> bool:
 
 
 def failure_keys(failures: Experiences) -> tuple[str, ...]:
-    """What names each failure for its random stream: its time stamp (ns) and its episode id as
-    its recording names it alone.
+    """What names each failure for its random stream: its time stamp (ns) and its episode id
+    without the recording's start (:func:`~execmodel.formats.logs.name_alone`), as the ids were
+    before the start became part of them, so that every failure keeps its draws.
 
-    Not the episode id as read: a recording's ids gain a content digest when another recording
-    of the same name is read with it (``day1/grasps.bag`` and ``day2/grasps.bag``), and a
-    failure's draws must not depend on what else was read. Not its numbers either: the same
-    attempt read from a recording and from a table agrees only to rounding.
+    Not its numbers: the same attempt read from a recording and from a table agrees only to
+    rounding.
     """
     from execmodel.formats.logs import name_alone
 
@@ -343,17 +342,25 @@ def resolve_profile(profile_path: Path | None) -> TopicProfile:
     return HSR_HANDLE_GRASP if profile_path is None else read_profile(profile_path)
 
 
+@dataclasses.dataclass(frozen=True)
+class LoadedLogs:
+    """What LOG... gave: the experiences, every file read, and per recording what was read and
+    skipped (``skipped``: attempts per reason, summed, for every ``--json`` summary)."""
+
+    experiences: Experiences
+    files: list[Path]
+    reports: list
+    skipped: dict[str, int]
+
+
 def load_logs(
     logs: Sequence[Path],
     profile_path: Path | None,
     salvage: bool,
-    with_reports: bool = False,
     workers: Workers = IN_THIS_PROCESS,
-):
-    """Experiences from LOG... (Parquet and MCAP) with a profile; reports what was skipped.
-
-    Returns ``(experiences, files)``, plus the per-recording reports when ``with_reports``.
-    """
+) -> LoadedLogs:
+    """Experiences from LOG... (Parquet and recordings) with a profile; reports what was
+    skipped, on stderr."""
     profile = resolve_profile(profile_path)
     _check_named_files(logs)
     from execmodel.formats.logs import read_logs  # pyarrow, mcap, scipy: once the names pass
@@ -364,9 +371,9 @@ def load_logs(
     report.extraction(read.reports)
     report.copies(read.copies)
     report.passed_over(read.passed_over)
-    if with_reports:
-        return read.experiences, read.files, read.reports
-    return read.experiences, read.files
+    from execmodel.formats.recording import skipped_attempts
+
+    return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
 
 
 def _check_named_files(logs: Sequence[Path]) -> None:

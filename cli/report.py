@@ -258,21 +258,40 @@ def _percent(value: float) -> str:
     return "–" if value != value else f"{100 * value:.1f}%"
 
 
+#: Why an attempt was skipped (the keys of ``skipped`` in every ``--json`` summary).
+SKIP_REASONS = {
+    "without_outcome": "without an outcome",
+    "without_detection": "without a detection before the goal",
+    "unknown_outcome": "with an unknown outcome string",
+    "damaged": "in damaged chunks",
+    "untransformable": "whose frames have no transform",
+}
+
+
+def skipped_words(skipped: dict[str, int]) -> str:
+    """``12 attempts (10 without an outcome, 2 in damaged chunks)``, or ``none``."""
+    total = sum(skipped.values())
+    if not total:
+        return "none"
+    parts = [f"{n} {SKIP_REASONS.get(why, why)}" for why, n in skipped.items() if n]
+    return f"{total} attempt{'s' if total != 1 else ''} ({', '.join(parts)})"
+
+
 def extraction(reports: list[ExtractionReport]) -> None:
     """What reading the robot recordings skipped, one line per recording that skipped anything."""
+    from rich.markup import escape
+
     for r in reports:
-        skipped = [
-            (r.skipped_without_outcome, "goals without an outcome"),
-            (r.skipped_without_detection, "goals without a detection before them"),
-            (r.skipped_unknown_outcome, "goals with an unknown outcome string"),
-            (r.skipped_damaged, "attempts in damaged chunks"),
-            (r.skipped_untransformable, "attempts whose frames have no transform"),
-        ]
-        parts = [f"{n} {what}" for n, what in skipped if n]
-        if parts:
-            console.print(f"[yellow]{r.source}: skipped " + ", ".join(parts))
+        if any(r.skipped().values()):
+            line = f"{r.source}: skipped {skipped_words(r.skipped())}"
+            if r.unknown_outcomes:
+                seen = ", ".join(f"{text!r} ×{n}" for text, n in r.unknown_outcomes[:5])
+                line += f"; unknown outcome strings: {seen}"
+            console.print(f"[yellow]{escape(line)}")
+        if r.dropped_transforms:
+            console.print(f"[yellow]{escape(f'{r.source}: {r.dropped_transforms_why}')}")
         if r.salvage:
-            console.print(f"[yellow]{r.source}: salvaged: {r.salvage}")
+            console.print(f"[yellow]{escape(f'{r.source}: salvaged: {r.salvage}')}")
 
 
 def copies(pairs: list[tuple[Path, Path]]) -> None:
@@ -329,70 +348,142 @@ def tuned(result, sigma, failures: int, output: Path) -> None:
     console.print(f"Wrote {output}")
 
 
-def described(descriptions: list[dict]) -> None:
-    """``info``: a few lines per file, and a topic table for recordings."""
+def described(descriptions: list[dict], to_stdout: bool = False) -> None:
+    """``info``: a few lines per file, and a topic table for recordings.
+
+    ``to_stdout``: the description is the command's output (``info x.bag | grep goal``), on
+    stdout, as a terminal or a pipe takes it; otherwise it is a report, on stderr.
+    """
+    out = _describe_console() if to_stdout else console
     for d in descriptions:
         kind = f" ({d['format']})" if "format" in d else ""
-        console.print(f"[bold]{d['path']}[/bold]: {d['kind']}{kind}")
+        out.print(f"[bold]{_escape(d['path'])}[/bold]: {d['kind']}{kind}")
         if "problem" in d:
-            console.print(f"  [yellow]{d['problem']}")
+            out.print(f"  [yellow]{_escape(d['problem'])}")
         if d["kind"] == "folder":
-            described(d["logs"])
+            described(d["logs"], to_stdout)
         elif d["kind"] != "unreadable":
-            _DESCRIBE.get(d["kind"], _describe_table)(d)
+            _DESCRIBE.get(d["kind"], _describe_table)(d, out)
 
 
-def _describe_model(d: dict) -> None:
+def _describe_console() -> Report:
+    """A report console on stdout: rich on a terminal, plain lines in a pipe (as on stderr)."""
+
+    class Stdout(Report):
+        @functools.cached_property
+        def terminal(self) -> Console:
+            from rich.console import Console
+
+            return Console(highlight=False)  # stdout
+
+        def print(self, *objects, **options) -> None:
+            if self.is_terminal or self.quiet:
+                super().print(*objects, **options)
+                return
+            with contextlib.redirect_stderr(sys.stdout):  # the plain text goes to sys.stderr
+                super().print(*objects, **options)
+
+    out = Stdout()
+    out.quiet = console.quiet
+    return out
+
+
+def _escape(text: str) -> str:
+    from rich.markup import escape
+
+    return escape(str(text))
+
+
+def _describe_model(d: dict, out: Report) -> None:
     training, kernel = d["training"], d["kernel"]
     inducing = kernel.get("inducing_points")
     sparse = f"sparse GP on {inducing} inducing points, " if inducing else ""
-    console.print(
+    out.print(
         f"  {d['action']}, model id {d['model_id']}; F from {training['experiences']} "
         f"experiences ({training['successes']} successes), {sparse}constant × RBF (constant "
         f"{kernel['constant']:.3g}, length scale {kernel['length_scale']:.3g} m)"
     )
     for mode, values in d["preconditions"].items():
         required = ", ".join(f"{k}={v}" for k, v in values.items())
-        console.print(f"  preconditions {mode}: {required}")
+        out.print(f"  preconditions {mode}: {required}")
     if d["search"]:
         sigma = ", ".join(f"{1000 * v:.1f}" for v in d["search"]["sigma"])
-        console.print(f"  tuned search: Σ = {sigma} mm, α = {d['search']['alpha']:g}")
-    console.print(f"  made by: {d['provenance'].get('command', '?')}")
+        out.print(f"  tuned search: Σ = {sigma} mm, α = {d['search']['alpha']:g}")
+    out.print(f"  made by: {_escape(d['provenance'].get('command', '?'))}")
 
 
-def _describe_recording(d: dict) -> None:
+def _describe_recording(d: dict, out: Report) -> None:
     if d.get("time_range"):
-        console.print(f"  {d['time_range']['start']} to {d['time_range']['end']}")
+        span = f"{d['time_range']['start']} to {d['time_range']['end']}"
+        out.print(f"  {span} ({d['duration_s']:.3f} s)" if d.get("duration_s") else f"  {span}")
     table = _table("topics")
-    for name in ("topic", "type", "messages"):
-        table.add_column(name, justify="right" if name == "messages" else "left")
+    for name in ("topic", "type", "messages", "rate (Hz)"):
+        table.add_column(name, justify="left" if name in ("topic", "type") else "right")
     for t in d["topics"]:
-        table.add_row(t["topic"], t["type"], str(t["messages"]))
-    console.print(table)
+        rate = t.get("rate_hz")
+        table.add_row(
+            _escape(t["topic"]),
+            _escape(t["type"]),
+            str(t["messages"]),
+            "–" if rate is None else f"{rate:.3g}",
+        )
+    out.print(table)
     for topic, frames in (d.get("frames") or {}).items():
-        console.print(f"  frames on {topic}: {', '.join(frames)}")
+        out.print(f"  frames on {_escape(topic)}: {_escape(', '.join(frames))}")
+    if d.get("transforms") is not None:
+        _describe_transforms(d["transforms"], out)
     if d.get("attempts") is not None:
         skipped = ", ".join(f"{n} {why}" for why, n in d["skipped"].items() if n)
-        console.print(
+        out.print(
             f"  {d['attempts']} attempts, {d['failures']} failures"
             + (f"; skipped: {skipped}" if skipped else "")
         )
 
 
-def _describe_diagnoses(d: dict) -> None:
-    console.print(f"  {d['failures']} failures, {d['diagnosed']} diagnosed")
+def _describe_transforms(tf: dict, out: Report) -> None:
+    """The transform tree: each frame's parent, static or moving, whether it reaches the
+    profile frame; the static edges that changed; the samples dropped."""
+    topics = ", ".join(tf["topics"])
+    if not tf["frames"]:
+        out.print(f"  no transforms on {_escape(topics)}")
+    else:
+        target = tf["profile_frame"]
+        table = _table(f"transform tree ({topics})")
+        for name in ("frame", "parent", "kind", "samples", f"reaches {target}"):
+            table.add_column(_escape(name), justify="right" if name == "samples" else "left")
+        for link in tf["frames"]:
+            table.add_row(
+                _escape(link["frame"]),
+                "(root)" if link["parent"] is None else _escape(link["parent"]),
+                link["kind"],
+                str(link["samples"]) if link["parent"] is not None else "",
+                "yes" if link["reaches_profile_frame"] else "no",
+            )
+        out.print(table)
+    for change in tf["static_changes"]:
+        first, *later = change["from"]
+        out.print(
+            f"  static {_escape(change['parent'])} -> {_escape(change['child'])} changed at "
+            f"{', '.join(later)} (first published {first})"
+        )
+    if tf["dropped"]["samples"]:
+        out.print(f"  [yellow]{_escape(tf['dropped']['why'])}")
+
+
+def _describe_diagnoses(d: dict, out: Report) -> None:
+    out.print(f"  {d['failures']} failures, {d['diagnosed']} diagnosed")
     if "made_with" in d:
         made = "; ".join(f"{k} {', '.join(map(str, v))}" for k, v in d["made_with"].items())
-        console.print(f"  made with {made}")
+        out.print(f"  made with {made}")
 
 
-def _describe_sweep(d: dict) -> None:
+def _describe_sweep(d: dict, out: Report) -> None:
     swept = ", ".join(d["parameter"])
-    console.print(f"  {d['rows']} rows: {d['values']} values of {swept}")
+    out.print(f"  {d['rows']} rows: {d['values']} values of {swept}")
 
 
-def _describe_table(d: dict) -> None:
-    console.print(
+def _describe_table(d: dict, out: Report) -> None:
+    out.print(
         f"  {d['rows']} rows: {d['successes']} successes, {d['failures']} failures "
         f"({d['annotated_failures']} annotated), {d['synthetic']} synthetic"
     )
@@ -406,12 +497,19 @@ _DESCRIBE = {
 }
 
 
-def nightly_markdown(summary: dict, columns: dict, logs) -> str:
+def nightly_markdown(summary: dict, columns: dict, logs, reports=()) -> str:
     """``report.md`` of ``run``: the figures, the failures by cause, then each failure."""
+    skipped_by_file = [
+        f"  - {r.source}: {skipped_words(r.skipped())}"
+        for r in reports
+        if any(r.skipped().values())
+    ] + [f"  - {r.source}: {r.dropped_transforms_why}" for r in reports if r.dropped_transforms]
     lines = [
         "# execmodel nightly report",
         "",
         f"- logs: {len(logs)} file(s), {summary['experiences']} experiences",
+        f"- skipped: {skipped_words(summary['skipped'])}",
+        *skipped_by_file,
         f"- failures: {summary['failures']}, diagnosed: {summary['diagnosed']}",
         f"- corrected: {summary['corrected']} ({summary['corrected_from_violation']} from a "
         "grasp that violated the preconditions as commanded)",
@@ -448,6 +546,8 @@ def ran(summary: dict, folder: Path) -> None:
         f"{summary['corrected']}; the retrained model learned from "
         f"{summary['training_experiences']} experiences. Wrote {folder}"
     )
+    if any(summary["skipped"].values()):
+        console.print(f"[yellow]Skipped {skipped_words(summary['skipped'])}")
 
 
 def predicted(n: int, holding: int, auc: float | None, output: Path) -> None:

@@ -1,8 +1,10 @@
 """What a file holds, like ``mcap info``: logs, recordings, models and our own results.
 
 :func:`describe` returns a plain dictionary (JSON-ready) for one path; it reads as little as it
-can (summaries, footers, the profile's topics) and reports a file it cannot make sense of as a
-``problem`` rather than failing, so that ``execmodel info logs/*`` describes every file.
+can (summaries, footers, the profile's topics, the transform tree) and reports a path it cannot
+read (missing, a pipe, a truncated bag, a folder without logs) as kind ``unreadable`` with its
+``problem`` rather than failing, so that ``execmodel info logs/*`` describes every file;
+:func:`unreadable` lists those paths, folders searched.
 """
 
 from __future__ import annotations
@@ -19,23 +21,20 @@ from .profile import HSR_HANDLE_GRASP, TopicProfile
 
 
 def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict[str, Any]:
-    """A description of the file or folder at ``path``; raises InputError only when it does
-    not exist."""
+    """A description of the file or folder at ``path``; never raises InputError (a path it
+    cannot read is kind ``unreadable``, with its ``problem``)."""
     path = Path(path)
-    if not path.exists():
-        raise InputError(path, "no such file or folder")
     try:
+        if not path.exists():
+            raise InputError(path, "no such file or folder")
         if path.is_dir():
             if is_bag_folder(path):
                 return _recording(path, profile)
-            units = dict.fromkeys(
-                p.parent if is_bag_folder(p.parent) else p for p in expand_inputs([path])
-            )
-            return {
-                "path": str(path),
-                "kind": "folder",
-                "logs": [describe(unit, profile) for unit in units],
-            }
+            logs = []
+            for unit, files in _units(expand_inputs([path])).items():
+                split = len(files) > 1 and not is_bag_folder(unit.parent)
+                logs.append(_recording(unit, profile, files) if split else describe(unit, profile))
+            return {"path": str(path), "kind": "folder", "logs": logs}
         kind = sniff_format(path) if path.suffix.lower() != ".json" else "json"
         if kind == "json":
             return _model(path)
@@ -51,6 +50,40 @@ def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict
         return _recording(path, profile)
     except InputError as error:
         return {"path": str(path), "kind": "unreadable", "problem": error.problem}
+
+
+def _units(files: list[Path]) -> dict[Path, list[Path]]:
+    """The files of a folder scan as the units a reader reads together: a rosbag2 folder (by
+    its folder), the files of a split ROS 1 bag (by its first file), any other file alone."""
+    from .logs import split_part
+
+    units: dict[Path, list[Path]] = {}
+    first_of_split: dict[tuple[Path, str], Path] = {}
+    for p in files:
+        if is_bag_folder(p.parent):
+            units.setdefault(p.parent, []).append(p)
+            continue
+        part = split_part(p)
+        if part is not None and sniff_format(p) == "rosbag1":
+            first = first_of_split.setdefault((p.parent, part[0]), p)
+            units.setdefault(first, []).append(p)
+            continue
+        units[p] = [p]
+    return units
+
+
+def unreadable(descriptions: list[dict[str, Any]]) -> list[tuple[str, str]]:
+    """``(path, problem)`` of every path described as unreadable, and of every recording that
+    gives no experiences (what ``extract`` would refuse), those inside folders too."""
+    out = []
+    for d in descriptions:
+        if d["kind"] == "unreadable":
+            out.append((d["path"], d["problem"]))
+        elif d["kind"] == "recording" and d.get("attempts") is None and d.get("problem"):
+            out.append((d["path"], d["problem"]))
+        elif d["kind"] == "folder":
+            out += unreadable(d["logs"])
+    return out
 
 
 def _kind_by_columns(path: Path) -> str | None:
@@ -172,13 +205,25 @@ def _sweep(path: Path) -> dict[str, Any]:
     }
 
 
-def _recording(path: Path, profile: TopicProfile) -> dict[str, Any]:
+def _recording(
+    path: Path, profile: TopicProfile, files: list[Path] | None = None
+) -> dict[str, Any]:
+    """A recording's description: of the file or bag folder ``path``, or of ``files`` read
+    together (a split bag)."""
     from .logs import group_recordings
-    from .recording import read_recording_experiences
 
-    files = [path] if path.is_file() else expand_inputs([path])
+    if files is None:
+        files = [path] if path.is_file() else expand_inputs([path])
     kinds = {p: sniff_format(p) for p in files}
     (recording, group), *_ = group_recordings(files, kinds)
+    with recording:  # released at the end (a staged copy of a bag)
+        return _described_recording(path, kinds, recording, group, profile)
+
+
+def _described_recording(path: Path, kinds, recording, group, profile) -> dict[str, Any]:
+    """A recording's description: topics, frames, transform tree, attempts."""
+    from .recording import read_recording_experiences
+
     out: dict[str, Any] = {
         "path": str(path),
         "kind": "recording",
@@ -200,25 +245,66 @@ def _recording(path: Path, profile: TopicProfile) -> dict[str, Any]:
         )
         frames.setdefault(topic, Counter())[str(frame)] += 1
 
+    problems: list[str] = []
     try:
         recording.read(topics, frame_of, salvage=True)
         out["frames"] = {topic: dict(c) for topic, c in frames.items()}
+        out["transforms"] = _transforms(recording, profile, problems)
         experiences, report = read_recording_experiences(recording, profile, salvage=True)
         out["attempts"] = len(experiences)
         out["failures"] = int(experiences.failed.sum())
-        out["skipped"] = {
-            "without_outcome": report.skipped_without_outcome,
-            "without_detection": report.skipped_without_detection,
-            "unknown_outcome": report.skipped_unknown_outcome,
-            "damaged": report.skipped_damaged,
-            "untransformable": report.skipped_untransformable,
-        }
+        out["skipped"] = report.skipped()
         if report.salvage:
             out["damage"] = report.salvage
     except InputError as error:
         out["attempts"] = None
-        out["problem"] = error.problem
+        problems.append(error.problem)
+    if problems:
+        out["problem"] = "; ".join(dict.fromkeys(problems))  # the tree's problem once
     return out
+
+
+def _transforms(recording, profile: TopicProfile, problems: list[str]) -> dict[str, Any]:
+    """The recording's transform tree, read in full (one streamed pass over the TF topics,
+    keeping per edge its first and last samples and per static edge its changes): each frame's
+    parent, static or moving, whether it reaches the profile frame; the static edges that
+    changed; the samples dropped; a tree tf2 would not keep goes to ``problems``."""
+    from .recording import _read_transforms
+    from .transforms import TransformCollector, normalise_frame
+
+    none = np.array([], dtype=np.int64)
+    collector = TransformCollector(none)
+    try:
+        _read_transforms(recording, profile, none, True, collector)
+    except InputError as error:  # a tree tf2 would not keep, or a sample that is no transform
+        problems.append(error.problem)
+    tree = collector.summary(profile.frame)
+    return {
+        "topics": list(profile.tf_topics),
+        "profile_frame": normalise_frame(profile.frame),
+        "frames": [
+            {
+                "frame": link.frame,
+                "parent": link.parent,
+                "kind": link.kind,
+                "samples": link.samples,
+                "first": None if link.first is None else _iso(link.first),
+                "last": None if link.last is None else _iso(link.last),
+                "reaches_profile_frame": link.reaches,
+            }
+            for link in tree.links
+        ],
+        "static_changes": [
+            {"parent": c.parent, "child": c.child, "from": [_iso(t) for t in c.stamps]}
+            for c in tree.static_changes
+        ],
+        "dropped": {
+            "samples": sum(tree.dropped.values()),
+            "reasons": dict(sorted(tree.dropped.items())),
+            "why": tree.dropped_why,
+        },
+        "problem": tree.problem,
+    }
 
 
 def _topics(recording, files: list[Path]) -> dict[str, Any]:
@@ -246,18 +332,30 @@ def _topics(recording, files: list[Path]) -> dict[str, Any]:
                 start = min(filter(None, (start, statistics.message_start_time)))
                 end = max(filter(None, (end, statistics.message_end_time)))
     else:
-        with recording._opened() as reader:
-            for connection in reader.connections:
-                types[connection.topic] = connection.msgtype
-                counts[connection.topic] += connection.msgcount
-            if reader.message_count:
-                start, end = reader.start_time, reader.end_time
+        for unit in recording._units():  # each file of a split ROS 1 bag, else the recording
+            with recording._opened(unit) as reader:
+                for connection in reader.connections:
+                    types[connection.topic] = connection.msgtype
+                    counts[connection.topic] += connection.msgcount
+                if reader.message_count:  # rosbags' end_time is 1 ns after the last message
+                    start = min(filter(None, (start, reader.start_time)))
+                    end = max(filter(None, (end, reader.end_time - 1)))
+    seconds = None if start is None else (end - start) / 1e9
     return {
         "topics": [
-            {"topic": topic, "type": types[topic], "messages": counts.get(topic)}
+            {
+                "topic": topic,
+                "type": types[topic],
+                "messages": counts.get(topic),
+                # Messages per second over the whole recording (as `rosbag info` gives it).
+                "rate_hz": round(counts[topic] / seconds, 4)
+                if seconds and counts.get(topic)
+                else None,
+            }
             for topic in sorted(types)
         ],
         "time_range": None if start is None else _time_range(np.array([start, end])),
+        "duration_s": seconds,
     }
 
 
@@ -272,8 +370,10 @@ def _recording_format(path: Path, kinds: dict[Path, str]) -> str:
     return {"rosbag1": "ROS 1 bag", "sqlite3": "rosbag2 sqlite3 file"}.get(kinds[path], "MCAP")
 
 
-def _time_range(stamps_ns: np.ndarray) -> dict[str, str]:
-    def iso(ns: int) -> str:
-        return str(np.datetime64(int(ns), "ns").astype("datetime64[ms]")) + "Z"
+def _iso(ns: int) -> str:
+    """A stamp (ns) as ISO 8601 UTC, to the millisecond."""
+    return str(np.datetime64(int(ns), "ns").astype("datetime64[ms]")) + "Z"
 
-    return {"start": iso(stamps_ns.min()), "end": iso(stamps_ns.max())}
+
+def _time_range(stamps_ns: np.ndarray) -> dict[str, str]:
+    return {"start": _iso(stamps_ns.min()), "end": _iso(stamps_ns.max())}

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import stat
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
@@ -40,18 +41,84 @@ OUTPUT_KINDS = (
     "predictions",
 )
 
-#: Leading bytes of each format we read.
-MAGIC = {
-    "parquet": b"PAR1",
-    "mcap": b"\x89MCAP0\r\n",
-    "rosbag1": b"#ROSBAG V2.0\n",
-    "rosbag1-old": b"#ROSBAG V",  # v1.1 and v1.2, from before ROS C Turtle
-    "sqlite3": b"SQLite format 3\x00",
-    "zstd": b"\x28\xb5\x2f\xfd",  # a compressed storage file of a rosbag2 folder
-}
 
-#: File endings looked for inside folders; ``.zstd`` only inside rosbag2 folders.
-LOG_SUFFIXES = (".parquet", ".mcap", ".bag", ".db3", ".zstd")
+@dataclass(frozen=True)
+class LogFormat:
+    """One format of log file, as :data:`LOG_FORMATS` lists them.
+
+    Attributes
+    ----------
+    kind : str
+        What :func:`sniff_format` returns for it.
+    magic : bytes
+        Its leading bytes: the only thing a file is recognised by.
+    endings : tuple of str
+        The endings it is usually given (lower case). A file with one of them found in a folder
+        is taken as a log whatever its bytes (so that a damaged log is reported, not passed
+        over); a file without one is taken when its bytes are a log's.
+    reader : str
+        The module that reads it: ``experiences`` (Parquet tables), ``mcap_reader`` (MCAP files,
+        and rosbag2 folders whose storage files are all MCAP), ``rosbag_reader`` (rosbags).
+    words : str
+        What it is, for messages and ``info``.
+    bag_folder_only : bool
+        A log only as a storage file of a rosbag2 folder (beside ``metadata.yaml``).
+    """
+
+    kind: str
+    magic: bytes
+    endings: tuple[str, ...]
+    reader: str
+    words: str
+    bag_folder_only: bool = False
+
+
+#: The log formats read, by their leading bytes: the one table that sniffing, folder scans, the
+#: grouping of files into recordings and ``info`` go by.
+LOG_FORMATS: tuple[LogFormat, ...] = (
+    LogFormat("parquet", b"PAR1", (".parquet",), "experiences", "Parquet table"),
+    LogFormat("mcap", b"\x89MCAP0\r\n", (".mcap",), "mcap_reader", "MCAP file"),
+    LogFormat("rosbag1", b"#ROSBAG V2.0\n", (".bag",), "rosbag_reader", "ROS 1 bag"),
+    LogFormat(
+        "sqlite3", b"SQLite format 3\x00", (".db3",), "rosbag_reader", "rosbag2 sqlite3 file"
+    ),
+    LogFormat(
+        "zstd",
+        b"\x28\xb5\x2f\xfd",
+        (".zstd",),
+        "rosbag_reader",
+        "zstd-compressed rosbag2 storage file",
+        bag_folder_only=True,
+    ),
+)
+#: ``kind`` -> its :class:`LogFormat`.
+LOG_FORMAT = {log.kind: log for log in LOG_FORMATS}
+
+#: ROS 1 bags older than v2.0 (v1.1 and v1.2, from before ROS C Turtle): recognised, refused.
+OLD_ROSBAG_MAGIC = b"#ROSBAG V"
+
+#: Leading bytes of each format we read (and of the old ROS 1 bags we refuse).
+MAGIC = {log.kind: log.magic for log in LOG_FORMATS} | {"rosbag1-old": OLD_ROSBAG_MAGIC}
+
+#: File endings of logs (``.zstd`` only inside rosbag2 folders).
+LOG_SUFFIXES = tuple(ending for log in LOG_FORMATS for ending in log.endings)
+
+#: Files that sit beside a log and are never one: a rosbag2 folder's ``metadata.yaml``, and
+#: SQLite's write-ahead log, its index and its rollback journal beside a ``.db3``.
+SIDECAR_NAMES = ("metadata.yaml",)
+SIDECAR_ENDINGS = ("-wal", "-shm", "-journal")
+
+
+def is_sidecar(path: Path) -> bool:
+    """A file that belongs to a log but is none (:data:`SIDECAR_NAMES`, :data:`SIDECAR_ENDINGS`)."""
+    name = path.name.lower()
+    return name in SIDECAR_NAMES or name.endswith(SIDECAR_ENDINGS)
+
+
+def has_log_ending(path: Path) -> bool:
+    """The file's name ends as a log's usually does (:data:`LOG_SUFFIXES`)."""
+    return path.suffix.lower() in LOG_SUFFIXES
+
 
 NOT_REGULAR = "not a regular file (a pipe, a device or a socket?)"
 
@@ -146,29 +213,58 @@ def is_bag_folder(folder: Path) -> bool:
     return (folder / "metadata.yaml").is_file()
 
 
-def sniff_format(path: Path) -> str:
-    """The format of a file from its first bytes (never from its name): one of ``MAGIC``'s
-    keys. A ROS 1 bag older than v2.0 and a file that is not a log are InputError."""
+def _leading_bytes(path: Path) -> bytes:
     with open_regular(path) as stream:
         try:
-            head = stream.read(16)
+            return stream.read(16)
         except OSError as error:
             raise InputError(path, f"cannot read: {error.strerror or error}") from None
-    for kind, magic in MAGIC.items():
-        if head.startswith(magic):
-            if kind == "rosbag1-old":
-                version = head[len(magic) :].split(b"\n")[0].decode("ascii", "replace")
-                raise InputError(
-                    path,
-                    f"ROS 1 bag v{version} is not supported, only v2.0: rewrite it with "
-                    f"`rosbag filter {path} out.bag True`",
-                )
-            if kind == "zstd" and not is_bag_folder(path.parent):
-                break
-            return kind
+
+
+def _format_of(path: Path, head: bytes) -> LogFormat | None:
+    """The format whose magic ``head`` starts with (None: no log's, or an old ROS 1 bag's)."""
+    for log in LOG_FORMATS:
+        if head.startswith(log.magic):
+            if log.bag_folder_only and not is_bag_folder(path.parent):
+                return None
+            return log
+    return None
+
+
+def log_format(path: Path) -> LogFormat:
+    """The format of a file from its first bytes (never from its name), from
+    :data:`LOG_FORMATS`. A ROS 1 bag older than v2.0 and a file that is not a log are
+    InputError."""
+    head = _leading_bytes(path)
+    found = _format_of(path, head)
+    if found is not None:
+        return found
+    if head.startswith(OLD_ROSBAG_MAGIC):
+        version = head[len(OLD_ROSBAG_MAGIC) :].split(b"\n")[0].decode("ascii", "replace")
+        raise InputError(
+            path,
+            f"ROS 1 bag v{version} is not supported, only v2.0: rewrite it with "
+            f"`rosbag filter {path} out.bag True`",
+        )
     if not head:
         raise InputError(path, "the file is empty")
     raise InputError(path, "not a Parquet, MCAP, ROS 1 bag or rosbag2 file (unknown leading bytes)")
+
+
+def sniff_format(path: Path) -> str:
+    """The ``kind`` of :func:`log_format`: ``parquet``, ``mcap``, ``rosbag1``, ``sqlite3`` or
+    ``zstd``."""
+    return log_format(path).kind
+
+
+def looks_like_log(path: Path) -> bool:
+    """Whether a file's leading bytes are a log's (an old ROS 1 bag's too, so that it is reported
+    when read); False for a file that cannot be read. Never raises."""
+    try:
+        head = _leading_bytes(path)
+    except InputError:
+        return False
+    return _format_of(path, head) is not None or head.startswith(OLD_ROSBAG_MAGIC)
 
 
 #: Our outputs that are not experience logs: passed over in folders, refused when named.
@@ -227,13 +323,23 @@ def expand_inputs(
 
 
 def _logs_in_folder(folder: Path, passed_over: list[tuple[Path, str]] | None) -> list[Path]:
-    """The log files in a folder, recursively and sorted, less our own results."""
+    """The log files in a folder, recursively and sorted, less our own results.
+
+    A file is a log by its bytes (:func:`looks_like_log`); a file with a log's ending
+    (:data:`LOG_SUFFIXES`) is taken whatever its bytes, so that a damaged log is an error rather
+    than passed over, except a ``.zstd`` outside a rosbag2 folder. Sidecar files
+    (:func:`is_sidecar`: ``metadata.yaml``, SQLite's ``-wal``, ``-shm``, ``-journal``) are never
+    logs; any other file is passed over silently.
+    """
     inside = sorted(
         p
         for p in folder.rglob("*")
         if p.is_file()
-        and p.suffix.lower() in LOG_SUFFIXES
-        and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent))
+        and not is_sidecar(p)
+        and (
+            (has_log_ending(p) and (p.suffix.lower() != ".zstd" or is_bag_folder(p.parent)))
+            or looks_like_log(p)
+        )
     )
     logs = []
     for p in inside:

@@ -1,7 +1,8 @@
 """Reading experiences from any mix of logs: Parquet tables and robot recordings.
 
-Robot recordings are MCAP files, ROS 1 ``.bag`` files and rosbag2 folders (whatever their
-storage); each becomes one :class:`~.recording.Recording` read through the topic profile.
+Robot recordings are MCAP files, ROS 1 bags (one file, or the files of a split bag) and rosbag2
+folders (whatever their storage); each becomes one :class:`~.recording.Recording` read through
+the topic profile (:func:`group_recordings`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from .diagnoses import DiagnosisRecords, read_diagnoses
+from .errors import InputError
 from .experiences import Experiences, concatenate, read_parquet_experiences
 from .inputs import expand_inputs, is_bag_folder, sniff_format
 from .profile import HSR_HANDLE_GRASP, TopicProfile
@@ -97,7 +101,28 @@ def read_logs(
     parts = [experiences for experiences, _ in done]
     reports = [report for _, report in done if report is not None]
     copied = [(path, copies[path]) for path in copies]
-    return LogsRead(concatenate(parts), files, reports, copied, passed_over)
+    return LogsRead(_concatenated(parts), files, reports, copied, passed_over)
+
+
+def _concatenated(parts: list[Experiences]) -> Experiences:
+    """The parts' rows in order; an episode id in two files is an error naming both."""
+    try:
+        return concatenate(parts)
+    except InputError as error:
+        if len(parts) < 2 or not error.problem.startswith("duplicate episode_id"):
+            raise
+        ids = np.concatenate([part.episode_id for part in parts])
+        sources = np.concatenate([part.source for part in parts])
+        _, first = np.unique(ids, return_index=True)
+        seen = np.zeros(len(ids), dtype=bool)
+        seen[first] = True
+        again = int(np.flatnonzero(~seen)[0])
+        before = int(np.flatnonzero(ids == ids[again])[0])
+        if sources[before] == sources[again]:
+            raise
+        raise InputError(
+            sources[again], f"duplicate episode_id {ids[again]!r}, also in {sources[before]}"
+        ) from None
 
 
 @dataclass(frozen=True)
@@ -121,7 +146,8 @@ def read_unit(unit: _UnitRead) -> tuple[Experiences, ExtractionReport | None]:
         return read_experiences_mcap(unit.path), None
     from .recording import read_recording_experiences
 
-    return read_recording_experiences(unit.recording, unit.profile, unit.salvage)
+    with unit.recording as recording:  # closed after: a staged copy of a WAL bag is removed
+        return read_recording_experiences(recording, unit.profile, unit.salvage)
 
 
 def _holds_our_experiences(path: Path) -> bool:
@@ -138,9 +164,11 @@ def _in_order(function, items: list) -> list:
 
 def _copies(units: list[list[Path]]) -> dict[Path, Path]:
     """First file of each unit that is a byte-identical copy of an earlier unit -> that unit's
-    first file. Only units of equal size are hashed."""
+    first file. Only units of equal size are hashed. A sqlite3 file's write-ahead log
+    (``-wal``, which holds messages of a bag whose recorder was killed) counts with it."""
     by_size: dict[int, list[list[Path]]] = {}
     for group in units:
+        group = [*group, *_write_ahead_logs(group)]
         by_size.setdefault(sum(p.stat().st_size for p in group), []).append(group)
     copies: dict[Path, Path] = {}
     for same in by_size.values():
@@ -156,6 +184,11 @@ def _copies(units: list[list[Path]]) -> dict[Path, Path]:
     return copies
 
 
+def _write_ahead_logs(files: Sequence[Path]) -> list[Path]:
+    found = (path.with_name(path.name + "-wal") for path in files)
+    return [wal for wal in found if wal.is_file()]
+
+
 def content_digest(files: Sequence[Path]) -> str:
     """SHA-256 over the files' bytes, in order (a recording's identity, whatever its path)."""
     digest = hashlib.sha256()
@@ -166,47 +199,78 @@ def content_digest(files: Sequence[Path]) -> str:
     return digest.hexdigest()
 
 
-#: The content digest a recording's name gains when another recording of the same name is read
-#: with it (``grasps-1a2b3c4d-00001``), just before the goal number.
-_CLASH_DIGEST = re.compile(r"-[0-9a-f]{8}(?=-\d+$)")
+#: What :func:`name_alone` strips just before the goal number: the start of the recording
+#: (``grasps-20260210T140014-00001``), or the content digest older versions gave a recording
+#: whose name another recording read with it shared (``grasps-1a2b3c4d-00001``).
+_NAME_ADDITIONS = re.compile(r"-(?:\d{8}T\d{6}|[0-9a-f]{8})(?=-\d+$)")
+
+#: A file of a ROS 1 bag that ``rosbag record --split`` wrote: ``NAME_<n>`` (before its ending).
+_SPLIT_PART = re.compile(r"^(?P<name>.+)_(?P<number>\d+)$")
 
 
 def name_alone(episode_id: str) -> str:
-    """The episode id as its recording names it when read alone: without the content digest of
-    a name clash (an id of another form is returned as it is)."""
-    return _CLASH_DIGEST.sub("", episode_id)
+    """The key of an episode for its random stream: the id without the recording's start
+    (``grasps-20260210T140014-00001`` -> ``grasps-00001``), as ids were before they carried it,
+    and without the content digest of a name clash that older versions added; an id of another
+    form is returned as it is. Diagnoses therefore draw the same numbers whatever version wrote
+    the ids."""
+    return _NAME_ADDITIONS.sub("", episode_id)
+
+
+def split_part(path: Path) -> tuple[str, int] | None:
+    """``(NAME, n)`` for a file named ``NAME_<n>`` (any ending), as ``rosbag record --split``
+    names the files of one recording; None otherwise."""
+    found = _SPLIT_PART.match(Path(path).stem)
+    return None if found is None else (found["name"], int(found["number"]))
 
 
 def group_recordings(
     paths: Sequence[Path], kinds: dict[Path, str]
 ) -> list[tuple[Recording, list[Path]]]:
-    """The recordings the files make, each with its files.
+    """The recordings the files make, each with its files (in reading order).
 
-    A rosbag2 folder's files form one recording named after the folder (read by our MCAP reader
-    when they are all MCAP, by rosbags otherwise); any other file is one recording named after
-    its stem. Names do not depend on how the inputs were typed; where two different recordings
-    would share a name (the same file name in two daily folders), each such name gets the first
-    8 hex digits of its recording's content hash.
+    - A rosbag2 folder's files form one recording named after the folder (read by our MCAP
+      reader when they are all MCAP, by rosbags otherwise).
+    - ROS 1 bags named ``NAME_<n>`` in one folder (``rosbag record --split``: ``NAME_0.bag``,
+      ``NAME_1.bag``, ...) form one recording named NAME, read in the order of ``n`` as a
+      number (``_10`` after ``_9``); a lone ``NAME_0.bag`` is the recording NAME too, so that
+      its name does not depend on what else is read.
+    - Any other file is one recording named after its stem.
+
+    Names do not depend on how the inputs were typed or on what else is read; two recordings
+    of one name are told apart by their start in their episode ids
+    (:meth:`~.recording.Recording.episode_prefix`).
     """
     from .mcap_reader import McapRecording
     from .rosbag_reader import RosbagsRecording
 
-    groups: dict[Path, list[Path]] = {}
+    groups: dict[tuple[Path, str], list[Path]] = {}
+    names: dict[tuple[Path, str], str] = {}
     for path in paths:
-        key = path.parent if is_bag_folder(path.parent) else path
+        if is_bag_folder(path.parent):
+            key = (path.parent, "")
+            names[key] = path.parent.name
+        elif kinds[path] == "rosbag1" and (part := split_part(path)) is not None:
+            key = (path.parent.resolve(), part[0])
+            names[key] = part[0]
+        else:
+            key = (path, "")
+            names[key] = path.stem
         groups.setdefault(key, []).append(path)
-    names = {key: key.name if key.is_dir() else key.stem for key in groups}
-    clashing = {n for n in names.values() if list(names.values()).count(n) > 1}
     out = []
     for key, group in groups.items():
-        group = sorted(group)
-        name = names[key]
-        if name in clashing:
-            name = f"{name}-{content_digest(group)[:8]}"
-        if all(kinds[p] == "mcap" for p in group):
-            recording: Recording = McapRecording(group, name)
+        where, split_name = key
+        if split_name:
+            group = sorted(group, key=lambda p: split_part(p)[1])  # type: ignore[index]
         else:
-            recording = RosbagsRecording(key, name)
+            group = sorted(group)
+        recording: Recording
+        if all(kinds[p] == "mcap" for p in group):
+            recording = McapRecording(group, names[key])
+        elif split_name:
+            recording = RosbagsRecording(group[0], names[key], group)
+        else:
+            recording = RosbagsRecording(where, names[key])
         out.append((recording, group))
     return out
 

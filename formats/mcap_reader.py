@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import struct
 from collections.abc import Sequence
 from pathlib import Path
@@ -23,6 +24,7 @@ from mcap.decoder import DecoderFactory
 from mcap.exceptions import DecoderNotFoundError, McapError
 from mcap.reader import NonSeekingReader, breakup_chunk, make_reader
 from mcap.records import Chunk, Message, MessageIndex, Schema
+from mcap.stream_reader import StreamReader
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros1.decoder import McapROS1DecodeError
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
@@ -279,6 +281,11 @@ class McapRecording(Recording):
     def file_of(self, topic: str) -> Path:
         return self._origin.get(topic, self.source)
 
+    def start_ns(self) -> int:
+        """The earliest start of its files (:func:`mcap_start_ns`); 0 when none has a message."""
+        starts = [start for path in self.files if (start := mcap_start_ns(path)) is not None]
+        return min(starts, default=0)
+
     def topic_types(self) -> dict[str, str]:
         types: dict[str, str] = {}
         for path in self.files:
@@ -302,3 +309,38 @@ def mcap_topics(path: Path) -> set[str] | None:
     if summary is None:
         return None
     return {channel.topic for channel in summary.channels.values()}
+
+
+def mcap_start_ns(path: Path) -> int | None:
+    """The log time of the file's first message, as ``mcap info`` shows its start: the summary's
+    statistics (``message_start_time``), else the earliest start of its chunk indexes, else (no
+    summary: a file cut short, or written without one) the earliest log time of its records,
+    read up to any damage without decompressing a chunk. None: no message."""
+    with open_regular(path) as stream:
+        try:
+            summary = make_reader(stream).get_summary()
+        except _DAMAGE:
+            summary = None
+        if summary is not None:
+            statistics = summary.statistics
+            if statistics is not None and statistics.message_count:
+                return statistics.message_start_time
+            chunks = [i.message_start_time for i in summary.chunk_indexes if i.message_end_time]
+            if chunks:
+                return min(chunks)
+            if statistics is not None:
+                return None
+        stream.seek(0)
+        size = os.fstat(stream.fileno()).st_size
+        reader = StreamReader(stream, emit_chunks=True, record_size_limit=size)
+        earliest = None
+        with contextlib.suppress(*_DAMAGE):
+            for record in reader.records:
+                if isinstance(record, Chunk) and record.message_end_time:  # 0: no message
+                    time = record.message_start_time
+                elif isinstance(record, Message):
+                    time = record.log_time
+                else:
+                    continue
+                earliest = time if earliest is None else min(earliest, time)
+        return earliest

@@ -7,7 +7,6 @@ on stdout, for shell pipelines.
 
 from __future__ import annotations
 
-import datetime as dt
 import json
 import math
 import sys
@@ -18,8 +17,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pyarrow as pa
 
-from .atomic import atomic_output, write_bytes_atomically
+from .atomic import write_bytes_atomically
 from .experiences import Experiences, experiences_to_table, write_parquet
+from .tables import stamps_as_text, write_csv
 
 # MCAP writing (mcap, the scenes) is imported where an .mcap target needs it.
 if TYPE_CHECKING:
@@ -75,38 +75,22 @@ def write_rows(target: str | Path, table: pa.Table) -> None:
     elif kind == "jsonl":
         write_bytes_atomically(target, "".join(f"{line}\n" for line in json_lines(table)).encode())
     else:
-        _write_csv(target, table)
+        write_csv(target, table)
 
 
 def json_lines(table: pa.Table) -> list[str]:
-    """One JSON object per row: stamps as ISO 8601 strings, NaN as null, keys in column order."""
-    return [json.dumps({k: _plain(v) for k, v in row.items()}) for row in table.to_pylist()]
+    """One JSON object per row: stamps as RFC 3339 strings to the nanosecond, NaN as null, keys
+    in column order."""
+    rows = stamps_as_text(table).to_pylist()
+    return [json.dumps({k: _plain(v) for k, v in row.items()}) for row in rows]
 
 
 def _plain(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
-    if isinstance(value, dt.datetime):
-        return value.isoformat().replace("+00:00", "Z")
     if isinstance(value, list):
         return [_plain(v) for v in value]
     return value
-
-
-def _write_csv(target: str | Path, table: pa.Table) -> None:
-    """CSV with list columns joined by ``;`` (CSV has no lists)."""
-    import pyarrow.compute as pc
-    import pyarrow.csv as csv
-
-    columns = []
-    for name in table.column_names:
-        column = table.column(name)
-        if pa.types.is_list(column.type):
-            column = pc.binary_join(pc.cast(column, pa.list_(pa.string())), ";")
-        columns.append(column)
-    flat = pa.table(columns, names=table.column_names)
-    with atomic_output(target) as temporary:
-        csv.write_csv(flat, temporary)
 
 
 def write_session_output(

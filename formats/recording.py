@@ -33,7 +33,13 @@ import numpy as np
 from .errors import InputError
 from .experiences import Experiences, concatenate
 from .profile import HSR_HANDLE_GRASP, TopicProfile
-from .transforms import TransformBuffer, TransformCollector, normalise_frame, quaternions
+from .transforms import (
+    TransformBuffer,
+    TransformCollector,
+    TreeError,
+    normalise_frame,
+    quaternions,
+)
 
 #: ``sink(topic, log_time_ns, decoded_message)``: where a recording delivers its messages.
 Sink = Callable[[str, int, Any], None]
@@ -43,13 +49,39 @@ LOST = object()
 
 
 class Recording(ABC):
-    """One recording: a file, or the files of one bag folder, read as a whole.
+    """One recording: a file, or the files of one bag folder or split bag, read as a whole.
 
-    ``source`` names it in reports and errors; ``name`` prefixes its episode ids.
+    ``source`` names it in reports and errors; ``name`` and :meth:`start_ns` make the prefix
+    of its episode ids (:meth:`episode_prefix`). A recording may hold resources while it is
+    read (a staged copy of a bag); :meth:`close`, or ``with recording:``, releases them.
     """
 
     source: Path
     name: str
+
+    @abstractmethod
+    def start_ns(self) -> int:
+        """The log time of the recording's first message, ns since the epoch (UTC), as its
+        container states it (what ``mcap info`` and ``ros2 bag info`` show as its start)."""
+
+    def episode_prefix(self) -> str:
+        """``<name>-<start>``: the start as UTC ``YYYYmmddTHHMMSS`` (``grasps-20260210T140014``),
+        so that two recordings of one name get different ids whatever else is read."""
+        import time
+
+        if "_episode_prefix" not in self.__dict__:  # asked once per attempt: the start once
+            start = time.gmtime(self.start_ns() // 10**9)
+            self._episode_prefix = f"{self.name}-{time.strftime('%Y%m%dT%H%M%S', start)}"
+        return self._episode_prefix
+
+    def close(self) -> None:  # noqa: B027 - most readers hold nothing between reads
+        """Release what reading holds (nothing, unless a reader says otherwise)."""
+
+    def __enter__(self) -> Recording:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
 
     @abstractmethod
     def read(self, topics: Sequence[str], sink: Sink, salvage: bool) -> str:
@@ -79,6 +111,32 @@ class ExtractionReport:
     skipped_damaged: int = 0  # attempts whose messages sat in a damaged chunk (--salvage)
     skipped_untransformable: int = 0  # attempts whose frames had no transform (--salvage)
     salvage: str = ""  # what --salvage could not read, "" when the file was intact
+    #: TF samples dropped as tf2 drops them (NaN or infinity, a quaternion not of unit norm,
+    #: ...: ``transforms.DROP_REASONS``), never used; 0 when no transform was read.
+    dropped_transforms: int = 0
+    #: Those samples in words, each reason with its count and first sample ("" when none).
+    dropped_transforms_why: str = ""
+    #: The outcome strings that were neither the success nor the failure string, with counts.
+    unknown_outcomes: tuple[tuple[str, int], ...] = ()
+
+    def skipped(self) -> dict[str, int]:
+        """Attempts skipped, per reason (every reason, zero included), as ``--json`` gives it."""
+        return {
+            "without_outcome": self.skipped_without_outcome,
+            "without_detection": self.skipped_without_detection,
+            "unknown_outcome": self.skipped_unknown_outcome,
+            "damaged": self.skipped_damaged,
+            "untransformable": self.skipped_untransformable,
+        }
+
+
+def skipped_attempts(reports: Sequence[ExtractionReport]) -> dict[str, int]:
+    """The attempts the recordings skipped, summed per reason over ``reports``."""
+    total = ExtractionReport(source="").skipped()
+    for report in reports:
+        for reason, count in report.skipped().items():
+            total[reason] += count
+    return total
 
 
 class FieldError(Exception):
@@ -181,10 +239,124 @@ class _Stream:
 
 
 class _Skip(Exception):
-    """An attempt that cannot be formed; ``reason`` is the counter it goes to."""
+    """An attempt that cannot be formed; ``reason`` is the counter it goes to, ``seen`` the
+    outcome string that was not known (``reason == "unknown"``)."""
 
-    def __init__(self, reason: str) -> None:
+    def __init__(self, reason: str, seen: str = "") -> None:
         self.reason = reason
+        self.seen = seen
+
+
+# Outcomes. The outcome topic may carry a string (std_msgs/String: the profile's success and
+# failure strings), a boolean (std_msgs/Bool: true is success), or an action's status: a
+# GoalStatusArray (ROS 2 action_msgs, ROS 1 actionlib_msgs) or a result with a ``status``
+# (ROS 2 ``…/action/…_GetResult_Response``, ROS 1 ``…ActionResult``). Each message becomes the
+# outcomes it announces, in order: a status array announces each goal the first time it is
+# seen in a terminal state (the arrays repeat a finished goal's status for a while), and
+# non-terminal statuses (accepted, executing, …) announce nothing.
+
+#: Terminal goal states -> success, in ROS 2 (action_msgs/GoalStatus) and ROS 1
+#: (actionlib_msgs/GoalStatus) numbering.
+ROS2_TERMINAL = {4: True, 5: False, 6: False}  # SUCCEEDED, CANCELED, ABORTED
+ROS1_TERMINAL = {3: True, 2: False, 4: False, 5: False, 8: False, 9: False}
+# ROS 1: SUCCEEDED; PREEMPTED, ABORTED, REJECTED, RECALLED, LOST
+
+#: What the outcome topic may carry, for errors.
+OUTCOME_TYPES = (
+    "std_msgs/String, std_msgs/Bool, action_msgs/GoalStatusArray, "
+    "actionlib_msgs/GoalStatusArray, or an action result with a status"
+)
+
+
+@dataclass(frozen=True)
+class _Unknown:
+    """An outcome string that is neither the profile's success nor its failure string."""
+
+    text: str
+
+
+def _has(message: Any, path: str) -> bool:
+    try:
+        get_field(message, path)
+    except FieldError:
+        return False
+    return True
+
+
+def _status_code(value: Any) -> int | None:
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+        return None
+    return int(value)
+
+
+def _outcomes_of(message: Any, profile: TopicProfile, seen: set) -> list:
+    """The outcomes (True, False or :class:`_Unknown`) one outcome message announces.
+
+    ``seen``: the goals of status arrays already announced (updated). FieldError for a message
+    of no outcome type.
+    """
+    if _has(message, "status_list"):
+        announced = []
+        for status in get_field(message, "status_list"):
+            if _has(status, "goal_info"):  # ROS 2: goal_info.goal_id.uuid, codes of action_msgs
+                goal = bytes(get_field(status, "goal_info.goal_id.uuid"))
+                terminal = ROS2_TERMINAL
+            else:  # ROS 1: goal_id.id, codes of actionlib_msgs
+                goal = str(get_field(status, "goal_id.id"))
+                terminal = ROS1_TERMINAL
+            code = _status_code(get_field(status, "status"))
+            if code in terminal and goal not in seen:
+                seen.add(goal)
+                announced.append(terminal[code])
+        return announced
+    if _has(message, "status"):
+        status = get_field(message, "status")
+        if _has(status, "status"):  # ROS 1 …ActionResult: an actionlib_msgs/GoalStatus
+            code, terminal = _status_code(get_field(status, "status")), ROS1_TERMINAL
+        else:  # ROS 2 …_GetResult_Response: an int8 of action_msgs/GoalStatus
+            code, terminal = _status_code(status), ROS2_TERMINAL
+        if code is None:
+            raise FieldError("field 'status' is not a goal status")
+        return [terminal[code]] if code in terminal else []
+    data = get_field(message, "data")
+    if isinstance(data, bool):
+        return [data]
+    if isinstance(data, str):
+        text = data.strip()
+        if text == profile.success_string:
+            return [True]
+        if text == profile.failure_string:
+            return [False]
+        return [_Unknown(text)]
+    raise FieldError("field 'data' is neither a string nor a boolean")
+
+
+def _decide_outcomes(recording: Recording, profile: TopicProfile, stream: _Stream) -> _Stream:
+    """The outcome topic's messages as the outcomes they announce, at their log times."""
+    decided = _Stream()
+    seen: set = set()
+    for time, message in zip(stream.times, stream.messages, strict=True):
+        if message is LOST:
+            decided.add(time, LOST)
+            continue
+        try:
+            outcomes = _outcomes_of(message, profile, seen)
+        except FieldError as error:
+            kind = recording.topic_types().get(profile.outcome_topic, "an unknown type")
+            raise InputError(
+                recording.file_of(profile.outcome_topic),
+                f"{profile.outcome_topic} at {iso_time(time)} carries {kind}, not an outcome "
+                f"({error}): the outcome topic must carry {OUTCOME_TYPES}; set outcome_topic = "
+                "… in the profile to the topic that does",
+            ) from None
+        for outcome in outcomes:
+            decided.add(time, outcome)
+    return decided
+
+
+def iso_time(ns: int) -> str:
+    """A log time as ISO 8601 UTC to the nanosecond, for messages."""
+    return str(np.datetime64(int(ns), "ns")) + "Z"
 
 
 @dataclass
@@ -217,7 +389,8 @@ def read_recording_experiences(
     profile: TopicProfile = HSR_HANDLE_GRASP,
     salvage: bool = False,
 ) -> tuple[Experiences, ExtractionReport]:
-    """Experiences of one recording; episode ids are ``<recording.name>-<goal index>``.
+    """Experiences of one recording; episode ids are ``<name>-<start>-<goal index>``
+    (:meth:`Recording.episode_prefix`).
 
     Errors name the offending file, topic and log time; with ``salvage``, damaged chunks and
     attempts whose frames cannot be transformed are skipped and counted instead.
@@ -235,14 +408,26 @@ def read_recording_experiences(
         notes.append(note)
     for stream in streams.values():
         stream.sort()
-    if not streams[profile.goal_topic].times:
-        raise InputError(
-            recording.source,
-            f"no messages on the goal topic {profile.goal_topic}; "
-            + _topic_list(recording.topic_types()),
-        )
+    for topic, key in (
+        (profile.goal_topic, "goal_topic"),
+        (profile.detections_topic, "detections_topic"),
+        (profile.outcome_topic, "outcome_topic"),
+    ):
+        if not streams[topic].times:
+            raise InputError(
+                recording.source,
+                f"no messages on the {key.split('_')[0]} topic {topic} (set {key} = … in the "
+                f"profile); " + _topic_list(recording.topic_types()),
+            )
+    streams[profile.outcome_topic] = _decide_outcomes(
+        recording, profile, streams[profile.outcome_topic]
+    )
     attempts, skipped, damaged = _segment(recording, profile, streams)
-    attempts, untransformable, note = _to_profile_frame(recording, profile, attempts, salvage)
+    if not attempts and not damaged:
+        raise InputError(recording.source, _all_skipped(profile, skipped))
+    attempts, untransformable, note, dropped = _to_profile_frame(
+        recording, profile, attempts, salvage
+    )
     if note:
         notes.append(note)
     report = ExtractionReport(
@@ -251,11 +436,42 @@ def read_recording_experiences(
         skipped_without_outcome=skipped["outcome"],
         skipped_without_detection=skipped["detection"],
         skipped_unknown_outcome=skipped["unknown"],
+        unknown_outcomes=tuple(sorted(skipped["seen"].items(), key=lambda kv: (-kv[1], kv[0]))),
         skipped_damaged=damaged,
         skipped_untransformable=untransformable,
         salvage="; ".join(notes),
+        dropped_transforms=dropped[0],
+        dropped_transforms_why=dropped[1],
     )
     return _experiences(recording, profile, attempts), report
+
+
+def _all_skipped(profile: TopicProfile, skipped: dict) -> str:
+    """Why a recording gave no attempt at all: each reason, with the profile key to look at."""
+    goals = sum(skipped[reason] for reason in ("outcome", "detection", "unknown"))
+    reasons = []
+    if skipped["unknown"]:
+        seen = ", ".join(f"{text!r} ×{n}" for text, n in _most_seen(skipped["seen"]))
+        reasons.append(
+            f"{skipped['unknown']} with an outcome string on {profile.outcome_topic} that the "
+            f"profile does not know ({seen}: set success_string = … and failure_string = … in "
+            f"the profile, now {profile.success_string!r} and {profile.failure_string!r})"
+        )
+    if skipped["detection"]:
+        reasons.append(
+            f"{skipped['detection']} without a detection on {profile.detections_topic} before "
+            "the goal (set detections_topic = … in the profile to the detected handles' topic)"
+        )
+    if skipped["outcome"]:
+        reasons.append(
+            f"{skipped['outcome']} without an outcome on {profile.outcome_topic} after the goal "
+            "(set outcome_topic = … in the profile to the grasp outcomes' topic)"
+        )
+    return f"none of the {goals} goals gave an attempt: " + "; ".join(reasons)
+
+
+def _most_seen(seen: dict[str, int], limit: int = 5) -> list[tuple[str, int]]:
+    return sorted(seen.items(), key=lambda kv: (-kv[1], kv[0]))[:limit]
 
 
 def _topic_list(types: dict[str, str]) -> str:
@@ -274,7 +490,8 @@ def _segment(
     outcomes = streams[profile.outcome_topic]
     annotations = streams[profile.annotation_topic]
     attempts: list[_Attempt] = []
-    skipped = dict.fromkeys(("outcome", "detection", "unknown"), 0)
+    skipped: dict[str, Any] = dict.fromkeys(("outcome", "detection", "unknown"), 0)
+    skipped["seen"] = {}  # unknown outcome string -> times seen
     damaged = 0
     never = np.iinfo(np.int64).max
     for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
@@ -292,6 +509,8 @@ def _segment(
             attempts.append(_attempt(recording, profile, streams, index, time, goal, at))
         except _Skip as skip:
             skipped[skip.reason] += 1
+            if skip.reason == "unknown":
+                skipped["seen"][skip.seen] = skipped["seen"].get(skip.seen, 0) + 1
     return attempts, skipped, damaged
 
 
@@ -330,9 +549,9 @@ def _attempt(
             raise _Skip("outcome")
         outcomes = streams[profile.outcome_topic]
         topic, when = profile.outcome_topic, outcomes.times[at["outcome"]]
-        outcome = str(get_field(outcomes.messages[at["outcome"]], "data")).strip()
-        if outcome not in (profile.success_string, profile.failure_string):
-            raise _Skip("unknown")
+        outcome = outcomes.messages[at["outcome"]]  # True, False or _Unknown
+        if isinstance(outcome, _Unknown):
+            raise _Skip("unknown", outcome.text)
         relations = None
         if at["annotation"] is not None:
             annotations = streams[profile.annotation_topic]
@@ -350,7 +569,7 @@ def _attempt(
         corners=corners,
         box_frame=box_frame,
         box_stamp=box_stamp,
-        success=outcome == profile.success_string,
+        success=outcome,
         relations=relations,
     )
 
@@ -379,11 +598,12 @@ def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
 
 def _to_profile_frame(
     recording: Recording, profile: TopicProfile, attempts: list[_Attempt], salvage: bool
-) -> tuple[list[_Attempt], int, str]:
+) -> tuple[list[_Attempt], int, str, tuple[int, str]]:
     """The attempts with grippers and corners in the profile frame.
 
-    Returns them, the number dropped for want of a transform (``salvage`` only), and what
-    salvage skipped while reading the transforms.
+    Returns them, the number dropped for want of a transform (``salvage`` only), what salvage
+    skipped while reading the transforms, and the TF samples dropped (their number, and why in
+    words; ``(0, "")`` when no transform was read).
     """
     target = normalise_frame(profile.frame)
     queries = [
@@ -393,8 +613,9 @@ def _to_profile_frame(
         if frame != target
     ]
     if not queries:
-        return attempts, 0, ""
-    buffer, note = _read_transforms(recording, profile, np.array(queries), salvage)
+        return attempts, 0, "", (0, "")
+    buffer, note, collector = _read_transforms(recording, profile, np.array(queries), salvage)
+    dropped = (sum(collector.dropped.values()), collector.dropped_why)
     problems: dict[int, tuple[str, str]] = {}  # attempt position -> (topic, why)
     for kind, topic in (("goal", profile.goal_topic), ("box", profile.detections_topic)):
         frame_of = (lambda a: a.goal_frame) if kind == "goal" else (lambda a: a.box_frame)
@@ -419,18 +640,41 @@ def _to_profile_frame(
         topic, why = problems[first]
         if not buffer.frames:
             why += f" (the recording has no transforms on {', '.join(profile.tf_topics)})"
+        if dropped[0]:
+            why += f" ({dropped[1]})"
         path = recording.file_of(topic)
         raise InputError(path, f"{topic} at log time {attempts[first].time}: {why}")
     kept = [a for i, a in enumerate(attempts) if i not in problems]
-    return kept, len(problems), note
+    return kept, len(problems), note, dropped
 
 
 def _read_transforms(
-    recording: Recording, profile: TopicProfile, queries: np.ndarray, salvage: bool
-) -> tuple[TransformBuffer, str]:
-    """The transform buffer for lookups at ``queries`` (ns), from the profile's TF topics."""
-    collector = TransformCollector(queries)
+    recording: Recording,
+    profile: TopicProfile,
+    queries: np.ndarray,
+    salvage: bool,
+    collector: TransformCollector | None = None,
+) -> tuple[TransformBuffer, str, TransformCollector]:
+    """The transform buffer for lookups at ``queries`` (ns), from the profile's TF topics, what
+    salvage skipped, and the collector (its dropped samples; ``info`` passes its own, filled
+    even when the tree is refused).
+
+    One pass over the TF topics. A field that is missing or not a number is an InputError
+    naming the file, topic and log time; a sample tf2 would ignore (NaN, infinity, a quaternion
+    not of unit norm) is dropped and counted by the collector; a tree tf2 would not keep (two
+    parents, a cycle) is an InputError naming the recording.
+    """
+    if collector is None:
+        collector = TransformCollector(queries)
     static_topics = {t for t in profile.tf_topics if t.rstrip("/").endswith("tf_static")}
+
+    def numbers(transform: Any, path: str, axes: str) -> Any:
+        """The components as they are, numbers or FieldError: non-finite ones are dropped."""
+        value = get_field(transform, path)
+        raw = [get_field(value, axis) for axis in axes]
+        if not all(isinstance(x, int | float) and not isinstance(x, bool) for x in raw):
+            raise FieldError(f"field {path!r} is not numeric")
+        return tuple(float(x) for x in raw)
 
     def collect(topic: str, time: int, message: Any) -> None:
         if message is LOST:
@@ -442,8 +686,8 @@ def _read_transforms(
                     str(get_field(transform, "header.frame_id")),
                     str(get_field(transform, "child_frame_id")),
                     stamp_ns(get_field(transform, "header"), time),
-                    vector(transform, "transform.translation"),
-                    quaternion(transform, "transform.rotation"),
+                    numbers(transform, "transform.translation", "xyz"),
+                    numbers(transform, "transform.rotation", "xyzw"),
                     static,
                 )
         except FieldError as error:
@@ -452,7 +696,11 @@ def _read_transforms(
             ) from None
 
     note = recording.read(list(profile.tf_topics), collect, salvage)
-    return collector.buffer(round(profile.tf_tolerance * 1e9)), note
+    try:
+        buffer = collector.buffer(round(profile.tf_tolerance * 1e9))
+    except TreeError as error:
+        raise InputError(recording.source, f"{', '.join(profile.tf_topics)}: {error}") from None
+    return buffer, note, collector
 
 
 def _experiences(
@@ -465,7 +713,9 @@ def _experiences(
         nearest = int(np.argmin(np.linalg.norm((low + high) / 2, axis=1)))
         boxes[row] = (*low[nearest], *high[nearest])
     experiences = Experiences(
-        episode_id=np.array([f"{recording.name}-{a.index:05d}" for a in attempts], dtype=object),
+        episode_id=np.array(
+            [f"{recording.episode_prefix()}-{a.index:05d}" for a in attempts], dtype=object
+        ),
         stamp=np.array([a.time for a in attempts], dtype=np.int64).astype("datetime64[ns]"),
         action=np.full(n, profile.action, dtype=object),
         object_type=np.full(n, profile.object_type, dtype=object),

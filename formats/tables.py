@@ -1,9 +1,11 @@
-"""Result tables that are not experiences or diagnoses (sweeps): Parquet or CSV by ending."""
+"""Result tables that are not experiences or diagnoses (sweeps): Parquet or CSV by ending; and
+the text forms every table shares (CSV, stamps as RFC 3339 text)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 
 from .atomic import atomic_output
@@ -12,19 +14,56 @@ from .atomic import atomic_output
 TABLE_SUFFIXES = (".parquet", ".csv")
 
 
+def rfc3339(ns: np.ndarray) -> np.ndarray:
+    """Nanosecond stamps (int64 since the epoch, UTC) as RFC 3339 text with nine fractional
+    digits, ``2026-02-10T14:10:14.012999999Z``: what the column holds, to the nanosecond."""
+    return np.char.add(np.datetime_as_string(np.asarray(ns, dtype="datetime64[ns]"), "ns"), "Z")
+
+
+def stamps_as_text(table: pa.Table) -> pa.Table:
+    """The table with each timestamp column as RFC 3339 strings (nulls stay null), for the
+    text outputs (JSON Lines, CSV): Python's datetime holds only microseconds, and a recorded
+    header stamp is rarely a whole microsecond."""
+    for index, name in enumerate(table.column_names):
+        column = table.column(name)
+        if not pa.types.is_timestamp(column.type):
+            continue
+        ns = column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64())
+        valid = ns.is_valid().to_numpy(zero_copy_only=False)
+        values = ns.fill_null(0).to_numpy()
+        text = pa.array(rfc3339(values).tolist(), pa.string(), mask=~valid)
+        table = table.set_column(index, name, text)
+    return table
+
+
+def write_csv(target: str | Path, table: pa.Table) -> None:
+    """CSV, atomically: list columns joined by ``;`` (CSV has no lists), stamps as RFC 3339."""
+    import pyarrow.compute as pc
+    import pyarrow.csv as csv
+
+    table = stamps_as_text(table)
+    columns = []
+    for name in table.column_names:
+        column = table.column(name)
+        if pa.types.is_list(column.type):
+            column = pc.binary_join(pc.cast(column, pa.list_(pa.string())), ";")
+        columns.append(column)
+    flat = pa.table(columns, names=table.column_names)
+    with atomic_output(target) as temporary:
+        csv.write_csv(flat, temporary)
+
+
 def write_table(target: str | Path, table: pa.Table, like: str | Path | None = None) -> None:
     """Write ``table`` atomically as Parquet, or as CSV when ``target`` (or ``like``, when the
     target is a temporary file) ends in ``.csv``."""
     target = Path(target)
+    if Path(like or target).suffix.lower() == ".csv":
+        write_csv(target, table)
+        return
+    import pyarrow.parquet as pq
+
     with atomic_output(target) as temporary:
-        if Path(like or target).suffix.lower() == ".csv":
-            import pyarrow.csv as csv
-
-            csv.write_csv(table, temporary)
-        else:
-            import pyarrow.parquet as pq
-
-            pq.write_table(table, temporary)
+        pq.write_table(table, temporary)
 
 
 def sweep_table(rows) -> pa.Table:

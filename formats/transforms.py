@@ -13,13 +13,32 @@ at 50-100 Hz), so :class:`TransformCollector` keeps, per edge, only the samples 
 stamps that will be looked up: memory grows with the number of queries, not the recording's
 length, and the lookups are the ones the full sample set would give.
 
+The tree is the one tf2 would keep, checked once, when the buffer is built
+(:meth:`TransformCollector.buffer`):
+
+- **One parent per frame.** A child frame published under two parents (static or moving) is a
+  :class:`TreeError` naming the frame and its parents (tf2 would switch between them).
+- **No cycle.** Parent links that close a loop are a :class:`TreeError` naming its frames in
+  order.
+- **Samples tf2 ignores are dropped and counted** (:attr:`TransformCollector.dropped`), never
+  used: an empty frame id, a frame as its own parent, NaN or infinity, a translation farther
+  than :data:`MAX_TRANSLATION` from the parent, or a quaternion whose squared norm is
+  :data:`QUATERNION_TOLERANCE` or more from 1 (tf2's rule in ``BufferCore::setTransform``; an
+  all-zero quaternion is one of them).
+- **A static edge republished with a new value** (a new camera calibration) takes the new value
+  from the new sample's stamp on (its header stamp, or its log time when that is zero); the
+  first value also holds before it was published, as a latched static transform does. A
+  republished value equal to the one in force is merged into it, so memory grows with the
+  number of changes, not of messages.
+
 Quaternions and slerp come from :mod:`scipy.spatial.transform`; stamps are integer nanoseconds.
 """
 
 from __future__ import annotations
 
 import bisect
-from collections import deque
+import math
+from collections import Counter, deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -73,17 +92,71 @@ class Transforms:
 
 
 def quaternions(xyzw: np.ndarray) -> Rotation:
-    """Rotations from (n, 4) quaternions (x, y, z, w); all zeros (an unset field) is identity."""
+    """Rotations from (n, 4) quaternions (x, y, z, w); all zeros (an unset field) is identity.
+
+    For orientations of detected boxes, which detectors leave unset; a TF sample with an all-zero
+    quaternion is no rotation and is dropped instead (:func:`rejected`).
+    """
     xyzw = np.array(xyzw, dtype=float).reshape(-1, 4)
     unset = ~np.any(xyzw, axis=1)
     xyzw[unset] = (0.0, 0.0, 0.0, 1.0)
     return Rotation.from_quat(xyzw)
 
 
+#: tf2 ignores a transform whose quaternion's squared norm differs from 1 by this or more
+#: (``QUATERNION_NORMALIZATION_TOLERANCE = 10e-3`` in geometry2's ``tf2/src/buffer_core.cpp``,
+#: ``BufferCore::setTransformImpl``, ROS 1 and ROS 2 alike).
+QUATERNION_TOLERANCE = 1e-2
+
+#: A translation longer than this (m) is no pose of a frame relative to its parent. tf2 itself
+#: rejects only NaN; this bound stops a corrupt 1e308 while keeping every frame a robot on or
+#: around the Earth uses (REP 105's ``earth`` frame is about 6.4e6 m from the Earth's centre,
+#: UTM northings reach 1e7 m).
+MAX_TRANSLATION = 1e9
+
+#: Why a TF sample was dropped: key -> what the sample had, completing "samples with ...".
+DROP_REASONS = {
+    "no_frame": "an empty frame id",
+    "self": "a frame as its own parent",
+    "not_finite": "NaN or infinity",
+    "far": "a translation longer than 1e9 m",
+    "quaternion": f"a quaternion whose squared norm is {QUATERNION_TOLERANCE:g} or more from 1",
+}
+
+
+def rejected(
+    parent: str,
+    child: str,
+    translation: tuple[float, float, float],
+    quaternion: tuple[float, float, float, float],
+) -> str | None:
+    """Why tf2 would not keep this sample (a key of :data:`DROP_REASONS`), or None.
+
+    ``parent`` and ``child`` as :func:`normalise_frame` leaves them; ``translation`` in m.
+    """
+    if not parent or not child:
+        return "no_frame"
+    if parent == child:
+        return "self"
+    if not all(math.isfinite(v) for v in (*translation, *quaternion)):
+        return "not_finite"
+    x, y, z = translation
+    if x * x + y * y + z * z > MAX_TRANSLATION**2:
+        return "far"
+    qx, qy, qz, qw = quaternion
+    if not abs(qx * qx + qy * qy + qz * qz + qw * qw - 1.0) < QUATERNION_TOLERANCE:
+        return "quaternion"
+    return None
+
+
+class TreeError(ValueError):
+    """The transforms do not form a tree tf2 would keep: a frame with two parents, a cycle."""
+
+
 @dataclass(frozen=True)
 class EdgeSamples:
-    """Samples of one edge, sorted by stamp: stamps (n,) ns, translations (n, 3), quaternions
-    (n, 4) x, y, z, w."""
+    """Samples of one edge, sorted by stamp: stamps (n,) ns, translations (n, 3) m, rotations
+    (n). For a static edge, the values in force from each stamp on (the first also before)."""
 
     stamps: np.ndarray
     translations: np.ndarray
@@ -96,16 +169,17 @@ class TransformBuffer:
     Parameters
     ----------
     static : dict
-        ``(parent, child) -> (translation (3,), quaternion (4,))``, valid at all times.
+        ``(parent, child) -> EdgeSamples``: each value holds from its stamp until the next one;
+        the first also before its stamp.
     dynamic : dict
-        ``(parent, child) -> EdgeSamples``.
+        ``(parent, child) -> EdgeSamples``, interpolated between samples.
     tolerance_ns : int
         How far outside an edge's samples a stamp may lie and still take the nearest sample.
     """
 
     def __init__(
         self,
-        static: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]],
+        static: dict[tuple[str, str], EdgeSamples],
         dynamic: dict[tuple[str, str], EdgeSamples],
         tolerance_ns: int,
     ) -> None:
@@ -113,7 +187,7 @@ class TransformBuffer:
         self._dynamic = dynamic
         self._tolerance = int(tolerance_ns)
         self._neighbours: dict[str, list[str]] = {}
-        for parent, child in [*static, *dynamic]:
+        for parent, child in dict.fromkeys([*static, *dynamic]):
             self._neighbours.setdefault(parent, []).append(child)
             self._neighbours.setdefault(child, []).append(parent)
         self._slerps: dict[tuple[str, str], Slerp] = {}
@@ -184,10 +258,11 @@ class TransformBuffer:
         n = len(stamps)
         samples = self._dynamic.get((parent, child))
         if samples is None:
-            translation, quaternion = self._static[(parent, child)]
-            return Transforms(
-                quaternions(np.tile(quaternion, (n, 1))), np.tile(translation, (n, 1))
-            ), {}
+            static = self._static[(parent, child)]
+            # The value published last at or before each stamp; the first one before them all.
+            k = np.searchsorted(static.stamps, stamps, side="right") - 1
+            k = np.clip(k, 0, len(static.stamps) - 1)
+            return Transforms(static.rotations[k], static.translations[k]), {}
         first, last = int(samples.stamps[0]), int(samples.stamps[-1])
         failed: dict[int, str] = {}
         for i, stamp in enumerate(stamps):
@@ -216,20 +291,72 @@ class TransformBuffer:
         return Transforms(slerp(at), translation), failed
 
 
+Edge = tuple[str, str]
+#: A transform's value: (translation (x, y, z) m, quaternion (x, y, z, w)).
+Value = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+@dataclass(frozen=True)
+class Link:
+    """One frame of the tree and its parent (None: a root, the parent of others only).
+
+    ``kind``: ``static`` (``/tf_static``), ``moving`` (``/tf``) or ``root``. ``samples``: the
+    samples kept (after the dropped ones), ``first``/``last``: their stamps, ns. ``reaches``: a
+    chain of transforms connects the frame to the frame asked about (the profile's).
+    """
+
+    frame: str
+    parent: str | None
+    kind: str
+    samples: int
+    first: int | None
+    last: int | None
+    reaches: bool
+
+
+@dataclass(frozen=True)
+class StaticChange:
+    """A static edge that took more than one value: the stamps (ns) from which each applies
+    (the first: when the first value was published; it also holds before)."""
+
+    parent: str
+    child: str
+    stamps: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class TreeSummary:
+    """What a recording's transforms hold, for ``info``: the links (one per frame and parent,
+    roots too), the static edges that changed, the samples dropped (reason key -> count, and a
+    sentence), and what makes it no tree tf2 would keep (None when it is one)."""
+
+    links: tuple[Link, ...]
+    static_changes: tuple[StaticChange, ...]
+    dropped: dict[str, int]
+    dropped_why: str
+    problem: str | None
+
+
 class TransformCollector:
     """Gathers a recording's transforms, keeping per edge only what lookups at ``queries`` need.
 
     The stamps to be looked up split time into buckets (q_{j-1}, q_j]. Of the samples of one
     edge in one bucket only the earliest (the sample after q_{j-1}) and the latest (the sample
     at or before q_j) can bracket a query, so only those two are kept; the first and last
-    samples of the edge are among them, for the tolerance check.
+    samples of the edge are among them, for the tolerance check. A static edge keeps its
+    changes of value only. Samples tf2 would ignore are counted in :attr:`dropped` (reason key
+    of :data:`DROP_REASONS` -> count) and kept nowhere.
     """
 
     def __init__(self, queries: np.ndarray) -> None:
         self._queries = sorted({int(q) for q in queries})
-        self._static: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        # (parent, child) -> [[stamp, value], ...] sorted by stamp, no two neighbours equal.
+        self._static: dict[Edge, list[list]] = {}
         # (parent, child) -> {bucket: [(stamp, t, q) earliest, (stamp, t, q) latest]}
-        self._dynamic: dict[tuple[str, str], dict[int, list]] = {}
+        self._dynamic: dict[Edge, dict[int, list]] = {}
+        self._samples: Counter[Edge] = Counter()  # samples kept per edge, counted only
+        self.dropped: Counter[str] = Counter()
+        self._first_dropped: dict[str, str] = {}  # reason -> the first such sample, in words
 
     def add(
         self,
@@ -239,26 +366,124 @@ class TransformCollector:
         translation: tuple[float, float, float],
         quaternion: tuple[float, float, float, float],
         static: bool,
-    ) -> None:
-        """One transform: the pose of ``child`` in ``parent`` at ``stamp`` (ns)."""
+    ) -> bool:
+        """One transform: the pose of ``child`` in ``parent`` at ``stamp`` (ns).
+
+        Returns False (and counts it) for a sample tf2 would ignore (:func:`rejected`).
+        """
         edge = (normalise_frame(parent), normalise_frame(child))
+        why = rejected(*edge, translation, quaternion)
+        if why is not None:
+            self.dropped[why] += 1
+            self._first_dropped.setdefault(
+                why, f"{edge[0]!r} -> {edge[1]!r} at stamp {seconds(stamp)}"
+            )
+            return False
+        self._samples[edge] += 1
         if static:
-            # /tf_static is latched: a later message replaces the edge.
-            self._static[edge] = (np.array(translation), np.array(quaternion))
-            return
+            value = (tuple(map(float, translation)), tuple(map(float, quaternion)))
+            self._add_static(edge, stamp, value)
+            return True
         sample = (stamp, translation, quaternion)
         bucket = bisect.bisect_left(self._queries, stamp)
         buckets = self._dynamic.setdefault(edge, {})
         kept = buckets.get(bucket)
         if kept is None:
             buckets[bucket] = [sample, sample]
-            return
+            return True
         if stamp < kept[0][0]:
             kept[0] = sample
         if stamp >= kept[1][0]:
             kept[1] = sample
+        return True
+
+    def _add_static(self, edge: Edge, stamp: int, value: Value) -> None:
+        """A static value from ``stamp`` on; only changes of value are kept."""
+        changes = self._static.setdefault(edge, [])
+        i = bisect.bisect_right([c[0] for c in changes], stamp)  # changes[:i] are at or before
+        if i and changes[i - 1][0] == stamp:  # the same stamp published twice: the later one
+            changes[i - 1][1] = value
+            i -= 1
+        elif changes and changes[max(i - 1, 0)][1] == value:  # the value already in force
+            if i == 0:
+                changes[0][0] = stamp  # published earlier than seen so far
+            return
+        else:
+            changes.insert(i, [stamp, value])
+        # Merge with the neighbours that now hold the same value.
+        if i + 1 < len(changes) and changes[i + 1][1] == changes[i][1]:
+            del changes[i + 1]
+        if i > 0 and changes[i - 1][1] == changes[i][1]:
+            del changes[i]
+
+    @property
+    def dropped_why(self) -> str:
+        """The dropped samples in words ("" when none), each reason with its first sample."""
+        if not self.dropped:
+            return ""
+        parts = [
+            f"{count} with {DROP_REASONS[why]} (first {self._first_dropped[why]})"
+            for why, count in sorted(self.dropped.items(), key=lambda item: -item[1])
+        ]
+        total = sum(self.dropped.values())
+        return f"{total} TF sample{'s' if total > 1 else ''} dropped, as tf2 would: " + "; ".join(
+            parts
+        )
+
+    def _edges(self) -> dict[Edge, bool]:
+        """Every edge, and whether it is static (an edge on both /tf and /tf_static moves)."""
+        edges = {edge: True for edge in self._static}
+        edges.update(dict.fromkeys(self._dynamic, False))
+        return edges
+
+    def _span(self, edge: Edge) -> tuple[int, int]:
+        """The first and last stamps (ns) of an edge's samples."""
+        if edge in self._dynamic:
+            kept = self._dynamic[edge].values()
+            return min(k[0][0] for k in kept), max(k[1][0] for k in kept)
+        changes = self._static[edge]
+        return changes[0][0], changes[-1][0]
+
+    def check(self) -> None:
+        """Raise :class:`TreeError` unless every frame has one parent and no parents loop."""
+        edges = self._edges()
+        parents: dict[str, list[str]] = {}
+        for parent, child in sorted(edges):
+            parents.setdefault(child, []).append(parent)
+        for child, of in sorted(parents.items()):
+            if len(of) > 1:
+                listed = [
+                    f"{p!r} ({'static' if edges[(p, child)] else 'moving'}, from stamp "
+                    f"{seconds(self._span((p, child))[0])})"
+                    for p in of
+                ]
+                count = "two" if len(of) == 2 else str(len(of))
+                raise TreeError(
+                    f"frame {child!r} has {count} parents: {', '.join(listed[:-1])} and "
+                    f"{listed[-1]}; tf2 keeps one parent per frame"
+                )
+        parent_of = {child: of[0] for child, of in parents.items()}
+        done: set[str] = set()
+        for start in sorted(parent_of):
+            walked: dict[str, int] = {}  # frame -> its place on the walk up from start
+            frame = start
+            while frame in parent_of and frame not in done:
+                if frame in walked:
+                    loop = list(walked)[walked[frame] :][::-1]  # parent -> child order
+                    first = loop.index(min(loop))
+                    loop = loop[first:] + loop[:first]
+                    names = " -> ".join(repr(f) for f in [*loop, loop[0]])
+                    raise TreeError(
+                        f"the transform tree has a cycle: {names} (each frame the parent of "
+                        "the next); tf2 needs a tree"
+                    )
+                walked[frame] = len(walked)
+                frame = parent_of[frame]
+            done.update(walked)
 
     def buffer(self, tolerance_ns: int) -> TransformBuffer:
+        """The buffer for lookups; :class:`TreeError` if the transforms form no tree."""
+        self.check()
         dynamic = {}
         for edge, buckets in self._dynamic.items():
             by_stamp: dict[int, tuple] = {}
@@ -269,6 +494,71 @@ class TransformCollector:
             dynamic[edge] = EdgeSamples(
                 stamps=np.array(stamps, dtype=np.int64),
                 translations=np.array([by_stamp[s][1] for s in stamps], dtype=float),
-                rotations=quaternions(np.array([by_stamp[s][2] for s in stamps], dtype=float)),
+                rotations=Rotation.from_quat(np.array([by_stamp[s][2] for s in stamps])),
             )
-        return TransformBuffer(self._static, dynamic, tolerance_ns)
+        static = {
+            edge: EdgeSamples(
+                stamps=np.array([c[0] for c in changes], dtype=np.int64),
+                translations=np.array([c[1][0] for c in changes], dtype=float),
+                rotations=Rotation.from_quat(np.array([c[1][1] for c in changes], dtype=float)),
+            )
+            for edge, changes in self._static.items()
+        }
+        return TransformBuffer(static, dynamic, tolerance_ns)
+
+    def summary(self, frame: str) -> TreeSummary:
+        """The tree as collected, for a description: links, whether each reaches ``frame``,
+        static changes, dropped samples, and the :class:`TreeError` it would raise, in words."""
+        edges = self._edges()
+        neighbours: dict[str, set[str]] = {}
+        for parent, child in edges:
+            neighbours.setdefault(parent, set()).add(child)
+            neighbours.setdefault(child, set()).add(parent)
+        frame = normalise_frame(frame)
+        reached, queue = {frame}, deque([frame])
+        while queue:
+            for neighbour in neighbours.get(queue.popleft(), ()):
+                if neighbour not in reached:
+                    reached.add(neighbour)
+                    queue.append(neighbour)
+        children = {child for _, child in edges}
+        links = [
+            Link(
+                child,
+                parent,
+                "static" if static else "moving",
+                self._samples[(parent, child)],
+                *self._span((parent, child)),
+                child in reached,
+            )
+            for (parent, child), static in edges.items()
+        ]
+        links += [
+            Link(root, None, "root", 0, None, None, root in reached)
+            for root in {parent for parent, _ in edges} - children
+        ]
+        # Each root, then the frames below it, depth first (siblings by name); frames on a
+        # cycle, which no root reaches, last.
+        below: dict[str | None, list[Link]] = {}
+        for link in sorted(links, key=lambda link: link.frame):
+            below.setdefault(link.parent, []).append(link)
+        ordered: list[Link] = []
+        stack = below.get(None, [])[::-1]
+        while stack:
+            link = stack.pop()
+            if link in ordered:  # a frame with two parents, reached twice
+                continue
+            ordered.append(link)
+            stack += below.get(link.frame, [])[::-1]
+        links = ordered + sorted(set(links) - set(ordered), key=lambda k: (k.frame, k.parent))
+        changes = tuple(
+            StaticChange(parent, child, tuple(c[0] for c in self._static[(parent, child)]))
+            for parent, child in sorted(self._static)
+            if len(self._static[(parent, child)]) > 1
+        )
+        try:
+            self.check()
+            problem = None
+        except TreeError as error:
+            problem = str(error)
+        return TreeSummary(tuple(links), changes, dict(self.dropped), self.dropped_why, problem)

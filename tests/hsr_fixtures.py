@@ -611,12 +611,14 @@ def expected_rows(
 ) -> tuple[list[dict], int]:
     """The experience rows in ``frame`` (default: the profile's), attempts without outcome or
     transform left out, and the number left out as untransformable (what ``--salvage`` skips).
+    Episode ids are ``<stem>-<start>-<goal number>``, the start the recording's first message.
 
     Each goal and detection is moved at its own stamp with :func:`lookup` (``tolerance`` in
     seconds); the handle is the box whose axis-aligned box, in ``frame``, has the nearest centre.
     """
     frame = frame or session.topics.frame
     grasps = session.grasps
+    prefix = f"{stem}-{F.start_stamp(messages(session)[0].log_time)}"  # the first message's
     rows, untransformable = [], 0
     for i, grasp in enumerate(grasps):
         try:
@@ -636,7 +638,7 @@ def expected_rows(
         box = boxes[int(np.argmin(norms))]
         rows.append(
             {
-                "episode_id": f"{stem}-{i:05d}",
+                "episode_id": f"{prefix}-{i:05d}",
                 "stamp": goal_log_ns(grasps, i),
                 "action": "grasp_handle",
                 "object_type": "DrawerHandle",

@@ -25,6 +25,7 @@ import json
 import math
 import shutil
 import sys
+import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -260,8 +261,25 @@ def nearest(handles: Sequence[Handle]) -> Handle:
     return handles[int(np.argmin(norms))]
 
 
-def expected_rows(attempts: Sequence[Attempt], stem: str, first_index: int = 0) -> list[dict]:
-    """The experience rows of a recording, in goal order (attempts without outcome left out)."""
+def start_stamp(first_log_ns: int) -> str:
+    """A recording's start in its episode ids: the UTC second of its first message."""
+    return time.strftime("%Y%m%dT%H%M%S", time.gmtime(first_log_ns // 10**9))
+
+
+def episode_id(stem: str, attempts: Sequence[Attempt], index: int) -> str:
+    """The id of goal ``index`` of a recording of the attempts' timeline named ``stem``."""
+    return f"{stem}-{start_stamp(timeline(attempts)[0].log_time)}-{index:05d}"
+
+
+def expected_rows(
+    attempts: Sequence[Attempt], stem: str, first_index: int = 0, start: int | None = None
+) -> list[dict]:
+    """The experience rows of a recording, in goal order (attempts without outcome left out).
+
+    Episode ids are ``<stem>-<start>-<goal number>``, the start (:func:`start_stamp`) from
+    ``start`` (ns), by default the first message of the attempts' timeline.
+    """
+    prefix = f"{stem}-{start_stamp(timeline(attempts)[0].log_time if start is None else start)}"
     rows = []
     for offset, attempt in enumerate(attempts):
         index = first_index + offset
@@ -272,7 +290,7 @@ def expected_rows(attempts: Sequence[Attempt], stem: str, first_index: int = 0) 
         hi = [c + s / 2 for c, s in zip(handle.centre, handle.size, strict=True)]
         rows.append(
             {
-                "episode_id": f"{stem}-{index:05d}",
+                "episode_id": f"{prefix}-{index:05d}",
                 "stamp": goal_time(index),
                 "action": "grasp_handle",
                 "object_type": "DrawerHandle",

@@ -19,7 +19,6 @@ independent ones of a stage run together.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -33,6 +32,7 @@ import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
 from mcap.writer import Writer as McapWriter
+from recording_copies import mcap_start, shifted_mcap, start_stamp
 
 SEED = "3"
 EPISODES = 40
@@ -285,11 +285,15 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
                 "simulate", "-o", "logs/day1/grasps.mcap", "--episodes", "5", "--seed", "1"
             ),
             "day2": job(
-                "simulate", "-o", "logs/day2/grasps.mcap", "--episodes", "5", "--seed", "2"
+                "simulate", "-o", "day2_as_simulated.mcap", "--episodes", "5", "--seed", "2"
             ),
         },
     )
     _check(results, "simulate", "day1", "day2")
+    # Day 2 recorded a day later (simulate starts every recording at one time).
+    shifted_mcap(
+        folder / "day2_as_simulated.mcap", folder / "logs/day2/grasps.mcap", 86_400 * 10**9
+    )
 
     simulated = pq.read_table(folder / "s.parquet")
     rewritten = {
@@ -409,11 +413,12 @@ def test_same_named_recordings_get_distinct_episode_ids(runs: Runs) -> None:
     assert summary["experiences"] == 10
     ids = runs.table("days.parquet").column("episode_id").to_pylist()
     assert len(set(ids)) == 10
-    # The same name in two folders: each gets its recording's content hash, not its folder, so
-    # ids do not depend on how the inputs were named.
+    # The same name in two folders: told apart by their starts (as ``mcap info`` shows them),
+    # not their folders, so ids depend neither on how the inputs were named nor on what else
+    # is read.
     for day in ("day1", "day2"):
-        digest = hashlib.sha256(runs.path(f"logs/{day}/grasps.mcap").read_bytes()).hexdigest()
-        assert sum(i.startswith(f"grasps-{digest[:8]}-") for i in ids) == 5, ids
+        start = start_stamp(mcap_start(runs.path(f"logs/{day}/grasps.mcap")))
+        assert sum(i.startswith(f"grasps-{start}-") for i in ids) == 5, ids
 
 
 # ---------------------------------------------------------------------------------------------

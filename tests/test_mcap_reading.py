@@ -286,7 +286,7 @@ def test_extract_gives_exactly_the_recorded_attempts(world: World, case: str) ->
     expected = F.expected_rows(attempts, stem)
     assert_same_rows(run.rows(), expected, case, TOLERANCE)
     assert summary["experiences"] == len(expected), summary
-    assert summary["skipped_without_outcome"] == F.skipped_without_outcome(attempts), summary
+    assert summary["skipped"]["without_outcome"] == F.skipped_without_outcome(attempts), summary
 
 
 def test_message_compressed_bag_is_read_or_refused_clearly(world: World) -> None:
@@ -308,10 +308,10 @@ def test_message_compressed_bag_is_read_or_refused_clearly(world: World) -> None
 def test_a_bag_split_mid_attempt_pairs_across_files(world: World) -> None:
     """Goal 5 is in ``_0.mcap``, its outcome and annotation in ``_1.mcap``; ids run on."""
     rows = {row["episode_id"]: row for row in world.runs["rosbag2_split"].rows()}
-    row = rows.get("hsr_session_split-00005")
+    row = rows.get(F.episode_id("hsr_session_split", F.ROS2_ATTEMPTS, 5))
     assert row is not None, sorted(rows)
     assert row["success"] is False and row["failure_relations"] == ["behind_y"]
-    assert "hsr_session_split-00009" in rows
+    assert F.episode_id("hsr_session_split", F.ROS2_ATTEMPTS, 9) in rows
 
 
 def test_a_detection_after_the_goal_is_not_used(world: World) -> None:
@@ -321,7 +321,7 @@ def test_a_detection_after_the_goal_is_not_used(world: World) -> None:
         ("json", "json_session", F.JSON_ATTEMPTS, 0),
     ):
         rows = {row["episode_id"]: row for row in world.runs[run].rows()}
-        row = rows[f"{stem}-{index:05d}"]
+        row = rows[F.episode_id(stem, attempts, index)]
         handle = attempts[index].handles[0]
         assert attempts[index].late is not None
         got = [(row[f"handle_min_{a}"] + row[f"handle_max_{a}"]) / 2 for a in "xyz"]
@@ -334,7 +334,7 @@ def test_the_nearer_of_two_handles_is_used_wherever_it_is_listed(world: World) -
     for index, listed in ((1, 1), (5, 0)):
         attempt = F.ROS2_ATTEMPTS[index]
         assert F.nearest(attempt.handles) is attempt.handles[listed]
-        row = rows[f"hsr_session_ros2-{index:05d}"]
+        row = rows[F.episode_id("hsr_session_ros2", F.ROS2_ATTEMPTS, index)]
         centre = [(row[f"handle_min_{a}"] + row[f"handle_max_{a}"]) / 2 for a in "xyz"]
         assert centre == pytest.approx(list(attempt.handles[listed].centre), abs=TOLERANCE)
 
@@ -343,9 +343,9 @@ def test_goal_without_outcome_is_skipped_but_keeps_its_index(world: World) -> No
     """Goal 3 of the ROS 2 bag has no outcome: no row, counted, and goal 4 is still ``-00004``."""
     run = world.runs["rosbag2"]
     ids = {row["episode_id"] for row in run.rows()}
-    assert "hsr_session_ros2-00003" not in ids
-    assert "hsr_session_ros2-00004" in ids
-    assert run.summary()["skipped_without_outcome"] == 1
+    assert F.episode_id("hsr_session_ros2", F.ROS2_ATTEMPTS, 3) not in ids
+    assert F.episode_id("hsr_session_ros2", F.ROS2_ATTEMPTS, 4) in ids
+    assert run.summary()["skipped"]["without_outcome"] == 1
 
 
 def test_stamp_is_the_goal_log_time_not_the_header_stamp(world: World) -> None:
@@ -367,7 +367,7 @@ def test_mixed_folder_bag_json_and_parquet(world: World) -> None:
     )
     assert_same_rows(read_rows(run.output), expected, "mixed inputs", TOLERANCE)
     assert summary["experiences"] == len(expected)
-    assert summary["skipped_without_outcome"] == 2  # one in the bag, one in the JSON file
+    assert summary["skipped"]["without_outcome"] == 2  # one in the bag, one in the JSON file
 
 
 @pytest.mark.parametrize(
@@ -460,7 +460,7 @@ def test_salvage_of_a_file_cut_in_its_summary_gives_everything(world: World) -> 
     assert_same_rows(
         rows, F.expected_rows(F.ROS2_ATTEMPTS, "cut_summary"), "summary cut", TOLERANCE
     )
-    assert summary["skipped_without_outcome"] == 1
+    assert summary["skipped"]["without_outcome"] == 1
     assert "cut_summary.mcap" in run.stderr
 
 
@@ -468,7 +468,7 @@ def _corrupt_expected() -> list[dict]:
     return [
         row
         for row in F.expected_rows(F.ROS1_ATTEMPTS, "corrupt_chunk")
-        if row["episode_id"] != f"corrupt_chunk-{F.CORRUPTED_ATTEMPT:05d}"
+        if row["episode_id"] != F.episode_id("corrupt_chunk", F.ROS1_ATTEMPTS, F.CORRUPTED_ATTEMPT)
     ]
 
 

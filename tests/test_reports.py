@@ -184,8 +184,9 @@ def test_info_on_each_kind_of_file(work: Path) -> None:
     assert diagnoses["kind"] == "diagnoses" and diagnoses["failures"] == 86
     assert diagnoses["made_with"]["runs"] == [5]
     assert synthetic["kind"] == "synthetic" and synthetic["synthetic"] == synthetic["rows"] == 86
-    plain = run(work, "info", *paths)
-    assert "100 attempts, 86 failures" in plain.stderr and "/grasp_handle/goal_pose" in plain.stderr
+    plain = run(work, "info", *paths)  # the description is the output: on stdout
+    assert plain.returncode == 0 and plain.stderr == "", plain.stderr
+    assert "100 attempts, 86 failures" in plain.stdout and "/grasp_handle/goal_pose" in plain.stdout
 
 
 def test_run_is_the_nightly_pipeline_in_one_pass(work: Path) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import sqlite3
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -562,8 +563,8 @@ def test_extract_gives_the_base_link_values_of_the_moving_robot(world: World, ca
     want = expected(case)
     assert_same_rows(rows, want, case, TOLERANCE)
     assert summary["experiences"] == len(want)
-    assert summary["skipped_without_outcome"] == H.skipped_without_outcome(H.SESSION) == 1
-    assert summary.get("skipped_untransformable", 0) == 0
+    assert summary["skipped"]["without_outcome"] == H.skipped_without_outcome(H.SESSION) == 1
+    assert summary["skipped"]["untransformable"] == 0
 
 
 def test_bag_db3_and_mcap_folders_give_identical_experiences(world: World) -> None:
@@ -573,11 +574,14 @@ def test_bag_db3_and_mcap_folders_give_identical_experiences(world: World) -> No
         case: without_prefix(extracted(world, case)[1]) for case in ("bag", "db3", "mcap_folder")
     }
     assert tables["bag"] == tables["db3"] == tables["mcap_folder"]
+    # <name>-<start>-<goal>: the start is the UTC second of the recording's first message.
+    first = H.messages(H.SESSION)[0].log_time
+    start = time.strftime("%Y%m%dT%H%M%S", time.gmtime(first // 10**9))
     assert [r["episode_id"] for r in extracted(world, "bag")[1]][:2] == [
-        "hsr_session-00000",
-        "hsr_session-00001",
+        f"hsr_session-{start}-00000",
+        f"hsr_session-{start}-00001",
     ]
-    assert extracted(world, "db3")[1][0]["episode_id"] == "hsr_session_sqlite-00000"
+    assert extracted(world, "db3")[1][0]["episode_id"] == f"hsr_session_sqlite-{start}-00000"
 
 
 def test_a_bag_a_db3_folder_and_a_parquet_in_one_call(world: World) -> None:
@@ -699,9 +703,9 @@ def test_salvage_skips_and_counts_untransformable_attempts(world, case, session,
     want, untransformable = H.expected_rows(session, stem)
     assert untransformable == 1
     assert_same_rows(rows, want, case, TOLERANCE)
-    assert summary["skipped_untransformable"] == 1
+    assert summary["skipped"]["untransformable"] == 1
     assert summary["experiences"] == len(want) == len(expected("bag")) - 1
-    assert summary["skipped_without_outcome"] == 1
+    assert summary["skipped"]["without_outcome"] == 1
 
 
 # --------------------------------------------------------------------------------------------

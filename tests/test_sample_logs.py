@@ -15,6 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 from cli_runner import job, only_json_line, run_all
 from mcap.reader import make_reader
+from recording_copies import mcap_start, start_stamp
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 PARQUET = SAMPLES / "handle_grasps.parquet"
@@ -84,13 +85,21 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     return folder, {name: only_json_line(result) for name, result in results.items()}
 
 
+def _with_start(ids: list[str]) -> list[str]:
+    """The table's ids (``handle_grasps-00007``) as the recording names them: with its start."""
+    start = start_stamp(mcap_start(MCAP))
+    return [i.replace("handle_grasps-", f"handle_grasps-{start}-", 1) for i in ids]
+
+
 def test_the_recording_holds_the_table(runs) -> None:
     folder, summaries = runs
     assert summaries["extract"]["experiences"] == 100
     extracted = pq.read_table(folder / "extracted.parquet").to_pydict()
     table = pq.read_table(PARQUET).to_pydict()
-    for name in ("episode_id", "stamp", "success", "failure_relations", "synthetic"):
+    for name in ("stamp", "success", "failure_relations", "synthetic"):
         assert extracted[name] == table[name], name
+    # The recording's ids carry its start (``mcap info``'s); the table's were made without it.
+    assert extracted["episode_id"] == _with_start(table["episode_id"])
     for name in [n for n in table if n.startswith(("gripper_", "handle_"))]:
         # The recording stores boxes as centre and size: equal to rounding.
         np.testing.assert_allclose(extracted[name], table[name], rtol=0, atol=1e-12)
@@ -107,7 +116,8 @@ def test_every_subcommand_gives_the_same_results_on_both(runs) -> None:
         }, command
     d_parquet = pq.read_table(folder / "d_parquet.parquet").to_pydict()
     d_mcap = pq.read_table(folder / "d_mcap.parquet").to_pydict()
-    assert d_parquet["episode_id"] == d_mcap["episode_id"]
+    # The same failures, keyed the same way for their random streams: the same diagnoses.
+    assert _with_start(d_parquet["episode_id"]) == d_mcap["episode_id"]
     assert d_parquet["relations"] == d_mcap["relations"]
     for axis in "xyz":
         np.testing.assert_allclose(

@@ -11,10 +11,10 @@ from pathlib import Path
 import pyarrow.parquet as pq
 import pytest
 from execmodel.formats.errors import InputError
-from execmodel.formats.logs import content_digest
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cli_runner import bad_input, job, run, run_process  # noqa: E402
+from recording_copies import mcap_start, shifted_mcap, start_stamp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs"
@@ -103,27 +103,40 @@ def test_a_days_failures_get_the_same_rows_alone_as_with_the_week(work: Path) ->
 
 
 def test_same_named_recordings_of_two_days_keep_their_rows(work: Path) -> None:
-    """day1/grasps.mcap read alone, or with day2/grasps.mcap (which gives both ids a digest):
-    the same diagnoses for day 1's failures, episode ids aside."""
-    for day, recording in (("day1", "robot-1.mcap"), ("day2", "robot-2.mcap")):
+    """day1/grasps.mcap read alone, or with day2/grasps.mcap (the same name, recorded a day
+    later): the same diagnoses for day 1's failures, episode ids included."""
+    for day in ("day1", "day2"):
         (work / day).mkdir(exist_ok=True)
-        shutil.copy(work / recording, work / day / "grasps.mcap")
+    shutil.copy(work / "robot-1.mcap", work / "day1" / "grasps.mcap")
+    shifted_mcap(work / "robot-2.mcap", work / "day2" / "grasps.mcap", 86_400 * 10**9)
     model = ("-m", "model.json", "--seed", "2")
     _bytes_of(work, "diagnose", "day1/grasps.mcap", *model, "-o", "day1.parquet")
     both = ("day2/grasps.mcap", "day1/grasps.mcap")
     _bytes_of(work, "diagnose", *both, *model, "-o", "days.parquet")
     alone = pq.read_table(work / "day1.parquet").to_pylist()
     together = pq.read_table(work / "days.parquet").to_pylist()
-    ids = {row["episode_id"] for row in alone}
-    assert ids and not ids & {row["episode_id"] for row in together}  # renamed with a digest
+    start = start_stamp(mcap_start(work / "day1" / "grasps.mcap"))
+    assert alone and all(r["episode_id"].startswith(f"grasps-{start}-") for r in alone)
+    assert len(together) > len(alone)
+    of_day1 = {r["episode_id"]: r for r in together}
+    assert [of_day1.get(r["episode_id"]) for r in alone] == alone
 
-    def without_id(row: dict) -> dict:
-        return {k: v for k, v in row.items() if k != "episode_id"}
 
-    digest = content_digest([work / "day1" / "grasps.mcap"])[:8]
-    of_day1 = {r["episode_id"]: without_id(r) for r in together}
-    renamed = [r["episode_id"].replace("grasps-", f"grasps-{digest}-") for r in alone]
-    assert [of_day1[i] for i in renamed] == [without_id(r) for r in alone]
+def test_two_recordings_of_one_name_and_start_are_refused_naming_both(work: Path) -> None:
+    """Other bytes, the same name and the same start second: the same ids, bad input naming
+    both files."""
+    for day, recording in (("same1", "robot-1.mcap"), ("same2", "robot-2.mcap")):
+        (work / day).mkdir(exist_ok=True)
+        shutil.copy(work / recording, work / day / "grasps.mcap")
+    assert (
+        mcap_start(work / "same1/grasps.mcap") // 10**9
+        == mcap_start(work / "same2/grasps.mcap") // 10**9
+    )
+    result = run(work, "extract", "same1", "same2/grasps.mcap", "-o", "same.parquet")
+    line = bad_input(result)
+    assert "duplicate episode_id" in line, line
+    assert "same1/grasps.mcap" in line and "same2/grasps.mcap" in line, line
+    assert not (work / "same.parquet").exists()
 
 
 def test_corrections_of_a_subset_are_the_same_alone(work: Path) -> None:
