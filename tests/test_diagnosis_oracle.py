@@ -4,31 +4,42 @@
 statistics instead of samples. The project requires that it keeps the output
 distribution of the published algorithm and that a test shows it against the plain one: this is
 that test. :func:`oracle_run` below is Algorithm 1 as the paper states it, one sample after the
-other, with no shortcut; both are run many times on handle-grasp scenarios and compared with
-two-sample statistics:
+other, with no shortcut, and with relations, preconditions, M and disjoint groups of its own
+(``tests/plain_handle_grasp.py``), not the product's. Both are run many times on handle-grasp
+scenarios and compared with two-sample statistics:
 
 * frequency of each relation in D, the updates' presence and the exhausted frequency: two-proportion
   z-test, a difference above ``Z_MAX`` = 4 pooled standard errors fails (two-sided p ~ 6e-5);
 * the joint distribution of D (which relations together): chi-square contingency test;
 * the number of expansions: difference of means above 4 standard errors, and a KS test;
-* the falsifying updates X per parameter, among the runs that have one: KS test.
+* the falsifying updates X per parameter, among the runs that have one: KS test;
+* what one run returns, taken together: the (D, expansions) pairs (chi-square), and X given D
+  (presence and KS, per D pattern seen 20 times on both sides).
+
+Besides, every single fast run must satisfy what Algorithm 1 guarantees of any run
+(:func:`run_inconsistencies`: X's entries violate relations of D, D's diagnosed-true relations
+have their X entry), and the stability wrapper must be, failure by failure and exactly, the plain
+aggregate of the runs it made (:func:`oracle_aggregate`, the reported expansions a median).
 
 Every p-value test fails below ``P_MIN`` = 1e-3. Seeds are fixed, so the test is deterministic. The
 negative controls at the end show that the same statistics detect plausible mistakes (no conflict
-rule, conflicts resolved once per round instead of per sample, first instead of smallest update).
+rule, conflicts resolved once per round instead of per sample, first instead of smallest update,
+each run given another run's X).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+import plain_handle_grasp as plain
 import pytest
 from execmodel.core.batch import FailureBatch
 from execmodel.core.diagnosis import (
     CHUNK_CELLS,
+    Diagnoses,
     RunResults,
     SearchParams,
     diagnose_failures,
@@ -40,9 +51,14 @@ from execmodel.core.streams import FailureStreams
 from scipy.stats import chi2_contingency, ks_2samp
 
 LIBRARY = HANDLE_GRASP
-THRESHOLDS = {"eps": 0.05}
-REQUIRED, EXPECTED = PreconditionSet(PAPER_PRECONDITIONS).masks(LIBRARY)
+THRESHOLDS = {"eps": plain.EPS}
+#: Columns of D: the product's relation order (names only; the oracle's relations, M, groups
+#: and masks are its own, tests/plain_handle_grasp.py).
 NAMES = LIBRARY.names
+#: The paper's preconditions: the oracle's masks, and the product's own for the fast side.
+REQUIRED, EXPECTED = plain.masks(plain.PAPER_PRECONDITIONS, NAMES)
+PRODUCT_REQUIRED, PRODUCT_EXPECTED = PreconditionSet(PAPER_PRECONDITIONS).masks(LIBRARY)
+N_PARAMETERS = 3
 #: Half sizes of a 3 cm deep, 12 cm wide, 2 cm high handle box (x, y, z), metres.
 HALF = np.array([0.015, 0.06, 0.01])
 #: 10% of the box size per axis.
@@ -84,10 +100,10 @@ def oracle_run(
     expansions = max_expansions, the growths it made).
     """
     n_rel = len(NAMES)
-    n_par = LIBRARY.n_parameters
-    parameter_of = LIBRARY.relation_parameters.tolist()
+    n_par = N_PARAMETERS
+    parameter_of = [plain.PARAMETER[name] for name in NAMES]
     diagnosed_true = (~expected).tolist()  # the value a diagnosed relation has
-    groups = [[LIBRARY.index(name) for name in group] for group in LIBRARY.disjoint_groups]
+    groups = [[NAMES.index(name) for name in group] for group in plain.GROUPS]
     sigma = np.asarray(search.sigma, dtype=float)
     k_max = search.samples
 
@@ -98,7 +114,7 @@ def oracle_run(
         samples = x[None, :] + sigma_round[None, :] * rng.standard_normal((k_max, n_par))
         # Evaluating the k_max samples in one call is only a faster spelling of evaluating them
         # one at a time: the loop below consumes them strictly in order.
-        values = LIBRARY.evaluate(samples, np.broadcast_to(half, samples.shape), THRESHOLDS)
+        values = plain.relations(samples, half, NAMES)
         candidates = (required[None, :] & (values != expected[None, :])).tolist()
         updates = (samples - x[None, :]).tolist()
         for k in range(k_max):
@@ -165,10 +181,11 @@ def oracle_runs(
 def oracle_aggregate(runs: RunResults, x: np.ndarray, n: int, alpha: float) -> dict:
     """The stability wrapper over groups of ``n`` consecutive oracle runs (one failure each):
     relations found in more than α of the runs; x_f per parameter is x plus the mean of that
-    parameter's updates over the runs that found an accepted relation on it (and kept an update).
+    parameter's updates over the runs that found an accepted relation on it (and kept an update);
+    the expansions are the median over the runs.
     """
     n_failures = len(runs.found) // n
-    parameter_of = LIBRARY.relation_parameters
+    parameter_of = np.array([plain.PARAMETER[name] for name in NAMES])
     support = np.zeros((n_failures, len(NAMES)))
     accepted = np.zeros((n_failures, len(NAMES)), dtype=bool)
     falsifying = np.tile(x, (n_failures, 1)).astype(float)
@@ -179,7 +196,7 @@ def oracle_aggregate(runs: RunResults, x: np.ndarray, n: int, alpha: float) -> d
         found, updates = runs.found[block], runs.updates[block]
         support[f] = found.mean(axis=0)
         accepted[f] = support[f] > alpha
-        for p in range(LIBRARY.n_parameters):
+        for p in range(N_PARAMETERS):
             on_p = accepted[f] & (parameter_of == p)
             values = [
                 updates[i, p]
@@ -188,7 +205,8 @@ def oracle_aggregate(runs: RunResults, x: np.ndarray, n: int, alpha: float) -> d
             ]
             if values:
                 falsifying[f, p] = x[p] + float(np.mean(values))
-        expansions[f] = np.median(runs.expansions[block])
+        # Diagnoses stores whole growths: a median between two counts is rounded down.
+        expansions[f] = math.floor(np.median(runs.expansions[block]))
         exhausted[f] = runs.exhausted[block].sum()
     return {
         "relations": accepted,
@@ -236,7 +254,8 @@ class Scenario:
     expansion: float = 0.05
     max_expansions: int = 200
     runs: int = 1000
-    required: tuple[bool, ...] = field(default=tuple(REQUIRED.tolist()))
+    #: Which relations are preconditions (their values the paper's); None: the paper's.
+    required: tuple[bool, ...] | None = None
     half: tuple[float, float, float] = tuple(HALF.tolist())
 
     def search(self, runs: int | None = None) -> SearchParams:
@@ -258,7 +277,16 @@ class Scenario:
 
     @property
     def required_mask(self) -> np.ndarray:
-        return np.array(self.required, dtype=bool)
+        """The oracle's precondition mask (its expected values: ``EXPECTED``)."""
+        return REQUIRED if self.required is None else np.array(self.required, dtype=bool)
+
+    def product_masks(self, n: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """``(required, expected)`` of the fast side, ``(n, n_relations)``: the product's own
+        masks of the paper's preconditions (PreconditionSet.masks)."""
+        required = (
+            PRODUCT_REQUIRED if self.required is None else np.array(self.required, dtype=bool)
+        )
+        return np.tile(required, (n, 1)), np.tile(PRODUCT_EXPECTED, (n, 1))
 
 
 CENTRED_X = FRONT - 0.025  # 2.5 cm in front of the front face: inside (-0.065, -0.015)
@@ -341,8 +369,7 @@ def fast_of(name: str) -> RunResults:
             s.params[None, :],
             s.half_sizes[None, :],
             THRESHOLDS,
-            s.required_mask[None, :],
-            EXPECTED[None, :],
+            *s.product_masks(),
         ),
         s.search(),
         FailureStreams.numbered(_seed(name, 2), 1).pool(),
@@ -376,10 +403,13 @@ def _means_differ(a: np.ndarray, b: np.ndarray) -> tuple[bool, float]:
     return z > Z_MAX, z
 
 
-def _patterns_p(a: np.ndarray, b: np.ndarray) -> float:
-    """Chi-square p-value of the joint D patterns (rows of bool), rare patterns pooled."""
-    weights = 1 << np.arange(a.shape[1])
-    ca, cb = a.astype(np.int64) @ weights, b.astype(np.int64) @ weights
+def _codes(found: np.ndarray) -> np.ndarray:
+    """Integer code of each run's D (rows of bool)."""
+    return found.astype(np.int64) @ (1 << np.arange(found.shape[1]))
+
+
+def _keys_p(ca: np.ndarray, cb: np.ndarray) -> float:
+    """Chi-square p-value of two samples of discrete keys, keys seen fewer than 10 times pooled."""
     keys, counts = np.unique(np.concatenate([ca, cb]), return_counts=True)
     common = keys[counts >= 10]
     table = [[np.sum(ca == k), np.sum(cb == k)] for k in common]
@@ -391,8 +421,22 @@ def _patterns_p(a: np.ndarray, b: np.ndarray) -> float:
     return float(chi2_contingency(np.array(table).T)[1])
 
 
-def compare_runs(fast: RunResults, oracle: RunResults) -> list[str]:
-    """Discrepancies between two samples of runs of Algorithm 1 (empty: consistent)."""
+def _patterns_p(a: np.ndarray, b: np.ndarray) -> float:
+    """Chi-square p-value of the joint D patterns (rows of bool), rare patterns pooled."""
+    return _keys_p(_codes(a), _codes(b))
+
+
+def _pattern_words(code: int) -> str:
+    return "{" + ", ".join(n for j, n in enumerate(NAMES) if code >> j & 1) + "}"
+
+
+def compare_runs(fast: RunResults, oracle: RunResults, joint: bool = True) -> list[str]:
+    """Discrepancies between two samples of runs of Algorithm 1 (empty: consistent).
+
+    The marginals (each relation in D, exhausted, expansions, each parameter's X), the joint
+    distribution of D, and, with ``joint``, what a run returns taken together: the (D,
+    expansions) pairs, and X given D (whether each parameter has an entry, and its value).
+    """
     problems = []
     for j, name in enumerate(NAMES):
         differ, z = _proportions_differ(fast.found[:, j], oracle.found[:, j])
@@ -422,23 +466,113 @@ def compare_runs(fast: RunResults, oracle: RunResults) -> list[str]:
         if p < P_MIN:
             problems.append(f"expansions distribution differs (KS p = {p:.2g})")
     for p_idx, pname in enumerate(LIBRARY.parameter_names):
-        has_f = ~np.isnan(fast.updates[:, p_idx])
-        has_o = ~np.isnan(oracle.updates[:, p_idx])
-        differ, z = _proportions_differ(has_f, has_o)
-        if differ:
-            problems.append(
-                f"X has an entry for {pname}: fast {has_f.mean():.3f} vs oracle "
-                f"{has_o.mean():.3f} (z = {z:.1f})"
-            )
-        if has_f.sum() >= 20 and has_o.sum() >= 20:
-            a, b = fast.updates[has_f, p_idx], oracle.updates[has_o, p_idx]
-            p = ks_2samp(a, b).pvalue
-            if p < P_MIN:
-                problems.append(
-                    f"X[{pname}] distribution differs (KS p = {p:.2g}; medians "
-                    f"{np.median(a):.5f} vs {np.median(b):.5f})"
-                )
+        problems += _updates_differ(fast.updates[:, p_idx], oracle.updates[:, p_idx], pname)
+    if joint:
+        problems += _joint_differs(fast, oracle)
     return problems
+
+
+def _updates_differ(a: np.ndarray, b: np.ndarray, what: str) -> list[str]:
+    """Two samples of one parameter's X (NaN: no entry): how often it has one, and its value."""
+    problems = []
+    has_a, has_b = ~np.isnan(a), ~np.isnan(b)
+    differ, z = _proportions_differ(has_a, has_b)
+    if differ:
+        problems.append(
+            f"X has an entry for {what}: fast {has_a.mean():.3f} vs oracle "
+            f"{has_b.mean():.3f} (z = {z:.1f})"
+        )
+    if has_a.sum() >= 20 and has_b.sum() >= 20:
+        p = ks_2samp(a[has_a], b[has_b]).pvalue
+        if p < P_MIN:
+            problems.append(
+                f"X[{what}] distribution differs (KS p = {p:.2g}; medians "
+                f"{np.median(a[has_a]):.5f} vs {np.median(b[has_b]):.5f})"
+            )
+    return problems
+
+
+def _joint_differs(fast: RunResults, oracle: RunResults) -> list[str]:
+    """The (D, expansions) pairs, and X given D, of two samples of runs."""
+    problems = []
+    codes_f, codes_o = _codes(fast.found), _codes(oracle.found)
+    width = int(max(fast.expansions.max(), oracle.expansions.max())) + 1
+    p = _keys_p(codes_f * width + fast.expansions, codes_o * width + oracle.expansions)
+    if p < P_MIN:
+        problems.append(f"joint distribution of (D, expansions) differs (chi-square p = {p:.2g})")
+    keys, counts_f = np.unique(codes_f, return_counts=True)
+    for code, count in zip(keys, counts_f, strict=True):
+        in_o = codes_o == code
+        if count < 20 or in_o.sum() < 20 or code == 0:
+            continue
+        in_f = codes_f == code
+        for p_idx, pname in enumerate(LIBRARY.parameter_names):
+            problems += _updates_differ(
+                fast.updates[in_f, p_idx],
+                oracle.updates[in_o, p_idx],
+                f"{pname} given D = {_pattern_words(int(code))}",
+            )
+    return problems
+
+
+def run_inconsistencies(
+    runs: RunResults,
+    x: np.ndarray,
+    half: np.ndarray,
+    required: np.ndarray,
+    max_expansions: int,
+) -> list[str]:
+    """What every single run of Algorithm 1 returns, whatever the draws (empty: all hold).
+
+    With the oracle's relations (the paper's expected values, ``required`` preconditions):
+
+    * X's entry for φ is an update whose point x + X_φ (φ changed alone) violates some
+      preconditions on φ, all of them in D: the sample that set it added them to D, and
+      nothing removed them since (removing relations of φ removes X_φ too);
+    * where X has no entry for φ, D holds no relation of φ whose diagnosed value is true
+      (relations enter D with an update; the conflict rule removes the update with the
+      diagnosed-true relations of its groups, which on the handle-grasp library are all of
+      φ's diagnosed-true relations in D), so D empty means X empty;
+    * exhausted exactly when D is empty, and then after max_expansions growths.
+    """
+    problems = []
+    parameter_of = np.array([plain.PARAMETER[name] for name in NAMES])
+    diagnosed_true = required & ~EXPECTED
+    found, updates = runs.found, runs.updates
+    for p, pname in enumerate(LIBRARY.parameter_names):
+        on_p = parameter_of == p
+        has = ~np.isnan(updates[:, p])
+        points = np.tile(x, (len(found), 1))
+        points[has, p] += updates[has, p]
+        violated = required & (plain.relations(points, half, NAMES) != EXPECTED) & on_p
+        bad = has & (~violated.any(axis=1) | (violated & ~found).any(axis=1))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            problems.append(
+                f"{bad.sum()} runs whose X[{pname}] is not a violation of D's relations on "
+                f"{pname} (run {i}: X[{pname}] = {updates[i, p]!r} violates "
+                f"{_pattern_words(int(_codes(violated[i : i + 1])[0]))}, D = "
+                f"{_pattern_words(int(_codes(found[i : i + 1])[0]))})"
+            )
+        orphans = ~has & (found & diagnosed_true & on_p).any(axis=1)
+        if orphans.any():
+            problems.append(f"{orphans.sum()} runs with D's relations on {pname} but no X")
+    empty = ~found.any(axis=1)
+    if (empty != runs.exhausted).any():
+        problems.append(f"{(empty != runs.exhausted).sum()} runs exhausted but D, or not but no D")
+    if (runs.expansions[runs.exhausted] != max_expansions).any():
+        problems.append("exhausted runs with fewer than max_expansions growths")
+    if ((runs.expansions < 0) | (runs.expansions > max_expansions)).any():
+        problems.append("expansions outside 0..max_expansions")
+    return problems
+
+
+def scenario_problems(name: str, fast: RunResults) -> list[str]:
+    """``fast``'s runs of scenario ``name`` against Algorithm 1: each run on its own
+    (:func:`run_inconsistencies`) and the sample against the oracle's (:func:`compare_runs`)."""
+    s = SCENARIOS[name]
+    problems = run_inconsistencies(fast, s.params, s.half_sizes, s.required_mask, s.max_expansions)
+    return problems + compare_runs(fast, oracle_of(name))
 
 
 # --------------------------------------------------------------------------------------------
@@ -448,7 +582,16 @@ def compare_runs(fast: RunResults, oracle: RunResults) -> list[str]:
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
 def test_run_algorithm_1_matches_oracle(name: str) -> None:
-    problems = compare_runs(fast_of(name), oracle_of(name))
+    problems = scenario_problems(name, fast_of(name))
+    assert not problems, f"{name}: " + "; ".join(problems)
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_every_oracle_run_is_consistent(name: str) -> None:
+    """The per-run rules hold for Algorithm 1 as the paper states it (a check of the check)."""
+    s = SCENARIOS[name]
+    runs = oracle_of(name)
+    problems = run_inconsistencies(runs, s.params, s.half_sizes, s.required_mask, s.max_expansions)
     assert not problems, f"{name}: " + "; ".join(problems)
 
 
@@ -462,8 +605,8 @@ def test_batched_failures_match_oracle() -> None:
             np.stack([s.params for s in scenarios]),
             np.stack([s.half_sizes for s in scenarios]),
             THRESHOLDS,
-            np.stack([s.required_mask for s in scenarios]),
-            np.tile(EXPECTED, (len(scenarios), 1)),
+            np.concatenate([s.product_masks()[0] for s in scenarios]),
+            np.concatenate([s.product_masks()[1] for s in scenarios]),
         ),
         scenarios[0].search(runs=n),
         FailureStreams.numbered(12345, len(scenarios)).pool(),
@@ -474,7 +617,7 @@ def test_batched_failures_match_oracle() -> None:
         mine = RunResults(
             fast.found[rows], fast.updates[rows], fast.expansions[rows], fast.exhausted[rows]
         )
-        problems += [f"{name}: {p}" for p in compare_runs(mine, oracle_of(name))]
+        problems += [f"{name}: {p}" for p in scenario_problems(name, mine)]
     assert not problems, "; ".join(problems)
 
 
@@ -510,7 +653,16 @@ def test_scenario_expectations(source: str) -> None:
     assert (runs("conflict_y_k2").expansions > 0).mean() > 0.2
 
 
-AGGREGATED = ("near_edges_k10", "conflict_z_near_front", "mixed_k5")
+#: Scenarios of the stability wrapper: the last two have expansions spread over many values
+#: within a failure (skewed: near_edges_k1 to the right, comfortable_bounded, capped at
+#: max_expansions, to the left), so that the median of a failure's runs is not their mean.
+AGGREGATED = (
+    "near_edges_k10",
+    "conflict_z_near_front",
+    "mixed_k5",
+    "near_edges_k1",
+    "comfortable_bounded",
+)
 AGG_RUNS = 10
 #: A smaller chunk for this test, so that 80 failures cross several chunk boundaries (the real
 #: CHUNK_CELLS would need thousands of oracle runs): 320 runs of every search round.
@@ -519,15 +671,43 @@ AGG_FAILURES = AGG_CHUNK_RUNS // AGG_RUNS * 2 + 16
 assert AGG_CHUNK_RUNS * 201 < CHUNK_CELLS
 
 
+def aggregated_failures(name: str) -> int:
+    """Failures of scenario ``name`` in the wrapper's tests: 80, or as many as the oracle's runs
+    make (60 for a scenario of 600 runs, still across a chunk boundary)."""
+    return min(AGG_FAILURES, SCENARIOS[name].runs // AGG_RUNS)
+
+
+def aggregated_batch(name: str, n_failures: int) -> FailureBatch:
+    """``n_failures`` copies of scenario ``name``'s failure, with the product's masks."""
+    s = SCENARIOS[name]
+    return FailureBatch(
+        LIBRARY,
+        np.tile(s.params, (n_failures, 1)),
+        s.half_sizes,
+        THRESHOLDS,
+        *s.product_masks(n_failures),
+    )
+
+
+def _small_chunks(search: SearchParams, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(
+        "execmodel.core.diagnosis.CHUNK_CELLS", AGG_CHUNK_RUNS * (search.max_expansions + 1)
+    )
+
+
 @pytest.mark.parametrize("name", AGGREGATED)
 def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    """The stability wrapper: accepted relations, support, x_f, expansions, exhausted runs."""
+    """The stability wrapper: accepted relations, support, x_f, expansions, exhausted runs.
+
+    Each is the quantity ``Diagnoses`` reports (the expansions: a failure's median) against the
+    same quantity of the oracle's runs, failure by failure.
+    """
     s = SCENARIOS[name]
     search = s.search(runs=AGG_RUNS)
-    chunk_cells = AGG_CHUNK_RUNS * (search.max_expansions + 1)
-    monkeypatch.setattr("execmodel.core.diagnosis.CHUNK_CELLS", chunk_cells)
-    n_runs = AGG_RUNS * AGG_FAILURES
-    assert s.runs >= n_runs
+    _small_chunks(search, monkeypatch)
+    n_failures = aggregated_failures(name)
+    n_runs = AGG_RUNS * n_failures
+    assert n_failures > AGG_CHUNK_RUNS // AGG_RUNS  # more than one chunk
     oracle_runs_ = oracle_of(name)
     oracle = oracle_aggregate(
         RunResults(*(getattr(oracle_runs_, f)[:n_runs] for f in RunResults.__dataclass_fields__)),
@@ -536,16 +716,9 @@ def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyP
         search.alpha,
     )
     fast = diagnose_failures(
-        FailureBatch(
-            LIBRARY,
-            np.tile(s.params, (AGG_FAILURES, 1)),
-            s.half_sizes,
-            THRESHOLDS,
-            s.required_mask,
-            EXPECTED,
-        ),
+        aggregated_batch(name, n_failures),
         search,
-        FailureStreams.numbered(_seed(name, 3), AGG_FAILURES),
+        FailureStreams.numbered(_seed(name, 3), n_failures),
     )
     problems = []
     for j, rel in enumerate(NAMES):
@@ -558,16 +731,72 @@ def test_diagnose_failures_matches_oracle(name: str, monkeypatch: pytest.MonkeyP
     for p, pname in enumerate(LIBRARY.parameter_names):
         a, b = fast.falsifying[:, p], oracle["falsifying"][:, p]
         if np.ptp(np.concatenate([a, b])) > 0:
-            pvalue = ks_2samp(a, b).pvalue
+            # x_f is x itself where no run kept an update: ties, as for the expansions.
+            pvalue = ks_2samp(a, b, method="asymp").pvalue
             if pvalue < P_MIN:
                 problems.append(
                     f"x_f[{pname}] (KS p = {pvalue:.2g}; means {a.mean():.5f} vs {b.mean():.5f})"
                 )
     for key in ("expansions", "exhausted_runs"):
-        differ, z = _means_differ(getattr(fast, key), oracle[key])
+        a, b = getattr(fast, key), oracle[key]
+        differ, z = _means_differ(a, b)
         if differ:
-            problems.append(f"{key} (z = {z:.1f})")
+            problems.append(f"{key}: means {a.mean():.2f} vs {b.mean():.2f} (z = {z:.1f})")
+        if np.ptp(np.concatenate([a, b])) > 0:
+            pvalue = ks_2samp(a, b, method="asymp").pvalue
+            if pvalue < P_MIN:
+                problems.append(f"{key} distribution (KS p = {pvalue:.2g})")
     assert not problems, f"{name}: " + "; ".join(problems)
+
+
+def wrapper_differences(diagnoses: Diagnoses, expected: dict) -> list[str]:
+    """Where ``diagnose_failures``'s result is not ``oracle_aggregate`` of its runs."""
+    problems = []
+    for key in ("relations", "support", "expansions", "exhausted_runs"):
+        got = getattr(diagnoses, key)
+        wrong = np.flatnonzero((got != expected[key]).reshape(len(got), -1).any(axis=1))
+        if len(wrong):
+            i = int(wrong[0])
+            problems.append(
+                f"{key} of {len(wrong)} failures (failure {i}: {got[i]} vs {expected[key][i]})"
+            )
+    off = np.abs(diagnoses.falsifying - expected["falsifying"]).max(axis=1)
+    if (off > 1e-12).any():
+        problems.append(f"x_f of {(off > 1e-12).sum()} failures (by up to {off.max():.2g} m)")
+    return problems
+
+
+@pytest.mark.parametrize("name", AGGREGATED)
+def test_diagnose_failures_aggregates_its_own_runs(
+    name: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Failure by failure, exactly: the wrapper's result is the plain aggregate of the very runs
+    it made (the failures' streams are theirs alone, so run_algorithm_1 on the whole batch
+    makes the runs the wrapper made chunk by chunk): relations found in more than α of the
+    runs, their support, x_f from each run's own X, the median expansions, exhausted runs."""
+    s = SCENARIOS[name]
+    search = s.search(runs=AGG_RUNS)
+    _small_chunks(search, monkeypatch)
+    n_failures = aggregated_failures(name)
+    batch = aggregated_batch(name, n_failures)
+    streams = FailureStreams.numbered(_seed(name, 5), n_failures)
+    runs = run_algorithm_1(batch, search, streams.pool())
+    expected = oracle_aggregate(runs, s.params, AGG_RUNS, search.alpha)
+    problems = wrapper_differences(diagnose_failures(batch, search, streams), expected)
+    assert not problems, f"{name}: " + "; ".join(problems)
+    # What makes the test strict here: runs of a failure disagree, and so would their mean.
+    by_failure = runs.expansions.reshape(n_failures, AGG_RUNS)
+    if name in ("near_edges_k1", "comfortable_bounded"):
+        means = np.floor(by_failure.mean(axis=1))
+        assert (means != expected["expansions"]).mean() > 0.2
+
+
+def permuted_updates(runs: RunResults, n: int, seed: int) -> RunResults:
+    """``runs`` with X shuffled among the runs of each failure (groups of ``n`` runs): each run
+    keeps its D and expansions but gets another run's X."""
+    rng = np.random.default_rng(seed)
+    order = np.concatenate([start + rng.permutation(n) for start in range(0, len(runs.found), n)])
+    return RunResults(runs.found, runs.updates[order], runs.expansions, runs.exhausted)
 
 
 # Negative controls: the comparison must detect plausible departures from Algorithm 1.
@@ -595,6 +824,47 @@ def test_comparison_detects_wrong_algorithm(options: OracleOptions, name: str) -
 def test_comparison_accepts_the_oracle_itself(name: str) -> None:
     """The other side of the controls: two independent oracle samples are not told apart."""
     assert not compare_runs(oracle_of(name, salt=4), oracle_of(name))
+
+
+#: Scenarios whose runs differ in D, so that another run's X tells.
+PERMUTED = ["small_box_near_edges", "mixed_k5", "conflict_y", "conflict_z"]
+
+
+@pytest.mark.parametrize("name", PERMUTED)
+def test_comparison_detects_x_from_another_run(name: str) -> None:
+    """Each run handed another run's X (of the same failure): the marginals cannot tell, the
+    per-run rules and the joint statistics each can."""
+    s = SCENARIOS[name]
+    shuffled = permuted_updates(fast_of(name), s.runs, seed=6)
+    assert not compare_runs(shuffled, oracle_of(name), joint=False)
+    assert run_inconsistencies(shuffled, s.params, s.half_sizes, s.required_mask, s.max_expansions)
+    assert compare_runs(shuffled, oracle_of(name))
+
+
+def test_comparison_detects_expansions_from_another_run() -> None:
+    """Each run handed another run's search length (expansions, exhausted): the marginals
+    cannot tell, the (D, expansions) pairs can (a run found nothing exactly when it ran out)."""
+    name = "comfortable_bounded"
+    runs = fast_of(name)
+    order = np.random.default_rng(8).permutation(len(runs.found))
+    shuffled = RunResults(runs.found, runs.updates, runs.expansions[order], runs.exhausted[order])
+    assert not compare_runs(shuffled, oracle_of(name), joint=False)
+    assert any("(D, expansions)" in p for p in compare_runs(shuffled, oracle_of(name)))
+
+
+@pytest.mark.parametrize("name", ["mixed_k5", "near_edges_k10"])
+def test_wrapper_check_detects_x_from_another_run(name: str) -> None:
+    """x_f made of other runs' X (of the same failure) is not the aggregate of the runs."""
+    s = SCENARIOS[name]
+    search = s.search(runs=AGG_RUNS)
+    batch = aggregated_batch(name, 40)
+    streams = FailureStreams.numbered(_seed(name, 5), 40)
+    runs = run_algorithm_1(batch, search, streams.pool())
+    shuffled = oracle_aggregate(
+        permuted_updates(runs, AGG_RUNS, seed=7), s.params, AGG_RUNS, search.alpha
+    )
+    problems = wrapper_differences(diagnose_failures(batch, search, streams), shuffled)
+    assert problems and all(p.startswith("x_f") for p in problems)
 
 
 # --------------------------------------------------------------------------------------------

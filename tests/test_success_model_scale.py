@@ -96,7 +96,44 @@ def test_above_the_limit_the_model_is_sparse_and_reports_its_progress() -> None:
     assert len(model.weights) == 60 and len(model.successes) == 50
     assert sum(done) == fit_work(1000) == 1200
     assert isinstance(fit_success_model(params[:300], success[:300]), SuccessModel)
-    assert not model.at_bounds() or all("at its bound" in b for b in model.at_bounds())
+    # Sharp 0/1 boundaries: the subsample's fit ends at the smallest length scale it may have.
+    assert model.length_scale == pytest.approx(sm.LENGTH_SCALE_BOUNDS[0])
+    assert model.at_bounds() == ["length scale 0.01 at its bound 0.01"]
+
+
+#: (constant, length scale) -> what at_bounds says: inside both ranges, at each of the four
+#: bounds, within its relative tolerance of 1e-3 of one, just outside it, and at two at once.
+AT_BOUNDS = [
+    ((1.0, 0.05), []),
+    ((0.1, 0.05), ["constant 0.1 at its bound 0.1"]),
+    ((100.0, 0.05), ["constant 100 at its bound 100"]),
+    ((1.0, 0.01), ["length scale 0.01 at its bound 0.01"]),
+    ((1.0, 100.0), ["length scale 100 at its bound 100"]),
+    ((0.10009, 0.05), ["constant 0.1 at its bound 0.1"]),
+    ((99.95, 0.05), ["constant 100 at its bound 100"]),
+    ((0.1002, 0.05), []),
+    ((1.0, 0.01003), []),
+    ((0.1, 100.0), ["constant 0.1 at its bound 0.1", "length scale 100 at its bound 100"]),
+]
+
+
+@pytest.mark.parametrize(
+    ("hyperparameters", "words"), AT_BOUNDS, ids=[str(h) for h, _ in AT_BOUNDS]
+)
+def test_at_bounds_names_each_hyperparameter_at_a_bound(
+    hyperparameters: tuple[float, float], words: list[str]
+) -> None:
+    """Both kinds of F (the exact one and, with the same hyperparameters, the sparse one)."""
+    assert (sm.CONSTANT_BOUNDS, sm.LENGTH_SCALE_BOUNDS) == ((0.1, 100.0), (1e-2, 1e2))
+    constant, length_scale = hyperparameters
+    params, success = experiences(50, 9)
+    exact = SuccessModel(constant, length_scale, 1e-6, params, success)
+    sparse = fit_sparse_success_model(
+        params, success, 1e-6, hyperparameters=(1.0, 0.05), inducing_params=params[:10]
+    )
+    sparse = replace(sparse, constant=constant, length_scale=length_scale)
+    assert exact.at_bounds() == words
+    assert sparse.at_bounds() == words
 
 
 @pytest.mark.usefixtures("small_sizes")
