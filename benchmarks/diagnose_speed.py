@@ -32,13 +32,14 @@ def plain_ms_per_failure(log: Path, model_path: Path, failures: int, seed: int) 
     the paper's search settings, as ``execmodel diagnose`` runs them by default."""
     import numpy as np
     import test_diagnosis_oracle as oracle
-    from execmodel.cli.common import failure_batch, of_action
     from execmodel.core.settings import SearchParams
+    from execmodel.core.workflows import logged_failures, of_action
     from execmodel.formats.experiences import read_parquet_experiences
     from execmodel.formats.model_file import read_model
 
     model = read_model(model_path).model
-    batch = failure_batch(of_action(read_parquet_experiences(log), model.action), model).batch
+    rows = of_action(read_parquet_experiences(log), model.action).rows
+    batch = logged_failures(rows, model).batch
     # The oracle reads its library and thresholds from module globals: the model's.
     oracle.LIBRARY, oracle.THRESHOLDS = model.library, dict(model.thresholds)
     search = SearchParams(sigma=tuple(model.sigma_anchor))

@@ -11,12 +11,11 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from execmodel.formats.nightly_report import skipped_words
+
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports neither
-    from execmodel.core.correction import Corrections
-    from execmodel.core.diagnosis import Diagnoses
     from execmodel.core.evaluation import Evaluation
-    from execmodel.core.model import ExecutionModel
-    from execmodel.formats.experiences import Experiences
+    from execmodel.core.relations import RelationLibrary
     from execmodel.formats.recording import ExtractionReport
     from rich.console import Console
 
@@ -26,12 +25,6 @@ def _table(title: str):
     from rich.table import Table
 
     return Table(title=title)
-
-
-def _cause_phrases() -> dict[str, str]:
-    from execmodel.core.handle_grasp import CAUSE_PHRASES
-
-    return CAUSE_PHRASES
 
 
 class Report:
@@ -112,12 +105,24 @@ def status(label: str) -> Iterator[None]:
         yield
 
 
-def learned(
-    model: ExecutionModel, n: int, successes: int, output: Path, given: bool = False
-) -> None:
+def left_out(counts, action: str) -> None:
+    """Rows of other actions than the model's, left out."""
+    if counts:
+        names = ", ".join(counts)
+        console.print(
+            f"[yellow]Left out {sum(counts.values())} rows of other actions ({names}); "
+            f"this model is for {action}"
+        )
+
+
+def learned(learned, output: Path, given: bool, skipped: dict) -> dict:
+    """``learn``: the preconditions per mode and F; returns the ``--json`` summary."""
+    from execmodel.core.preconditions import DEFAULT_MODE
+
+    model, labelled = learned.model, learned.labelled
+    n, successes = len(labelled), int(labelled.success.sum())
     origin = "given (--preconditions)" if given else "learned"
-    title = f"Preconditions {origin}; F from {n} experiences ({successes} successes)"
-    table = _table(title)
+    table = _table(f"Preconditions {origin}; F from {n} experiences ({successes} successes)")
     table.add_column("mode")
     table.add_column("relation")
     table.add_column("required value", justify="right")
@@ -136,32 +141,45 @@ def learned(
     bounds = f.at_bounds()
     if bounds:
         console.print(f"[yellow]Warning: the success model's {', '.join(bounds)}")
+    main_set = model.preconditions.get(DEFAULT_MODE, next(iter(model.preconditions.values())))
+    return {
+        "experiences": n,
+        "successes": successes,
+        # The set of experiences without a mode (or the only set), and every set by mode.
+        "preconditions": {k: int(v) for k, v in main_set.values.items()},
+        "preconditions_by_mode": {
+            mode: {k: int(v) for k, v in pre.values.items()}
+            for mode, pre in model.preconditions.items()
+        },
+        "skipped": skipped,
+        "model": str(output),
+    }
 
 
-def cause_counts(relations: list) -> dict[str, int]:
+def cause_counts(relations, library: RelationLibrary) -> dict[str, int]:
     """Failures each cause explains (a failure may have several), most frequent first."""
-    from execmodel.core.evaluation import causes_of
-
-    counts = Counter(cause for names in relations for cause in causes_of(names))
+    counts = Counter(cause for names in relations for cause in library.causes_of(names))
     return dict(counts.most_common())
 
 
-def relation_counts(relations: list) -> dict[str, int]:
+def relation_counts(relations) -> dict[str, int]:
     """Failures each relation was diagnosed in, by name."""
     return dict(sorted(Counter(name for names in relations for name in names).items()))
 
 
-def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output: Path) -> None:
-    n = len(failures)
-    found = int(diagnoses.found.sum())
-    causes = cause_counts(columns["relations"])
-    table = _table(f"Diagnoses of {n} failed attempts ({found} diagnosed), by cause")
+def diagnosed(found, rows, library: RelationLibrary, output: Path, skipped: dict) -> dict:
+    """``diagnose``: the failures by cause and the first ten explained; the summary."""
+    n, diagnoses = len(found.failures), found.diagnoses
+    done = int(diagnoses.found.sum())
+    causes = cause_counts(rows["relations"], library)
+    table = _table(f"Diagnoses of {n} failed attempts ({done} diagnosed), by cause")
     table.add_column("the gripper was")
     table.add_column("failures", justify="right")
+    phrases = dict(library.cause_phrases)
     for cause, count in causes.items():
-        table.add_row(_cause_phrases().get(cause, cause), str(count))
-    if n - found:
-        table.add_row("(no diagnosis)", str(n - found))
+        table.add_row(phrases.get(cause, cause), str(count))
+    if n - done:
+        table.add_row("(no diagnosis)", str(n - done))
     console.print(table)
     shown = min(n, 10)
     if shown:
@@ -169,20 +187,29 @@ def diagnosed(failures: Experiences, diagnoses: Diagnoses, columns: dict, output
         detail.add_column("episode")
         detail.add_column("explanation")
         for i in range(shown):
-            detail.add_row(str(columns["episode_id"][i]), columns["explanation"][i])
+            detail.add_row(str(rows["episode_id"][i]), rows["explanation"][i])
         console.print(detail)
     console.print(f"Wrote {output}")
+    return {
+        "failures": n,
+        "diagnosed": done,
+        "relations": relation_counts(rows["relations"]),
+        "causes": causes,
+        "skipped": skipped,
+        "output": str(output),
+    }
 
 
-def corrected(
-    failures: Experiences, corrections: Corrections, output: Path, words: list[str] | None = None
-) -> None:
+def corrected(done, output: Path, skipped: dict) -> dict:
+    """``correct``: how the failures were corrected, the first ten; the summary."""
+    from execmodel.core.correction import BELOW_MIN_SUCCESS
+
+    failures, corrections, words = done.failures.failures, done.corrections, done.words
     reasons = Counter(r for r in corrections.reason if r)
     table = _table(f"Corrections of {len(failures)} failed attempts")
     table.add_column("outcome")
     table.add_column("failures", justify="right")
-    local = corrections.how.count("local")
-    table.add_row("corrected from the failed grasp", str(local))
+    table.add_row("corrected from the failed grasp", str(corrections.how.count("local")))
     table.add_row(
         "corrected from the nearest point of R", str(corrections.how.count("from_violation"))
     )
@@ -197,28 +224,61 @@ def corrected(
             detail.add_row(str(failures.episode_id[i]), words[i] or corrections.reason[i])
         console.print(detail)
     console.print(f"Wrote {output}")
+    return {
+        "failures": len(failures),
+        "corrected": int(corrections.ok.sum()),
+        "corrected_from_violation": corrections.how.count("from_violation"),
+        "below_min_success": corrections.reason.count(BELOW_MIN_SUCCESS),
+        "skipped": skipped,
+        "output": str(output),
+    }
 
 
-def retrained(model: ExecutionModel, failed: int, synthetic: int, output: Path) -> None:
-    f = model.success_model
+def retrained(done, output: Path, skipped: dict) -> dict:
+    """``retrain``: what F was refitted on; the summary."""
+    f = done.model.success_model
+    failed, synthetic = len(done.failed), len(done.synthetic)
     console.print(
         f"Retrained the success model on {f.n_experiences} experiences "
         f"({failed} failures as 0, {synthetic} corrections as 1). Wrote {output}"
     )
+    return {
+        "failed": failed,
+        "synthetic": synthetic,
+        "training_experiences": f.n_experiences,
+        "skipped": skipped,
+        "model": str(output),
+    }
 
 
-def simulated(n: int, failures: int, no_proposal: int, outputs: list[Path]) -> None:
+def simulated(experiences, episodes: int, outputs: list[Path]) -> dict:
+    """``simulate``: attempts and failures written; the summary."""
+    n = len(experiences)
+    failures = int((~experiences.success).sum())
     line = f"Simulated {n} attempts, {failures} failures"
-    if no_proposal:
-        line += f" ({no_proposal} handles got no proposal from the model)"
+    if episodes - n:
+        line += f" ({episodes - n} handles got no proposal from the model)"
     console.print(line + ". Wrote " + ", ".join(str(o) for o in outputs))
+    return {
+        "episodes": n,
+        "failures": failures,
+        "successes": n - failures,
+        "no_proposal": episodes - n,
+        "outputs": [str(o) for o in outputs],
+    }
 
 
-def sampled(handles: int, proposals: int, output: Path) -> None:
+def sampled(handles: int, proposals: int, output: Path) -> dict:
     console.print(f"Proposed grasps for {proposals} of {handles} handles. Wrote {output}")
+    return {"handles": handles, "proposals": proposals, "output": str(output)}
 
 
-def evaluated(result: Evaluation) -> None:
+def _number(value: float) -> float | None:
+    return None if value != value else round(value, 6)  # NaN -> null
+
+
+def evaluated(result: Evaluation, skipped: dict) -> dict:
+    """``evaluate``: recall per cause and false positives; the summary."""
     table = _table(f"Diagnoses against ground truth ({result.failures} failures)")
     for name, justify in (
         ("cause", "left"),
@@ -252,29 +312,31 @@ def evaluated(result: Evaluation) -> None:
     )
     if result.missing:
         console.print(f"[yellow]{result.missing} annotated failures have no diagnosis row")
+    categories = {
+        cause: {
+            "failures": c.failures,
+            "ground_truth": c.ground_truth,
+            "correct": c.correct,
+            "recall": _number(c.recall),
+        }
+        for cause, c in result.by_category.items()
+    }
+    return {
+        "failures": result.failures,
+        "ground_truth": result.ground_truth,
+        "correct": result.correct,
+        "false_positives": result.false_positives,
+        "recall": _number(result.recall),
+        "precision": _number(result.precision),
+        "missing_diagnoses": result.missing,
+        "by_category": categories,
+        "false_positives_by_relation": dict(result.false_positives_by_relation),
+        "skipped": skipped,
+    }
 
 
 def _percent(value: float) -> str:
     return "–" if value != value else f"{100 * value:.1f}%"
-
-
-#: Why an attempt was skipped (the keys of ``skipped`` in every ``--json`` summary).
-SKIP_REASONS = {
-    "without_outcome": "without an outcome",
-    "without_detection": "without a detection before the goal",
-    "unknown_outcome": "with an unknown outcome string",
-    "damaged": "in damaged chunks",
-    "untransformable": "whose frames have no transform",
-}
-
-
-def skipped_words(skipped: dict[str, int]) -> str:
-    """``12 attempts (10 without an outcome, 2 in damaged chunks)``, or ``none``."""
-    total = sum(skipped.values())
-    if not total:
-        return "none"
-    parts = [f"{n} {SKIP_REASONS.get(why, why)}" for why, n in skipped.items() if n]
-    return f"{total} attempt{'s' if total != 1 else ''} ({', '.join(parts)})"
 
 
 def extraction(reports: list[ExtractionReport]) -> None:
@@ -306,19 +368,30 @@ def passed_over(files: list[tuple[Path, str]]) -> None:
         console.print(f"[yellow]{path}: passed over: {what}")
 
 
-def extracted(n: int, output: Path) -> None:
-    console.print(f"Extracted {n} experiences. Wrote {output}")
+def extracted(loaded, output: Path) -> dict:
+    """``extract``: experiences written; the summary."""
+    e = loaded.experiences
+    console.print(f"Extracted {len(e)} experiences. Wrote {output}")
+    return {
+        "experiences": len(e),
+        "failures": int(e.failed.sum()),
+        "skipped": loaded.skipped,
+        "salvaged": [r.salvage for r in loaded.reports if r.salvage],
+        "files": [str(f) for f in loaded.files],
+        "output": str(output),
+    }
 
 
-def swept(parameter: str, rows, output: Path, plot: Path | None) -> None:
-    """Mean counts per value of a sweep."""
+def swept(parameter: str, swept, repeats: int, output: Path, plot, skipped: dict) -> dict:
+    """``sweep``: mean counts per value (about 20 rows: the table has the rest); the summary."""
+    data, chosen, rows = swept
     table = _table(f"Sweep of {parameter}")
     for name in ("value", "correct", "false positives", "ground truth", "recall"):
         table.add_column(name, justify="right")
     by_value: dict[float, list] = {}
     for row in rows:
         by_value.setdefault(row.value, []).append(row.counts)
-    step = max(1, len(by_value) // 20)  # at most about 20 rows: the table has the rest
+    step = max(1, len(by_value) // 20)
     for k, (value, counts) in enumerate(by_value.items()):
         if k % step and k != len(by_value) - 1:
             continue
@@ -330,12 +403,46 @@ def swept(parameter: str, rows, output: Path, plot: Path | None) -> None:
         )
     console.print(table)
     console.print(f"Wrote {output}" + (f", {plot}" if plot else ""))
+    return {
+        "parameter": parameter,
+        "values": len(chosen),
+        "repeats": repeats,
+        "failures": len(data.failures),
+        "ground_truth": int(data.truth.sum()),
+        "skipped": skipped,
+        "output": str(output),
+        "plot": None if plot is None else str(plot),
+    }
 
 
-def tuned(result, sigma, failures: int, output: Path) -> None:
-    """The chosen settings, and their cross-validated score."""
+def tuning_summary(tuned, failures: int) -> dict:
+    """What ``tune`` chose and how well, for ``--json`` and the model's provenance."""
+
+    def counts(c) -> dict:
+        return {
+            "correct": c.correct,
+            "false_positives": c.false_positives,
+            "ground_truth": c.ground_truth,
+            "recall": _number(c.recall),
+            "precision": _number(c.precision),
+            "f1": _number(c.f1),
+        }
+
+    return {
+        "objective": tuned.objective,
+        "sigma_ratios": list(tuned.ratios),
+        "alpha": tuned.alpha,
+        "failures": failures,
+        "folds": tuned.folds,
+        "cross_validated": counts(tuned.cross_validated),
+        "on_all_failures": counts(tuned.chosen),
+    }
+
+
+def tuned(result, model, failures: int, output: Path, skipped: dict) -> dict:
+    """``tune``: the chosen settings, and their cross-validated score; the summary."""
     ratios = ", ".join(f"{r:g}" for r in result.ratios)
-    sigmas = ", ".join(f"{1000 * s:.1f}" for s in sigma)
+    sigmas = ", ".join(f"{1000 * s:.1f}" for s in model.search.sigma)
     cv = result.cross_validated
     console.print(
         f"Tuned on {failures} annotated failures ({result.objective}, {result.folds}-fold): "
@@ -346,6 +453,7 @@ def tuned(result, sigma, failures: int, output: Path) -> None:
         f"{_percent(cv.precision)}, F1 {cv.f1:.3f}"
     )
     console.print(f"Wrote {output}")
+    return {**tuning_summary(result, failures), "skipped": skipped, "model": str(output)}
 
 
 def described(descriptions: list[dict], to_stdout: bool = False) -> None:
@@ -497,49 +605,32 @@ _DESCRIBE = {
 }
 
 
-def nightly_markdown(summary: dict, columns: dict, logs, reports=()) -> str:
-    """``report.md`` of ``run``: the figures, the failures by cause, then each failure."""
-    skipped_by_file = [
-        f"  - {r.source}: {skipped_words(r.skipped())}"
-        for r in reports
-        if any(r.skipped().values())
-    ] + [f"  - {r.source}: {r.dropped_transforms_why}" for r in reports if r.dropped_transforms]
-    lines = [
-        "# execmodel nightly report",
-        "",
-        f"- logs: {len(logs)} file(s), {summary['experiences']} experiences",
-        f"- skipped: {skipped_words(summary['skipped'])}",
-        *skipped_by_file,
-        f"- failures: {summary['failures']}, diagnosed: {summary['diagnosed']}",
-        f"- corrected: {summary['corrected']} ({summary['corrected_from_violation']} from a "
-        "grasp that violated the preconditions as commanded)",
-        f"- retrained success model: {summary['training_experiences']} experiences",
-        "",
-        "## Failures by cause",
-        "",
-        "| the gripper was | failures |",
-        "|---|---|",
-        *[f"| {_cause_phrases().get(c, c)} | {n} |" for c, n in summary["causes"].items()],
-        "",
-        "## Failures",
-        "",
-        "| episode | explanation |",
-        "|---|---|",
-        *[
-            f"| {e} | {x} |"
-            for e, x in zip(columns["episode_id"], columns["explanation"], strict=True)
-        ],
-        "",
-    ]
-    return "\n".join(lines)
+def nightly_summary(done, loaded, targets) -> dict:
+    """``run --json``: what the night held, found and fixed."""
+    from execmodel.core.workflows import relation_names
+
+    relations = relation_names(done.model.library, done.diagnosed.diagnoses.relations)
+    corrections = done.corrected.corrections
+    return {
+        "experiences": len(loaded.experiences),
+        "failures": len(done.diagnosed.failures),
+        "diagnosed": int(done.diagnosed.diagnoses.found.sum()),
+        "relations": relation_counts(relations),
+        "causes": cause_counts(relations, done.model.library),
+        "corrected": int(corrections.ok.sum()),
+        "corrected_from_violation": corrections.how.count("from_violation"),
+        "training_experiences": done.retrained.success_model.n_experiences,
+        "skipped": loaded.skipped,
+        "outputs": [str(t) for t in targets.values()],
+    }
 
 
-def ran(summary: dict, folder: Path) -> None:
+def ran(summary: dict, folder: Path, phrases) -> None:
     table = _table(f"{summary['failures']} failures, by cause")
     table.add_column("the gripper was")
     table.add_column("failures", justify="right")
     for cause, count in summary["causes"].items():
-        table.add_row(_cause_phrases().get(cause, cause), str(count))
+        table.add_row(phrases.get(cause, cause), str(count))
     console.print(table)
     console.print(
         f"Diagnosed {summary['diagnosed']} of {summary['failures']} failures, corrected "
@@ -550,8 +641,19 @@ def ran(summary: dict, folder: Path) -> None:
         console.print(f"[yellow]Skipped {skipped_words(summary['skipped'])}")
 
 
-def predicted(n: int, holding: int, auc: float | None, output: Path) -> None:
+def predicted(scores, output: Path, skipped: dict) -> dict:
+    """``predict``: how many were scored, and F's AUC; the summary."""
+    n, holding, auc = len(scores.experiences), int(scores.holds.sum()), scores.auc
     line = f"Scored {n} experiences; the preconditions hold for {holding}"
     if auc is not None:
         line += f"; AUC of F against the known outcomes {auc:.3f}"
     console.print(f"{line}. Wrote {output}")
+    success = scores.success
+    return {
+        "experiences": n,
+        "preconditions_hold": holding,
+        "mean_predicted_success": round(float(success.mean()), 6) if len(success) else None,
+        "auc": None if auc is None else round(auc, 6),
+        "skipped": skipped,
+        "output": str(output),
+    }

@@ -2,7 +2,8 @@
 
 Counts are over relations: a failure annotated "too low" contributes two ground-truth relations
 (below, centered_along_z). A diagnosed relation is correct when the annotation holds it and a false
-positive otherwise.
+positive otherwise. The categories are the causes of the action's relation library
+(:attr:`.relations.RelationLibrary.causes`).
 """
 
 from __future__ import annotations
@@ -10,7 +11,8 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from .handle_grasp import CAUSE_RELATIONS
+from .actions import DEFAULT_ACTION, action_library
+from .relations import RelationLibrary
 
 
 @dataclass(frozen=True)
@@ -76,22 +78,26 @@ class Evaluation(RelationScores):
     missing: int = 0
 
 
-def causes_of(relations: Sequence[str]) -> list[str]:
-    """Table I categories of an annotation, identified by each category's first relation.
+def causes_of(relations: Sequence[str], library: RelationLibrary | None = None) -> list[str]:
+    """The causes of an annotation: ``library.causes_of(relations)``.
 
-    far_in_front_of_x, in_front_of_x, behind_y, in_front_of_y, above and below each belong to one
-    category; the centered_* relations are companions shared between categories.
+    ``library`` None is the default action's library (a compatibility default, until every
+    caller passes its model's library).
     """
-    present = set(relations)
-    return [cause for cause, rels in CAUSE_RELATIONS.items() if rels[0] in present]
+    return _or_default(library).causes_of(relations)
 
 
 def evaluate_diagnoses(
-    truth: Mapping[str, Sequence[str]], diagnosed: Mapping[str, Sequence[str]]
+    truth: Mapping[str, Sequence[str]],
+    diagnosed: Mapping[str, Sequence[str]],
+    library: RelationLibrary | None = None,
 ) -> Evaluation:
-    """Compare diagnosed relations with annotated ones, per failure id."""
+    """Compare diagnosed relations with annotated ones, per failure id, counting by the causes
+    of ``library`` (None: the default action's library, a compatibility default)."""
+    library = _or_default(library)
+    cause_relations = library.cause_relations
     ground = correct = false_positive = failures = missing = 0
-    categories = {cause: [0, 0, 0] for cause in CAUSE_RELATIONS}
+    categories = {cause: [0, 0, 0] for cause in cause_relations}
     fp_by_relation: dict[str, int] = {}
     for episode, annotated in truth.items():
         if episode not in diagnosed:
@@ -104,8 +110,8 @@ def evaluate_diagnoses(
         for name in sorted(found - expected):
             false_positive += 1
             fp_by_relation[name] = fp_by_relation.get(name, 0) + 1
-        for cause in causes_of(annotated):
-            rels = set(CAUSE_RELATIONS[cause])
+        for cause in library.causes_of(annotated):
+            rels = set(cause_relations[cause])
             counts = categories[cause]
             counts[0] += 1
             counts[1] += len(rels)
@@ -119,3 +125,7 @@ def evaluate_diagnoses(
         false_positives_by_relation=dict(sorted(fp_by_relation.items())),
         missing=missing,
     )
+
+
+def _or_default(library: RelationLibrary | None) -> RelationLibrary:
+    return action_library(DEFAULT_ACTION) if library is None else library

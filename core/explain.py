@@ -2,18 +2,23 @@
 
 "The gripper was 12 mm left of the handle's left end and 8 mm above the handle's top edge."
 Each diagnosed relation is described by its distance from the commanded grasp to the relation's
-nearest bound (the boundary it crossed, or came close to), in millimetres (centimetres from
-10 cm up); a ``centered_*`` relation that accompanies another relation of its axis is left to
-that one. Relation names never appear in the sentence: they have their own column.
+nearest bound (the boundary it crossed, or came close to), in its parameter's unit: millimetres
+for metres (centimetres from 10 cm up), degrees for radians, seconds; a ``centered_*`` relation
+that accompanies another relation of its parameter is left to that one. Relation names never
+appear in the sentence: they have their own column.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
 
-from .relations import RelationLibrary
+from .relations import BOX_AXES, RelationLibrary
+
+#: The words of a move along each box axis of the robot base frame: (positive, negative).
+AXIS_DIRECTIONS = (("forward", "back"), ("left", "right"), ("up", "down"))
 
 
 def describe(library: RelationLibrary, relation: str, value: bool) -> str:
@@ -29,6 +34,20 @@ def distance_words(metres: float) -> str:
         return f"{100 * metres:.0f} cm"
     millimetres = 1000 * metres
     return f"{millimetres:.1f} mm" if millimetres < 10 else f"{millimetres:.0f} mm"
+
+
+def amount_words(value: float, unit: str) -> str:
+    """The size of ``value`` in words, by its unit: :func:`distance_words` for metres
+    (``"m"``), degrees for radians (``"rad"``: 3.5°, 12°), seconds for ``"s"`` (0.25 s, 1.5 s)."""
+    value = abs(float(value))
+    if unit == "m":
+        return distance_words(value)
+    if unit == "rad":
+        degrees = math.degrees(value)
+        return f"{degrees:.1f}°" if degrees < 10 else f"{degrees:.0f}°"
+    if unit == "s":
+        return f"{value:.2f} s" if value < 1 else f"{value:.1f} s"
+    raise ValueError(f"no words for the unit {unit!r}")
 
 
 def explain_diagnosis(
@@ -49,7 +68,8 @@ def explain_diagnosis(
     precondition values of the failure's mode, and the preconditions the grasp violated as
     commanded; ``support`` the fraction of runs that found each relation, α the threshold.
     With ``params`` and ``half_sizes`` (``(n_parameters,)``: the grasp relative to the box
-    centre and the box's half sizes, metres) and ``thresholds``, causes carry distances.
+    centre and the box's half sizes along each parameter's axis, metres) and ``thresholds``,
+    causes carry distances, in the unit of each relation's parameter.
     """
     picked = np.flatnonzero(diagnosed)
     if len(picked) == 0:
@@ -88,19 +108,26 @@ def explain_diagnosis(
         if not template:
             parts.append(describe(library, relation.name, not expected[j]))
             continue
-        parts.append(template.format(d=distance_words(x - nearest)))
+        unit = library.parameters[relation.parameter].unit
+        parts.append(template.format(d=amount_words(x - nearest, unit)))
     sentence = "The gripper was " + _join(parts)
     if not any(already_violated[j] for j in picked) and expansions:
         sentence += f" (found after {expansions} search-region expansions)"
     return sentence + "."
 
 
-def explain_correction(moved_by: np.ndarray, predicted_success: float) -> str:
-    """ "moved 14 mm back and 6 mm down; predicted success 0.82" from ``(3,)`` x, y, z moves."""
+def explain_correction(
+    moved_by: np.ndarray, predicted_success: float, library: RelationLibrary | None = None
+) -> str:
+    """ "moved 14 mm back and 6 mm down; predicted success 0.82" from ``(P,)`` moves.
+
+    The moves are along the parameters of ``library`` (each position in the words of its box
+    axis, :data:`AXIS_DIRECTIONS`); without a library, along x, y and z.
+    """
+    axes = range(BOX_AXES) if library is None else library.axes
     words = []
-    for step, (positive, negative) in zip(
-        moved_by, (("forward", "back"), ("left", "right"), ("up", "down")), strict=True
-    ):
+    for step, axis in zip(moved_by, axes, strict=True):
+        positive, negative = AXIS_DIRECTIONS[axis]
         if abs(step) >= 5e-5:
             words.append(f"{distance_words(step)} {positive if step > 0 else negative}")
     moves = "moved " + _join(words) if words else "not moved"

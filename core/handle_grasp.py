@@ -1,14 +1,14 @@
-"""The handle-grasp relation library (the one the paper uses).
+"""The handle-grasp relation library (the one the paper uses), registered in :mod:`.actions`.
 
 Parameters are the gripper position relative to the detected handle box centre, metres, in the
 robot base frame: x forward (towards the drawer), y left, z up. ``eps`` (0.05 m) is the distance
 that makes the gripper "far" in front of the handle and the tolerance of the ``centered_along_*``
-relations.
+relations. Its causes are Table I's categories; its hand-set preconditions the paper's.
 """
 
 from __future__ import annotations
 
-from .relations import Bound, Relation, RelationLibrary
+from .relations import Bound, Cause, Relation, RelationLibrary, positions
 
 X, Y, Z = 0, 1, 2
 
@@ -32,7 +32,7 @@ def _centered(parameter: int, axis: str) -> Relation:
 
 HANDLE_GRASP = RelationLibrary(
     action="grasp_handle",
-    parameter_names=("x", "y", "z"),
+    parameters=positions("xyz"),
     relations=(
         Relation(
             "in_front_of_x",
@@ -101,39 +101,42 @@ HANDLE_GRASP = RelationLibrary(
         ("above", "below", "centered_along_z"),
     ),
     default_thresholds={"eps": 0.05},
+    # Ground-truth cause categories (Table I of the paper), the relations that explain each,
+    # and how a person names each, completing "the gripper was ...".
+    causes=(
+        Cause("too_far", ("far_in_front_of_x",), "too far in front of the handle to reach it"),
+        Cause(
+            "collision",
+            ("in_front_of_x", "centered_along_x"),
+            "too close: into the handle or the drawer",
+        ),
+        Cause("too_left", ("behind_y",), "too far left"),
+        Cause("too_right", ("in_front_of_y",), "too far right"),
+        Cause("too_high", ("above", "centered_along_z"), "too high"),
+        Cause("too_low", ("below", "centered_along_z"), "too low"),
+    ),
+    # The preconditions the paper's operator set by hand for the drawer-handle experiments.
+    paper_preconditions=(
+        ("in_front_of_x", True),
+        ("far_in_front_of_x", False),
+        ("behind_x", False),
+        ("in_front_of_y", False),
+        ("behind_y", False),
+        ("above", False),
+        ("below", False),
+        ("centered_along_x", False),
+        ("centered_along_z", True),
+    ),
 )
 
+# Compatibility names, until every caller asks the library (``HANDLE_GRASP.cause_relations``,
+# ``.cause_phrases``, ``.paper_preconditions``) or the registry (``actions.action_library``).
+
 #: Ground-truth cause categories (Table I of the paper) and the relations that explain each.
-CAUSE_RELATIONS: dict[str, tuple[str, ...]] = {
-    "too_far": ("far_in_front_of_x",),
-    "collision": ("in_front_of_x", "centered_along_x"),
-    "too_left": ("behind_y",),
-    "too_right": ("in_front_of_y",),
-    "too_high": ("above", "centered_along_z"),
-    "too_low": ("below", "centered_along_z"),
-}
+CAUSE_RELATIONS: dict[str, tuple[str, ...]] = HANDLE_GRASP.cause_relations
 
 #: How a person names each cause, completing "the gripper was ...".
-CAUSE_PHRASES: dict[str, str] = {
-    "too_far": "too far in front of the handle to reach it",
-    "collision": "too close: into the handle or the drawer",
-    "too_left": "too far left",
-    "too_right": "too far right",
-    "too_high": "too high",
-    "too_low": "too low",
-}
+CAUSE_PHRASES: dict[str, str] = HANDLE_GRASP.cause_phrases
 
 #: The preconditions the paper's operator set by hand for the drawer-handle experiments.
-PAPER_PRECONDITIONS: dict[str, bool] = {
-    "in_front_of_x": True,
-    "far_in_front_of_x": False,
-    "behind_x": False,
-    "in_front_of_y": False,
-    "behind_y": False,
-    "above": False,
-    "below": False,
-    "centered_along_x": False,
-    "centered_along_z": True,
-}
-
-LIBRARIES: dict[str, RelationLibrary] = {HANDLE_GRASP.action: HANDLE_GRASP}
+PAPER_PRECONDITIONS: dict[str, bool] = dict(HANDLE_GRASP.paper_preconditions)

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .handle_grasp import LIBRARIES
+from .actions import action_library
 from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
 from .relations import RelationLibrary
 from .success_model import (
@@ -29,7 +29,8 @@ class SearchDefaults:
     Attributes
     ----------
     sigma : tuple[float, ...]
-        ``(n_parameters,)`` initial Σ of the search region, standard deviations in metres.
+        ``(n_parameters,)`` initial Σ of the search region, standard deviations in each
+        parameter's unit (metres for positions).
     alpha : float
         α, the fraction of runs a relation must be found in.
     """
@@ -47,13 +48,13 @@ class ExecutionModel:
     action : str
         the relation library's action name (e.g. ``"grasp_handle"``).
     thresholds : mapping of str to float
-        relation thresholds, metres.
+        relation thresholds, in their parameters' unit (metres for positions).
     preconditions : Mapping[str, PreconditionSet]
         mode q -> R_q.
     success_model : SuccessModel or SparseSuccessModel
         F, on parameters relative to the box centre.
     sigma_anchor : tuple[float, ...]
-        ``(n_parameters,)`` the Σ anchor, standard deviations in metres.
+        ``(n_parameters,)`` the Σ anchor, standard deviations in each parameter's unit.
     search : SearchDefaults, optional
         search settings for diagnosis, when they were tuned; None: Σ anchor and α = 0.8.
     """
@@ -67,7 +68,9 @@ class ExecutionModel:
 
     @property
     def library(self) -> RelationLibrary:
-        return LIBRARIES[self.action]
+        """The action's relation library, from the registry (:func:`.actions.action_library`;
+        an unregistered action is :class:`.actions.UnknownAction`)."""
+        return action_library(self.action)
 
     def precondition_masks(self, modes: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
         """``(required, expected)``, each ``(N, n_relations)`` bool, for the modes of N rows.
@@ -96,7 +99,10 @@ class ExecutionModel:
 
 
 def sigma_anchor(half_sizes: np.ndarray) -> tuple[float, ...]:
-    """Σ anchor: 10% of the mean box size over the data, per axis (metres)."""
+    """Σ anchor: 10% of the mean box size over the data, per parameter (metres).
+
+    ``half_sizes`` is ``(N, P)``: half the box size along each parameter's axis.
+    """
     sizes = 2.0 * np.asarray(half_sizes, dtype=float)
     return tuple(float(v) for v in SIGMA_ANCHOR_FRACTION * sizes.mean(axis=0))
 
@@ -115,10 +121,13 @@ def learn_model(
 
     Parameters
     ----------
+    library : RelationLibrary
+        the action's relations (a registered library: the model names its action).
     params : ndarray
         ``(N, P)`` parameters relative to the box centre, metres.
     half_sizes : ndarray
-        ``(N, P)`` half box sizes, metres.
+        ``(N, P)`` half box sizes along each parameter's axis, metres
+        (``library.box_half_sizes(boxes)``).
     success : ndarray
         ``(N,)`` bool outcomes.
     modes : Sequence[str]

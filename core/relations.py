@@ -1,30 +1,136 @@
 """Relations over action parameters, declared as data.
 
-A relation library describes, for one action, the qualitative relations the execution model
-reasons with. Every relation depends on exactly one action parameter (the paper's mapping M:
-relation -> parameter) and is a conjunction of half-line conditions on that parameter, each bound
-being an anchor of the object's bounding box (its min, max or centre on the relation's axis) plus
-a signed threshold.
+A relation library describes, for one action, its parameters Φ, the qualitative relations the
+execution model reasons with, the causes a person names for a failure, and the preconditions
+set by hand for it. Every relation depends on exactly one action parameter (the paper's mapping
+M: relation -> parameter) and is a conjunction of half-line conditions on that parameter.
 
-Parameters are the gripper position relative to the box centre, so the anchors are box-relative:
-``min = -size/2``, ``centre = 0``, ``max = +size/2`` on each axis. Because each relation
-constrains a single axis, the set of parameters that satisfies a precondition set is a product of
-per-axis sets; :func:`axis_segments` exposes that structure for the fast diagnosis search.
+Each parameter has a kind (:data:`ParameterKind`) and a unit:
+
+* ``"position"``: a coordinate along one axis of the object's bounding box, relative to the box
+  centre, metres. A bound is an anchor of the box on that axis (its min, max or centre) plus a
+  signed threshold, so the anchors are box-relative: ``min = -size/2``, ``centre = 0``,
+  ``max = +size/2``.
+* ``"angle"``: an angle relative to the object's orientation about one axis, radians, with a
+  period (``2π``, or ``π`` for a symmetric object).
+* ``"scalar"``: a plain quantity (seconds, metres), whose bounds are thresholds alone.
+
+Only positions are implemented so far (the handle grasp's x, y, z); the other kinds can be
+declared, and every operation that needs their meaning says it is not implemented yet.
+
+Because each relation constrains a single parameter, the set of parameters that satisfies a
+precondition set is a product of per-parameter sets; :func:`axis_segments` exposes that structure
+for the fast diagnosis search.
 """
 
 from __future__ import annotations
 
+import math
 import operator
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import numpy as np
 
 Anchor = Literal["min", "centre", "max"]
 Comparison = Literal["<", "<=", ">", ">="]
 
+#: What an action parameter is: a box-relative position along an axis, an angle relative to
+#: the object's orientation, or a plain scalar.
+ParameterKind = Literal["position", "angle", "scalar"]
+
+#: The units each kind may be stated in.
+KIND_UNITS: Mapping[ParameterKind, tuple[str, ...]] = {
+    "position": ("m",),
+    "angle": ("rad",),
+    "scalar": ("s", "m"),
+}
+
+#: Box axes, in the order of a box's (min_x, min_y, min_z, max_x, max_y, max_z).
+BOX_AXES = 3
+
 _COMPARE = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge}
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One action parameter φ: its name, kind and unit.
+
+    Attributes
+    ----------
+    name : str
+        the parameter's name, e.g. ``"x"``; columns of results are named after it
+        (``falsifying_x``, ``sigma_x``).
+    kind : ParameterKind
+        ``"position"``, ``"angle"`` or ``"scalar"`` (see the module's docstring).
+    unit : str
+        ``"m"`` for a position, ``"rad"`` for an angle, ``"s"`` or ``"m"`` for a scalar; the
+        distances of explanations are given in it.
+    axis : int or None
+        a position's box axis (0, 1, 2: x, y, z of the box), an angle's axis of rotation;
+        None for a scalar.
+    period : float or None
+        an angle's period, radians (``2π``, or ``π`` for a symmetric object); None otherwise.
+    """
+
+    name: str
+    kind: ParameterKind = "position"
+    unit: str = "m"
+    axis: int | None = None
+    period: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in get_args(ParameterKind):
+            raise ValueError(f"parameter {self.name!r}: unknown kind {self.kind!r}")
+        if self.unit not in KIND_UNITS[self.kind]:
+            units = " or ".join(repr(u) for u in KIND_UNITS[self.kind])
+            raise ValueError(f"parameter {self.name!r}: a {self.kind} is in {units}")
+        if self.kind == "scalar":
+            if self.axis is not None:
+                raise ValueError(f"parameter {self.name!r}: a scalar has no axis")
+        elif self.axis is None or not 0 <= self.axis < BOX_AXES:
+            raise ValueError(f"parameter {self.name!r}: a {self.kind} needs an axis 0, 1 or 2")
+        if self.kind == "angle":
+            if self.period is None or not (math.isfinite(self.period) and self.period > 0):
+                raise ValueError(f"parameter {self.name!r}: an angle needs a positive period")
+        elif self.period is not None:
+            raise ValueError(f"parameter {self.name!r}: only an angle has a period")
+
+    @classmethod
+    def position(cls, name: str, axis: int) -> Parameter:
+        """A coordinate along box axis ``axis``, relative to the box centre, metres."""
+        return cls(name, "position", "m", axis)
+
+    @classmethod
+    def angle(cls, name: str, axis: int = 2, period: float = 2 * math.pi) -> Parameter:
+        """An angle about ``axis`` relative to the object's orientation, radians."""
+        return cls(name, "angle", "rad", axis, period)
+
+    @classmethod
+    def scalar(cls, name: str, unit: str = "s") -> Parameter:
+        """A plain quantity in ``unit`` (seconds or metres), bounded by thresholds alone."""
+        return cls(name, "scalar", unit)
+
+
+def positions(names: Iterable[str]) -> tuple[Parameter, ...]:
+    """Position parameters along the box axes in order: ``positions("xyz")`` is x, y, z."""
+    return tuple(Parameter.position(name, axis) for axis, name in enumerate(names))
+
+
+@dataclass(frozen=True)
+class Cause:
+    """A failure cause a person would name, and the relations that explain it.
+
+    ``relations[0]`` identifies the cause in an annotation or a diagnosis
+    (:meth:`RelationLibrary.causes_of`); the others are companions a cause may share with
+    another (``centered_along_z`` beside ``above`` and ``below``). ``phrase`` completes "the
+    gripper was ...".
+    """
+
+    name: str
+    relations: tuple[str, ...]
+    phrase: str
 
 
 @dataclass(frozen=True)
@@ -47,7 +153,8 @@ class Bound:
 
 @dataclass(frozen=True)
 class Relation:
-    """A named relation: true where every bound holds on parameter ``parameter`` (an axis index).
+    """A named relation: true where every bound holds on parameter ``parameter`` (the index of
+    one of the library's parameters).
 
     ``phrase`` completes "the gripper was ..." when the relation is true. ``beyond`` and
     ``close`` complete it with a distance ``{d}`` to the relation's nearest bound, when the
@@ -65,32 +172,46 @@ class Relation:
 
 @dataclass(frozen=True)
 class RelationLibrary:
-    """The relations of one action, with M, the disjoint groups and the default thresholds.
+    """The relations of one action, with M, the disjoint groups, the default thresholds, the
+    causes a person names and the preconditions set by hand.
+
+    Libraries are registered by action name in :mod:`.actions`; a model file names its action
+    and the library is looked up there.
 
     Attributes
     ----------
     action : str
         action name, e.g. ``"grasp_handle"``.
-    parameter_names : tuple[str, ...]
-        names of the action parameters Φ, e.g. ``("x", "y", "z")``.
+    parameters : tuple[Parameter, ...]
+        the action parameters Φ, in the order of the columns of ``params`` arrays.
     relations : tuple[Relation, ...]
         the relations, in a fixed canonical order (columns of :meth:`evaluate`).
     disjoint_groups : tuple[tuple[str, ...], ...]
         groups of relations of which at most one can be true at a time.
     default_thresholds : mapping of str to float
-        threshold name -> value in metres.
+        threshold name -> value, in the unit of the parameters whose bounds use it.
+    causes : tuple[Cause, ...]
+        the failure causes a person names (the paper's Table I for the handle grasp), each with
+        the relations that explain it and its words; evaluation counts by them.
+    paper_preconditions : tuple[tuple[str, bool], ...]
+        relation -> required value: the preconditions an operator set by hand for this action
+        (the paper's, for the handle grasp); empty when there are none.
     """
 
     action: str
-    parameter_names: tuple[str, ...]
+    parameters: tuple[Parameter, ...]
     relations: tuple[Relation, ...]
     disjoint_groups: tuple[tuple[str, ...], ...]
     default_thresholds: Mapping[str, float] = field(default_factory=dict)
+    causes: tuple[Cause, ...] = ()
+    paper_preconditions: tuple[tuple[str, bool], ...] = ()
 
     def __post_init__(self) -> None:
         names = self.names
         if len(set(names)) != len(names):
             raise ValueError(f"{self.action}: duplicate relation names")
+        if len(set(self.parameter_names)) != len(self.parameters):
+            raise ValueError(f"{self.action}: duplicate parameter names")
         for group in self.disjoint_groups:
             unknown = set(group) - set(names)
             if unknown:
@@ -101,11 +222,78 @@ class RelationLibrary:
                 # The diagnosis search treats each parameter's relations independently.
                 raise ValueError(f"{self.action}: disjoint group {group} spans several parameters")
         for relation in self.relations:
-            if not 0 <= relation.parameter < len(self.parameter_names):
+            if not 0 <= relation.parameter < len(self.parameters):
                 raise ValueError(f"{relation.name}: parameter index out of range")
+            kind = self.parameters[relation.parameter].kind
+            if kind != "position":
+                raise NotImplementedError(
+                    f"{relation.name}: relations on {kind} parameters are not implemented yet"
+                )
             for bound in relation.bounds:
                 if bound.threshold is not None and bound.threshold not in self.default_thresholds:
                     raise ValueError(f"{relation.name}: unknown threshold {bound.threshold!r}")
+        causes = [cause.name for cause in self.causes]
+        if len(set(causes)) != len(causes):
+            raise ValueError(f"{self.action}: duplicate cause names")
+        for cause in self.causes:
+            if not cause.relations:
+                raise ValueError(f"{self.action}: cause {cause.name!r} names no relation")
+            unknown = set(cause.relations) - set(names)
+            if unknown:
+                raise ValueError(f"{cause.name}: unknown relations {sorted(unknown)}")
+        given = [name for name, _ in self.paper_preconditions]
+        if len(set(given)) != len(given) or set(given) - set(names):
+            raise ValueError(f"{self.action}: preconditions name unknown or repeated relations")
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the action parameters Φ, e.g. ``("x", "y", "z")``."""
+        return tuple(p.name for p in self.parameters)
+
+    @property
+    def axes(self) -> tuple[int, ...]:
+        """The box axis of each parameter, for libraries whose parameters are all positions."""
+        other = [p.name for p in self.parameters if p.kind != "position"]
+        if other:
+            raise NotImplementedError(
+                f"{self.action}: box coordinates of {', '.join(other)} are not implemented yet"
+            )
+        return tuple(int(p.axis) for p in self.parameters)  # type: ignore[arg-type]
+
+    def box_relative(self, points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """``(N, P)`` parameters from ``(N, 3)`` absolute positions and ``(N, 6)`` boxes: each
+        position parameter's coordinate relative to the box centre, metres."""
+        axes = list(self.axes)
+        return np.asarray(points, dtype=float)[:, axes] - centres_of(boxes)[:, axes]
+
+    def box_absolute(self, params: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+        """``(N, P)`` absolute coordinates of ``(N, P)`` box-relative parameters (metres)."""
+        return np.asarray(params, dtype=float) + centres_of(boxes)[:, list(self.axes)]
+
+    def box_half_sizes(self, boxes: np.ndarray) -> np.ndarray:
+        """``(N, P)`` half the box size along each parameter's axis, metres, from ``(N, 6)``
+        boxes: the ``half_sizes`` every method here takes."""
+        return half_sizes_of(boxes)[:, list(self.axes)]
+
+    @property
+    def cause_names(self) -> tuple[str, ...]:
+        return tuple(cause.name for cause in self.causes)
+
+    @property
+    def cause_relations(self) -> dict[str, tuple[str, ...]]:
+        """Cause -> the relations that explain it, in the library's order of causes."""
+        return {cause.name: cause.relations for cause in self.causes}
+
+    @property
+    def cause_phrases(self) -> dict[str, str]:
+        """Cause -> its words, completing "the gripper was ...", in the order of causes."""
+        return {cause.name: cause.phrase for cause in self.causes}
+
+    def causes_of(self, relations: Iterable[str]) -> list[str]:
+        """The causes of an annotation or a diagnosis, in the library's order: those whose first
+        relation is among ``relations`` (companion relations alone name no cause)."""
+        present = set(relations)
+        return [cause.name for cause in self.causes if cause.relations[0] in present]
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -146,7 +334,10 @@ class RelationLibrary:
     def bound_values(
         self, relation: Relation, half_sizes: np.ndarray, thresholds: Mapping[str, float]
     ) -> list[np.ndarray]:
-        """Box-relative value of each bound of ``relation``: a list of ``(N,)`` arrays (metres)."""
+        """Box-relative value of each bound of ``relation``: a list of ``(N,)`` arrays (metres).
+
+        ``half_sizes`` is ``(N, n_parameters)``: half the box size along each parameter's axis.
+        """
         half = half_sizes[:, relation.parameter]
         anchors = {"min": -half, "centre": np.zeros_like(half), "max": half}
         values = []
@@ -166,11 +357,12 @@ class RelationLibrary:
         Parameters
         ----------
         params : ndarray
-            ``(N, n_parameters)`` gripper position relative to the box centre, metres.
+            ``(N, n_parameters)`` the parameters, positions relative to the box centre, metres.
         half_sizes : ndarray
-            ``(N, n_parameters)`` half the box size per axis, metres (broadcastable).
+            ``(N, n_parameters)`` half the box size along each parameter's axis, metres
+            (broadcastable; :meth:`box_half_sizes` of the boxes).
         thresholds : mapping of str to float
-            threshold name -> metres.
+            threshold name -> value (metres for positions).
 
         Returns
         -------
@@ -203,9 +395,10 @@ class RelationLibrary:
 
 
 def half_sizes_of(boxes: np.ndarray) -> np.ndarray:
-    """``(N, 3)`` half box sizes from ``(N, 6)`` boxes.
+    """``(N, 3)`` half box sizes from ``(N, 6)`` boxes, metres.
 
-    Boxes are ordered (min_x, min_y, min_z, max_x, max_y, max_z).
+    Boxes are ordered (min_x, min_y, min_z, max_x, max_y, max_z);
+    :meth:`RelationLibrary.box_half_sizes` takes the columns of a library's parameters.
     """
     boxes = np.asarray(boxes, dtype=float)
     return (boxes[:, 3:] - boxes[:, :3]) / 2.0

@@ -22,6 +22,7 @@ import numpy as np
 
 from .diagnosis import SearchParams
 from .evaluation import RelationScores
+from .settings import SettingError
 
 #: The parameters a sweep may vary, and the SearchParams field each sets.
 SWEEP_PARAMETERS = {"sigma-ratio": "sigma", "expansion": "expansion", "samples": "samples"}
@@ -54,10 +55,10 @@ def count(found: np.ndarray, truth: np.ndarray) -> Counts:
 def sweep_values(parameter: str, values: Sequence[float]) -> list[float]:
     """Validated values of a swept parameter (k_max rounded to whole samples, each once)."""
     if parameter not in SWEEP_PARAMETERS:
-        raise ValueError(f"parameter must be one of {', '.join(SWEEP_PARAMETERS)}")
+        raise SettingError("parameter", f"must be one of {', '.join(SWEEP_PARAMETERS)}")
     out = [float(v) for v in values]
     if not out or not all(np.isfinite(out)):
-        raise ValueError("values must be finite numbers")
+        raise SettingError("values", "must be finite numbers")
     if parameter == "samples":
         out = list(dict.fromkeys(float(max(1, round(v))) for v in out))
     return out
@@ -110,10 +111,13 @@ def sweep(
         differ by the value alone), so ``diagnose --seed`` reproduces any row.
     """
     if repeats < 1:
-        raise ValueError("repeats must be at least 1")
+        raise SettingError("repeats", "must be at least 1")
     rows = []
     for value in sweep_values(parameter, values):
-        search = search_for(base, anchor, parameter, value)
+        try:
+            search = search_for(base, anchor, parameter, value)
+        except SettingError as error:  # the value made a setting out of its bounds
+            raise SettingError("values", f"{value:g} makes {error}") from None
         for repeat in range(repeats):
             found = diagnose(search, seed + repeat)
             rows.append(SweepRow(parameter, value, repeat, seed + repeat, count(found, truth)))

@@ -37,21 +37,31 @@ class SettingError(ValueError):
 
 @dataclass(frozen=True)
 class Interval:
-    """A number in ``[low, high]`` (``high_open``: ``[low, high)``), finite."""
+    """A number in ``[low, high]`` (``low_open``: ``(low, …``; ``high_open``: ``…, high)``),
+    finite; ``optional``: None too."""
 
     low: float
     high: float
     high_open: bool = False
     whole: bool = False  # a whole number
+    low_open: bool = False
+    optional: bool = False
 
     def check(self, name: str, value) -> None:
+        if value is None and self.optional:
+            return
         number = float(value)
         below_high = number < self.high if self.high_open else number <= self.high
+        above_low = number > self.low if self.low_open else number >= self.low
         whole = not self.whole or number.is_integer()
-        if not (math.isfinite(number) and self.low <= number and below_high and whole):
-            end = ")" if self.high_open else "]"
-            high = "inf" if math.isinf(self.high) else f"{self.high:g}"
-            raise SettingError(name, f"must be in [{self.low:g}, {high}{end}")
+        if not (math.isfinite(number) and above_low and below_high and whole):
+            start, end = "(" if self.low_open else "[", ")" if self.high_open else "]"
+            high = "inf" if math.isinf(self.high) else _number(self.high)
+            raise SettingError(name, f"must be in {start}{_number(self.low)}, {high}{end}")
+
+
+def _number(value: float) -> str:
+    return str(int(value)) if float(value).is_integer() else f"{value:g}"
 
 
 @dataclass(frozen=True)
@@ -160,3 +170,45 @@ class CorrectionParams(Validated):
         "method": OneOf(METHODS),
         "min_success": Interval(0, 1),
     }
+
+
+#: The most attempts one simulated session holds.
+MAX_EPISODES = 1_000_000
+#: The most diagnoses per value a sweep runs.
+MAX_REPEATS = 1000
+
+
+@dataclass(frozen=True)
+class SweepSettings(Validated):
+    """What a sweep repeats: ``repeats`` diagnoses per value (seeds S, S+1, ...)."""
+
+    repeats: int = 5
+
+    constraints: ClassVar[dict] = {"repeats": Interval(1, MAX_REPEATS, whole=True)}
+
+
+@dataclass(frozen=True)
+class TuneSettings(Validated):
+    """How ``tune`` chooses Σ and α: the objective (F1 of relations), or the most recall whose
+    precision is at least ``min_precision``; K-fold cross-validation; Σ per parameter or one
+    ratio for all."""
+
+    objective: str = "f1"
+    min_precision: float | None = None
+    folds: int = 5
+    per_parameter: bool = False
+
+    constraints: ClassVar[dict] = {
+        "objective": OneOf(("f1",)),
+        "min_precision": Interval(0, 1, low_open=True, optional=True),
+        "folds": Interval(2, 100, whole=True),
+    }
+
+
+@dataclass(frozen=True)
+class SimulationSettings(Validated):
+    """A simulated session: its number of attempts."""
+
+    episodes: int = 100
+
+    constraints: ClassVar[dict] = {"episodes": Interval(1, MAX_EPISODES, whole=True)}

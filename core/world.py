@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import handle_grasp
+from .settings import MAX_EPISODES  # the most attempts one session may hold
 
 __all__ = [
     "CAUSES",
@@ -56,9 +57,6 @@ RELATION_ORDER: tuple[str, ...] = handle_grasp.HANDLE_GRASP.names
 RANDOM_APPROACH_RANGE: float = 0.11
 
 _FINGER_REACH = 0.05
-
-#: The most attempts one simulated session may hold (bounds memory before anything is drawn).
-MAX_EPISODES = 1_000_000
 
 
 @dataclass(frozen=True)

@@ -1,47 +1,79 @@
-"""Diagnosis tables (Parquet, one row per diagnosed failure)."""
+"""Diagnosis tables (Parquet, one row per diagnosed failure).
+
+The columns that hold one value per action parameter are named after the parameters of the
+model's relation library: ``falsifying_<name>`` (x_f, absolute) and ``sigma_<name>`` (Σ); for
+the handle grasp, ``falsifying_x``, ``falsifying_y``, ``falsifying_z`` and ``sigma_x`` ... .
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
+from execmodel.core.actions import DEFAULT_ACTION, action_library
 from execmodel.core.diagnosis import Diagnoses, SearchParams
 from execmodel.core.explain import explain_diagnosis
-from execmodel.core.relations import centres_of
+from execmodel.core.relations import RelationLibrary
 
 from .errors import InputError
 from .experiences import Experiences, read_parquet_table
 from .inputs import KIND_KEY
 from .model_file import ModelFile
 
-FALSIFYING_COLUMNS = ("falsifying_x", "falsifying_y", "falsifying_z")
 
-SCHEMA = pa.schema(
-    [
-        pa.field("episode_id", pa.string(), nullable=False),
-        pa.field("stamp", pa.timestamp("ns", tz="UTC"), nullable=False),
-        pa.field("relations", pa.list_(pa.string()), nullable=False),
-        pa.field("support", pa.list_(pa.float64()), nullable=False),
-        *[pa.field(name, pa.float64(), nullable=False) for name in FALSIFYING_COLUMNS],
-        pa.field("expansions", pa.int64(), nullable=False),
-        pa.field("exhausted_runs", pa.int64(), nullable=False),
-        pa.field("already_violated", pa.list_(pa.string()), nullable=False),
-        pa.field("explanation", pa.string(), nullable=False),
-        pa.field("model_id", pa.string(), nullable=False),
-        pa.field("runs", pa.int64(), nullable=False),
-        pa.field("alpha", pa.float64(), nullable=False),
-        pa.field("samples", pa.int64(), nullable=False),
-        pa.field("sigma_x", pa.float64(), nullable=False),
-        pa.field("sigma_y", pa.float64(), nullable=False),
-        pa.field("sigma_z", pa.float64(), nullable=False),
-        pa.field("expansion", pa.float64(), nullable=False),
-        pa.field("max_expansions", pa.int64(), nullable=False),
-        pa.field("seed", pa.int64(), nullable=False),
-    ],
-    metadata={KIND_KEY: "diagnoses"},  # the marker of our own outputs (inputs.output_kind)
-)
+def falsifying_columns(parameter_names: Sequence[str]) -> tuple[str, ...]:
+    """The x_f columns: ``falsifying_<name>`` for each parameter, in order."""
+    return tuple(f"falsifying_{name}" for name in parameter_names)
+
+
+def sigma_columns(parameter_names: Sequence[str]) -> tuple[str, ...]:
+    """The Σ columns: ``sigma_<name>`` for each parameter, in order."""
+    return tuple(f"sigma_{name}" for name in parameter_names)
+
+
+def diagnoses_schema(parameter_names: Sequence[str]) -> pa.Schema:
+    """The table's schema for an action with these parameters (``library.parameter_names``)."""
+    return pa.schema(
+        [
+            pa.field("episode_id", pa.string(), nullable=False),
+            pa.field("stamp", pa.timestamp("ns", tz="UTC"), nullable=False),
+            pa.field("relations", pa.list_(pa.string()), nullable=False),
+            pa.field("support", pa.list_(pa.float64()), nullable=False),
+            *[
+                pa.field(name, pa.float64(), nullable=False)
+                for name in falsifying_columns(parameter_names)
+            ],
+            pa.field("expansions", pa.int64(), nullable=False),
+            pa.field("exhausted_runs", pa.int64(), nullable=False),
+            pa.field("already_violated", pa.list_(pa.string()), nullable=False),
+            pa.field("explanation", pa.string(), nullable=False),
+            pa.field("model_id", pa.string(), nullable=False),
+            pa.field("runs", pa.int64(), nullable=False),
+            pa.field("alpha", pa.float64(), nullable=False),
+            pa.field("samples", pa.int64(), nullable=False),
+            *[
+                pa.field(name, pa.float64(), nullable=False)
+                for name in sigma_columns(parameter_names)
+            ],
+            pa.field("expansion", pa.float64(), nullable=False),
+            pa.field("max_expansions", pa.int64(), nullable=False),
+            pa.field("seed", pa.int64(), nullable=False),
+        ],
+        metadata={KIND_KEY: "diagnoses"},  # the marker of our own outputs (inputs.output_kind)
+    )
+
+
+def _default_parameters() -> tuple[str, ...]:
+    return action_library(DEFAULT_ACTION).parameter_names
+
+
+#: The schema and x_f columns of the default action's tables (what readers that are not told
+#: the action expect).
+SCHEMA = diagnoses_schema(_default_parameters())
+FALSIFYING_COLUMNS = falsifying_columns(_default_parameters())
 
 
 @dataclass(frozen=True)
@@ -51,28 +83,37 @@ class DiagnosisRecords:
     episode_id: np.ndarray
     relations: tuple[tuple[str, ...], ...]
     support: tuple[tuple[float, ...], ...]
-    falsifying: np.ndarray  # (F, 3) absolute, metres
+    falsifying: np.ndarray  # (F, P) absolute, metres
     source: str
     model_ids: frozenset[str] = frozenset()  # the models the diagnoses were made with
 
 
-def diagnoses_table(columns: dict[str, list]) -> pa.Table:
-    """Build the diagnosis table from column lists in the SCHEMA's names."""
-    return pa.table({f.name: pa.array(columns[f.name], f.type) for f in SCHEMA}, schema=SCHEMA)
+def diagnoses_table(
+    columns: DiagnosisRows | Mapping[str, Sequence], library: RelationLibrary | None = None
+) -> pa.Table:
+    """The diagnosis table of :class:`DiagnosisRows`, or of column lists in the schema's names
+    (the schema of ``library``'s parameters; None: of the default action's)."""
+    if isinstance(columns, DiagnosisRows):
+        return columns.table()
+    schema = SCHEMA if library is None else diagnoses_schema(library.parameter_names)
+    return pa.table({f.name: pa.array(columns[f.name], f.type) for f in schema}, schema=schema)
 
 
-def read_diagnoses(path: str | Path) -> DiagnosisRecords:
+def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> DiagnosisRecords:
     """The diagnoses of a Parquet table written by ``execmodel diagnose``, validated: episode ids
-    are strings, relations lists of names, support lists of numbers, x_f finite numbers."""
+    are strings, relations lists of names, support lists of numbers, x_f finite numbers (one
+    column per parameter of ``library``; None: of the default action's)."""
     path = Path(path)
+    names = _default_parameters() if library is None else library.parameter_names
+    point_columns = falsifying_columns(names)
     table = read_parquet_table(path, "Parquet diagnoses table")
-    for name in ("episode_id", "relations", "support", *FALSIFYING_COLUMNS):
+    for name in ("episode_id", "relations", "support", *point_columns):
         if name not in table.column_names:
             raise InputError(path, f"column {name!r}: missing (not a diagnoses table?)")
     _check_type(path, table, "episode_id", _is_string, "string")
     _check_type(path, table, "relations", _is_list_of(_is_string), "list<string>")
     _check_type(path, table, "support", _is_list_of(_is_number), "list<double>")
-    for name in FALSIFYING_COLUMNS:
+    for name in point_columns:
         _check_type(path, table, name, _is_number, "double")
     episode = table.column("episode_id")
     if episode.null_count:
@@ -84,8 +125,8 @@ def read_diagnoses(path: str | Path) -> DiagnosisRecords:
         if any(n is None for n in names) or any(v is None for v in values):
             raise InputError(path, f"row {row}: null inside relations or support")
     falsifying = np.column_stack(
-        [table.column(n).to_numpy(zero_copy_only=False).astype(float) for n in FALSIFYING_COLUMNS]
-    ).reshape(-1, 3)
+        [table.column(n).to_numpy(zero_copy_only=False).astype(float) for n in point_columns]
+    ).reshape(-1, len(point_columns))
     if not np.all(np.isfinite(falsifying)):
         row = int(np.flatnonzero(~np.isfinite(falsifying).all(axis=1))[0])
         raise InputError(path, f"falsifying point, row {row}: NaN or infinite value")
@@ -131,28 +172,127 @@ def _check_type(path: Path, table: pa.Table, name: str, ok, expected: str) -> No
         raise InputError(path, f"column {name!r}: expected {expected}, found {kind}")
 
 
-def diagnosis_columns(
+@dataclass(frozen=True)
+class DiagnosisRows:
+    """The rows of a diagnoses table, by column group: F failures, P parameters.
+
+    ``table()`` is the Parquet table; ``columns()`` the column lists by name, and
+    ``rows["relations"]`` one of them (the form :func:`diagnosis_columns` returned before).
+
+    Attributes
+    ----------
+    parameter_names : tuple[str, ...]
+        the action's parameters, which name the ``falsifying_*`` and ``sigma_*`` columns.
+    episode_id : tuple[str, ...]
+        ``(F,)`` the failures.
+    stamp : ndarray
+        ``(F,)`` datetime64[ns], UTC.
+    relations, already_violated : tuple[tuple[str, ...], ...]
+        per failure, D (the accepted relations), and the preconditions the grasp violated as
+        commanded, by name in library order.
+    support : tuple[tuple[float, ...], ...]
+        per failure, the fraction of runs that found each relation of D.
+    falsifying : ndarray
+        ``(F, P)`` x_f, absolute (robot base frame), metres.
+    expansions, exhausted_runs : ndarray
+        ``(F,)`` int: the search-region growths a failure needed, its runs that found nothing.
+    explanation : tuple[str, ...]
+        ``(F,)`` one sentence per failure.
+    model_id : str
+        the model's id (16 hex digits of its file's SHA-256).
+    runs, alpha, samples, sigma, expansion, max_expansions : SearchParams' fields
+        n, α, k_max, Σ (``(P,)``), r and the most growths: the search, the same on every row.
+    seed : int
+        the diagnosis seed.
+    """
+
+    parameter_names: tuple[str, ...]
+    episode_id: tuple[str, ...]
+    stamp: np.ndarray
+    relations: tuple[tuple[str, ...], ...]
+    support: tuple[tuple[float, ...], ...]
+    falsifying: np.ndarray
+    expansions: np.ndarray
+    exhausted_runs: np.ndarray
+    already_violated: tuple[tuple[str, ...], ...]
+    explanation: tuple[str, ...]
+    model_id: str
+    runs: int
+    alpha: float
+    samples: int
+    sigma: tuple[float, ...]
+    expansion: float
+    max_expansions: int
+    seed: int
+
+    def __len__(self) -> int:
+        return len(self.episode_id)
+
+    @property
+    def schema(self) -> pa.Schema:
+        return diagnoses_schema(self.parameter_names)
+
+    def column(self, name: str) -> list:
+        """One column as a list, by its name in the schema (``falsifying_x``, ``sigma_x``)."""
+        n = len(self)
+        for k, column in enumerate(falsifying_columns(self.parameter_names)):
+            if name == column:
+                return self.falsifying[:, k].tolist()
+        for k, column in enumerate(sigma_columns(self.parameter_names)):
+            if name == column:
+                return [self.sigma[k]] * n
+        if name in ("episode_id", "explanation"):
+            return list(getattr(self, name))
+        if name == "stamp":
+            return self.stamp
+        if name in ("relations", "support", "already_violated"):
+            return [list(values) for values in getattr(self, name)]
+        if name in ("expansions", "exhausted_runs"):
+            return getattr(self, name).tolist()
+        if name in ("model_id", "runs", "alpha", "samples", "expansion", "max_expansions", "seed"):
+            return [getattr(self, name)] * n
+        raise KeyError(name)
+
+    def columns(self) -> dict[str, list]:
+        """Column name -> its values, in the schema's order."""
+        return {name: self.column(name) for name in self.schema.names}
+
+    def __getitem__(self, name: str) -> list:
+        # Compatibility: callers that took diagnosis_columns' dict index it by column name.
+        return self.column(name)
+
+    def table(self) -> pa.Table:
+        """The diagnoses table (its schema named after the parameters)."""
+        schema = self.schema
+        return pa.table(
+            {f.name: pa.array(self.column(f.name), f.type) for f in schema}, schema=schema
+        )
+
+
+def diagnosis_rows(
     failures: Experiences,
     diagnoses: Diagnoses,
     expected: np.ndarray,
     model_file: ModelFile,
     search: SearchParams,
     seed: int,
-) -> dict[str, list]:
-    """Columns of the diagnoses table, x_f made absolute (robot base frame)."""
+) -> DiagnosisRows:
+    """The rows of the diagnoses table, x_f made absolute (robot base frame).
+
+    ``failures`` are the F failed experiences, ``diagnoses`` their diagnoses by the model of
+    ``model_file``, ``expected`` ``(F, n_relations)`` the precondition values of their modes.
+    """
     library = model_file.model.library
     names = library.names
-    centres = centres_of(failures.boxes)
-    absolute = diagnoses.falsifying + centres
-    params = failures.gripper - centres
-    half_sizes = (failures.boxes[:, 3:] - failures.boxes[:, :3]) / 2
-    n = len(failures)
+    absolute = library.box_absolute(diagnoses.falsifying, failures.boxes)
+    params = library.box_relative(failures.gripper, failures.boxes)
+    half_sizes = library.box_half_sizes(failures.boxes)
     relations, support, standing, explanation = [], [], [], []
-    for i in range(n):
+    for i in range(len(failures)):
         picked = np.flatnonzero(diagnoses.relations[i])
-        relations.append([names[j] for j in picked])
-        support.append([float(diagnoses.support[i, j]) for j in picked])
-        standing.append([names[j] for j in np.flatnonzero(diagnoses.already_violated[i])])
+        relations.append(tuple(names[j] for j in picked))
+        support.append(tuple(float(diagnoses.support[i, j]) for j in picked))
+        standing.append(tuple(names[j] for j in np.flatnonzero(diagnoses.already_violated[i])))
         explanation.append(
             explain_diagnosis(
                 library,
@@ -167,29 +307,35 @@ def diagnosis_columns(
                 thresholds=model_file.model.thresholds,
             )
         )
-    constant = {
-        "model_id": model_file.model_id,
-        "runs": search.runs,
-        "alpha": search.alpha,
-        "samples": search.samples,
-        "sigma_x": search.sigma[0],
-        "sigma_y": search.sigma[1],
-        "sigma_z": search.sigma[2],
-        "expansion": search.expansion,
-        "max_expansions": search.max_expansions,
-        "seed": seed,
-    }
-    return {
-        "episode_id": failures.episode_id.tolist(),
-        "stamp": failures.stamp,
-        "relations": relations,
-        "support": support,
-        "falsifying_x": absolute[:, 0].tolist(),
-        "falsifying_y": absolute[:, 1].tolist(),
-        "falsifying_z": absolute[:, 2].tolist(),
-        "expansions": diagnoses.expansions.tolist(),
-        "exhausted_runs": diagnoses.exhausted_runs.tolist(),
-        "already_violated": standing,
-        "explanation": explanation,
-        **{name: [value] * n for name, value in constant.items()},
-    }
+    return DiagnosisRows(
+        parameter_names=library.parameter_names,
+        episode_id=tuple(failures.episode_id.tolist()),
+        stamp=failures.stamp,
+        relations=tuple(relations),
+        support=tuple(support),
+        falsifying=absolute,
+        expansions=diagnoses.expansions,
+        exhausted_runs=diagnoses.exhausted_runs,
+        already_violated=tuple(standing),
+        explanation=tuple(explanation),
+        model_id=model_file.model_id,
+        runs=search.runs,
+        alpha=search.alpha,
+        samples=search.samples,
+        sigma=tuple(search.sigma),
+        expansion=search.expansion,
+        max_expansions=search.max_expansions,
+        seed=seed,
+    )
+
+
+def diagnosis_columns(
+    failures: Experiences,
+    diagnoses: Diagnoses,
+    expected: np.ndarray,
+    model_file: ModelFile,
+    search: SearchParams,
+    seed: int,
+) -> DiagnosisRows:
+    """Compatibility name of :func:`diagnosis_rows` (its result indexes by column name)."""
+    return diagnosis_rows(failures, diagnoses, expected, model_file, search, seed)

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
+from execmodel.core.experiences import Experiences
 
 from .atomic import atomic_output
 from .errors import InputError, one_line
@@ -44,69 +45,6 @@ SCHEMA = pa.schema(
 
 #: Columns a file may omit; they are read as null (``synthetic`` as false).
 OPTIONAL_COLUMNS = ("mode", "failure_relations", "synthetic", "source_episode_id")
-
-
-@dataclass(frozen=True)
-class Experiences:
-    """N grasp attempts, as numpy arrays.
-
-    Attributes
-    ----------
-    episode_id, action, object_type : ndarray
-        ``(N,)`` str.
-    stamp : ndarray
-        ``(N,)`` datetime64[ns], UTC.
-    gripper : ndarray
-        ``(N, 3)`` commanded gripper position, metres, robot base frame.
-    boxes : ndarray
-        ``(N, 6)`` detected handle box (min_x, min_y, min_z, max_x, max_y, max_z), metres.
-    success : ndarray
-        ``(N,)`` bool; meaningful where ``labelled``.
-    labelled : ndarray
-        ``(N,)`` bool, the outcome is known.
-    mode : ndarray
-        ``(N,)`` str, "" where the row has none.
-    failure_relations : tuple[tuple[str, ...] | None, ...]
-        per row, the ground-truth relation names, or None where not annotated.
-    synthetic : ndarray
-        ``(N,)`` bool.
-    source_episode_id : ndarray
-        ``(N,)`` object, str or None.
-    source : ndarray
-        ``(N,)`` str, the file each row was read from.
-    """
-
-    episode_id: np.ndarray
-    stamp: np.ndarray
-    action: np.ndarray
-    object_type: np.ndarray
-    gripper: np.ndarray
-    boxes: np.ndarray
-    success: np.ndarray
-    labelled: np.ndarray
-    mode: np.ndarray
-    failure_relations: tuple[tuple[str, ...] | None, ...]
-    synthetic: np.ndarray
-    source_episode_id: np.ndarray
-    source: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.episode_id)
-
-    def take(self, rows: np.ndarray) -> Experiences:
-        """The rows selected by an index or boolean array."""
-        rows = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
-        return Experiences(
-            **{
-                name: (tuple(value[i] for i in rows) if isinstance(value, tuple) else value[rows])
-                for name, value in self.__dict__.items()
-            }
-        )
-
-    @property
-    def failed(self) -> np.ndarray:
-        """``(N,)`` bool: labelled failures."""
-        return self.labelled & ~self.success
 
 
 def concatenate(parts: Sequence[Experiences]) -> Experiences:

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from execmodel.core.handle_grasp import LIBRARIES
+from execmodel.core.actions import UnknownAction, action_library
 from execmodel.core.model import ExecutionModel, SearchDefaults
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import (
@@ -392,14 +392,16 @@ def read_model(path: str | Path) -> ModelFile:
 
 
 def _library(reader: _Reader):
-    """The relation library of the file's action, checked against its parameter names."""
+    """The relation library of the file's action (from the registry, core.actions), checked
+    against its parameter names."""
     file_version = reader.get("version", int)
     if file_version not in (FORMAT_VERSION, SPARSE_FORMAT_VERSION):
         raise reader.fail("version", f"unsupported version {file_version}")
     action = reader.get("action", str)
-    if action not in LIBRARIES:
-        raise reader.fail("action", f"unknown action {action!r}")
-    library = LIBRARIES[action]
+    try:
+        library = action_library(action)
+    except UnknownAction:
+        raise reader.fail("action", f"unknown action {action!r}") from None
     if reader.get("parameter_names", list) != list(library.parameter_names):
         raise reader.fail("parameter_names", f"expected {list(library.parameter_names)}")
     return library
@@ -497,3 +499,16 @@ def _search(settings: _Reader, n_params: int) -> SearchDefaults:
     if not 0 <= alpha < 1:
         raise settings.fail("alpha", "expected a fraction in [0, 1)")
     return SearchDefaults(sigma=tuple(float(v) for v in sigma), alpha=alpha)
+
+
+def learned_from(model_file: ModelFile, paths: Sequence[Path]) -> bool:
+    """Whether the model's F already counts the experiences of these files, for retraining.
+
+    An exact F keeps its rows and skips the failures among them itself, so the answer does not
+    matter and no file is hashed; a sparse F keeps none, and counts them when every file is one
+    the model was made from (its SHA-256 in the provenance).
+    """
+    if not isinstance(model_file.model.success_model, SparseSuccessModel):
+        return True
+    known = {entry.get("sha256") for entry in model_file.provenance.get("inputs", [])}
+    return all(sha256_of(path) in known for path in paths)

@@ -109,3 +109,39 @@ def write_session_output(
         write_session_mcap(target, experiences, other_boxes)
     else:
         write_parquet(experiences_to_table(experiences, kind="simulated"), target)
+
+
+#: The endings each kind of output may have: the one place that knows them.
+ENDINGS = {
+    "rows": ROW_SUFFIXES,  # diagnoses, corrections, predictions
+    "experiences": (".parquet", ".jsonl", ".csv"),  # extract: no 3D scenes to show
+    "session": (".parquet", ".mcap"),  # simulate: a table or a ROS 2 recording
+    "proposals": (".parquet",),
+    "model": (".json",),
+    "figure": (".png",),
+    "table": (".parquet", ".csv"),  # sweep tables
+}
+
+
+def check_target(target: str | Path, kind: str, inputs: Sequence[Path], force: bool) -> Path:
+    """An output of ``kind`` (a key of :data:`ENDINGS`, or an ending such as ``".md"``),
+    checked before any work (see :func:`~.inputs.check_output`)."""
+    from .inputs import check_output
+
+    return check_output(target, inputs, ENDINGS.get(kind, (kind,)), force=force)
+
+
+def write_experiences(target: str | Path, experiences: Experiences, kind: str) -> None:
+    """Experiences as a table in the target's format, marked as ``kind`` of ours."""
+    write_rows(target, experiences_to_table(experiences, kind=kind))
+
+
+def write_sessions(
+    targets: Sequence[Path], experiences: Experiences, others: list[np.ndarray] | None
+) -> None:
+    """A simulated session into every target (Parquet or MCAP by ending), all or none."""
+    from .atomic import atomic_outputs
+
+    with atomic_outputs(targets) as temporaries:
+        for target, temporary in zip(targets, temporaries, strict=True):
+            write_session_output(temporary, experiences, others, like=target)

@@ -61,16 +61,33 @@ def write_sweep_figure(
     plt.close(figure)
 
 
-#: Colours of the causes (Table I's categories) in the diagnosis figure.
-CAUSE_COLOURS = {
-    "too_far": "tab:blue",
-    "collision": "tab:red",
-    "too_left": "tab:orange",
-    "too_right": "tab:purple",
-    "too_high": "tab:green",
-    "too_low": "tab:brown",
-    "": "tab:gray",
-}
+#: Colours of the causes in the diagnosis figure, in the order of the library's causes (for the
+#: handle grasp: too far, collision, too left, too right, too high, too low).
+CAUSE_PALETTE = (
+    "tab:blue",
+    "tab:red",
+    "tab:orange",
+    "tab:purple",
+    "tab:green",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+)
+
+#: The colour of failures without a diagnosis (cause ""), and of causes beyond the palette.
+NO_CAUSE_COLOUR = "tab:gray"
+OTHER_CAUSE_COLOUR = "black"
+
+
+def cause_colours(causes: Sequence[str]) -> dict[str, str]:
+    """Cause -> colour: the palette's in the order of ``causes`` (a library's cause names),
+    :data:`OTHER_CAUSE_COLOUR` beyond it; "" (no diagnosis) is :data:`NO_CAUSE_COLOUR`."""
+    colours = {
+        c: CAUSE_PALETTE[k] if k < len(CAUSE_PALETTE) else OTHER_CAUSE_COLOUR
+        for k, c in enumerate(causes)
+    }
+    return {**colours, "": NO_CAUSE_COLOUR}
 
 
 def write_diagnosis_figure(
@@ -88,7 +105,8 @@ def write_diagnosis_figure(
     centre, drawn in units of the box's half size so every handle is the same square (x forward,
     y left, z up): a top view (x, y) and a side view (x, z), corrections as arrows, and a bar
     chart of the causes. ``causes`` holds each failure's first cause ("" for none), ``labels``
-    their words.
+    their words (``library.cause_phrases``), in the library's order of causes, which gives
+    their colours (:func:`cause_colours`).
     """
     import matplotlib
 
@@ -96,6 +114,7 @@ def write_diagnosis_figure(
     from matplotlib import pyplot as plt
     from matplotlib.patches import Rectangle
 
+    colours = cause_colours(list(labels))
     units = np.asarray(params, dtype=float) / np.asarray(half_sizes, dtype=float)
     moved = None if corrected is None else np.asarray(corrected) / np.asarray(half_sizes)
     figure, axes = plt.subplots(
@@ -110,7 +129,7 @@ def write_diagnosis_figure(
                 np.clip(units[rows, 0], *limits),
                 np.clip(units[rows, axis], -4, 4),
                 s=14,
-                color=CAUSE_COLOURS.get(cause, "black"),
+                color=colours.get(cause, OTHER_CAUSE_COLOUR),
                 label=labels.get(cause, cause) or "no diagnosis",
             )
         if moved is not None:
@@ -140,7 +159,7 @@ def write_diagnosis_figure(
     axes[2].barh(
         [labels.get(c, c) or "no diagnosis" for c in order],
         [counts[c] for c in order],
-        color=[CAUSE_COLOURS.get(c, "black") for c in order],
+        color=[colours.get(c, OTHER_CAUSE_COLOUR) for c in order],
     )
     axes[2].invert_yaxis()
     axes[2].set_xlabel("failures")

@@ -1,12 +1,12 @@
 """Session-wide set-up: slow inputs are made in the background while other tests run.
 
 ``tests/test_robot_bags.py`` and ``tests/test_mcap_reading.py`` each read a folder of recordings
-that takes seconds to write (``hsr_fixtures.write_all``, ``mcap_fixtures.write_all``: the same
-independent writers, nothing of ``execmodel``). When a module of them is collected, its folder is
-written by a process of its own from the start of the session, on the core that the tests,
-which mostly run one at a time, leave idle; the module's fixture takes the finished folder (the
+that takes seconds to write (``write_all`` of ``fixtures/hsr_fixtures.py`` and of
+``fixtures/mcap_fixtures.py``: independent writers, nothing of ``execmodel``). When a module of
+them is collected, its folder is written by a process of its own from the start of the session,
+on the core that the tests, which mostly run one at a time, leave idle; the module's fixture takes the finished folder (the
 ``fixture_files`` fixture). The files are those the writer's ``write_all`` makes in the test
-process: ``python tests/hsr_fixtures.py DIR`` is the same call.
+process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call.
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
 against (about 10 s of pure Python): ``python tests/test_diagnosis_oracle.py OUT.npz`` makes them
@@ -26,7 +26,8 @@ import pytest
 
 HERE = Path(__file__).parent
 
-#: Test module -> the fixture writer whose ``write_all`` makes its folder.
+#: Test module -> the fixture writer (a module of tests/fixtures/) whose ``write_all`` makes
+#: its folder.
 WRITERS = {"test_robot_bags.py": "hsr_fixtures", "test_mcap_reading.py": "mcap_fixtures"}
 
 ORACLE_MODULE = "test_diagnosis_oracle.py"
@@ -47,7 +48,7 @@ def pytest_collection_finish(session: pytest.Session) -> None:
         _start("oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
     for module, writer in WRITERS.items():
         if module in collected:
-            _start(writer, f"{writer}.py", lambda folder: folder / "files")
+            _start(writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
 
 
 def _start(name: str, script: str, output: Callable[[Path], Path]) -> None:
@@ -107,7 +108,7 @@ def fixture_files():
 def _fixture_files(writer, root: Path) -> dict[str, Path]:
     """``writer.write_all(root).paths``: the folder the background process wrote, moved into
     ``root`` (empty), or, without one, written here and now."""
-    done = _finished(writer.__name__)
+    done = _finished(writer.__name__.rpartition(".")[2])  # fixtures.hsr_fixtures: hsr_fixtures
     if done is None:
         return dict(writer.write_all(root).paths)
     out, folder = done

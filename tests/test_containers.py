@@ -14,14 +14,14 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
-import hsr_fixtures as H
-import mcap_fixtures as F
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, only_json_line, run
-from experience_rows import assert_same_rows, read_rows
-from recording_copies import (
+from fixtures import hsr_fixtures as H
+from fixtures import mcap_fixtures as F
+from fixtures.experience_rows import assert_same_rows, read_rows
+from fixtures.recording_copies import (
     immutable_count,
     killed_wal_copy,
     mcap_start,

@@ -10,7 +10,14 @@ from execmodel.core.diagnosis import SearchParams, diagnose_failures
 from execmodel.core.handle_grasp import HANDLE_GRASP, PAPER_PRECONDITIONS
 from execmodel.core.model import learn_model, retrain_model, sigma_anchor
 from execmodel.core.preconditions import PreconditionSet, learn_preconditions, relation_entropy
-from execmodel.core.relations import Bound, Relation, RelationLibrary, centres_of, half_sizes_of
+from execmodel.core.relations import (
+    Bound,
+    Relation,
+    RelationLibrary,
+    centres_of,
+    half_sizes_of,
+    positions,
+)
 from execmodel.core.streams import FailureStreams
 from execmodel.core.success_model import fit_success_model
 
@@ -83,7 +90,7 @@ def test_library_rejects_groups_across_parameters() -> None:
     with pytest.raises(ValueError, match="spans several parameters"):
         RelationLibrary(
             action="bad",
-            parameter_names=("x", "y"),
+            parameters=positions("xy"),
             relations=(
                 Relation("a", 0, (Bound("<", "min"),), "a"),
                 Relation("b", 1, (Bound("<", "min"),), "b"),

@@ -31,8 +31,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
+from fixtures.recording_copies import mcap_start, shifted_mcap, start_stamp
 from mcap.writer import Writer as McapWriter
-from recording_copies import mcap_start, shifted_mcap, start_stamp
 
 SEED = "3"
 EPISODES = 40
@@ -431,7 +431,8 @@ def test_learn_on_other_action_only_has_nothing_to_learn(runs: Runs) -> None:
     assert result.returncode == 2, result.stderr
     line = bad_input(result)  # one line: the action's name and what the logs hold instead
     assert line.startswith("execmodel: error: place.parquet: "), result.stderr
-    assert "no grasp_handle attempts" in line and "place_object" in line, line
+    # The logs' own action has no relation library: the line names it and the known ones.
+    assert "place_object" in line and "grasp_handle" in line, line
     assert not runs.path("place.json").exists()
 
 

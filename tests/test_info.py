@@ -13,10 +13,10 @@ from collections import Counter
 from datetime import UTC, datetime
 from pathlib import Path
 
-import hsr_fixtures as H
 import pytest
-import tf_fixtures as T
 from cli_runner import only_json_line, run
+from fixtures import hsr_fixtures as H
+from fixtures import tf_fixtures as T
 
 STATIC_EDGES = [e for e in H.HSR_TREE if e.publisher == "static"]
 

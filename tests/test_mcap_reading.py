@@ -16,10 +16,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-import mcap_fixtures as F
 import pytest
 from cli_runner import SUBPROCESS, job, run_cli
-from experience_rows import assert_same_rows, read_rows, write_parquet_rows
+from fixtures import mcap_fixtures as F
+from fixtures.experience_rows import assert_same_rows, read_rows, write_parquet_rows
 from mcap.reader import make_reader
 from mcap_ros1.decoder import DecoderFactory as Ros1DecoderFactory
 from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory

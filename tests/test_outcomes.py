@@ -19,11 +19,11 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-import mcap_fixtures as F
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import CLI, bad_input, only_json_line, run
+from fixtures import mcap_fixtures as F
 from mcap.reader import make_reader
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.rosbag2 import StoragePlugin

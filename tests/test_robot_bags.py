@@ -19,13 +19,13 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import hsr_fixtures as H
-import mcap_fixtures as F
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
-from experience_rows import FLOAT_COLUMNS, assert_same_rows, read_rows, write_parquet_rows
+from fixtures import hsr_fixtures as H
+from fixtures import mcap_fixtures as F
+from fixtures.experience_rows import FLOAT_COLUMNS, assert_same_rows, read_rows, write_parquet_rows
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag1 import Reader as Bag1Reader
 from scipy.spatial.transform import Rotation, Slerp

@@ -14,8 +14,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import job, only_json_line, run_all
+from fixtures.recording_copies import mcap_start, start_stamp
 from mcap.reader import make_reader
-from recording_copies import mcap_start, start_stamp
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_logs"
 PARQUET = SAMPLES / "handle_grasps.parquet"

@@ -14,7 +14,7 @@ from execmodel.formats.errors import InputError
 
 sys.path.insert(0, str(Path(__file__).parent))
 from cli_runner import bad_input, job, run, run_process  # noqa: E402
-from recording_copies import mcap_start, shifted_mcap, start_stamp  # noqa: E402
+from fixtures.recording_copies import mcap_start, shifted_mcap, start_stamp  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_logs"

@@ -215,8 +215,7 @@ def test_failures_from_logs_a_sparse_model_has_not_seen_are_added_as_0() -> None
 
 @pytest.mark.usefixtures("small_sizes")
 def test_learned_from_compares_the_files_with_the_models_inputs(tmp_path: Path) -> None:
-    from execmodel.cli.common import learned_from
-    from execmodel.formats.model_file import ModelFile, provenance
+    from execmodel.formats.model_file import ModelFile, learned_from, provenance
 
     old, new = tmp_path / "monday.parquet", tmp_path / "tuesday.parquet"
     old.write_bytes(b"monday")

@@ -12,12 +12,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import hsr_fixtures as H
 import numpy as np
 import pytest
-import tf_fixtures as T
 from cli_runner import bad_input, only_json_line, run
 from execmodel.formats.logs import read_logs
+from fixtures import hsr_fixtures as H
+from fixtures import tf_fixtures as T
 
 TOLERANCE = 1e-6  # metres: the extracted values against the analytic motion
 

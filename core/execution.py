@@ -1,24 +1,33 @@
-"""The chunks of work the commands hand to :class:`~.parallel.Workers`.
+"""Where the heavy steps run, and the chunks of work they are cut into.
 
-Each is a module-level function of one picklable argument, so that it runs the same in this
-process, in a forked worker and on a Dask worker (which imports ``execmodel`` itself).
+Diagnosis, correction and F's predictions run on every failure (or experience) independently,
+so they can be cut into chunks and run anywhere: here, in local processes, on a cluster. An
+:class:`Execution` says where (``workers``: any object with ``parallel``, ``chunks(n, size,
+multiple)`` and ``map(function, items, done)``, as the command line's ``Workers``; None: here)
+and how progress is shown. Each chunk function is a module-level function of one picklable
+argument, so that it runs the same in this process, in a forked worker and on a Dask worker;
+the results come back in order and are the same however the chunks ran.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+import contextlib
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-from .parallel import Workers
+import numpy as np
 
 if TYPE_CHECKING:
-    import numpy as np
-    from execmodel.core.batch import FailureBatch
-    from execmodel.core.correction import CorrectionParams, Corrections
-    from execmodel.core.diagnosis import Diagnoses
-    from execmodel.core.settings import SearchParams
-    from execmodel.core.streams import FailureStreams
-    from execmodel.core.success_model import SuccessModel
+    from .batch import FailureBatch
+    from .correction import CorrectionParams, Corrections
+    from .diagnosis import Diagnoses
+    from .settings import SearchParams
+    from .streams import FailureStreams
+    from .success_model import AnySuccessModel
+
+#: ``progress(label, total)``: a context manager that yields ``advance(done)``.
+Progress = Callable[[str, int], contextlib.AbstractContextManager[Callable[[int], None]]]
 
 #: Failures (or experiences) per chunk sent to a worker: large enough that sending a chunk
 #: costs little against computing it, small enough to keep both cores busy to the end.
@@ -31,15 +40,40 @@ EXPERIENCES_PER_CHUNK = 20_000
 PREDICT_BLOCK = 4096
 
 
+@contextlib.contextmanager
+def no_progress(label: str, total: int) -> Iterator[Callable[[int], None]]:
+    """Progress shown nowhere."""
+    yield lambda done: None
+
+
+@dataclass(frozen=True)
+class Execution:
+    """Where the chunks run (``workers``; None: in this process) and how progress shows."""
+
+    workers: Any = None
+    progress: Progress = no_progress
+
+    @property
+    def parallel(self) -> bool:
+        return self.workers is not None and self.workers.parallel
+
+    def mapper(self) -> Callable | None:
+        """``map(function, items)`` where the workers run, or None to run here."""
+        return self.workers.map if self.parallel else None
+
+
+HERE = Execution()
+
+
 def diagnose_chunk(work: tuple[FailureBatch, SearchParams, FailureStreams]) -> Diagnoses:
-    from execmodel.core.diagnosis import diagnose_failures
+    from .diagnosis import diagnose_failures
 
     batch, search, streams = work
     return diagnose_failures(batch, search, streams)
 
 
 def correct_chunk(work: tuple) -> Corrections:
-    from execmodel.core.correction import correct_failures
+    from .correction import correct_failures
 
     batch, diagnosed, falsifying, model, correction, streams, successes = work
     return correct_failures(
@@ -47,10 +81,8 @@ def correct_chunk(work: tuple) -> Corrections:
     )
 
 
-def predict_chunk(work: tuple[SuccessModel, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def predict_chunk(work: tuple[AnySuccessModel, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """F and its standard deviation, ``PREDICT_BLOCK`` rows at a time (see there)."""
-    import numpy as np
-
     model, params = work
     blocks = [
         params[start : start + PREDICT_BLOCK] for start in range(0, len(params), PREDICT_BLOCK)
@@ -62,18 +94,19 @@ def predict_chunk(work: tuple[SuccessModel, np.ndarray]) -> tuple[np.ndarray, np
 
 
 def diagnose_in_chunks(
-    workers: Workers,
+    execution: Execution,
     batch: FailureBatch,
     search: SearchParams,
     streams: FailureStreams,
     advance: Callable[[int], None],
 ) -> Diagnoses:
-    """Algorithm 1 on every failure, chunk by chunk where ``workers`` run; the same result."""
-    from execmodel.core.batch import concatenate_rows
-    from execmodel.core.diagnosis import diagnose_failures
+    """Algorithm 1 on every failure, chunk by chunk where ``execution`` runs; the same result."""
+    from .batch import concatenate_rows
+    from .diagnosis import diagnose_failures
 
-    if not workers.parallel or len(batch) == 0:
+    if not execution.parallel or len(batch) == 0:
         return diagnose_failures(batch, search, streams, progress=advance)
+    workers = execution.workers
     chunks = workers.chunks(len(batch), FAILURES_PER_CHUNK)
     work = [(batch.take(c), search, streams.take(c)) for c in chunks]
     parts = workers.map(diagnose_chunk, work, lambda i: advance(_length(chunks[i])))
@@ -81,21 +114,22 @@ def diagnose_in_chunks(
 
 
 def correct_in_chunks(
-    workers: Workers,
+    execution: Execution,
     batch: FailureBatch,
     diagnosed: np.ndarray,
     falsifying: np.ndarray,
-    model: SuccessModel,
+    model: AnySuccessModel,
     correction: CorrectionParams,
     streams: FailureStreams,
     successes: np.ndarray,
 ) -> Corrections:
-    """The corrections of every failure, chunk by chunk where ``workers`` run."""
-    from execmodel.core.batch import concatenate_rows
+    """The corrections of every failure, chunk by chunk where ``execution`` runs."""
+    from .batch import concatenate_rows
 
     everything = (batch, diagnosed, falsifying, model, correction, streams, successes)
-    if not workers.parallel or len(batch) == 0:
+    if not execution.parallel or len(batch) == 0:
         return correct_chunk(everything)
+    workers = execution.workers
     chunks = workers.chunks(len(batch), FAILURES_PER_CHUNK)
     work = [
         (batch.take(c), diagnosed[c], falsifying[c], model, correction, streams.take(c), successes)
@@ -105,21 +139,15 @@ def correct_in_chunks(
 
 
 def predict_in_chunks(
-    workers: Workers, model: SuccessModel, params: np.ndarray
+    execution: Execution, model: AnySuccessModel, params: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """F and its predictive standard deviation at ``(N, P)`` parameters: two ``(N,)``."""
-    import numpy as np
-
-    if not workers.parallel or len(params) == 0:
+    if not execution.parallel or len(params) == 0:
         return predict_chunk((model, params))
+    workers = execution.workers
     chunks = workers.chunks(len(params), EXPERIENCES_PER_CHUNK, multiple=PREDICT_BLOCK)
     parts = workers.map(predict_chunk, [(model, params[c]) for c in chunks])
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
-
-
-def mapper_of(workers: Workers) -> Callable[[Callable, Sequence], list] | None:
-    """How ``read_logs`` reads its files: here, or where ``workers`` run (None: here)."""
-    return workers.map if workers.parallel else None
 
 
 def _length(rows: slice) -> int:

@@ -1,0 +1,164 @@
+"""What every command does around its one call into core: options into settings, logs and
+models read and reported, outputs checked before any work starts."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from execmodel.formats.errors import InputError
+
+from . import report
+
+if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
+    from execmodel.core.execution import Execution
+    from execmodel.core.experiences import Experiences
+    from execmodel.core.preconditions import PreconditionSet
+    from execmodel.core.relations import RelationLibrary
+    from execmodel.core.workflows import SearchOptions
+    from execmodel.formats.model_file import ModelFile
+    from execmodel.formats.profile import TopicProfile
+
+
+def begin(quiet: bool) -> None:
+    """``--quiet``: the report prints nothing (errors are not the report's: they still show)."""
+    report.console.quiet = quiet
+
+
+def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
+    """Where the chunks run (``--jobs``, ``--scheduler``), with progress bars on a terminal."""
+    from execmodel.core.execution import Execution
+
+    from .parallel import Workers
+
+    return Execution(Workers(jobs=jobs, scheduler=scheduler), report.progress)
+
+
+def profile_of(path: Path | None) -> TopicProfile:
+    """The built-in hsr-handle-grasp profile, or the user's TOML profile."""
+    from execmodel.formats.profile import HSR_HANDLE_GRASP, read_profile
+
+    return HSR_HANDLE_GRASP if path is None else read_profile(path)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoadedLogs:
+    """What LOG... gave: the experiences, every file read, and per recording what was read and
+    skipped (``skipped``: attempts per reason, summed, for every ``--json`` summary)."""
+
+    experiences: Experiences
+    files: list[Path]
+    reports: list
+    skipped: dict[str, int]
+
+
+def load_logs(
+    logs: Sequence[Path], profile: Path | None, salvage: bool, where: Execution | None = None
+) -> LoadedLogs:
+    """Experiences from LOG... (Parquet and recordings) with a profile; what was skipped, copied
+    or passed over is reported on stderr. Files named directly are checked first, as reading
+    would (missing, a result of ours, a pipe, no log), before the readers are imported."""
+    chosen = profile_of(profile)
+    from execmodel.formats.inputs import expand_inputs, sniff_format
+
+    if not any(Path(log).is_dir() for log in logs):
+        for path in expand_inputs(logs):
+            sniff_format(path)
+    from execmodel.formats.logs import read_logs
+    from execmodel.formats.recording import skipped_attempts
+
+    mapper = None
+    if where is not None and where.parallel:
+        mapper = where.mapper()
+        if where.workers.scheduler is not None:  # cluster workers open them from their folder
+            logs = [Path(log).absolute() for log in logs]
+    read = read_logs(logs, chosen, salvage, mapper)
+    report.extraction(read.reports)
+    report.copies(read.copies)
+    report.passed_over(read.passed_over)
+    return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
+
+
+def checked_model(path: Path) -> ModelFile:
+    """A model file whose F can be evaluated; otherwise bad input naming the file."""
+    from execmodel.formats.model_file import read_model
+
+    model_file = read_model(path)
+    try:
+        model_file.model.success_model.check()
+    except ValueError as error:
+        raise InputError(path, f"unusable success model: {error}") from None
+    return model_file
+
+
+def target(path: Path, kind: str, inputs: Sequence[Path | None], force: bool) -> Path:
+    """An output path of ``kind`` (see ``formats.outputs.ENDINGS``; or an ending itself),
+    checked before any work: its ending, its folder, never an input, not replaced unless
+    ``force``."""
+    from execmodel.formats.outputs import check_target
+
+    return check_target(path, kind, [p for p in inputs if p is not None], force)
+
+
+def row_output(
+    output: Path, inputs: list[Path], as_json: bool, mcap: bool = True, force: bool = False
+) -> None:
+    """Check a row result's target: ``-`` (JSON Lines on stdout) or a file of a known ending."""
+    from execmodel.formats.outputs import STDOUT
+
+    if str(output) == STDOUT:
+        if as_json:
+            raise InputError(None, "-o - and --json both write to stdout: choose one")
+        return
+    target(output, "rows" if mcap else "experiences", inputs, force)
+
+
+def search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions) -> SearchOptions:
+    from execmodel.core.workflows import SearchOptions
+
+    return SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
+
+
+def parse_preconditions(
+    text: str | None, library: RelationLibrary
+) -> dict[str, PreconditionSet] | None:
+    """``--preconditions``: ``name=0|1,...``, or a TOML file (see formats.preconditions_file)."""
+    if text is None:
+        return None
+    from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
+    from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
+
+    path = Path(text)
+    if text.endswith(".toml") or path.is_file():
+        return read_preconditions_toml(path, library)
+    values: dict[str, object] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or value.strip() not in ("0", "1"):
+            raise InputError(None, f"--preconditions: expected name=0|1, found {item!r}")
+        values[name.strip()] = value.strip() == "1"
+    return {DEFAULT_MODE: PreconditionSet(checked_preconditions(values, library, None))}
+
+
+def parse_values(text: str) -> list[float]:
+    """``--values``: a list ``0.1,0.5,1`` or a range ``start:stop:count`` (inclusive, linear)."""
+    import numpy as np
+
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            n = int(count)
+            if n < 1 or n > 100_000:
+                raise ValueError
+            values = np.linspace(float(start), float(stop), n).tolist()
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(
+            None, f"--values: expected numbers a,b,c or start:stop:count, found {text!r}"
+        ) from None
+    if not values or not all(np.isfinite(values)):
+        raise InputError(None, f"--values: no finite values in {text!r}")
+    return values

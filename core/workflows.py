@@ -1,0 +1,687 @@
+"""The commands' work, as pure functions over experiences in memory (no files).
+
+Each command of the command line reads its inputs (``formats``), calls one function here, and
+writes and reports what it returns. ``run``, the nightly job, is the composition of the very
+functions ``learn``, ``diagnose``, ``correct`` and ``retrain`` call. Heavy steps run where an
+:class:`~.execution.Execution` says (here, local processes, a cluster), with its progress.
+
+Bad data is a :class:`~.errors.DataError` naming where the rows came from; a setting out of its
+bounds a :class:`~.settings.SettingError` naming its field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .actions import action_library
+from .batch import FailureBatch
+from .correction import CORRECTION_ALPHA, CorrectionParams, Corrections
+from .diagnosis import Diagnoses
+from .errors import DataError
+from .execution import (
+    HERE,
+    Execution,
+    correct_in_chunks,
+    diagnose_in_chunks,
+    predict_in_chunks,
+)
+from .experiences import Experiences, stream_keys
+from .model import ExecutionModel, corrected_failures, learn_model, retrain_model, retrain_work
+from .preconditions import DEFAULT_MODE, PreconditionSet
+from .relations import RelationLibrary
+from .settings import SearchParams, SettingError
+from .streams import FailureStreams
+from .success_model import fit_work
+
+# --------------------------------------------------------------------------------------------
+# Which rows: the action, the failures, their random streams
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class OfAction:
+    """The rows of one action, and how many rows of other actions were left out."""
+
+    rows: Experiences
+    left_out: Mapping[str, int] = field(default_factory=dict)
+
+
+def of_action(experiences: Experiences, action: str) -> OfAction:
+    """The rows of ``action``; none of them (but rows of others) is a DataError."""
+    mine = experiences.action == action
+    others = sorted(set(experiences.action[~mine].tolist()))
+    if others and not mine.any():
+        source = str(experiences.source[0])
+        raise DataError(source, f"no {action} attempts (the logs hold {', '.join(others)})")
+    counts = {a: int((experiences.action == a).sum()) for a in others}
+    return OfAction(experiences.take(mine), counts)
+
+
+def library_of(experiences: Experiences, preferred: str) -> RelationLibrary:
+    """The relation library of the experiences' action: the only one they hold, or
+    ``preferred`` (a profile's action) among several; an action without a library, or several
+    without ``preferred`` among them, is a DataError."""
+    actions = sorted(set(experiences.action.tolist()))
+    if len(actions) == 1 or (actions and preferred in actions):
+        name = actions[0] if len(actions) == 1 else preferred
+    elif not actions:
+        name = preferred
+    else:
+        source = str(experiences.source[0])
+        raise DataError(source, f"the logs hold several actions ({', '.join(actions)})")
+    try:
+        return action_library(name)
+    except KeyError as error:
+        source = str(experiences.source[0]) if len(experiences) else None
+        raise DataError(source, str(error.args[0])) from None
+
+
+@dataclass(frozen=True)
+class LoggedFailures:
+    """The labelled, non-synthetic failures of the logs: their rows, and the core's batch."""
+
+    failures: Experiences
+    batch: FailureBatch
+
+    @property
+    def params(self) -> np.ndarray:
+        """``(F, P)`` the failed parameters, relative to the box centre, metres."""
+        return self.batch.params
+
+    @property
+    def half_sizes(self) -> np.ndarray:
+        return self.batch.half_sizes
+
+    @property
+    def expected(self) -> np.ndarray:
+        return self.batch.expected
+
+    def __len__(self) -> int:
+        return len(self.failures)
+
+    def take(self, rows) -> LoggedFailures:
+        return LoggedFailures(self.failures.take(rows), self.batch.take(rows))
+
+    def streams(self, seed: int, purpose: str) -> FailureStreams:
+        """One random stream per failure, from the seed and its key
+        (:func:`~.experiences.stream_keys`)."""
+        return FailureStreams(seed, stream_keys(self.failures), purpose)
+
+
+def precondition_masks(
+    model: ExecutionModel, modes: Sequence[str], sources: Sequence[str] | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """The model's R_q for each row's mode; a mode it cannot serve is a DataError naming the
+    file of the first row in that mode."""
+    modes = list(modes)
+    for mode in dict.fromkeys(modes):
+        try:
+            model.preconditions_for(mode)
+        except KeyError as error:
+            where = None if sources is None else str(sources[modes.index(mode)])
+            raise DataError(where, error.args[0]) from None
+    return model.precondition_masks(modes)
+
+
+def logged_failures(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:
+    """The labelled, non-synthetic failures among ``experiences`` (of the model's action)."""
+    failures = experiences.take(experiences.failed & ~experiences.synthetic)
+    required, expected = precondition_masks(model, failures.mode.tolist(), failures.source)
+    batch = FailureBatch(
+        model.library,
+        failures.params,
+        failures.half_sizes,
+        model.thresholds,
+        required,
+        expected,
+    )
+    return LoggedFailures(failures, batch)
+
+
+def relation_names(library: RelationLibrary, found: np.ndarray) -> list[list[str]]:
+    """The names of the relations flagged in each row of ``(N, n_relations)`` bool."""
+    return [[library.names[k] for k in np.flatnonzero(row)] for row in np.asarray(found)]
+
+
+def annotations_of(experiences: Experiences) -> dict[str, tuple[str, ...]]:
+    """Episode id -> ground-truth relations, of the failures that carry an annotation."""
+    return {
+        eid: tuple(relations)
+        for eid, relations, failed in zip(
+            experiences.episode_id, experiences.failure_relations, experiences.failed, strict=True
+        )
+        if failed and relations is not None
+    }
+
+
+def annotated_failures(
+    failures: LoggedFailures, library: RelationLibrary
+) -> tuple[LoggedFailures, np.ndarray]:
+    """The failures that carry a ground-truth annotation, and ``(F, n_relations)`` bool truth.
+
+    No annotated failure, or a relation name outside the library, is a DataError naming the
+    file and the first offending row (its index in that file and its episode id).
+    """
+    rows = failures.failures
+    annotated = np.array([r is not None for r in rows.failure_relations], dtype=bool)
+    if not annotated.any():
+        where = str(rows.source[0]) if len(rows) else None
+        raise DataError(where, "no annotated failures (failure_relations) to score against")
+    truth = np.zeros((len(rows), len(library.names)), dtype=bool)
+    row_in_file: dict[str, int] = {}
+    for i, relations in enumerate(rows.failure_relations):
+        source = str(rows.source[i])
+        row_in_file[source] = row_in_file.get(source, -1) + 1
+        for name in relations or ():
+            if name not in library.names:
+                raise DataError(
+                    source,
+                    f"failure {rows.episode_id[i]!r} (failure {row_in_file[source]} of the "
+                    f"file): unknown relation {name!r} in failure_relations",
+                )
+            truth[i, library.index(name)] = True
+    kept = np.flatnonzero(annotated)
+    return failures.take(kept), truth[kept]
+
+
+# --------------------------------------------------------------------------------------------
+# Search settings
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SearchOptions:
+    """What a user may set of the search; None: the model's tuned Σ and α, else the Σ anchor
+    and SearchParams' α (the paper's 0.8). Defaults: the paper's experiment 1."""
+
+    runs: int = SearchParams.runs
+    alpha: float | None = None
+    samples: int = SearchParams.samples
+    sigma_ratio: float | None = None
+    expansion: float = SearchParams.expansion
+    max_expansions: int = SearchParams.max_expansions
+
+
+#: The paper's search settings, Σ and α as the model has them.
+PAPER_SEARCH = SearchOptions()
+
+
+def search_settings(model: ExecutionModel, options: SearchOptions = PAPER_SEARCH) -> SearchParams:
+    """SearchParams from the options and the model (a field out of bounds: SettingError)."""
+    tuned = model.search
+    if options.sigma_ratio is not None:
+        sigma = tuple(options.sigma_ratio * s for s in model.sigma_anchor)
+    else:
+        sigma = tuple(model.sigma_anchor) if tuned is None else tuned.sigma
+    alpha = options.alpha
+    if alpha is None:
+        alpha = SearchParams.alpha if tuned is None else tuned.alpha
+    return SearchParams(
+        sigma=sigma,
+        samples=options.samples,
+        expansion=options.expansion,
+        max_expansions=options.max_expansions,
+        runs=options.runs,
+        alpha=alpha,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# learn, diagnose, correct, retrain
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Learned:
+    """A model learned from the logs, and the labelled real experiences it learned from."""
+
+    model: ExecutionModel
+    labelled: Experiences
+    left_out: Mapping[str, int] = field(default_factory=dict)
+
+
+def learn(
+    experiences: Experiences,
+    library: RelationLibrary,
+    preconditions: Mapping[str, PreconditionSet] | None = None,
+    execution: Execution = HERE,
+) -> Learned:
+    """An execution model of ``library``'s action from the labelled real experiences
+    (``preconditions`` given: those instead of the learned ones); data that cannot make one is
+    a DataError naming the first row's file."""
+    selected = of_action(experiences, library.action)
+    rows = selected.rows
+    labelled = rows.take(rows.labelled & ~rows.synthetic)
+    with execution.progress("Fitting the success model", fit_work(len(labelled))) as advance:
+        try:
+            model = learn_model(
+                library,
+                labelled.params,
+                labelled.half_sizes,
+                labelled.success,
+                labelled.mode.tolist(),
+                preconditions=preconditions,
+                progress=advance,
+            )
+        except ValueError as error:
+            source = str(experiences.source[0]) if len(experiences) else None
+            raise DataError(source, str(error)) from None
+    return Learned(model, labelled, selected.left_out)
+
+
+@dataclass(frozen=True)
+class Diagnosed:
+    """The diagnoses of the logs' failures, with the search that made them."""
+
+    failures: LoggedFailures
+    search: SearchParams
+    diagnoses: Diagnoses
+    left_out: Mapping[str, int] = field(default_factory=dict)
+
+
+def diagnose_logged(
+    model: ExecutionModel,
+    failures: LoggedFailures,
+    search: SearchParams,
+    seed: int,
+    execution: Execution = HERE,
+) -> Diagnoses:
+    """Algorithm 1 on every failure, each from its own stream of ``seed``."""
+    streams = failures.streams(seed, "diagnosis")
+    with execution.progress("Diagnosing", len(failures)) as advance:
+        return diagnose_in_chunks(execution, failures.batch, search, streams, advance)
+
+
+def diagnose(
+    model: ExecutionModel,
+    experiences: Experiences,
+    options: SearchOptions = PAPER_SEARCH,
+    seed: int = 0,
+    execution: Execution = HERE,
+) -> Diagnosed:
+    """``diagnose``: the failures of the model's action, diagnosed with the options' search."""
+    selected = of_action(experiences, model.action)
+    failures = logged_failures(selected.rows, model)
+    search = search_settings(model, options)
+    return Diagnosed(
+        failures,
+        search,
+        diagnose_logged(model, failures, search, seed, execution),
+        selected.left_out,
+    )
+
+
+def correct_logged(
+    model: ExecutionModel,
+    failures: LoggedFailures,
+    diagnosed: np.ndarray,
+    falsifying: np.ndarray,
+    correction: CorrectionParams | None,
+    seed: int,
+    execution: Execution = HERE,
+) -> Corrections:
+    """Corrections of the failures with the model's F (``correction`` None: the defaults),
+    each from its own stream of ``seed``."""
+    f = model.success_model
+    return correct_in_chunks(
+        execution,
+        failures.batch,
+        np.asarray(diagnosed, dtype=bool),
+        np.asarray(falsifying, dtype=float),
+        f,
+        correction or CorrectionParams(),
+        failures.streams(seed, "correction"),
+        f.successes,
+    )
+
+
+def diagnoses_to_correct(
+    model: ExecutionModel,
+    failures: LoggedFailures,
+    alpha: float | None,
+    method: str,
+    seed: int,
+    execution: Execution = HERE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """D and x_f for a correction without given diagnoses: the paper's search, Σ as the model
+    has it, α = 0.2 for the middle-of-R method (``CORRECTION_ALPHA``: moving a parameter that
+    was not a cause costs nothing there, leaving a real cause in place makes it fail)."""
+    if alpha is None and method == "centre":
+        alpha = CORRECTION_ALPHA
+    search = search_settings(model, replace(PAPER_SEARCH, alpha=alpha))
+    found = diagnose_logged(model, failures, search, seed, execution)
+    return found.relations, found.falsifying
+
+
+@dataclass(frozen=True)
+class Corrected:
+    """The corrections of the logs' failures, and the diagnoses they correct."""
+
+    failures: LoggedFailures
+    diagnosed: np.ndarray  # (F, n_relations) bool: the relations each correction moves
+    falsifying: np.ndarray  # (F, P) x_f relative to the box centre
+    corrections: Corrections
+    left_out: Mapping[str, int] = field(default_factory=dict)
+
+    @property
+    def words(self) -> list[str]:
+        """Per failure: "moved 14 mm back and 6 mm down; predicted success 0.82", or ""."""
+        from .explain import explain_correction
+
+        c, params = self.corrections, self.failures.failures.params
+        return [
+            explain_correction(c.corrected[i] - params[i], c.predicted_success[i]) if ok else ""
+            for i, ok in enumerate(c.ok)
+        ]
+
+
+def correct(
+    model: ExecutionModel,
+    experiences: Experiences,
+    correction: CorrectionParams,
+    seed: int = 0,
+    given: Callable[[LoggedFailures], tuple[np.ndarray, np.ndarray]] | None = None,
+    alpha: float | None = None,
+    execution: Execution = HERE,
+) -> Corrected:
+    """``correct``: the failures of the model's action corrected from ``given(failures)``
+    (D and x_f of a diagnoses file), or from a diagnosis made here at ``alpha``."""
+    selected = of_action(experiences, model.action)
+    failures = logged_failures(selected.rows, model)
+    if given is not None:
+        diagnosed, falsifying = given(failures)
+    else:
+        diagnosed, falsifying = diagnoses_to_correct(
+            model, failures, alpha, correction.method, seed, execution
+        )
+    corrections = correct_logged(
+        model, failures, diagnosed, falsifying, correction, seed, execution
+    )
+    return Corrected(failures, diagnosed, falsifying, corrections, selected.left_out)
+
+
+@dataclass(frozen=True)
+class Retrained:
+    """A model whose F was refitted, and the rows it was refitted with."""
+
+    model: ExecutionModel
+    failed: Experiences  # the real failures that synthetic experiences correct, as 0
+    synthetic: Experiences  # their corrections, as 1
+
+
+def retrain(
+    model: ExecutionModel,
+    experiences: Experiences,
+    only_corrections: bool = False,
+    learned_from: Callable[[Sequence[str]], bool] = lambda sources: True,
+    execution: Execution = HERE,
+) -> Retrained:
+    """``retrain``: F refitted with the corrected failures as 0 and their corrections as 1.
+
+    ``learned_from(sources)``: whether the model's F already counts the experiences of these
+    files (a sparse F keeps no rows, so it cannot tell; an exact F skips known rows itself).
+    """
+    rows = of_action(experiences, model.action).rows
+    synthetic = rows.take(rows.synthetic)
+    if len(synthetic) == 0:
+        source = str(rows.source[0]) if len(rows) else None
+        raise DataError(source, "no synthetic experiences (write them with `correct`)")
+    failed = rows.take(
+        corrected_failures(rows.failed, rows.synthetic, rows.episode_id, rows.source_episode_id)
+    )
+    known = learned_from(sorted({str(s) for s in failed.source}))
+    work = retrain_work(model, failed.params, synthetic.params, only_corrections, known)
+    with execution.progress("Refitting the success model", work) as advance:
+        try:
+            refitted = retrain_model(
+                model, failed.params, synthetic.params, only_corrections, advance, known
+            )
+        except ValueError as error:
+            raise DataError(None, f"cannot refit the success model: {error}") from None
+    return Retrained(refitted, failed, synthetic)
+
+
+# --------------------------------------------------------------------------------------------
+# run: the nightly job
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Nightly:
+    """What ``run`` computed: the model (learned or given), the diagnoses, the corrections and
+    the retrained model."""
+
+    model: ExecutionModel
+    diagnosed: Diagnosed
+    corrected: Corrected
+    retrained: ExecutionModel
+    learned: Learned | None = None  # None when the model was given
+
+
+def nightly(
+    experiences: Experiences,
+    library: RelationLibrary,
+    model: ExecutionModel | None = None,
+    preconditions: Mapping[str, PreconditionSet] | None = None,
+    seed: int = 0,
+    learned_from: Callable[[Sequence[str]], bool] = lambda sources: True,
+    execution: Execution = HERE,
+) -> Nightly:
+    """Learn (unless ``model`` is given), diagnose with the paper's search, correct by the
+    middle of R the relations found in a fifth of the runs or more, and refit F."""
+    learned = None
+    if model is None:
+        learned = learn(experiences, library, preconditions, execution)
+        model = learned.model
+    found = diagnose(model, experiences, PAPER_SEARCH, seed, execution)
+    moved = found.diagnoses.relations | (found.diagnoses.support > CORRECTION_ALPHA)
+    failures = found.failures
+    corrections = correct_logged(
+        model, failures, moved, found.diagnoses.falsifying, None, seed, execution
+    )
+    corrected = Corrected(failures, moved, found.diagnoses.falsifying, corrections, found.left_out)
+    ok = corrections.ok
+    # A model learned here counts these failures already; a given one may not (a sparse F).
+    known = learned is not None or learned_from(sorted({str(s) for s in failures.failures.source}))
+    retrained = retrain_model(
+        model, failures.params[ok], corrections.corrected[ok], failures_learned=known
+    )
+    return Nightly(model, found, corrected, retrained, learned)
+
+
+# --------------------------------------------------------------------------------------------
+# predict, sample
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Scores:
+    """F, its predictive std and whether the preconditions hold, for each experience."""
+
+    experiences: Experiences
+    success: np.ndarray  # (N,) F
+    spread: np.ndarray  # (N,) the GP's predictive standard deviation
+    holds: np.ndarray  # (N,) bool
+    auc: float | None  # of F against the known real outcomes; None without both outcomes
+    left_out: Mapping[str, int] = field(default_factory=dict)
+
+
+def score(model: ExecutionModel, experiences: Experiences, execution: Execution = HERE) -> Scores:
+    """``predict``: every experience of the model's action scored by F and R."""
+    selected = of_action(experiences, model.action)
+    rows = selected.rows
+    params = rows.params
+    required, expected = precondition_masks(model, rows.mode.tolist(), rows.source)
+    values = model.library.evaluate(params, rows.half_sizes, model.thresholds)
+    holds = ~np.any(required & (values != expected), axis=1)
+    success, spread = predict_in_chunks(execution, model.success_model, params)
+    return Scores(rows, success, spread, holds, _auc(success, rows), selected.left_out)
+
+
+def _auc(scores: np.ndarray, experiences: Experiences) -> float | None:
+    """Area under the ROC curve of F against the known real outcomes (None without both)."""
+    known = experiences.labelled & ~experiences.synthetic
+    labels = experiences.success[known]
+    if len(np.unique(labels)) < 2:
+        return None
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(labels, np.asarray(scores)[known]))
+
+
+def propose_grasps(
+    model: ExecutionModel,
+    boxes: np.ndarray,
+    rng: np.random.Generator,
+    modes: Sequence[str] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Grasps the model proposes for detected boxes: absolute ``(N, 3)`` and accepted ``(N,)``."""
+    from .relations import centres_of, half_sizes_of
+    from .sampling import sample_parameters
+
+    half = half_sizes_of(boxes)
+    modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
+    required, expected = precondition_masks(model, modes)
+    try:
+        proposals = sample_parameters(
+            model.library, model.success_model, half, model.thresholds, required, expected, rng
+        )
+    except ValueError as error:
+        raise DataError(None, f"cannot sample from the model: {error}") from None
+    return proposals.params + centres_of(boxes), proposals.accepted
+
+
+# --------------------------------------------------------------------------------------------
+# sweep, tune: the search against annotated failures
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Annotated:
+    """The annotated failures of the model's action and their truth ``(F, n_relations)``."""
+
+    failures: LoggedFailures
+    truth: np.ndarray
+
+
+def annotated(model: ExecutionModel, experiences: Experiences) -> Annotated:
+    selected = of_action(experiences, model.action)
+    failures, truth = annotated_failures(logged_failures(selected.rows, model), model.library)
+    return Annotated(failures, truth)
+
+
+def sweep(
+    model: ExecutionModel,
+    experiences: Experiences,
+    options: SearchOptions,
+    parameter: str,
+    values: Sequence[float],
+    repeats: int,
+    seed: int,
+    execution: Execution = HERE,
+):
+    """The paper's Fig. 3: the annotated failures diagnosed ``repeats`` times per value of
+    ``parameter``; returns the annotated failures and the sweep's rows."""
+    from .diagnosis import diagnose_failures
+    from .search_tuning import sweep as sweep_diagnoses
+    from .search_tuning import sweep_values
+
+    chosen = sweep_values(parameter, values)
+    base = search_settings(model, options)
+    data = annotated(model, experiences)
+    with execution.progress("Sweeping", len(chosen) * repeats) as advance:
+
+        def diagnose_at(search: SearchParams, run_seed: int) -> np.ndarray:
+            streams = data.failures.streams(run_seed, "diagnosis")
+            found = diagnose_failures(data.failures.batch, search, streams)
+            advance(1)
+            return found.relations
+
+        rows = sweep_diagnoses(
+            diagnose_at, data.truth, base, model.sigma_anchor, parameter, chosen, repeats, seed
+        )
+    return data, chosen, rows
+
+
+def tune(
+    model: ExecutionModel,
+    experiences: Experiences,
+    options: SearchOptions,
+    seed: int,
+    min_precision: float | None,
+    folds: int,
+    per_parameter: bool,
+    execution: Execution = HERE,
+):
+    """``tune``: Algorithm 1's support at every Σ of the grid (one seed for all), then Σ and α
+    chosen by cross-validation; returns the annotated failures, the choice and the new model."""
+    from .diagnosis import diagnose_failures
+    from .model import SearchDefaults
+    from .search_tuning import PER_PARAMETER_RATIOS, TUNING_RATIOS, tune_search
+
+    base = search_settings(model, replace(options, alpha=None, sigma_ratio=1.0))
+    data = annotated(model, experiences)
+    n_params = len(model.sigma_anchor)
+    grid = len(PER_PARAMETER_RATIOS) ** n_params if per_parameter else len(TUNING_RATIOS)
+    streams = data.failures.streams(seed, "diagnosis")  # one seed for every Σ of the grid
+    with execution.progress("Tuning", grid) as advance:
+
+        def support_of(ratios: tuple[float, ...]) -> np.ndarray:
+            sigma = tuple(r * a for r, a in zip(ratios, model.sigma_anchor, strict=True))
+            found = diagnose_failures(data.failures.batch, replace(base, sigma=sigma), streams)
+            advance(1)
+            return found.support
+
+        tuned = tune_search(
+            support_of,
+            data.truth,
+            n_params,
+            np.random.default_rng([seed, 2]),
+            min_precision=min_precision,
+            folds=folds,
+            per_parameter=per_parameter,
+        )
+    sigma = tuple(r * a for r, a in zip(tuned.ratios, model.sigma_anchor, strict=True))
+    new_model = replace(model, search=SearchDefaults(sigma=sigma, alpha=tuned.alpha))
+    return data, tuned, new_model
+
+
+__all__ = [
+    "Annotated",
+    "Corrected",
+    "DataError",
+    "Diagnosed",
+    "Learned",
+    "LoggedFailures",
+    "Nightly",
+    "OfAction",
+    "PAPER_SEARCH",
+    "Retrained",
+    "Scores",
+    "SearchOptions",
+    "SettingError",
+    "annotated",
+    "annotated_failures",
+    "annotations_of",
+    "correct",
+    "correct_logged",
+    "diagnose",
+    "diagnose_logged",
+    "diagnoses_to_correct",
+    "learn",
+    "library_of",
+    "logged_failures",
+    "nightly",
+    "of_action",
+    "precondition_masks",
+    "propose_grasps",
+    "relation_names",
+    "retrain",
+    "score",
+    "search_settings",
+    "sweep",
+    "tune",
+]

@@ -1,0 +1,208 @@
+"""The commands' results as files: diagnoses, corrections, predictions, sweeps, the nightly
+folder. Each writer takes what a :mod:`execmodel.core.workflows` function returned and writes
+it in the format the target's ending asks for (:mod:`.outputs`), atomically.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .errors import InputError
+
+if TYPE_CHECKING:
+    from execmodel.core.relations import RelationLibrary
+    from execmodel.core.workflows import Corrected, LoggedFailures, Nightly, Scores
+
+    from .model_file import ModelFile
+
+
+def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) -> None:
+    """The diagnoses table as Parquet, JSON Lines, CSV or stdout, or as MCAP with one 3D scene
+    per failed attempt (the scenes are cheap to build; the output module decides whether they
+    are written). ``rows``: :func:`~.diagnoses.diagnosis_columns` of the diagnoses."""
+    from .diagnoses import diagnoses_table
+    from .outputs import write_diagnoses_output
+    from .scenes import attempt_scenes
+
+    falsifying = np.column_stack([rows[f"falsifying_{a}"] for a in "xyz"])
+    falsifying[[not found for found in rows["relations"]]] = np.nan  # no x_f to draw
+    scenes = attempt_scenes(failures.failures, frame, rows["explanation"], falsifying)
+    write_diagnoses_output(target, diagnoses_table(rows), scenes)
+
+
+def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
+    """The synthetic experiences of the corrections as a table, or as MCAP with a 3D scene per
+    failed attempt (its grasp, x_f and the corrected grasp)."""
+    from .experiences import experiences_to_table, synthetic_experiences
+    from .outputs import write_synthetic_output
+    from .scenes import attempt_scenes
+
+    failures, corrections = corrected.failures.failures, corrected.corrections
+    centres = failures.centres
+    ok = corrections.ok
+    synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
+    words = corrected.words
+    table = experiences_to_table(
+        synthetic,
+        {
+            "predicted_success": corrections.predicted_success[ok],
+            "correction": np.array(corrections.how, dtype=object)[ok],
+            "explanation": np.array(words, dtype=object)[ok],
+        },
+        kind="synthetic",
+    )
+    labels = [
+        word if made else f"not corrected: {why}"
+        for word, made, why in zip(words, ok, corrections.reason, strict=True)
+    ]
+    found = np.asarray(corrected.diagnosed, dtype=bool).any(axis=1)
+    points = np.where(found[:, None], corrected.falsifying + centres, np.nan)
+    scenes = attempt_scenes(failures, frame, labels, points, corrections.corrected + centres)
+    write_synthetic_output(target, table, scenes)
+
+
+def write_predictions(target: Path, scores: Scores) -> None:
+    """One row per experience: its id, F, F's predictive std, whether R holds, its outcome."""
+    import pyarrow as pa
+
+    from .experiences import with_kind
+    from .outputs import write_rows
+
+    e = scores.experiences
+    labels = [bool(s) if known else None for s, known in zip(e.success, e.labelled, strict=True)]
+    table = pa.table(
+        {
+            "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
+            "predicted_success": pa.array(scores.success, pa.float64()),
+            "predicted_std": pa.array(scores.spread, pa.float64()),
+            "preconditions_hold": pa.array(scores.holds, pa.bool_()),
+            "success": pa.array(labels, pa.bool_()),
+        }
+    )
+    write_rows(target, with_kind(table, "predictions"))
+
+
+def draw_failures(
+    plot: Path,
+    failures: LoggedFailures,
+    relations: Sequence[Sequence[str]],
+    library: RelationLibrary,
+    corrected: np.ndarray | None = None,
+) -> None:
+    """``--plot``: the failed grasps around the normalised handle box, by diagnosed cause."""
+    from .plots import write_diagnosis_figure
+
+    causes = [(library.causes_of(names) or [""])[0] for names in relations]
+    write_diagnosis_figure(
+        plot,
+        failures.params,
+        failures.half_sizes,
+        causes,
+        dict(library.cause_phrases),
+        corrected,
+        title=f"{len(failures)} failed grasps, by diagnosed cause",
+    )
+
+
+def write_sweep(output: Path, plot: Path | None, swept, parameter: str, repeats: int) -> None:
+    """A sweep's table and, with ``plot``, the paper's Fig. 3: both or neither.
+    ``swept``: what :func:`execmodel.core.workflows.sweep` returned."""
+    from .atomic import atomic_outputs
+    from .plots import write_sweep_figure
+    from .tables import sweep_table, write_table
+
+    data, chosen, rows = swept
+    targets = [output] if plot is None else [output, plot]
+    with atomic_outputs(targets) as temporary:
+        write_table(temporary[0], sweep_table(rows), like=output)
+        if plot is not None:
+            correct = np.array([r.counts.correct for r in rows]).reshape(len(chosen), repeats)
+            wrong = np.array([r.counts.false_positives for r in rows]).reshape(len(chosen), -1)
+            write_sweep_figure(
+                temporary[1],
+                parameter,
+                chosen,
+                correct,
+                wrong,
+                int(data.truth.sum()),
+                title=f"{len(data.failures)} annotated failures",
+            )
+
+
+def diagnoses_for(
+    path: Path,
+    failures: LoggedFailures,
+    library: RelationLibrary,
+    model_id: str | None = None,
+    force: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
+    """D and x_f (relative to the box centre) of each failure, from a diagnoses file.
+
+    Every failure must have a row; relation names must belong to the library. Diagnoses made
+    with another model than ``model_id`` are bad input unless ``force``.
+    """
+    from .logs import read_diagnoses_file
+
+    records = read_diagnoses_file(path)
+    others = sorted(records.model_ids - {model_id}) if model_id else []
+    if others and not force:
+        raise InputError(
+            path,
+            f"made with model {others[0]}, not with this model ({model_id}); --force uses them "
+            "anyway",
+        )
+    rows = failures.failures
+    row_of = {eid: i for i, eid in enumerate(records.episode_id.tolist())}
+    diagnosed = np.zeros((len(rows), len(library.relations)), dtype=bool)
+    falsifying = np.zeros((len(rows), library.n_parameters))
+    centres = rows.centres
+    for i, eid in enumerate(rows.episode_id.tolist()):
+        if eid not in row_of:
+            raise InputError(path, f"no diagnosis for failed episode {eid!r}")
+        row = row_of[eid]
+        for name in records.relations[row]:
+            if name not in library.names:
+                raise InputError(path, f"row {row}: unknown relation {name!r}")
+            diagnosed[i, library.index(name)] = True
+        falsifying[i] = records.falsifying[row] - centres[i]
+    return diagnosed, falsifying
+
+
+def write_nightly(
+    targets: Mapping[str, Path],
+    nightly: Nightly,
+    model_file: ModelFile,
+    rows,
+    provenance: dict,
+    frame: str,
+    markdown,
+) -> ModelFile:
+    """Every output of ``run``, or none of them: ``targets`` maps ``model.json`` (when the
+    model was learned), ``diagnoses.parquet``, ``corrections.parquet``, ``retrained.json``,
+    ``report.md`` and ``plot`` (optional) to their paths. ``rows(model_file)`` gives the
+    diagnoses' columns once the model file's id is known; ``markdown(rows)`` the report's text.
+    Returns the model file (with its id when it was written here)."""
+    from .atomic import atomic_outputs
+    from .model_file import ModelFile, write_model
+
+    with atomic_outputs(list(targets.values())) as temporary:
+        written = dict(zip(targets, temporary, strict=True))
+        if "model.json" in written:
+            sha = write_model(written["model.json"], model_file.model, model_file.provenance)
+            model_file = ModelFile(model_file.model, model_file.provenance, sha)
+        columns = rows(model_file)
+        failures = nightly.diagnosed.failures
+        write_diagnoses(written["diagnoses.parquet"], columns, failures, frame)
+        write_corrections(written["corrections.parquet"], nightly.corrected, frame)
+        write_model(written["retrained.json"], nightly.retrained, provenance)
+        written["report.md"].write_text(markdown(columns))
+        if "plot" in written:
+            corrections = nightly.corrected.corrections.corrected
+            draw_failures(
+                written["plot"], failures, columns["relations"], nightly.model.library, corrections
+            )
+    return model_file
