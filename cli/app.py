@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from execmodel.core.errors import DataError
+from execmodel.core.errors import DataError, SchedulerError
 from execmodel.core.settings import (
     CorrectionParams,
     SearchParams,
@@ -23,6 +23,7 @@ from execmodel.core.settings import (
     SweepSettings,
     TuneSettings,
 )
+from execmodel.formats import summaries
 from execmodel.formats.errors import InputError
 
 from .options import (
@@ -61,8 +62,6 @@ from .wiring import (
     checked_model,
     execution,
     load_logs,
-    parse_preconditions,
-    parse_values,
     profile_of,
     row_output,
     search_options,
@@ -168,7 +167,8 @@ def simulate(
     ).take(session.proposed)
     others = [o for o, kept in zip(session.others, session.proposed, strict=True) if kept]
     write_sessions(outputs, experiences, others)
-    _emit_json(as_json, report.simulated(experiences, episodes, outputs))
+    report.simulated(experiences, episodes, outputs)
+    _emit_json(as_json, summaries.simulated(experiences, episodes, outputs))
 
 
 def sample(
@@ -202,7 +202,8 @@ def sample(
     rng = np.random.default_rng(seed)
     commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)
     write_experiences(output, proposal_experiences(handles, commanded, accepted), "proposals")
-    _emit_json(as_json, report.sampled(len(handles), int(accepted.sum()), output))
+    report.sampled(len(handles), int(accepted.sum()), output)
+    _emit_json(as_json, summaries.sampled(len(handles), int(accepted.sum()), output))
 
 
 def predict(
@@ -235,7 +236,8 @@ def predict(
     scores = score(model, loaded.experiences, where)
     report.left_out(scores.left_out, model.action)
     write_predictions(output, scores)
-    _emit_json(as_json, report.predicted(scores, output, loaded.skipped))
+    report.predicted(scores, output)
+    _emit_json(as_json, summaries.predicted(scores, output, loaded.skipped))
 
 
 def evaluate(
@@ -256,18 +258,20 @@ def evaluate(
     begin(quiet)
     loaded = load_logs(truth, profile, salvage)
     from execmodel.core.evaluation import evaluate_diagnoses
-    from execmodel.core.workflows import annotations_of
+    from execmodel.core.workflows import annotations_of, library_of
     from execmodel.formats.logs import read_diagnoses_file
 
     from . import report
 
-    records = read_diagnoses_file(diagnoses_path)
+    library = library_of(loaded.experiences, profile_of(profile).action)
+    records = read_diagnoses_file(diagnoses_path, library)
     annotated = annotations_of(loaded.experiences)
     if not annotated:
         raise InputError(truth[0], "no annotated failures (failure_relations) in the truth logs")
     found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
-    result = evaluate_diagnoses(annotated, found)
-    _emit_json(as_json, report.evaluated(result, loaded.skipped))
+    result = evaluate_diagnoses(annotated, found, library)
+    report.evaluated(result)
+    _emit_json(as_json, summaries.evaluated(result, loaded.skipped))
 
 
 def extract(
@@ -293,7 +297,9 @@ def extract(
     from . import report
 
     write_experiences(output, loaded.experiences, "experiences")
-    _emit_json(as_json, report.extracted(loaded, output))
+    report.extracted(len(loaded.experiences), output)
+    e, files, reports = loaded.experiences, loaded.files, loaded.reports
+    _emit_json(as_json, summaries.extracted(e, files, reports, loaded.skipped, output))
 
 
 def learn(
@@ -316,15 +322,17 @@ def learn(
     from execmodel.core.workflows import learn as learn_model
     from execmodel.core.workflows import library_of
     from execmodel.formats.model_file import provenance, write_model
+    from execmodel.formats.preconditions_file import parse_preconditions_option
 
     from . import report
 
     library = library_of(loaded.experiences, profile_of(profile).action)
-    given = parse_preconditions(preconditions, library)
+    given = parse_preconditions_option(preconditions, library)
     learned = learn_model(loaded.experiences, library, given, execution())
     report.left_out(learned.left_out, library.action)
     write_model(output, learned.model, provenance(loaded.files, "learn"))
-    _emit_json(as_json, report.learned(learned, output, given is not None, loaded.skipped))
+    report.learned(learned, output, given is not None)
+    _emit_json(as_json, summaries.learned(learned, output, loaded.skipped))
 
 
 def diagnose(
@@ -362,7 +370,7 @@ def diagnose(
         target(plot, "figure", [], force)
     options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import diagnose as diagnose_logs
-    from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.diagnoses import diagnosis_rows
     from execmodel.formats.results import draw_failures, write_diagnoses
 
     from . import report
@@ -371,13 +379,15 @@ def diagnose(
     found = diagnose_logs(model, loaded.experiences, options, seed, where)
     report.left_out(found.left_out, model.action)
     failures = found.failures
-    rows = diagnosis_columns(
+    rows = diagnosis_rows(
         failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
     )
     if plot is not None:  # first: a figure that cannot be drawn leaves no result
-        draw_failures(plot, failures, rows["relations"], model.library)
+        draw_failures(plot, failures, rows.relations, model.library)
     write_diagnoses(output, rows, failures, profile_of(profile).frame)
-    _emit_json(as_json, report.diagnosed(found, rows, model.library, output, loaded.skipped))
+    report.diagnosed(found, rows, model.library, output)
+    summary = summaries.diagnosed(found, rows, model.library, output, loaded.skipped)
+    _emit_json(as_json, summary)
 
 
 def correct(
@@ -434,7 +444,8 @@ def correct(
         names = relation_names(model.library, done.diagnosed)
         draw_failures(plot, done.failures, names, model.library, done.corrections.corrected)
     write_corrections(output, done, profile_of(profile).frame)
-    _emit_json(as_json, report.corrected(done, output, loaded.skipped))
+    report.corrected(done, output)
+    _emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
 
 
 def sweep(
@@ -483,6 +494,8 @@ def sweep(
     if plot is not None:
         target(plot, "figure", [*loaded.files, model_path], force)
     SweepSettings(repeats=repeats)
+    from execmodel.core.search_tuning import parse_values
+
     chosen = parse_values(values)
     options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import sweep as sweep_logs
@@ -494,7 +507,9 @@ def sweep(
         model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
     )
     write_sweep(output, plot, swept, parameter, repeats)
-    _emit_json(as_json, report.swept(parameter, swept, repeats, output, plot, loaded.skipped))
+    report.swept(parameter, swept, output, plot)
+    summary = summaries.swept(parameter, swept, repeats, output, plot, loaded.skipped)
+    _emit_json(as_json, summary)
 
 
 def tune(
@@ -555,9 +570,10 @@ def tune(
         execution(),
     )
     origin = provenance([*loaded.files, model_path], "tune")
-    origin["tuning"] = report.tuning_summary(tuned, len(data.failures))
+    origin["tuning"] = summaries.tuning(tuned, len(data.failures))
     write_model(output, model, origin)
-    _emit_json(as_json, report.tuned(tuned, model, len(data.failures), output, loaded.skipped))
+    report.tuned(tuned, model, len(data.failures), output)
+    _emit_json(as_json, summaries.tuned(tuned, len(data.failures), output, loaded.skipped))
 
 
 def retrain(
@@ -596,7 +612,8 @@ def retrain(
     )
     command = "retrain --only-corrections" if only_corrections else "retrain"
     write_model(output, done.model, provenance([*loaded.files, model_path], command))
-    _emit_json(as_json, report.retrained(done, output, loaded.skipped))
+    report.retrained(done, output)
+    _emit_json(as_json, summaries.retrained(done, output, loaded.skipped))
 
 
 def info(
@@ -676,9 +693,10 @@ def run(
     for path in targets.values():
         target(path, Path(path).suffix.lower(), inputs, force)
     from execmodel.core.workflows import library_of, nightly
-    from execmodel.formats.diagnoses import diagnosis_columns
+    from execmodel.formats.diagnoses import diagnosis_rows
     from execmodel.formats.model_file import ModelFile, learned_from, provenance
     from execmodel.formats.nightly_report import nightly_markdown
+    from execmodel.formats.preconditions_file import parse_preconditions_option
     from execmodel.formats.results import write_nightly
 
     from . import report
@@ -686,7 +704,7 @@ def run(
     given = None if model_path is None else checked_model(model_path)
     action = profile_of(profile).action
     library = given.model.library if given else library_of(loaded.experiences, action)
-    chosen = None if given else parse_preconditions(preconditions, library)
+    chosen = None if given else parse_preconditions_option(preconditions, library)
     done = nightly(
         loaded.experiences,
         library,
@@ -703,11 +721,11 @@ def run(
 
     def rows(model_file):
         found = done.diagnosed
-        return diagnosis_columns(
+        return diagnosis_rows(
             failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
         )
 
-    summary = report.nightly_summary(done, loaded, targets)
+    summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
     write_nightly(
         targets,
         done,
@@ -771,6 +789,8 @@ def bad_input_line(error: Exception) -> str:
         return f"{option}: {error}" if option else str(error)
     if isinstance(error, DataError):
         return str(InputError(error.source, error.problem))
+    if isinstance(error, SchedulerError):
+        return f"--scheduler {error}"
     return str(error)
 
 
@@ -788,7 +808,7 @@ def main() -> None:
     except typer.TyperException as error:  # usage errors: bad option values, unknown options
         # The parser's own message, on one line ("Invalid value for '--seed': ..."), no box.
         _fail(error.format_message(), getattr(error, "exit_code", 2))
-    except (InputError, SettingError, DataError) as error:
+    except (InputError, SettingError, DataError, SchedulerError) as error:
         _fail(bad_input_line(error), 2)
     except OSError as error:  # the machine's answer about a file: full disk, permissions
         where = f"{error.filename}: " if error.filename else ""

@@ -15,8 +15,6 @@ from . import report
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
     from execmodel.core.execution import Execution
     from execmodel.core.experiences import Experiences
-    from execmodel.core.preconditions import PreconditionSet
-    from execmodel.core.relations import RelationLibrary
     from execmodel.core.workflows import SearchOptions
     from execmodel.formats.model_file import ModelFile
     from execmodel.formats.profile import TopicProfile
@@ -24,14 +22,12 @@ if TYPE_CHECKING:  # imported where used: a command that fails on its input impo
 
 def begin(quiet: bool) -> None:
     """``--quiet``: the report prints nothing (errors are not the report's: they still show)."""
-    report.console.quiet = quiet
+    report.out.quiet = quiet
 
 
 def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
     """Where the chunks run (``--jobs``, ``--scheduler``), with progress bars on a terminal."""
-    from execmodel.core.execution import Execution
-
-    from .parallel import Workers
+    from execmodel.core.execution import Execution, Workers
 
     return Execution(Workers(jobs=jobs, scheduler=scheduler), report.progress)
 
@@ -119,46 +115,3 @@ def search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import SearchOptions
 
     return SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
-
-
-def parse_preconditions(
-    text: str | None, library: RelationLibrary
-) -> dict[str, PreconditionSet] | None:
-    """``--preconditions``: ``name=0|1,...``, or a TOML file (see formats.preconditions_file)."""
-    if text is None:
-        return None
-    from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
-    from execmodel.formats.preconditions_file import checked_preconditions, read_preconditions_toml
-
-    path = Path(text)
-    if text.endswith(".toml") or path.is_file():
-        return read_preconditions_toml(path, library)
-    values: dict[str, object] = {}
-    for item in filter(None, (part.strip() for part in text.split(","))):
-        name, sep, value = item.partition("=")
-        if not sep or value.strip() not in ("0", "1"):
-            raise InputError(None, f"--preconditions: expected name=0|1, found {item!r}")
-        values[name.strip()] = value.strip() == "1"
-    return {DEFAULT_MODE: PreconditionSet(checked_preconditions(values, library, None))}
-
-
-def parse_values(text: str) -> list[float]:
-    """``--values``: a list ``0.1,0.5,1`` or a range ``start:stop:count`` (inclusive, linear)."""
-    import numpy as np
-
-    try:
-        if ":" in text:
-            start, stop, count = text.split(":")
-            n = int(count)
-            if n < 1 or n > 100_000:
-                raise ValueError
-            values = np.linspace(float(start), float(stop), n).tolist()
-        else:
-            values = [float(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise InputError(
-            None, f"--values: expected numbers a,b,c or start:stop:count, found {text!r}"
-        ) from None
-    if not values or not all(np.isfinite(values)):
-        raise InputError(None, f"--values: no finite values in {text!r}")
-    return values

@@ -2,7 +2,8 @@
 
 A model file names its action (``"grasp_handle"``); :func:`action_library` gives the
 :class:`~.relations.RelationLibrary` that reads it, with its parameters, relations, causes and
-hand-set preconditions. The handle grasp is registered here; a new action registers its
+hand-set preconditions. The handle grasp, the object grasp, the pull and the fridge-handle
+grasp are registered here; a new action registers its
 library with :func:`register` (see docs/architecture.md, "Adding a relation library").
 """
 
@@ -11,8 +12,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from types import MappingProxyType
 
+from .fridge_handle import GRASP_FRIDGE_HANDLE
 from .handle_grasp import HANDLE_GRASP
-from .relations import RelationLibrary
+from .object_grasp import GRASP_OBJECT
+from .pull import PULL
+from .relations import RelationLibrary, check_parameter_map
 
 _REGISTERED: dict[str, RelationLibrary] = {}
 
@@ -55,10 +59,13 @@ def register(library: RelationLibrary, replace: bool = False) -> RelationLibrary
     """Register ``library`` under its action name and return it.
 
     Registering an equal library again does nothing; another library under a registered name is
-    a ValueError unless ``replace``.
+    a ValueError unless ``replace``. Its declared relation -> parameter map is checked against
+    the one its relations' evaluation shows (:func:`.relations.check_parameter_map`): a
+    mismatch is a :class:`.relations.LibraryError` naming the relation.
     """
     if not isinstance(library, RelationLibrary):
         raise TypeError(f"expected a RelationLibrary, found {type(library).__name__}")
+    check_parameter_map(library)
     known = _REGISTERED.get(library.action)
     if known is not None and known != library and not replace:
         raise ValueError(f"action {library.action!r} already has a library")
@@ -74,3 +81,6 @@ def unregister(action: str) -> RelationLibrary:
 
 
 register(HANDLE_GRASP)
+register(GRASP_OBJECT)
+register(PULL)
+register(GRASP_FRIDGE_HANDLE)

@@ -24,11 +24,14 @@ class FailureBatch:
     library : RelationLibrary
         The action's relations (M, disjoint groups).
     params : ndarray
-        ``(N, P)`` failed parameters x, relative to the box centre, metres.
+        ``(N, P)`` failed parameters x (:meth:`.relations.RelationLibrary.parameters_of`):
+        positions relative to the box centre, metres; angles relative to the object, radians,
+        wrapped into their window here; scalars.
     half_sizes : ndarray
-        ``(N, P)`` half the detected box size, metres.
+        ``(N, P)`` half the detected box size along each position's axis, metres (0 for the
+        other kinds).
     thresholds : mapping
-        Relation thresholds, metres.
+        Relation thresholds, in their parameters' units.
     required, expected : ndarray
         ``(N, n_relations)`` bool: whether each relation is a precondition of the failure's
         mode, and its precondition value.
@@ -46,7 +49,7 @@ class FailureBatch:
         if params.ndim != 2 or params.shape[1] != self.library.n_parameters:
             raise ValueError(f"params must be (N, {self.library.n_parameters})")
         shape = (params.shape[0], len(self.library.relations))
-        object.__setattr__(self, "params", params)
+        object.__setattr__(self, "params", self.library.wrap_angles(params))
         object.__setattr__(
             self, "half_sizes", np.broadcast_to(np.asarray(self.half_sizes, float), params.shape)
         )

@@ -15,6 +15,11 @@ axis; for an interval open on one side, the model's successes' median inside it)
 detector's noise moves least out of R, where the paper's candidates, chosen by an F learned
 from a few successes, mostly land near R's boundary and fail on the real handle.
 
+An angle's interval is an arc of its circle (its window's segments where R holds, the first
+and the last joined when both are): its middle is taken on the circle (the perpendicular
+grasps of a symmetric object, ``(π/2 - eps, π/2) ∪ [-π/2, -π/2 + eps)``, have theirs at
+±π/2), distances to it are rotations, and every candidate is wrapped into the window.
+
 Either way, a failure that violates R as commanded (a "too far" grasp: x_f = x, so Algorithm 2
 has no step to take) is first moved to the nearest point where R holds and corrected from
 there (``from_violation``; the others are ``local``). A correction whose predicted success
@@ -29,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .batch import FailureBatch
+from .relations import wrap
 from .settings import CorrectionParams
 from .streams import FailureStreams
 
@@ -97,7 +103,8 @@ def correct_failures(
     diagnosed : ndarray
         ``(N, n_relations)`` bool, the accepted diagnoses D.
     falsifying : ndarray
-        ``(N, P)`` x_f, relative to the box centre, metres.
+        ``(N, P)`` x_f, relative to the box centre, metres (angles relative to the object,
+        radians).
     predict_success : callable
         the success model F, ``(M, P) -> (M,)`` in [0, 1], each point's value independent of
         the other points of the call (as ``SuccessModel.predict``), or a failure's correction
@@ -123,12 +130,21 @@ def correct_failures(
     from_violation = violated.any(axis=1)
     moved = ((diagnosed | violated).astype(np.int8) @ on_axis.astype(np.int8)) > 0  # (N, P)
 
+    periods = library.periods
+    angles = np.flatnonzero(~np.isnan(periods))
+    for axis in angles:  # onto the arc along the circle, not the line
+        start[:, axis] = _onto_arc(params[:, axis], lows[:, axis], highs[:, axis], periods[axis])
+
     if correction.method == "centre":
         targets = _centres(lows, highs, params, successes)
+        for axis in angles:
+            targets[:, axis] = _arc_middles(
+                lows[:, axis], highs[:, axis], params[:, axis], periods[axis]
+            )
         candidates = np.where(moved, targets, start)[:, None, :]  # one candidate each
     else:
         candidates = _algorithm_2(
-            params, start, falsifying, moved, lows, highs, correction, streams
+            params, start, falsifying, moved, lows, highs, correction, streams, periods
         )
     s_max = candidates.shape[1]
     flat = candidates.reshape(-1, n_params)
@@ -189,6 +205,10 @@ def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
     lows = np.full((n, n_params), np.nan)
     highs = np.full((n, n_params), np.nan)
     for axis in range(n_params):
+        period = batch.library.parameters[axis].period
+        if period is not None:
+            lows[:, axis], highs[:, axis] = _arcs(batch, axis, period)
+            continue
         segments = batch.segments(axis)
         inside_all = segments.inside  # computed from all N rows: once per axis, not per row
         for i in range(n):
@@ -208,6 +228,77 @@ def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
                     best, lows[i, axis], highs[i, axis] = distance, lo, hi
                 s = end + 1
     return lows, highs
+
+
+def _arcs(batch: FailureBatch, axis: int, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """An angle's ``(lows, highs)``, each ``(N,)``: the arc of its circle where its
+    preconditions hold that contains the angle, or the nearest one along the circle.
+
+    ``low`` is in the window and ``high`` may pass its end (``high - low`` <= period): an arc
+    across ``±period/2`` ends at ``high - period``. The whole circle is ``(-inf, inf)`` (no
+    bound), none NaN.
+    """
+    segments = batch.segments(axis)
+    inside_all, params = segments.inside, batch.params[:, axis]
+    n = len(params)
+    lows, highs = np.full(n, np.nan), np.full(n, np.nan)
+    for i in range(n):
+        inside, edges, x = inside_all[i], segments.edges[i], params[i]
+        if inside.all():
+            lows[i], highs[i] = -np.inf, np.inf
+            continue
+        arcs = []
+        s = 0
+        while s < len(inside):
+            if not inside[s]:
+                s += 1
+                continue
+            end = s
+            while end + 1 < len(inside) and inside[end + 1]:
+                end += 1
+            arcs.append([edges[s], edges[end + 1]])
+            s = end + 1
+        if len(arcs) > 1 and inside[0] and inside[-1]:  # the first and last meet on the circle
+            first = arcs.pop(0)
+            arcs[-1][1] = first[1] + period
+        best = np.inf
+        for lo, hi in arcs:
+            distance = float(_gap(x, lo, hi, period))
+            if distance < best:
+                best, lows[i], highs[i] = distance, lo, hi
+    return lows, highs
+
+
+def _gap(x, lo, hi, period):
+    """The rotation from angle ``x`` to the arc ``[lo, hi]`` (0 on it), elementwise."""
+    ahead = np.mod(np.asarray(x, dtype=float) - lo, period)
+    on = ahead <= hi - lo
+    return np.where(on, 0.0, np.minimum(ahead - (hi - lo), period - ahead))
+
+
+def _onto_arc(x, lows, highs, period) -> np.ndarray:
+    """Each angle as it is when on its arc, else the arc's end nearest it along the circle
+    (:data:`_INSIDE` within it), wrapped; NaN where there is no arc."""
+    x = np.asarray(x, dtype=float)
+    bounded = np.isfinite(lows) & np.isfinite(highs)
+    lo = np.where(bounded, lows, 0.0)
+    hi = np.where(bounded, highs, 0.0)
+    ahead = np.mod(x - lo, period)  # the rotation from the arc's low end to x
+    on = ahead <= hi - lo
+    to_high = ahead - (hi - lo)
+    to_low = period - ahead
+    end = np.where(to_low <= to_high, lo + _INSIDE, hi - _INSIDE)
+    moved = wrap(np.where(on, x, end), period)
+    out = np.where(bounded, moved, x)
+    return np.where(np.isnan(lows), np.nan, out)
+
+
+def _arc_middles(lows, highs, params, period) -> np.ndarray:
+    """The middle of each arc, wrapped; the angle itself on the whole circle."""
+    bounded = np.isfinite(lows) & np.isfinite(highs)
+    middle = wrap(np.where(bounded, (lows + highs) / 2.0, 0.0), period)
+    out = np.where(bounded, middle, params)
+    return np.where(np.isnan(lows), np.nan, out)
 
 
 def _centres(
@@ -240,21 +331,34 @@ def _algorithm_2(
     highs: np.ndarray,
     correction: CorrectionParams,
     streams: FailureStreams,
+    periods: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(N, s_max, P)`` candidates start + Q_j, Q_jφ = -sgn(Δx_φ)·Γ(κ, |Δx_φ|).
 
     A parameter that violates R as commanded has no Δx (x_f = x): its steps go on into the
-    interval, with θ = the distance from the start to the interval's middle.
+    interval, with θ = the distance from the start to the interval's middle. An angle's Δx
+    and distances are rotations (``periods``: ``(P,)``, NaN for the other kinds), and its
+    candidates are wrapped into its window.
     """
     n_failures, n_params = params.shape
     delta = np.asarray(falsifying, dtype=float) - params
     projected = start != params
     middle = np.where(np.isfinite(lows) & np.isfinite(highs), (lows + highs) / 2, start)
-    direction = np.where(projected, np.sign(start - params), -np.sign(delta))
-    scale = np.where(projected, np.abs(middle - start), np.abs(delta))
+    to_start, to_middle = start - params, middle - start
+    angles = [] if periods is None else np.flatnonzero(~np.isnan(periods))
+    for axis in angles:
+        period = periods[axis]
+        delta[:, axis] = wrap(delta[:, axis], period)
+        to_start[:, axis] = wrap(to_start[:, axis], period)
+        to_middle[:, axis] = wrap(wrap(middle[:, axis], period) - start[:, axis], period)
+    direction = np.where(projected, np.sign(to_start), -np.sign(delta))
+    scale = np.where(projected, np.abs(to_middle), np.abs(delta))
     shape = (correction.candidates, n_params)
     draws = np.zeros((n_failures, *shape))
     for i in range(n_failures):
         draws[i] = streams.generator(i).gamma(correction.kappa, 1.0, size=shape)
     steps = np.where(moved[:, None, :], direction[:, None, :] * draws * scale[:, None, :], 0)
-    return start[:, None, :] + steps
+    candidates = start[:, None, :] + steps
+    for axis in angles:
+        candidates[:, :, axis] = wrap(candidates[:, :, axis], periods[axis])
+    return candidates

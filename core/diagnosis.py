@@ -36,6 +36,17 @@ run:
 
 Everything is vectorized across failures and runs; step 4 loops over the sample index only.
 ``tests/test_diagnosis_oracle.py`` checks the result against a plain per-sample implementation.
+
+Angles
+------
+An angle's samples x'_φ ~ N(x_φ, Σ_φ) are wrapped into its window [-period/2, period/2)
+before its relations are evaluated, so on its window they follow the wrapped normal centred
+at x_φ; its update is the rotation wrap(x'_φ - x_φ) (never more than half a period), and
+x_f is wrapped. Its segments are those of its window (``axis_segments``), their masses the
+wrapped normal's (a sum over the periods within 8 Σ_φ; once Σ_φ exceeds the period the wrapped
+normal is uniform to within 5e-9, and is taken as uniform); the coordinates of step 3 and 4 are
+drawn by inverting the wrapped normal's distribution function restricted to their segment
+(bisection), with the same uniforms from the failure's stream as a position's.
 """
 
 from __future__ import annotations
@@ -47,6 +58,7 @@ import numpy as np
 from scipy.special import bdtr, log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .batch import FailureBatch
+from .relations import wrap
 from .settings import SearchParams
 from .streams import FailureStreams, UniformPool
 
@@ -77,7 +89,8 @@ class Diagnoses:
     support : ndarray
         ``(N, n_relations)`` fraction of the n runs whose D held each relation.
     falsifying : ndarray
-        ``(N, n_parameters)`` x_f, relative to the box centre, metres.
+        ``(N, n_parameters)`` x_f, relative to the box centre, metres (angles wrapped into
+        their window, radians).
     expansions : ndarray
         ``(N,)`` median number of search-region growths the runs needed.
     exhausted_runs : ndarray
@@ -173,7 +186,7 @@ def diagnose_failures(
     return Diagnoses(
         relations=accepted,
         support=support,
-        falsifying=falsifying,
+        falsifying=library.wrap_angles(falsifying),
         expansions=expansions,
         exhausted_runs=exhausted,
         already_violated=batch.violations(params),
@@ -191,6 +204,116 @@ def _segment_masses(edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray) ->
     return np.where(
         z[..., :-1] > 0, above[..., :-1] - above[..., 1:], below[..., 1:] - below[..., :-1]
     )
+
+
+#: An angle's wrapped normal sums the periods within this many Σ of the mean; above one period
+#: of Σ it is taken as uniform (it differs from uniform by at most 2 exp(-2π²) = 5e-9).
+_WRAP_SIGMAS = 8.0
+
+#: Bisection steps of the wrapped normal's inverse (enough to reach every float of a window).
+_BISECTIONS = 64
+
+
+def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
+    """Mass of ``[lo, hi]`` (in the window, lo <= hi) under the normal N(centre, sigma²)
+    wrapped onto the circle of ``period``: elementwise, broadcast.
+
+    Each term is one period's copy of the normal's mass, from whichever tail keeps precision;
+    the periods summed depend on sigma alone, so an element's value does not depend on the
+    others of the call.
+    """
+    lo, hi, centre, sigma = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
+    )
+    uniform = sigma > period
+    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    top = int(reach.max(initial=0.0))
+    total = np.zeros(lo.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for k in range(-top, top + 1):
+            shift = k * period - centre
+            z_lo = (lo + shift) / sigma
+            z_hi = (hi + shift) / sigma
+            term = np.where(z_lo > 0, ndtr(-z_lo) - ndtr(-z_hi), ndtr(z_hi) - ndtr(z_lo))
+            total += np.where(abs(k) <= reach, term, 0.0)
+    flat = np.clip((hi - lo) / period, 0.0, 1.0)
+    return np.where(uniform, flat, np.maximum(total, 0.0))
+
+
+def _wrapped_segment_masses(
+    edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray, period: float
+) -> np.ndarray:
+    """:func:`_segment_masses` for an angle: ``(N, n_rounds, S)`` masses of the window's
+    segments under the wrapped normal."""
+    lo = edges[:, None, :-1]
+    hi = edges[:, None, 1:]
+    return _wrapped_mass(lo, hi, centre[:, None, None], sigma[None, :, None], period)
+
+
+def _circular_gap(y, lo, hi, period: float) -> np.ndarray:
+    """How far the angle ``y`` is from the arc ``[lo, hi]`` of the window, along the circle
+    (0 on it)."""
+    ahead = np.mod(y - lo, period)
+    on = ahead <= hi - lo
+    return np.where(on, 0.0, np.minimum(ahead - (hi - lo), period - ahead))
+
+
+def _arc_mass(lo, hi, centre, reach, sigma, period: float) -> np.ndarray:
+    """Mass of the segment ``[lo, hi]`` within ``reach`` of ``centre`` along the circle
+    (``reach`` <= period/2), under the wrapped normal."""
+    total = np.zeros(np.broadcast(lo, hi, centre, reach, sigma).shape)
+    for j in (-1, 0, 1):
+        a = np.maximum(lo, centre - reach + j * period)
+        b = np.minimum(hi, centre + reach + j * period)
+        total += np.where(b > a, _wrapped_mass(a, np.maximum(a, b), centre, sigma, period), 0.0)
+    return total
+
+
+def _nearest_of_wrapped(
+    lo, hi, centre, sigma, period: float, count, pool: UniformPool, owner: np.ndarray
+) -> np.ndarray:
+    """:func:`_nearest_of_truncated` for an angle: of ``count`` draws of the wrapped normal
+    restricted to the window's segment ``[lo, hi]``, the rotation from ``centre`` of smallest
+    magnitude (signed, radians).
+
+    With G(t) the probability that a draw is within t of the centre, the nearest has
+    G = v = 1 - (1 - u)^(1 / count); t is found by bisection, and its side is the one on the
+    segment (a fair coin when both are).
+    """
+    u = pool.uniform(owner)
+    v = -np.expm1(np.log1p(-u) / count)
+    total = _wrapped_mass(lo, hi, centre, sigma, period)
+    low = np.zeros(len(lo))
+    high = np.full(len(lo), period / 2.0)
+    target = v * total
+    for _ in range(_BISECTIONS):
+        middle = (low + high) / 2.0
+        below = _arc_mass(lo, hi, centre, middle, sigma, period) < target
+        low = np.where(below, middle, low)
+        high = np.where(below, high, middle)
+    # A segment whose mass underflowed: its point nearest the centre.
+    nearest_point = np.minimum(_circular_gap(centre, lo, hi, period), period / 2.0)
+    reach = np.where(total > 0, high, nearest_point)
+    ahead = _circular_gap(centre + reach, lo, hi, period)
+    behind = _circular_gap(centre - reach, lo, hi, period)
+    coin = np.where(pool.uniform(owner) < 0.5, -1.0, 1.0)
+    sign = np.where(ahead < behind, 1.0, np.where(behind < ahead, -1.0, coin))
+    return sign * reach
+
+
+def _wrapped_quantile(lo, hi, centre, sigma, period: float, u) -> np.ndarray:
+    """The ``u``-quantile of the wrapped normal restricted to the window's segment
+    ``[lo, hi]``, as a rotation from ``centre`` (bisection on its distribution function)."""
+    total = _wrapped_mass(lo, hi, centre, sigma, period)
+    low, high = np.array(lo, dtype=float), np.array(hi, dtype=float)
+    target = u * total
+    for _ in range(_BISECTIONS):
+        middle = (low + high) / 2.0
+        below = _wrapped_mass(lo, middle, centre, sigma, period) < target
+        low = np.where(below, middle, low)
+        high = np.where(below, high, middle)
+    point = np.where(total > 0, high, lo + u * (hi - lo))
+    return wrap(point - centre, period)
 
 
 def _truncated_quantile(lo: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -370,9 +493,15 @@ def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
     sigma_rounds = search.sigma_per_round()
     segments, masses, codes = [], [], []
     log_inside = np.zeros((n_failures, len(sigma_rounds), n_params))
+    periods = batch.library.periods
     for p in range(n_params):
         seg = batch.segments(p)
-        mass = _segment_masses(seg.edges, batch.params[:, p], sigma_rounds[:, p])
+        if np.isnan(periods[p]):
+            mass = _segment_masses(seg.edges, batch.params[:, p], sigma_rounds[:, p])
+        else:
+            mass = _wrapped_segment_masses(
+                seg.edges, batch.params[:, p], sigma_rounds[:, p], float(periods[p])
+            )
         inside = seg.inside[:, None, :]
         outside_mass = np.where(inside, 0.0, mass).sum(axis=2)
         inside_mass = np.where(inside, mass, 0.0).sum(axis=2)
@@ -507,10 +636,16 @@ def _draw_round(
             fr = f[rows][r_idx]
             sigma = rounds_of.sigma[rounds[rows][r_idx], p]
             edges = segments.edges[fr]
-            lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
-            hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
             count = per_segment[single][r_idx, s_idx]
-            nearest = sigma * _nearest_of_truncated(lo, hi, count, pool, fr)
+            period = batch.library.parameters[p].period
+            if period is None:
+                lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
+                hi = (edges[np.arange(len(fr)), s_idx + 1] - params[fr, p]) / sigma
+                nearest = sigma * _nearest_of_truncated(lo, hi, count, pool, fr)
+            else:
+                lo = edges[np.arange(len(fr)), s_idx]
+                hi = edges[np.arange(len(fr)), s_idx + 1]
+                nearest = _nearest_of_wrapped(lo, hi, params[fr, p], sigma, period, count, pool, fr)
             best = np.full(occ.shape, np.inf)
             best[r_idx, s_idx] = nearest
             pick = np.argmin(np.abs(best), axis=1)
@@ -572,9 +707,15 @@ def _ordered_coordinates(batch, rounds_of, sequences, f, rounds, pool):
         lo[at] = edges[idx, segment[at]]
         hi[at] = edges[idx, segment[at] + 1]
         violations[at] = segments[p].violations[fr[at], segment[at]]
-    delta = sigma * _truncated_quantile(
-        (lo - centre) / sigma, (hi - centre) / sigma, pool.uniform(fr)
-    )
+    uniforms = pool.uniform(fr)
+    delta = sigma * _truncated_quantile((lo - centre) / sigma, (hi - centre) / sigma, uniforms)
+    for p in np.unique(parameter):
+        period = batch.library.parameters[p].period
+        if period is not None:
+            at = parameter == p
+            delta[at] = _wrapped_quantile(
+                lo[at], hi[at], centre[at], sigma[at], period, uniforms[at]
+            )
     return run, segment, parameter, delta, violations
 
 

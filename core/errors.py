@@ -19,3 +19,7 @@ class DataError(ValueError):
 
     def __reduce__(self):  # pickles with its fields, to cross process boundaries
         return (type(self), (self.source, self.problem))
+
+
+class SchedulerError(ValueError):
+    """A Dask scheduler that cannot be used: not an address, not answering, not installed."""

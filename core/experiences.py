@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +39,10 @@ class Experiences:
         ``(N,)`` object, str or None.
     source : ndarray
         ``(N,)`` str, the file each row was read from.
+    extra : mapping of str to ndarray
+        ``(N,)`` float columns an action needs beyond the gripper position and the box (an
+        object grasp's ``gripper_yaw`` and ``object_yaw``, radians; a pull's ``distance``,
+        metres, and ``duration``, seconds); empty for the handle grasp.
     """
 
     episode_id: np.ndarray
@@ -53,6 +58,7 @@ class Experiences:
     synthetic: np.ndarray
     source_episode_id: np.ndarray
     source: np.ndarray
+    extra: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.episode_id)
@@ -60,12 +66,7 @@ class Experiences:
     def take(self, rows: np.ndarray) -> Experiences:
         """The rows selected by an index or boolean array."""
         rows = np.flatnonzero(rows) if np.asarray(rows).dtype == bool else np.asarray(rows)
-        return Experiences(
-            **{
-                name: (tuple(value[i] for i in rows) if isinstance(value, tuple) else value[rows])
-                for name, value in self.__dict__.items()
-            }
-        )
+        return Experiences(**{name: _rows_of(value, rows) for name, value in self.__dict__.items()})
 
     @property
     def failed(self) -> np.ndarray:
@@ -86,6 +87,32 @@ class Experiences:
     def half_sizes(self) -> np.ndarray:
         """``(N, 3)`` half the detected box sizes, metres."""
         return half_sizes_of(self.boxes)
+
+
+def _rows_of(value, rows: np.ndarray):
+    if isinstance(value, tuple):
+        return tuple(value[i] for i in rows)
+    if isinstance(value, Mapping):
+        return {name: column[rows] for name, column in value.items()}
+    return value[rows]
+
+
+def concatenate_rows(parts: Sequence[Experiences]) -> Experiences:
+    """The rows of several sets of experiences, in order (every part with the same ``extra``
+    columns)."""
+    if len(parts) == 1:
+        return parts[0]
+    fields = {}
+    for name, value in parts[0].__dict__.items():
+        if isinstance(value, tuple):
+            fields[name] = tuple(v for part in parts for v in getattr(part, name))
+        elif isinstance(value, Mapping):
+            fields[name] = {
+                column: np.concatenate([part.extra[column] for part in parts]) for column in value
+            }
+        else:
+            fields[name] = np.concatenate([getattr(part, name) for part in parts])
+    return Experiences(**fields)
 
 
 #: The start a recording's episode id carries (``grasps-20260210T140014-00001``), or the

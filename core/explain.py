@@ -4,8 +4,9 @@
 Each diagnosed relation is described by its distance from the commanded grasp to the relation's
 nearest bound (the boundary it crossed, or came close to), in its parameter's unit: millimetres
 for metres (centimetres from 10 cm up), degrees for radians, seconds; a ``centered_*`` relation
-that accompanies another relation of its parameter is left to that one. Relation names never
-appear in the sentence: they have their own column.
+that accompanies another relation of its parameter is left to that one. An angle's distances
+are taken on the folded angle ``|wrap(Δ)|`` its relations bound ("turned 32° off the object's
+axis"). Relation names never appear in the sentence: they have their own column.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from .relations import BOX_AXES, RelationLibrary
+from .relations import BOX_AXES, RelationLibrary, fold, wrap
 
 #: The words of a move along each box axis of the robot base frame: (positive, negative).
 AXIS_DIRECTIONS = (("forward", "back"), ("left", "right"), ("up", "down"))
@@ -99,7 +100,12 @@ def explain_diagnosis(
             continue  # "above" already says where the gripper was along z
         x = float(params[relation.parameter])
         bounds = library.bound_values(relation, np.asarray(half_sizes, float)[None, :], values)
-        nearest = min((float(b[0]) for b in bounds), key=lambda b: abs(x - b))
+        limits = [float(b[0]) for b in bounds]
+        period = library.parameters[relation.parameter].period
+        if period is not None:  # the folded angle, and the bounds it can reach
+            x = float(fold(x, period))
+            limits = [b for b in limits if 0.0 <= b <= period / 2.0] or limits
+        nearest = min(limits, key=lambda b: abs(x - b))
         template = relation.beyond if already_violated[j] else relation.close
         if relation.name.startswith("centered_"):
             nearest = 0.0  # the distance from the centre is what a person reads
@@ -122,14 +128,31 @@ def explain_correction(
     """ "moved 14 mm back and 6 mm down; predicted success 0.82" from ``(P,)`` moves.
 
     The moves are along the parameters of ``library`` (each position in the words of its box
-    axis, :data:`AXIS_DIRECTIONS`); without a library, along x, y and z.
+    axis, :data:`AXIS_DIRECTIONS`); without a library, along x, y and z. An angle's move is
+    the rotation (wrapped: never more than half its period), "turned 12° anticlockwise"; a
+    scalar's "duration 0.25 s longer".
     """
-    axes = range(BOX_AXES) if library is None else library.axes
+    if library is None or library.positions_only:
+        axes = range(BOX_AXES) if library is None else library.axes
+        kinds = [("position", axis, None, "") for axis in axes]
+    else:
+        kinds = [(p.kind, p.axis, p.period, p.name) for p in library.parameters]
     words = []
-    for step, axis in zip(moved_by, axes, strict=True):
-        positive, negative = AXIS_DIRECTIONS[axis]
-        if abs(step) >= 5e-5:
-            words.append(f"{distance_words(step)} {positive if step > 0 else negative}")
+    for step, (kind, axis, period, name) in zip(moved_by, kinds, strict=True):
+        if kind == "position":
+            positive, negative = AXIS_DIRECTIONS[axis]
+            if abs(step) >= 5e-5:
+                words.append(f"{distance_words(step)} {positive if step > 0 else negative}")
+        elif kind == "angle":
+            step = float(wrap(step, period))
+            if abs(step) >= 5e-4:  # below 0.03°
+                turn = "anticlockwise" if step > 0 else "clockwise"
+                words.append(f"turned {amount_words(step, 'rad')} {turn}")
+        else:
+            unit = library.parameters[library.parameter_names.index(name)].unit
+            if abs(step) >= (5e-5 if unit == "m" else 5e-3):
+                longer = "longer" if step > 0 else "shorter"
+                words.append(f"{name} {amount_words(step, unit)} {longer}")
     moves = "moved " + _join(words) if words else "not moved"
     return f"{moves}; predicted success {predicted_success:.2f}"
 

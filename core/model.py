@@ -98,13 +98,38 @@ class ExecutionModel:
         raise KeyError(f"the model has no preconditions for mode {mode!r} (it has {known})")
 
 
-def sigma_anchor(half_sizes: np.ndarray) -> tuple[float, ...]:
-    """Σ anchor: 10% of the mean box size over the data, per parameter (metres).
+def sigma_anchor(library, half_sizes: np.ndarray | None = None) -> tuple[float, ...]:
+    """Σ anchor per parameter, in its unit: a position's is 10% of the mean box size along its
+    axis over the data (metres), an angle's or a scalar's the one its library declares
+    (``Parameter.sigma_anchor``; none declared is a ValueError naming the parameter).
 
     ``half_sizes`` is ``(N, P)``: half the box size along each parameter's axis.
+    ``sigma_anchor(half_sizes)`` alone treats every column as a position.
     """
+    if half_sizes is None:  # the columns of a position-only library
+        library, half_sizes = None, library
     sizes = 2.0 * np.asarray(half_sizes, dtype=float)
-    return tuple(float(v) for v in SIGMA_ANCHOR_FRACTION * sizes.mean(axis=0))
+    from_boxes = SIGMA_ANCHOR_FRACTION * sizes.mean(axis=0)
+    if library is None or library.positions_only:
+        return tuple(float(v) for v in from_boxes)
+    anchors = []
+    for p, parameter in enumerate(library.parameters):
+        if parameter.kind == "position":
+            anchors.append(float(from_boxes[p]))
+        elif parameter.sigma_anchor is None:
+            raise ValueError(
+                f"parameter {parameter.name!r}: a {parameter.kind} needs a declared Σ anchor"
+            )
+        else:
+            anchors.append(float(parameter.sigma_anchor))
+    return tuple(anchors)
+
+
+def success_scales(library: RelationLibrary, anchors: Sequence[float]) -> tuple[float, ...] | None:
+    """What F divides each parameter by: the Σ anchors for a library whose parameters are not
+    all positions (metres, radians and seconds in one isotropic kernel would be wrong), None
+    (the parameters as they are) for a position-only one."""
+    return None if library.positions_only else tuple(float(a) for a in anchors)
 
 
 def learn_model(
@@ -124,10 +149,11 @@ def learn_model(
     library : RelationLibrary
         the action's relations (a registered library: the model names its action).
     params : ndarray
-        ``(N, P)`` parameters relative to the box centre, metres.
+        ``(N, P)`` parameters relative to the box centre, metres (angles, radians; scalars):
+        ``library.parameters_of(experiences)[0]``.
     half_sizes : ndarray
-        ``(N, P)`` half box sizes along each parameter's axis, metres
-        (``library.box_half_sizes(boxes)``).
+        ``(N, P)`` half box sizes along each position's axis, metres, 0 for the other kinds
+        (``library.parameters_of(experiences)[1]``).
     success : ndarray
         ``(N,)`` bool outcomes.
     modes : Sequence[str]
@@ -140,7 +166,10 @@ def learn_model(
         called with rows done while F is fitted, ``success_model.fit_work(N)`` in all.
 
         Raises ValueError for data that cannot make a model: fewer than two experiences, no
-        success, or boxes of zero size along an axis (the Σ anchor would be 0).
+        success, or boxes of zero size along a position's axis (the Σ anchor would be 0).
+
+    A library whose parameters are not all positions gets an F fitted on the parameters
+    divided by their Σ anchors (:func:`success_scales`).
     """
     success = np.asarray(success, dtype=bool)
     if len(success) < 2:
@@ -148,10 +177,13 @@ def learn_model(
     if not success.any():
         raise ValueError("no successful experience: preconditions and F need some")
     flat = np.flatnonzero(np.all(np.asarray(half_sizes) <= 0, axis=0))
+    flat = [a for a in flat if library.parameters[a].kind == "position"]
     if len(flat):
         axes = ", ".join(library.parameter_names[a] for a in flat)
         raise ValueError(f"every box has zero size along {axes}: Σ anchor would be 0")
     values = library.thresholds(thresholds)
+    params = library.wrap_angles(params)
+    anchors = sigma_anchor(library, half_sizes)
     if preconditions is None:
         relation_values = library.evaluate(params, half_sizes, values)
         preconditions = learn_preconditions(library, relation_values, success, modes)
@@ -160,9 +192,12 @@ def learn_model(
         thresholds=values,
         preconditions=dict(preconditions),
         success_model=fit_success_model(
-            params, np.asarray(success, dtype=float), progress=progress
+            params,
+            np.asarray(success, dtype=float),
+            progress=progress,
+            scales=success_scales(library, anchors),
         ),
-        sigma_anchor=sigma_anchor(half_sizes),
+        sigma_anchor=anchors,
     )
 
 
@@ -268,7 +303,9 @@ def retrain_model(
             progress(len(added))
     else:
         params, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
-        refitted = fit_success_model(params, success, old.jitter, progress=progress)
+        refitted = fit_success_model(
+            params, success, old.jitter, progress=progress, scales=old.scales
+        )
     return ExecutionModel(
         action=model.action,
         thresholds=dict(model.thresholds),

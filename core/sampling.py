@@ -28,7 +28,8 @@ class Proposals:
     Attributes
     ----------
     params : ndarray
-        ``(N, P)`` relative to the box centre, metres; NaN where no draw was accepted.
+        ``(N, P)`` relative to the box centre, metres (angles wrapped into their window,
+        radians); NaN where no draw was accepted.
     attempts : ndarray
         ``(N,)`` draws made until acceptance (``MAX_ATTEMPTS`` when none was).
     accepted : ndarray
@@ -78,6 +79,7 @@ def sample_parameters(
             break
         pick = rng.integers(0, len(successes), size=len(pending))
         draws = successes[pick] + spread[pick, None] * rng.standard_normal((len(pending), n_params))
+        draws = library.wrap_angles(draws)  # an angle's draws onto its window (none: as drawn)
         ok = ~rules.violations(draws, pending).any(axis=1)
         attempts[pending] += 1
         params[pending[ok]] = draws[ok]

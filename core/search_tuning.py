@@ -244,3 +244,23 @@ def _objective(
     recall = correct / max(ground, 1)
     # Recall where the precision is reached; otherwise below every such setting, by precision.
     return np.where(precision >= min_precision, 1.0 + recall, precision)
+
+
+def parse_values(text: str) -> list[float]:
+    """``--values``: a list ``0.1,0.5,1`` or a range ``start:stop:count`` (inclusive, linear)."""
+    try:
+        if ":" in text:
+            start, stop, count = text.split(":")
+            n = int(count)
+            if n < 1 or n > 100_000:
+                raise ValueError
+            values = np.linspace(float(start), float(stop), n).tolist()
+        else:
+            values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise SettingError(
+            "values", f"must be numbers a,b,c or start:stop:count, not {text!r}"
+        ) from None
+    if not values or not all(np.isfinite(values)):
+        raise SettingError("values", f"must hold finite numbers, not {text!r}")
+    return values

@@ -6,6 +6,12 @@ the exact marginal likelihood on a seeded subsample of :data:`HYPERPARAMETER_ROW
 then every experience enters a DTC (deterministic training conditional, also called projected
 process) regression on :data:`INDUCING_POINTS` inducing points chosen by k-means++, streamed over
 the rows in blocks of :data:`BLOCK_ROWS`.
+
+Parameters of different units (metres, radians, seconds) are measured by F in their own
+scales: a model with ``scales`` (one per parameter, the Σ anchors) evaluates its kernel on
+``params / scales``, so that one isotropic length scale is meaningful; its training rows,
+inducing points and successes stay in the parameters' units. ``scales`` None (every library
+whose parameters are all positions) is the kernel on the parameters themselves.
 """
 
 from __future__ import annotations
@@ -76,6 +82,22 @@ def _as_points(params: np.ndarray) -> np.ndarray:
     return np.atleast_2d(np.asarray(params, dtype=float))
 
 
+def _scaled(params: np.ndarray, scales: tuple[float, ...] | None) -> np.ndarray:
+    """``params / scales`` (the units F's kernel measures), or ``params`` itself when None."""
+    if scales is None:
+        return params
+    return np.asarray(params, dtype=float) / np.asarray(scales, dtype=float)
+
+
+def _check_scales(scales, n_params: int) -> tuple[float, ...] | None:
+    if scales is None:
+        return None
+    scales = tuple(float(v) for v in scales)
+    if len(scales) != n_params or not all(np.isfinite(v) and v > 0 for v in scales):
+        raise ValueError(f"scales must be {n_params} positive numbers, one per parameter")
+    return scales
+
+
 @dataclass(frozen=True)
 class SuccessModel:
     """A fitted GP success model, fully described by its hyperparameters and training set.
@@ -85,13 +107,16 @@ class SuccessModel:
     constant : float
         kernel amplitude (constant kernel value), dimensionless.
     length_scale : float
-        RBF length scale, metres.
+        RBF length scale, metres (in units of ``scales`` when there are scales).
     jitter : float
         value added to the kernel diagonal (scikit-learn's ``alpha``).
     train_params : ndarray
         ``(N, n_parameters)`` training inputs, metres (relative to the box centre).
     train_success : ndarray
         ``(N,)`` training labels in {0, 1}.
+    scales : tuple[float, ...] or None
+        ``(n_parameters,)`` what each parameter is divided by before the kernel (the Σ
+        anchors of a library with angles or scalars); None: 1 for every parameter.
     """
 
     constant: float
@@ -99,6 +124,12 @@ class SuccessModel:
     jitter: float
     train_params: np.ndarray = field(repr=False)
     train_success: np.ndarray = field(repr=False)
+    scales: tuple[float, ...] | None = None
+
+    @cached_property
+    def _kernel_params(self) -> np.ndarray:
+        """The training inputs as the kernel measures them (``train_params / scales``)."""
+        return _scaled(self.train_params, self.scales)
 
     @cached_property
     def _regressor(self):  # sklearn.gaussian_process.GaussianProcessRegressor
@@ -110,7 +141,7 @@ class SuccessModel:
         kernel = ConstantKernel(self.constant, "fixed") * RBF(self.length_scale, "fixed")
         regressor = GaussianProcessRegressor(kernel=kernel, alpha=self.jitter, optimizer=None)
         try:
-            return regressor.fit(self.train_params, self.train_success)
+            return regressor.fit(self._kernel_params, self.train_success)
         except np.linalg.LinAlgError:
             raise ValueError(
                 "the kernel matrix of the training set is not positive definite (jitter "
@@ -152,7 +183,11 @@ class SuccessModel:
             return np.zeros(0)
         regressor = self._regressor
         mean = pointwise_mean(
-            params, self.train_params, regressor.alpha_, self.constant, self.length_scale
+            _scaled(params, self.scales),
+            self._kernel_params,
+            regressor.alpha_,
+            self.constant,
+            self.length_scale,
         )
         return np.clip(mean, 0.0, 1.0)
 
@@ -161,7 +196,7 @@ class SuccessModel:
         params = _as_points(params)
         if params.shape[0] == 0:
             return np.zeros(0)
-        _, std = self._regressor.predict(params, return_std=True)
+        _, std = self._regressor.predict(_scaled(params, self.scales), return_std=True)
         return std
 
 
@@ -239,6 +274,9 @@ class SparseSuccessModel:
     successes : ndarray
         ``(S, n_parameters)`` a seeded subsample of at most :data:`SUCCESS_SAMPLE` successful
         experiences, metres: what sampling and corrections draw around (not used by F).
+    scales : tuple[float, ...] or None
+        as :attr:`SuccessModel.scales`; the inducing points and successes are in the
+        parameters' units.
     """
 
     constant: float
@@ -251,12 +289,18 @@ class SparseSuccessModel:
     n_experiences: int
     n_successes: int
     successes: np.ndarray = field(repr=False)
+    scales: tuple[float, ...] | None = None
+
+    @cached_property
+    def _kernel_inducing(self) -> np.ndarray:
+        """Z as the kernel measures it (``inducing_params / scales``)."""
+        return _scaled(self.inducing_params, self.scales)
 
     @cached_property
     def inducing_factor(self) -> np.ndarray:
         """``(M, M)`` L, the lower Cholesky factor of K_mm plus the inducing jitter."""
         return _inducing_factor(
-            self.inducing_params, self.constant, self.length_scale, self.inducing_jitter
+            self._kernel_inducing, self.constant, self.length_scale, self.inducing_jitter
         )
 
     def at_bounds(self) -> list[str]:
@@ -271,10 +315,11 @@ class SparseSuccessModel:
         """DTC's predictive variance at ``(K, P)`` points, ``BLOCK_ROWS`` at a time: ``(K,)``."""
         from scipy.linalg import solve_triangular
 
+        params = _scaled(params, self.scales)
         variance = np.empty(len(params))
         for start in range(0, len(params), BLOCK_ROWS):
             block = params[start : start + BLOCK_ROWS]
-            cross = kernel_matrix(self.inducing_params, block, self.constant, self.length_scale)
+            cross = kernel_matrix(self._kernel_inducing, block, self.constant, self.length_scale)
             projected = solve_triangular(self.inducing_factor, cross, lower=True)
             posterior = solve_triangular(self.posterior_factor, projected, lower=True)
             variance[start : start + len(block)] = (
@@ -289,7 +334,11 @@ class SparseSuccessModel:
         each point's value independent of the others in the call (:func:`pointwise_mean`)."""
         params = _as_points(params)
         mean = pointwise_mean(
-            params, self.inducing_params, self.weights, self.constant, self.length_scale
+            _scaled(params, self.scales),
+            self._kernel_inducing,
+            self.weights,
+            self.constant,
+            self.length_scale,
         )
         return np.clip(mean, 0.0, 1.0)
 
@@ -332,6 +381,7 @@ def fit_success_model(
     jitter: float = DEFAULT_JITTER,
     rng: np.random.Generator | None = None,
     progress: Callable[[int], None] | None = None,
+    scales: tuple[float, ...] | None = None,
 ) -> AnySuccessModel:
     """Fit F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
@@ -348,13 +398,17 @@ def fit_success_model(
         draws nothing.
     progress : callable, optional
         called with a number of rows done, :func:`fit_work` of N in all.
+    scales : tuple of float, optional
+        ``(n_parameters,)`` each parameter's scale (the Σ anchors): the kernel measures
+        ``params / scales``; None (position-only libraries): the parameters themselves.
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
+    scales = _check_scales(scales, params.shape[1])
     if params.shape[0] > EXACT_LIMIT:
-        return fit_sparse_success_model(params, success, jitter, rng, progress)
-    constant, length_scale = _fit_hyperparameters(params, success, jitter)
+        return fit_sparse_success_model(params, success, jitter, rng, progress, scales=scales)
+    constant, length_scale = _fit_hyperparameters(_scaled(params, scales), success, jitter)
     if progress is not None:
         progress(len(params))
     return SuccessModel(
@@ -363,6 +417,7 @@ def fit_success_model(
         jitter=float(jitter),
         train_params=params.copy(),
         train_success=success.copy(),
+        scales=scales,
     )
 
 
@@ -417,6 +472,7 @@ def fit_sparse_success_model(
     progress: Callable[[int], None] | None = None,
     hyperparameters: tuple[float, float] | None = None,
     inducing_params: np.ndarray | None = None,
+    scales: tuple[float, ...] | None = None,
 ) -> SparseSuccessModel:
     """The sparse F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
@@ -435,11 +491,18 @@ def fit_sparse_success_model(
         :data:`HYPERPARAMETER_ROWS` rows by the exact marginal likelihood.
     inducing_params : ndarray, optional
         ``(M, n_parameters)`` inducing points instead of :data:`INDUCING_POINTS` chosen by
-        :func:`choose_inducing_points`.
+        :func:`choose_inducing_points` (in the parameters' units).
+    scales : tuple of float, optional
+        as :func:`fit_success_model`'s.
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
+    scales = _check_scales(scales, params.shape[1])
+    if scales is not None:
+        return _fit_scaled_sparse(
+            params, success, jitter, rng, progress, hyperparameters, inducing_params, scales
+        )
     rng = np.random.default_rng(FIT_SEED) if rng is None else rng
     report = progress if progress is not None else (lambda rows: None)
     n = len(params)
@@ -471,6 +534,49 @@ def fit_sparse_success_model(
         n_experiences=n,
         n_successes=len(successful),
         successes=params[kept],
+    )
+
+
+def _fit_scaled_sparse(
+    params, success, jitter, rng, progress, hyperparameters, inducing_params, scales
+) -> SparseSuccessModel:
+    """The sparse F with scales: fitted on ``params / scales``; its inducing points (rounded
+    once to the parameters' units, and the fit made on exactly those) and successes are stored
+    in the parameters' units."""
+    scaled = _scaled(params, scales)
+    rng = np.random.default_rng(FIT_SEED) if rng is None else rng
+    report = progress if progress is not None else (lambda rows: None)
+    n = len(params)
+    if hyperparameters is None:
+        rows = np.sort(rng.choice(n, size=min(HYPERPARAMETER_ROWS, n), replace=False))
+        constant, length_scale = _fit_hyperparameters(scaled[rows], success[rows], jitter)
+        report(len(rows))
+    else:
+        constant, length_scale = (float(v) for v in hyperparameters)
+    if inducing_params is None:
+        inducing_params = choose_inducing_points(scaled, INDUCING_POINTS, rng) * np.asarray(scales)
+    inducing_params = np.asarray(inducing_params, dtype=float)
+    kernel_inducing = _scaled(inducing_params, scales)
+    inducing_jitter = INDUCING_JITTER * constant
+    factor = _inducing_factor(kernel_inducing, constant, length_scale, inducing_jitter)
+    gram, projected_targets = _accumulate(
+        scaled, success, kernel_inducing, constant, length_scale, factor, jitter, report
+    )
+    successful = np.flatnonzero(success >= 0.5)
+    kept = np.sort(rng.choice(successful, size=min(SUCCESS_SAMPLE, len(successful)), replace=False))
+    return _sparse_model(
+        constant,
+        length_scale,
+        float(jitter),
+        inducing_jitter,
+        inducing_params,
+        factor,
+        gram,
+        projected_targets,
+        n_experiences=n,
+        n_successes=len(successful),
+        successes=params[kept],
+        scales=scales,
     )
 
 
@@ -509,6 +615,7 @@ def _sparse_model(
     n_experiences,
     n_successes,
     successes,
+    scales=None,
 ) -> SparseSuccessModel:
     """The model from B − I (``gram``, M × M) and L⁻¹ K_mn y / σ² (``projected_targets``)."""
     from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -532,6 +639,7 @@ def _sparse_model(
         n_experiences=int(n_experiences),
         n_successes=int(n_successes),
         successes=np.asarray(successes, dtype=float),
+        scales=scales,
     )
 
 
@@ -559,9 +667,9 @@ def add_experiences(
     gram[np.diag_indices_from(gram)] -= 1.0
     projected_targets = posterior @ (posterior.T @ (factor.T @ model.weights))
     new_gram, new_targets = _accumulate(
-        params,
+        _scaled(params, model.scales),
         success,
-        model.inducing_params,
+        model._kernel_inducing,
         model.constant,
         model.length_scale,
         factor,
@@ -583,4 +691,5 @@ def add_experiences(
         n_experiences=model.n_experiences + len(params),
         n_successes=model.n_successes + int(np.sum(success >= 0.5)),
         successes=successes,
+        scales=model.scales,
     )

@@ -372,8 +372,11 @@ class Corrected:
         from .explain import explain_correction
 
         c, params = self.corrections, self.failures.failures.params
+        library = self.failures.batch.library
         return [
-            explain_correction(c.corrected[i] - params[i], c.predicted_success[i]) if ok else ""
+            explain_correction(c.corrected[i] - params[i], c.predicted_success[i], library)
+            if ok
+            else ""
             for i, ok in enumerate(c.ok)
         ]
 

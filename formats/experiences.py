@@ -10,11 +10,13 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
-from execmodel.core.experiences import Experiences
+from execmodel.core.experiences import Experiences, concatenate_rows
 
 from .atomic import atomic_output
 from .errors import InputError, one_line
-from .inputs import KIND_KEY, check_regular_file
+from .files import check_regular_file
+from .output_markers import KIND_KEY
+from .value_types import is_string_type
 
 GRIPPER_COLUMNS = ("gripper_x", "gripper_y", "gripper_z")
 BOX_COLUMNS = (
@@ -49,16 +51,7 @@ OPTIONAL_COLUMNS = ("mode", "failure_relations", "synthetic", "source_episode_id
 
 def concatenate(parts: Sequence[Experiences]) -> Experiences:
     """Rows of several tables, in order; an episode id seen twice is an error naming its file."""
-    if len(parts) == 1:
-        merged = parts[0]
-    else:
-        fields = {}
-        for name, value in parts[0].__dict__.items():
-            if isinstance(value, tuple):
-                fields[name] = tuple(v for part in parts for v in getattr(part, name))
-            else:
-                fields[name] = np.concatenate([getattr(part, name) for part in parts])
-        merged = Experiences(**fields)
+    merged = concatenate_rows(parts)
     ids, first = np.unique(merged.episode_id, return_index=True)
     if len(ids) != len(merged):
         seen = np.zeros(len(merged), dtype=bool)
@@ -73,10 +66,6 @@ def _fail(path: Path, column: str, row: int | None, problem: str) -> InputError:
     return InputError(path, f"{where}: {problem}")
 
 
-def _is_string(kind: pa.DataType) -> bool:
-    return pa.types.is_string(kind) or pa.types.is_large_string(kind)
-
-
 def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
     expected = SCHEMA.field(name)
     if name not in table.column_names:
@@ -87,12 +76,12 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
         # An all-null column (JSON rows without the key, pandas' all-None object column).
         column = column.cast(expected.type)
         kind = column.type
-    if pa.types.is_dictionary(kind) and _is_string(kind.value_type):
+    if pa.types.is_dictionary(kind) and is_string_type(kind.value_type):
         # Categorical strings (pandas "category"): the values are what matters.
         column = column.cast(kind.value_type)
         kind = column.type
     ok = {
-        "string": _is_string(kind),
+        "string": is_string_type(kind),
         "timestamp": pa.types.is_timestamp(kind),
         "double": pa.types.is_floating(kind),
         "bool": pa.types.is_boolean(kind) or pa.types.is_null(kind),
@@ -101,7 +90,7 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
         "timestamp"
         if pa.types.is_timestamp(expected.type)
         else "string"
-        if _is_string(expected.type)
+        if is_string_type(expected.type)
         else "double"
         if pa.types.is_floating(expected.type)
         else "bool"
@@ -111,7 +100,7 @@ def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
     if family == "list":
         if not (pa.types.is_list(kind) or pa.types.is_large_list(kind) or pa.types.is_null(kind)):
             raise _fail(path, name, None, f"expected list<string>, found {kind}")
-        if not pa.types.is_null(kind) and not _is_string(kind.value_type):
+        if not pa.types.is_null(kind) and not is_string_type(kind.value_type):
             raise _fail(path, name, None, f"expected list<string>, found {kind}")
         if not pa.types.is_null(kind) and pc.list_flatten(column).null_count:
             raise _fail(path, name, None, "null inside a list of names")
@@ -152,7 +141,7 @@ def _boxes(table: pa.Table, path: Path) -> np.ndarray:
 
 def read_parquet_table(path: str | Path, what: str = "Parquet file") -> pa.Table:
     """A whole Parquet file as an Arrow table, from a regular file only (checked first, see
-    ``inputs.check_regular_file``; pyarrow then opens the path itself, natively).
+    ``files.check_regular_file``; pyarrow then opens the path itself, natively).
 
     A column name that appears twice is InputError naming it; a file pyarrow cannot read is
     InputError ``"not a readable <what> (<pyarrow's reason, on one line>)"``.
@@ -245,7 +234,7 @@ def experiences_to_table(
 ) -> pa.Table:
     """An Arrow table in the experience schema, plus ``extra`` columns: float64 from numbers
     (``predicted_success``), string from strings (``correction``). ``kind`` marks the table as
-    one of our outputs (``inputs.OUTPUT_KINDS``), in its schema metadata."""
+    one of our outputs (``output_markers.OUTPUT_KINDS``), in its schema metadata."""
     e = experiences
     columns = {
         "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
@@ -284,7 +273,7 @@ def with_kind(table: pa.Table, kind: str) -> pa.Table:
 def write_parquet(table: pa.Table, target: str | Path, kind: str | None = None) -> None:
     """Write an Arrow table to Parquet atomically (temporary file beside it, then rename).
 
-    ``kind`` (``inputs.OUTPUT_KINDS``) is written as the file's ``execmodel.kind`` key-value
+    ``kind`` (``output_markers.OUTPUT_KINDS``) is written as the file's ``execmodel.kind`` key-value
     metadata; without it, a marker already in the table's schema metadata is kept.
     """
     if kind is not None:

@@ -16,7 +16,9 @@ from typing import Any
 import numpy as np
 
 from .errors import InputError
-from .inputs import expand_inputs, is_bag_folder, output_kind, sniff_format
+from .inputs import expand_inputs
+from .log_formats import LOG_FORMAT, ROSBAG2, is_bag_folder, sniff_format
+from .output_markers import kind_by_columns, output_kind, table_columns
 from .profile import HSR_HANDLE_GRASP, TopicProfile
 
 
@@ -38,7 +40,9 @@ def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict
         kind = sniff_format(path) if path.suffix.lower() != ".json" else "json"
         if kind == "json":
             return _model(path)
-        ours = output_kind(path) or (_kind_by_columns(path) if kind == "parquet" else None)
+        ours = output_kind(path) or (
+            kind_by_columns(table_columns(path)) if kind == "parquet" else None
+        )
         if ours in ("diagnoses",):
             return _diagnoses(path, kind)
         if ours == "sweep":
@@ -53,23 +57,15 @@ def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict
 
 
 def _units(files: list[Path]) -> dict[Path, list[Path]]:
-    """The files of a folder scan as the units a reader reads together: a rosbag2 folder (by
-    its folder), the files of a split ROS 1 bag (by its first file), any other file alone."""
-    from .logs import split_part
+    """The files of a folder scan as the units a reader reads together
+    (:func:`~.logs.recording_files`): a rosbag2 folder (by its folder), the files of a split ROS 1
+    bag (by its first file in the scan), any other file alone."""
+    from .logs import recording_files
 
-    units: dict[Path, list[Path]] = {}
-    first_of_split: dict[tuple[Path, str], Path] = {}
-    for p in files:
-        if is_bag_folder(p.parent):
-            units.setdefault(p.parent, []).append(p)
-            continue
-        part = split_part(p)
-        if part is not None and sniff_format(p) == "rosbag1":
-            first = first_of_split.setdefault((p.parent, part[0]), p)
-            units.setdefault(first, []).append(p)
-            continue
-        units[p] = [p]
-    return units
+    return {
+        min(found.files) if found.split else found.source: found.files
+        for found in recording_files(files, sniff_format)
+    }
 
 
 def unreadable(descriptions: list[dict[str, Any]]) -> list[tuple[str, str]]:
@@ -84,21 +80,6 @@ def unreadable(descriptions: list[dict[str, Any]]) -> list[tuple[str, str]]:
         elif d["kind"] == "folder":
             out += unreadable(d["logs"])
     return out
-
-
-def _kind_by_columns(path: Path) -> str | None:
-    """A table of ours written before outputs carried a marker, recognised by its columns."""
-    import pyarrow.parquet as pq
-
-    try:
-        names = set(pq.read_schema(path).names)
-    except Exception:  # noqa: BLE001 - the table's reader reports what is wrong with it
-        return None
-    if {"relations", "support", "falsifying_x"} <= names:
-        return "diagnoses"
-    if {"parameter", "value", "repeat", "correct"} <= names:
-        return "sweep"
-    return None
 
 
 def _model(path: Path) -> dict[str, Any]:
@@ -309,7 +290,7 @@ def _transforms(recording, profile: TopicProfile, problems: list[str]) -> dict[s
 
 def _topics(recording, files: list[Path]) -> dict[str, Any]:
     """Topics with types and message counts, and the time range of the messages."""
-    from .mcap_reader import McapRecording
+    from .mcap_reader import McapRecording, topic_type
 
     counts: Counter = Counter()
     types: dict[str, str] = {}
@@ -324,8 +305,7 @@ def _topics(recording, files: list[Path]) -> dict[str, Any]:
                 continue
             statistics = summary.statistics
             for cid, channel in summary.channels.items():
-                schema = summary.schemas.get(channel.schema_id)
-                types[channel.topic] = schema.name if schema else channel.message_encoding
+                types[channel.topic] = topic_type(summary, channel)
                 if statistics is not None:
                     counts[channel.topic] += statistics.channel_message_counts.get(cid, 0)
             if statistics is not None and statistics.message_count:
@@ -360,14 +340,11 @@ def _topics(recording, files: list[Path]) -> dict[str, Any]:
 
 
 def _recording_format(path: Path, kinds: dict[Path, str]) -> str:
+    """A rosbag2 folder's storage formats, or what a file is (:data:`~.log_formats.LOG_FORMATS`'
+    ``words``)."""
     if path.is_dir():
-        storages = set(kinds.values())
-        return (
-            "rosbag2 ("
-            + ", ".join(sorted("sqlite3" if s == "sqlite3" else s for s in storages))
-            + ")"
-        )
-    return {"rosbag1": "ROS 1 bag", "sqlite3": "rosbag2 sqlite3 file"}.get(kinds[path], "MCAP")
+        return f"{ROSBAG2} ({', '.join(sorted(set(kinds.values())))})"
+    return LOG_FORMAT[kinds[path]].words
 
 
 def _iso(ns: int) -> str:

@@ -19,7 +19,9 @@ import numpy as np
 from .diagnoses import DiagnosisRecords, read_diagnoses
 from .errors import InputError
 from .experiences import Experiences, concatenate, read_parquet_experiences
-from .inputs import expand_inputs, is_bag_folder, sniff_format
+from .inputs import expand_inputs
+from .log_formats import LOG_FORMAT, is_bag_folder, sniff_format
+from .output_markers import holds_our_experiences
 from .profile import HSR_HANDLE_GRASP, TopicProfile
 
 # The readers of MCAP files and robot recordings (mcap, rosbags, the TF buffer's scipy) are
@@ -73,7 +75,7 @@ def read_logs(
     passed_over: list[tuple[Path, str]] = []
     files = expand_inputs(paths, passed_over)
     kinds = {path: sniff_format(path) for path in files}
-    ours = {p for p in files if kinds[p] == "mcap" and _holds_our_experiences(p)}
+    ours = {p for p in files if kinds[p] == "mcap" and holds_our_experiences(p)}
     recorded = [p for p in files if kinds[p] != "parquet" and p not in ours]
     # Each recording file -> its recording (all files of a rosbag2 folder).
     recording_of: dict[Path, tuple[Recording, list[Path]]] = {}
@@ -150,14 +152,6 @@ def read_unit(unit: _UnitRead) -> tuple[Experiences, ExtractionReport | None]:
         return read_recording_experiences(recording, unit.profile, unit.salvage)
 
 
-def _holds_our_experiences(path: Path) -> bool:
-    """An MCAP file of synthetic experiences that ``correct`` wrote (not a robot recording)."""
-    from .mcap_reader import mcap_topics
-    from .mcap_results import EXPERIENCES_TOPIC
-
-    return EXPERIENCES_TOPIC in (mcap_topics(path) or set())
-
-
 def _in_order(function, items: list) -> list:
     return [function(item) for item in items]
 
@@ -224,13 +218,34 @@ def split_part(path: Path) -> tuple[str, int] | None:
     return None if found is None else (found["name"], int(found["number"]))
 
 
-def group_recordings(
-    paths: Sequence[Path], kinds: dict[Path, str]
-) -> list[tuple[Recording, list[Path]]]:
-    """The recordings the files make, each with its files (in reading order).
+@dataclass(frozen=True)
+class RecordingFiles:
+    """The files of one recording, as :func:`recording_files` groups them.
 
-    - A rosbag2 folder's files form one recording named after the folder (read by our MCAP
-      reader when they are all MCAP, by rosbags otherwise).
+    Attributes
+    ----------
+    name : str
+        The recording's name, the start of its episode ids.
+    source : Path
+        What is read: the rosbag2 folder, the first file of a split ROS 1 bag, or the file.
+    files : list of Path
+        Its files, in reading order.
+    split : bool
+        The files of a ROS 1 bag that ``rosbag record --split`` wrote.
+    """
+
+    name: str
+    source: Path
+    files: list[Path]
+    split: bool
+
+
+def recording_files(paths: Sequence[Path], kind_of: Callable[[Path], str]) -> list[RecordingFiles]:
+    """The recordings the files make, each with its files (in reading order), in the order of
+    their first files in ``paths``. ``kind_of(path)`` is a file's format (its ``kind`` in
+    :data:`~.log_formats.LOG_FORMATS`), asked only of a file named as a part of a split bag.
+
+    - A rosbag2 folder's files form one recording named after the folder.
     - ROS 1 bags named ``NAME_<n>`` in one folder (``rosbag record --split``: ``NAME_0.bag``,
       ``NAME_1.bag``, ...) form one recording named NAME, read in the order of ``n`` as a
       number (``_10`` after ``_9``); a lone ``NAME_0.bag`` is the recording NAME too, so that
@@ -241,16 +256,13 @@ def group_recordings(
     of one name are told apart by their start in their episode ids
     (:meth:`~.recording.Recording.episode_prefix`).
     """
-    from .mcap_reader import McapRecording
-    from .rosbag_reader import RosbagsRecording
-
     groups: dict[tuple[Path, str], list[Path]] = {}
     names: dict[tuple[Path, str], str] = {}
     for path in paths:
         if is_bag_folder(path.parent):
             key = (path.parent, "")
             names[key] = path.parent.name
-        elif kinds[path] == "rosbag1" and (part := split_part(path)) is not None:
+        elif (part := split_part(path)) is not None and kind_of(path) == "rosbag1":
             key = (path.parent.resolve(), part[0])
             names[key] = part[0]
         else:
@@ -258,28 +270,45 @@ def group_recordings(
             names[key] = path.stem
         groups.setdefault(key, []).append(path)
     out = []
-    for key, group in groups.items():
-        where, split_name = key
+    for (where, split_name), group in groups.items():
         if split_name:
             group = sorted(group, key=lambda p: split_part(p)[1])  # type: ignore[index]
+            out.append(RecordingFiles(split_name, group[0], group, True))
         else:
-            group = sorted(group)
-        recording: Recording
-        if all(kinds[p] == "mcap" for p in group):
-            recording = McapRecording(group, names[key])
-        elif split_name:
-            recording = RosbagsRecording(group[0], names[key], group)
-        else:
-            recording = RosbagsRecording(where, names[key])
-        out.append((recording, group))
+            out.append(RecordingFiles(names[where, split_name], where, sorted(group), False))
     return out
 
 
-def read_diagnoses_file(path: str | Path) -> DiagnosisRecords:
-    """Diagnoses written by ``execmodel diagnose``, as Parquet or MCAP (sniffed from the bytes)."""
+def group_recordings(
+    paths: Sequence[Path], kinds: dict[Path, str]
+) -> list[tuple[Recording, list[Path]]]:
+    """The recordings the files make (:func:`recording_files`), each with its files (in reading
+    order). A recording is read by the reader :data:`~.log_formats.LOG_FORMATS` names for its
+    files' format when they share one (MCAP files, a rosbag2 folder of MCAP storage: our MCAP
+    reader), by rosbags otherwise (a rosbag2 folder of other or mixed storage)."""
+    from .mcap_reader import McapRecording
+    from .rosbag_reader import RosbagsRecording
+
+    out = []
+    for found in recording_files(paths, kinds.__getitem__):
+        readers = {LOG_FORMAT[kinds[path]].reader for path in found.files}
+        recording: Recording
+        if readers == {"mcap_reader"}:
+            recording = McapRecording(found.files, found.name)
+        elif found.split:
+            recording = RosbagsRecording(found.source, found.name, found.files)
+        else:
+            recording = RosbagsRecording(found.source, found.name)
+        out.append((recording, found.files))
+    return out
+
+
+def read_diagnoses_file(path: str | Path, library=None) -> DiagnosisRecords:
+    """Diagnoses written by ``execmodel diagnose``, as Parquet or MCAP (sniffed from the bytes),
+    with the columns of ``library``'s parameters (None: the default action's)."""
     path = Path(path)
     if sniff_format(path) == "mcap":
         from .mcap_results import read_diagnoses_mcap
 
         return read_diagnoses_mcap(path)
-    return read_diagnoses(path)
+    return read_diagnoses(path, library)

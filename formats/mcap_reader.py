@@ -31,7 +31,8 @@ from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
 from mcap_ros2.decoder import McapROS2DecodeError
 
 from .errors import InputError
-from .inputs import open_regular
+from .files import open_regular
+from .log_formats import LOG_FORMAT
 from .recording import LOST, Recording, Sink
 
 
@@ -59,7 +60,8 @@ class _JsonDecoderFactory(DecoderFactory):
         return decode
 
 
-_ZSTD_FRAME = b"\x28\xb5\x2f\xfd"
+#: The leading bytes of a zstd frame, as of a zstd-compressed storage file.
+_ZSTD_FRAME = LOG_FORMAT["zstd"].magic
 
 
 class _MessageCompressed(DecoderFactory):
@@ -294,21 +296,15 @@ class McapRecording(Recording):
                 if summary is None:
                     continue
                 for channel in summary.channels.values():
-                    schema = summary.schemas.get(channel.schema_id)
-                    types[channel.topic] = schema.name if schema else channel.message_encoding
+                    types[channel.topic] = topic_type(summary, channel)
         return types
 
 
-def mcap_topics(path: Path) -> set[str] | None:
-    """The topics listed in an MCAP file's summary, or None when it has no readable summary."""
-    try:
-        with open_regular(path) as stream:
-            summary = make_reader(stream).get_summary()
-    except (InputError, *_DAMAGE):
-        return None
-    if summary is None:
-        return None
-    return {channel.topic for channel in summary.channels.values()}
+def topic_type(summary, channel) -> str:
+    """A channel's message type: its schema's name (``geometry_msgs/msg/PoseStamped``), or its
+    message encoding when it has no schema."""
+    schema = summary.schemas.get(channel.schema_id)
+    return schema.name if schema else channel.message_encoding
 
 
 def mcap_start_ns(path: Path) -> int | None:

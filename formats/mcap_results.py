@@ -32,14 +32,16 @@ from zstandard import ZstdError
 
 from .atomic import atomic_output
 from .diagnoses import FALSIFYING_COLUMNS, DiagnosisRecords
-from .errors import InputError
+from .errors import InputError, one_line
 from .experiences import SCHEMA as EXPERIENCE_SCHEMA
 from .experiences import Experiences, experiences_from_table
-from .inputs import MCAP_METADATA_NAME, open_regular
+from .files import open_regular
+from .output_markers import DIAGNOSES_TOPIC, EXPERIENCES_TOPIC, MCAP_METADATA_NAME
 from .recording import FieldError, time_ns
+from .value_types import is_json_number
 
-DIAGNOSES_TOPIC = "/execmodel/diagnoses"
-EXPERIENCES_TOPIC = "/execmodel/synthetic_experiences"
+#: The topics of results: DIAGNOSES_TOPIC and EXPERIENCES_TOPIC (:mod:`.output_markers`, which
+#: also recognises our files by them), and the scenes.
 SCENE_TOPIC = "/execmodel/scene"
 
 DIAGNOSIS_SCHEMA_NAME = "execmodel.Diagnosis"
@@ -116,8 +118,9 @@ def write_table_mcap(
 
     Rows are stamped with ``stamp_column``; all messages are written in log-time order (ties: table
     rows before scenes, then in input order). The table's channel exists even with no rows; the
-    scene channel only when there are scenes. ``kind`` (``inputs.OUTPUT_KINDS``) is written as a
-    metadata record ``execmodel`` (``{"kind": kind}``), the marker of our own outputs.
+    scene channel only when there are scenes. ``kind`` (``output_markers.OUTPUT_KINDS``) is
+    written as a metadata record ``execmodel`` (``{"kind": kind}``), the marker of our own
+    outputs.
 
     A row stamped before 1970 (which an MCAP log time cannot hold, though a Parquet table can) is
     InputError naming the target and the row's episode. Raises ValueError/TypeError on other
@@ -436,7 +439,7 @@ def _read_topic(path: Path, topic: str) -> list[tuple[int, bytes]]:
     except OSError as error:
         raise InputError(path, f"cannot read: {error.strerror or error}") from None
     except (McapError, ZstdError, struct.error, EOFError, ValueError, *_CORRUPT) as error:
-        raise InputError(path, f"not a readable MCAP file ({_one_line(error)})") from None
+        raise InputError(path, f"not a readable MCAP file ({_error_text(error)})") from None
     if not channels:
         raise InputError(path, f"no {topic} topic (not an execmodel results file?)")
     for channel in channels.values():
@@ -448,9 +451,8 @@ def _read_topic(path: Path, topic: str) -> list[tuple[int, bytes]]:
     return messages
 
 
-def _one_line(error: BaseException) -> str:
-    text = " ".join(str(error).split()) or type(error).__name__
-    return text if len(text) <= 200 else text[:197] + "..."
+def _error_text(error: BaseException) -> str:
+    return one_line(error, 200) or type(error).__name__
 
 
 def read_diagnoses_mcap(path: str | Path) -> DiagnosisRecords:
@@ -475,7 +477,7 @@ def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
     try:
         row = json.loads(data, parse_constant=_reject_constant)
     except ValueError as error:  # includes UnicodeDecodeError and JSONDecodeError
-        raise InputError(path, f"{where}: not valid JSON ({_one_line(error)})") from None
+        raise InputError(path, f"{where}: not valid JSON ({_error_text(error)})") from None
     if not isinstance(row, dict):
         raise InputError(path, f"{where}: expected a JSON object")
 
@@ -495,10 +497,10 @@ def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
     support = field(
         "support",
         f"a list of numbers, one per relation ({len(names)})",
-        lambda v: isinstance(v, list) and len(v) == len(names) and all(map(_is_number, v)),
+        lambda v: isinstance(v, list) and len(v) == len(names) and all(map(is_json_number, v)),
     )
     point = [
-        field(name, "a finite number", lambda v: _is_number(v) and math.isfinite(v))
+        field(name, "a finite number", lambda v: is_json_number(v) and math.isfinite(v))
         for name in FALSIFYING_COLUMNS
     ]
     model = row.get("model_id")
@@ -512,10 +514,6 @@ def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
     )
 
 
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
 def read_experiences_mcap(path: str | Path) -> Experiences:
     """Experiences written by ``execmodel correct -o X.mcap`` (EXPERIENCES_TOPIC), validated as
     any experience table is; columns that are absent from a message were null."""
@@ -526,7 +524,7 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
         try:
             row = json.loads(data, parse_constant=_reject_constant)
         except ValueError as error:
-            raise InputError(path, f"{where}: not valid JSON ({_one_line(error)})") from None
+            raise InputError(path, f"{where}: not valid JSON ({_error_text(error)})") from None
         if not isinstance(row, dict):
             raise InputError(path, f"{where}: expected a JSON object")
         stamp = row.get("stamp")
@@ -546,6 +544,6 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
         columns["stamp"] = columns["stamp"].cast(pa.timestamp("ns", tz="UTC"))
         table = pa.table(columns)
     except (pa.ArrowException, TypeError, ValueError) as error:
-        problem = f"{EXPERIENCES_TOPIC}: inconsistent fields ({_one_line(error)})"
+        problem = f"{EXPERIENCES_TOPIC}: inconsistent fields ({_error_text(error)})"
         raise InputError(path, problem) from None
     return experiences_from_table(table, path)

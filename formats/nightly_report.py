@@ -61,10 +61,7 @@ def nightly_markdown(
         "",
         "| episode | explanation |",
         "|---|---|",
-        *[
-            f"| {e} | {x} |"
-            for e, x in zip(columns["episode_id"], columns["explanation"], strict=True)
-        ],
+        *[f"| {e} | {x} |" for e, x in zip(columns.episode_id, columns.explanation, strict=True)],
         "",
     ]
     return "\n".join(lines)

@@ -56,3 +56,23 @@ def checked_preconditions(
             shown = one_line(repr(value), 40)
             raise InputError(path, f"--preconditions: {name} must be 0 or 1, found {shown}")
     return checked
+
+
+def parse_preconditions_option(
+    text: str | None, library: RelationLibrary
+) -> dict[str, PreconditionSet] | None:
+    """``--preconditions``: ``name=0|1,...``, or a TOML file (:func:`read_preconditions_toml`)."""
+    if text is None:
+        return None
+    from execmodel.core.preconditions import DEFAULT_MODE
+
+    path = Path(text)
+    if text.endswith(".toml") or path.is_file():
+        return read_preconditions_toml(path, library)
+    values: dict[str, object] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        name, sep, value = item.partition("=")
+        if not sep or value.strip() not in ("0", "1"):
+            raise InputError(None, f"--preconditions: expected name=0|1, found {item!r}")
+        values[name.strip()] = value.strip() == "1"
+    return {DEFAULT_MODE: PreconditionSet(checked_preconditions(values, library, None))}

@@ -6,7 +6,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 
 from .errors import InputError
-from .inputs import read_toml
+from .files import read_toml
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ HSR_HANDLE_GRASP = TopicProfile()
 def read_profile(path: str | Path) -> TopicProfile:
     """A user profile from TOML: the default profile's fields, at top level or under [profile].
 
-    The file must be a regular file of at most 64 MiB (``inputs.READ_WHOLE_LIMIT``).
+    The file must be a regular file of at most 64 MiB (``files.READ_WHOLE_LIMIT``).
     """
     path = Path(path)
     document = read_toml(path, "the profile")

@@ -23,15 +23,14 @@ if TYPE_CHECKING:
 def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) -> None:
     """The diagnoses table as Parquet, JSON Lines, CSV or stdout, or as MCAP with one 3D scene
     per failed attempt (the scenes are cheap to build; the output module decides whether they
-    are written). ``rows``: :func:`~.diagnoses.diagnosis_columns` of the diagnoses."""
-    from .diagnoses import diagnoses_table
+    are written). ``rows``: the diagnoses' :class:`~.diagnoses.DiagnosisRows`."""
     from .outputs import write_diagnoses_output
     from .scenes import attempt_scenes
 
-    falsifying = np.column_stack([rows[f"falsifying_{a}"] for a in "xyz"])
-    falsifying[[not found for found in rows["relations"]]] = np.nan  # no x_f to draw
-    scenes = attempt_scenes(failures.failures, frame, rows["explanation"], falsifying)
-    write_diagnoses_output(target, diagnoses_table(rows), scenes)
+    falsifying = np.array(rows.falsifying, dtype=float)
+    falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
+    scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
+    write_diagnoses_output(target, rows.table(), scenes)
 
 
 def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
@@ -147,7 +146,7 @@ def diagnoses_for(
     """
     from .logs import read_diagnoses_file
 
-    records = read_diagnoses_file(path)
+    records = read_diagnoses_file(path, library)
     others = sorted(records.model_ids - {model_id}) if model_id else []
     if others and not force:
         raise InputError(
@@ -203,6 +202,6 @@ def write_nightly(
         if "plot" in written:
             corrections = nightly.corrected.corrections.corrected
             draw_failures(
-                written["plot"], failures, columns["relations"], nightly.model.library, corrections
+                written["plot"], failures, columns.relations, nightly.model.library, corrections
             )
     return model_file

@@ -18,9 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
-from .inputs import check_regular_file, has_log_ending, is_sidecar, open_regular, sniff_format
+from .files import check_regular_file, open_regular
+from .log_formats import LOG_FORMAT, has_log_ending, is_sidecar, sniff_format
 from .recording import Recording, Sink
 from .ros2_messages import DETECTIONS_TYPE, ros2msg_schema
+
+#: The ending rosbags needs a sqlite3 storage file to have.
+_SQLITE3_ENDING = LOG_FORMAT["sqlite3"].endings[0]
 
 #: What rosbags says, and what to tell the user instead (matched on the start of the message).
 _ADVICE = {
@@ -101,7 +105,7 @@ class RosbagsRecording(Recording):
         if self._staged is not None:
             return self._staged.path
         wal = _with_wal(self.source)
-        if not wal and (self.source.is_dir() or self.source.suffix.lower() == ".db3"):
+        if not wal and (self.source.is_dir() or self.source.suffix.lower() == _SQLITE3_ENDING):
             return self.source
         self._staged = _Staged(self.source, wal)
         return self._staged.path
@@ -125,7 +129,7 @@ class RosbagsRecording(Recording):
         except Exception as error:  # noqa: BLE001 - ReaderError, OSError, YAML, sqlite errors
             raise InputError(path, f"cannot read the bag: {_advice(path, error)}") from None
         try:
-            self._starts.setdefault(path, _finite(reader.start_time))
+            self._starts.setdefault(path, _start_or_none(reader.start_time))
             yield reader
         finally:
             with contextlib.suppress(Exception):
@@ -190,7 +194,7 @@ class RosbagsRecording(Recording):
                 sink(connection.topic, time, message)
 
 
-def _finite(start: int) -> int | None:
+def _start_or_none(start: int) -> int | None:
     """rosbags' start time, None for a bag without messages (it says 2**63 - 1)."""
     return None if start >= 2**63 - 1 else int(start)
 
@@ -247,7 +251,7 @@ class _Staged:
                     if entry.name == "metadata.yaml" or (entry.is_file() and not is_sidecar(entry)):
                         self._place(entry, self.path / entry.name, wal.get(entry))
             else:
-                self.path = root / f"{source.stem or 'storage'}.db3"
+                self.path = root / f"{source.stem or 'storage'}{_SQLITE3_ENDING}"
                 self._place(source, self.path, wal.get(source))
         except BaseException:
             self.remove()

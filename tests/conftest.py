@@ -1,12 +1,13 @@
 """Session-wide set-up: slow inputs are made in the background while other tests run.
 
-``tests/test_robot_bags.py`` and ``tests/test_mcap_reading.py`` each read a folder of recordings
-that takes seconds to write (``write_all`` of ``fixtures/hsr_fixtures.py`` and of
-``fixtures/mcap_fixtures.py``: independent writers, nothing of ``execmodel``). When a module of
-them is collected, its folder is written by a process of its own from the start of the session,
-on the core that the tests, which mostly run one at a time, leave idle; the module's fixture takes the finished folder (the
-``fixture_files`` fixture). The files are those the writer's ``write_all`` makes in the test
-process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call.
+Some test modules read a folder of recordings that takes seconds to write: ``write_all`` of a
+fixture writer in ``tests/fixtures/`` (independent writers, nothing of ``execmodel``), see
+:data:`WRITERS`. When a module that reads one is collected, the folder is written by a process
+of its own from the start of the session, on the core that the tests, which mostly run one at a
+time, leave idle; the module's fixture takes the finished folder (the ``fixture_files``
+fixture), a copy of its own when another collected module reads it too. The files are those the
+writer's ``write_all`` makes in the test process: ``python tests/fixtures/hsr_fixtures.py DIR``
+is the same call.
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
 against (about 10 s of pure Python): ``python tests/test_diagnosis_oracle.py OUT.npz`` makes them
@@ -26,15 +27,24 @@ import pytest
 
 HERE = Path(__file__).parent
 
-#: Test module -> the fixture writer (a module of tests/fixtures/) whose ``write_all`` makes
-#: its folder.
-WRITERS = {"test_robot_bags.py": "hsr_fixtures", "test_mcap_reading.py": "mcap_fixtures"}
+#: Fixture writer (a module of tests/fixtures/) -> the test modules that read the folder its
+#: ``write_all`` makes.
+WRITERS = {
+    "hsr_fixtures": ("test_robot_bags.py",),
+    "mcap_fixtures": ("test_mcap_reading.py",),
+    "tf_fixtures": ("test_tf_rules.py", "test_info.py"),
+    "recording_copies": ("test_containers.py",),
+}
 
 ORACLE_MODULE = "test_diagnosis_oracle.py"
 
 #: Background work by name: its process and its temporary folder (removed at the end).
 _BACKGROUND: dict[str, tuple[subprocess.Popen[str], Path]] = {}
 _FINISHED: list[Path] = []  # the folders of background work already taken
+#: Finished fixture folders by writer: the writer's standard output, the folder, and how many
+#: collected modules are still to take it (the last one is handed the files themselves).
+_WRITTEN: dict[str, tuple[str, Path]] = {}
+_READERS: dict[str, int] = {}
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config, items: list) -> None:
@@ -46,8 +56,10 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     collected = {Path(str(item.fspath)).name for item in session.items}
     if ORACLE_MODULE in collected:
         _start("oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
-    for module, writer in WRITERS.items():
-        if module in collected:
+    for writer, modules in WRITERS.items():
+        readers = len(collected.intersection(modules))
+        if readers:
+            _READERS[writer] = readers
             _start(writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
 
 
@@ -107,16 +119,29 @@ def fixture_files():
 
 def _fixture_files(writer, root: Path) -> dict[str, Path]:
     """``writer.write_all(root).paths``: the folder the background process wrote, moved into
-    ``root`` (empty), or, without one, written here and now."""
-    done = _finished(writer.__name__.rpartition(".")[2])  # fixtures.hsr_fixtures: hsr_fixtures
-    if done is None:
-        return dict(writer.write_all(root).paths)
-    out, folder = done
+    ``root`` (empty) for the last module that reads it and copied for the others, or, without
+    one, written here and now."""
+    name = writer.__name__.rpartition(".")[2]  # fixtures.hsr_fixtures: hsr_fixtures
+    if name not in _WRITTEN:
+        done = _finished(name)
+        if done is None:
+            return dict(writer.write_all(root).paths)
+        _WRITTEN[name] = done
+    out, folder = _WRITTEN[name]
+    _READERS[name] -= 1
+    last = _READERS[name] <= 0
+    if last:
+        del _WRITTEN[name]  # a module that reads it after all the counted ones writes its own
     files = folder / "files"
     for entry in files.iterdir():
-        shutil.move(entry, root / entry.name)
+        if last:
+            shutil.move(entry, root / entry.name)
+        elif entry.is_dir():
+            shutil.copytree(entry, root / entry.name, symlinks=True)
+        else:
+            shutil.copy2(entry, root / entry.name, follow_symlinks=False)
     paths = {}
     for line in out.splitlines():
-        name, path = line.split(None, 1)
-        paths[name] = root / Path(path).relative_to(files)
+        key, path = line.split(None, 1)
+        paths[key] = root / Path(path).relative_to(files)
     return paths

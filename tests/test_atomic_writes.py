@@ -21,7 +21,8 @@ from execmodel.formats.atomic import (
 )
 from execmodel.formats.errors import InputError
 from execmodel.formats.experiences import experiences_to_table, write_parquet
-from execmodel.formats.inputs import check_output, output_kind
+from execmodel.formats.files import check_output
+from execmodel.formats.output_markers import output_kind
 from fixtures import bad_inputs as B
 from reliability_helpers import small_experiences
 

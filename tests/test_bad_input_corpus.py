@@ -31,7 +31,7 @@ from execmodel.formats.experiences import (
     synthetic_experiences,
     write_parquet,
 )
-from execmodel.formats.inputs import READ_WHOLE_LIMIT
+from execmodel.formats.files import READ_WHOLE_LIMIT
 from execmodel.formats.mcap_results import write_diagnoses_mcap, write_experiences_mcap
 from fixtures import bad_inputs as B
 from mcap.writer import CompressionType

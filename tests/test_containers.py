@@ -2,15 +2,15 @@
 their endings, and episode ids that do not depend on what else is read.
 
 Every recording is written by rosbags, the mcap library or the stdlib sqlite3
-(``tests/recording_copies.py``, ``tests/hsr_fixtures.py``); expected rows come from the analytic
-session (:func:`hsr_fixtures.expected_rows`), starts from the fixtures' first messages. Every
-command is checked to leave its inputs as they were: names, bytes and mtimes.
+(``tests/fixtures/recording_copies.py``, written in the background: its ``write_all``;
+``tests/fixtures/hsr_fixtures.py``); expected rows come from the analytic session
+(:func:`hsr_fixtures.expected_rows`), starts from the fixtures' first messages. Every command is
+checked to leave its inputs as they were: names, bytes and mtimes.
 """
 
 from __future__ import annotations
 
 import random
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,25 +20,20 @@ import pytest
 from cli_runner import bad_input, only_json_line, run
 from fixtures import hsr_fixtures as H
 from fixtures import mcap_fixtures as F
+from fixtures import recording_copies as R
 from fixtures.experience_rows import assert_same_rows, read_rows
 from fixtures.recording_copies import (
+    DAY_NS,
+    SPLIT_CUTS,
     immutable_count,
-    killed_wal_copy,
     mcap_start,
-    shifted_mcap,
     snapshot,
     start_stamp,
-    write_split_bag,
 )
 from rosbags.rosbag1 import Reader as Bag1Reader
 
 ROOT = Path(__file__).resolve().parents[1]
 TOLERANCE = 1e-6  # metres, as in test_robot_bags
-DAY_NS = 86_400 * 10**9
-#: Where the split bag changes file: at 6 s (after goal 0's outcome), then every 2.3 s of the
-#: 32 s session, so 12 files (_0 .. _11), goals in one file and their outcomes (2.5 s later)
-#: often in the next.
-SPLIT_CUTS = [H.T0_NS + 6 * 10**9 + k * 2_300_000_000 for k in range(11)]
 DIAGNOSE = ("--runs", "5", "--samples", "100", "--seed", "4")
 
 
@@ -66,40 +61,11 @@ def _expected(name: str) -> list[dict]:
 
 
 @pytest.fixture(scope="module")
-def inputs(tmp_path_factory: pytest.TempPathFactory) -> Inputs:
+def inputs(tmp_path_factory: pytest.TempPathFactory, fixture_files) -> Inputs:
     root = tmp_path_factory.mktemp("containers")
+    # WAL bags, split bags, logs without their endings, a name on two days (R.write_all).
+    fixture_files(R, root)
     (root / "out").mkdir()
-    staging = root / "staging"
-    staging.mkdir()
-    # sqlite3 in WAL mode: goal 4 and everything after only in the -wal.
-    normal = H.write_rosbag2(staging / "wal_session")
-    killed_wal_copy(normal, [root / "wal_session"], H.split_ns())
-    killed_wal_copy(normal, [root / "wal_no_shm" / "wal_session"], H.split_ns(), shm=False)
-    killed_wal_copy(normal, [root / "wal_bare_folder"], H.split_ns(), shm=False)
-    (root / "wal_bare_folder" / "metadata.yaml").unlink()  # a bare .db3 and its -wal
-    (root / "wal_bare_folder" / "wal_session.db3").rename(root / "wal_bare_folder" / "bare.db3")
-    (root / "wal_bare_folder" / "wal_session.db3-wal").rename(
-        root / "wal_bare_folder" / "bare.db3-wal"
-    )
-    (root / "wal_bare_folder" / "notes.txt").write_text("day 3, the recorder was killed\n")
-    # A split ROS 1 bag, in a folder of its own.
-    (root / "split").mkdir()
-    write_split_bag(root / "split", "handle_grasps", SPLIT_CUTS)
-    # Logs without their endings (or with wrong ones), and a folder of them.
-    (root / "renamed").mkdir()
-    H.write_bag(staging / "hsr.bag")
-    shutil.copyfile(staging / "hsr.bag", root / "renamed" / "hsr")
-    shutil.copyfile(staging / "hsr.bag", root / "hsr.dat")
-    shutil.copyfile(normal / "wal_session.db3", root / "renamed" / "sqlite_session.dat")
-    F.write_ros2_mcap(staging / "ros2.mcap", F.ROS2_ATTEMPTS)
-    shutil.copyfile(staging / "ros2.mcap", root / "renamed" / "ros2_session")
-    (root / "renamed" / "README").write_text("copied off the robot without their endings\n")
-    (root / "renamed" / "camera.jpg.part").write_bytes(b"\xff\xd8\xff\xe0" + bytes(100))
-    # Two recordings of one name, two days apart.
-    for day in ("day1", "day3"):
-        (root / day).mkdir()
-    F.write_ros2_mcap(root / "day1" / "run.mcap", F.ROS2_ATTEMPTS)
-    shifted_mcap(root / "day1" / "run.mcap", root / "day3" / "run.mcap", 2 * DAY_NS)
     # A model for diagnoses.
     model = run(
         root,
@@ -111,7 +77,6 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Inputs:
         "out/model.json",
     )
     assert model.returncode == 0, model.stderr
-    shutil.rmtree(staging)
     return Inputs(root, snapshot(root))
 
 
@@ -297,7 +262,7 @@ def test_a_damaged_file_with_a_log_ending_in_a_folder_is_still_an_error(tmp_path
 
 def test_the_format_table_drives_sniffing(tmp_path: Path) -> None:
     from execmodel.formats.errors import InputError
-    from execmodel.formats.inputs import LOG_FORMATS, LOG_SUFFIXES, MAGIC, log_format
+    from execmodel.formats.log_formats import LOG_FORMATS, LOG_SUFFIXES, MAGIC, log_format
 
     assert [f.kind for f in LOG_FORMATS] == ["parquet", "mcap", "rosbag1", "sqlite3", "zstd"]
     assert set(LOG_SUFFIXES) == {".parquet", ".mcap", ".bag", ".db3", ".zstd"}

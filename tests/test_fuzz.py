@@ -21,7 +21,6 @@ from execmodel.formats.experiences import (
     synthetic_experiences,
     write_parquet,
 )
-from execmodel.formats.inputs import output_kind
 from execmodel.formats.logs import read_logs
 from execmodel.formats.mcap_results import (
     read_diagnoses_mcap,
@@ -30,6 +29,7 @@ from execmodel.formats.mcap_results import (
     write_experiences_mcap,
 )
 from execmodel.formats.mcap_session import write_session_mcap
+from execmodel.formats.output_markers import output_kind
 from execmodel.formats.preconditions_file import read_preconditions_toml
 from execmodel.formats.profile import read_profile
 from fixtures import bad_inputs as B

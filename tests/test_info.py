@@ -22,18 +22,19 @@ STATIC_EDGES = [e for e in H.HSR_TREE if e.publisher == "static"]
 
 
 @pytest.fixture(scope="module")
-def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Path]:
-    root = tmp_path_factory.mktemp("info")
-    made = {}
+def recordings(
+    tmp_path_factory: pytest.TempPathFactory, fixture_files
+) -> dict[tuple[str, str], Path]:
+    """(case, storage) -> the recordings of ``T.write_all`` (written in the background): the
+    clean session, the bad samples and the recalibration (with its header stamp) in every
+    storage, a frame with two parents and a cycle as ROS 1 bags."""
+    paths = fixture_files(T, tmp_path_factory.mktemp("info"))
+    made = {(c, s): paths[f"{c}_{s}"] for c in ("clean", "bad_samples") for s in T.STORAGES}
     for storage in T.STORAGES:
-        for case, msgs in (
-            ("clean", H.messages(T.SESSION)),
-            ("bad_samples", T.bad_samples_messages()),
-            ("recalibrated", T.recalibrated_messages()),
-        ):
-            made[case, storage] = T.write(storage, root, f"{case}_{storage}", msgs)
-    made["two_parents", "bag"] = T.write("bag", root, "two_parents", T.two_parents_messages())
-    made["cycle", "bag"] = T.write("bag", root, "cycle", T.cycle_messages())
+        name = "recalibrated_stamped_db3" if storage == "db3" else f"recalibrated_{storage}"
+        made["recalibrated", storage] = paths[name]
+    made["two_parents", "bag"] = paths["two_parents_bag"]
+    made["cycle", "bag"] = paths["cycle_bag"]
     return made
 
 

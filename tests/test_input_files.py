@@ -18,11 +18,10 @@ from execmodel.formats.experiences import (
     synthetic_experiences,
     write_parquet,
 )
-from execmodel.formats.inputs import (
+from execmodel.formats.files import (
     READ_WHOLE_LIMIT,
     check_regular_file,
     open_regular,
-    output_kind,
     read_regular_bytes,
 )
 from execmodel.formats.logs import read_logs
@@ -32,6 +31,7 @@ from execmodel.formats.mcap_results import (
     write_diagnoses_mcap,
     write_experiences_mcap,
 )
+from execmodel.formats.output_markers import output_kind
 from fixtures import bad_inputs as B
 from mcap.writer import CompressionType
 from reliability_helpers import diagnosis_columns, small_experiences

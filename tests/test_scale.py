@@ -213,7 +213,7 @@ def _fail_slowly_first(item: int) -> int:
 
 def test_with_jobs_the_error_is_that_of_the_first_failing_chunk() -> None:
     """The chunk that fails first in time is not the first in order: one process's error."""
-    from execmodel.cli.parallel import Workers
+    from execmodel.core.execution import Workers
 
     for workers in (Workers(jobs=1), Workers(jobs=2)):
         with pytest.raises(InputError, match="chunk-0: slow failure"):

@@ -23,21 +23,13 @@ TOLERANCE = 1e-6  # metres: the extracted values against the analytic motion
 
 
 @pytest.fixture(scope="module")
-def recordings(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, str], Path]:
-    root = tmp_path_factory.mktemp("tf_rules")
-    made = {}
-    for storage in T.STORAGES:
-        cases = {
-            "clean": H.messages(T.SESSION),
-            "two_parents": T.two_parents_messages(),
-            "cycle": T.cycle_messages(),
-            "bad_samples": T.bad_samples_messages(),
-            # The sqlite3 one stamps the new calibration 0: it applies from its log time.
-            "recalibrated": T.recalibrated_messages(zero_stamp=storage == "db3"),
-        }
-        for case, msgs in cases.items():
-            made[case, storage] = T.write(storage, root, f"{case}_{storage}", msgs)
-    return made
+def recordings(
+    tmp_path_factory: pytest.TempPathFactory, fixture_files
+) -> dict[tuple[str, str], Path]:
+    """(case, storage) -> the recording of each of ``T.CASES`` (the sqlite3 recalibration
+    stamps the new calibration 0: it applies from its log time)."""
+    paths = fixture_files(T, tmp_path_factory.mktemp("tf_rules"))  # T.write_all, in the background
+    return {(case, s): paths[f"{case}_{s}"] for case in T.CASES for s in T.STORAGES}
 
 
 def experiences_of(path: Path):
