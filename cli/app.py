@@ -693,9 +693,7 @@ def run(
     for path in targets.values():
         target(path, Path(path).suffix.lower(), inputs, force)
     from execmodel.core.workflows import library_of, nightly
-    from execmodel.formats.diagnoses import diagnosis_rows
     from execmodel.formats.model_file import ModelFile, learned_from, provenance
-    from execmodel.formats.nightly_report import nightly_markdown
     from execmodel.formats.preconditions_file import parse_preconditions_option
     from execmodel.formats.results import write_nightly
 
@@ -716,27 +714,10 @@ def run(
     )
     report.left_out(done.diagnosed.left_out, done.model.action)
     model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
-    frame = profile_of(profile).frame
-    failures = done.diagnosed.failures
-
-    def rows(model_file):
-        found = done.diagnosed
-        return diagnosis_rows(
-            failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
-        )
-
     summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
-    write_nightly(
-        targets,
-        done,
-        model_file,
-        rows,
-        provenance(inputs, "run"),
-        frame,
-        lambda columns: nightly_markdown(
-            summary, columns, loaded.files, loaded.reports, dict(library.cause_phrases)
-        ),
-    )
+    origin = provenance(inputs, "run")
+    frame = profile_of(profile).frame
+    write_nightly(targets, done, model_file, origin, frame, seed, summary, loaded)
     report.ran(summary, output_dir, dict(library.cause_phrases))
     _emit_json(as_json, summary)
 

@@ -57,7 +57,8 @@ def load_logs(
     or passed over is reported on stderr. Files named directly are checked first, as reading
     would (missing, a result of ours, a pipe, no log), before the readers are imported."""
     chosen = profile_of(profile)
-    from execmodel.formats.inputs import expand_inputs, sniff_format
+    from execmodel.formats.inputs import expand_inputs
+    from execmodel.formats.log_formats import sniff_format
 
     if not any(Path(log).is_dir() for log in logs):
         for path in expand_inputs(logs):

@@ -20,8 +20,9 @@ from execmodel.core.relations import RelationLibrary
 
 from .errors import InputError
 from .experiences import Experiences, read_parquet_table
-from .inputs import KIND_KEY
 from .model_file import ModelFile
+from .output_markers import KIND_KEY
+from .value_types import is_number_type, is_string_type
 
 
 def falsifying_columns(parameter_names: Sequence[str]) -> tuple[str, ...]:
@@ -110,11 +111,11 @@ def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> 
     for name in ("episode_id", "relations", "support", *point_columns):
         if name not in table.column_names:
             raise InputError(path, f"column {name!r}: missing (not a diagnoses table?)")
-    _check_type(path, table, "episode_id", _is_string, "string")
-    _check_type(path, table, "relations", _is_list_of(_is_string), "list<string>")
-    _check_type(path, table, "support", _is_list_of(_is_number), "list<double>")
+    _check_type(path, table, "episode_id", is_string_type, "string")
+    _check_type(path, table, "relations", _is_list_of(is_string_type), "list<string>")
+    _check_type(path, table, "support", _is_list_of(is_number_type), "list<double>")
     for name in point_columns:
-        _check_type(path, table, name, _is_number, "double")
+        _check_type(path, table, name, is_number_type, "double")
     episode = table.column("episode_id")
     if episode.null_count:
         row = int(np.flatnonzero(episode.is_null().to_numpy(zero_copy_only=False))[0])
@@ -139,20 +140,6 @@ def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> 
         source=str(path),
         model_ids=frozenset(str(m) for m in models if m is not None),
     )
-
-
-def _plain(kind: pa.DataType) -> pa.DataType:
-    return kind.value_type if pa.types.is_dictionary(kind) else kind
-
-
-def _is_string(kind: pa.DataType) -> bool:
-    kind = _plain(kind)
-    return pa.types.is_string(kind) or pa.types.is_large_string(kind)
-
-
-def _is_number(kind: pa.DataType) -> bool:
-    kind = _plain(kind)
-    return pa.types.is_floating(kind) or pa.types.is_integer(kind) or pa.types.is_null(kind)
 
 
 def _is_list_of(item):

@@ -1,10 +1,5 @@
 """LOG... expanded into files: files named directly, and the logs found in named folders, less
-our own results (:mod:`.output_markers`), each file once.
-
-The names below that come from :mod:`.files`, :mod:`.log_formats` and :mod:`.output_markers` are
-imported from here by modules not yet moved to those (``check_output``, ``sniff_format``,
-``KIND_KEY``, ``read_toml``); import them from their own modules.
-"""
+our own results (:mod:`.output_markers`), each file once."""
 
 from __future__ import annotations
 
@@ -12,25 +7,10 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import InputError
-from .files import check_output, read_toml
-from .log_formats import (
-    LOG_KINDS_IN_WORDS,
-    is_sidecar,
-    looks_like_log,
-    named_as_log,
-    sniff_format,
-)
-from .output_markers import KIND_KEY, output_kind, unmarked_diagnoses
+from .log_formats import LOG_KINDS_IN_WORDS, is_sidecar, looks_like_log, named_as_log
+from .output_markers import output_kind, unmarked_diagnoses
 
-__all__ = [
-    "KIND_KEY",
-    "NOT_LOGS",
-    "NOT_RECORDED",
-    "check_output",
-    "expand_inputs",
-    "read_toml",
-    "sniff_format",
-]
+__all__ = ["NOT_LOGS", "NOT_RECORDED", "expand_inputs"]
 
 
 #: Our outputs that are not experience logs: passed over in folders, refused when named.

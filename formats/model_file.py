@@ -31,6 +31,7 @@ from execmodel.core.success_model import (
 
 from .atomic import write_bytes_atomically
 from .errors import InputError
+from .value_types import is_json_number
 
 FORMAT = "execmodel-model"
 FORMAT_VERSION = 1
@@ -179,10 +180,6 @@ _KIND_NAMES = {int: "an integer", str: "a string", list: "a list", dict: "an obj
 _NUMBER_TYPES = {int, float}
 
 
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
 class _Reader:
     """Typed access to one JSON object; every problem names the file and the dotted key."""
 
@@ -210,7 +207,7 @@ class _Reader:
         if key not in self.document:
             raise self.fail(key, "missing")
         value = self.document[key]
-        if not _is_number(value):
+        if not is_json_number(value):
             raise self.fail(key, f"expected a number, found {value!r:.40}")
         try:
             number = float(value)

@@ -126,7 +126,7 @@ ENDINGS = {
 def check_target(target: str | Path, kind: str, inputs: Sequence[Path], force: bool) -> Path:
     """An output of ``kind`` (a key of :data:`ENDINGS`, or an ending such as ``".md"``),
     checked before any work (see :func:`~.inputs.check_output`)."""
-    from .inputs import check_output
+    from .files import check_output
 
     return check_output(target, inputs, ENDINGS.get(kind, (kind,)), force=force)
 

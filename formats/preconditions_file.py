@@ -9,7 +9,7 @@ from execmodel.core.preconditions import DEFAULT_MODE, PreconditionSet
 from execmodel.core.relations import RelationLibrary
 
 from .errors import InputError, one_line
-from .inputs import read_toml
+from .files import read_toml
 
 
 def read_preconditions_toml(path: Path, library: RelationLibrary) -> dict[str, PreconditionSet]:

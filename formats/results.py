@@ -175,33 +175,39 @@ def write_nightly(
     targets: Mapping[str, Path],
     nightly: Nightly,
     model_file: ModelFile,
-    rows,
     provenance: dict,
     frame: str,
-    markdown,
+    seed: int,
+    summary: dict,
+    logs,
 ) -> ModelFile:
     """Every output of ``run``, or none of them: ``targets`` maps ``model.json`` (when the
     model was learned), ``diagnoses.parquet``, ``corrections.parquet``, ``retrained.json``,
-    ``report.md`` and ``plot`` (optional) to their paths. ``rows(model_file)`` gives the
-    diagnoses' columns once the model file's id is known; ``markdown(rows)`` the report's text.
-    Returns the model file (with its id when it was written here)."""
+    ``report.md`` and ``plot`` (optional) to their paths; ``logs`` has the ``files`` and
+    extraction ``reports`` the report names. Returns the model file (with its id when it was
+    written here, which the diagnoses carry)."""
     from .atomic import atomic_outputs
+    from .diagnoses import diagnosis_rows
     from .model_file import ModelFile, write_model
+    from .nightly_report import nightly_markdown
 
+    found, failures = nightly.diagnosed, nightly.diagnosed.failures
+    library = nightly.model.library
     with atomic_outputs(list(targets.values())) as temporary:
         written = dict(zip(targets, temporary, strict=True))
         if "model.json" in written:
             sha = write_model(written["model.json"], model_file.model, model_file.provenance)
             model_file = ModelFile(model_file.model, model_file.provenance, sha)
-        columns = rows(model_file)
-        failures = nightly.diagnosed.failures
-        write_diagnoses(written["diagnoses.parquet"], columns, failures, frame)
+        rows = diagnosis_rows(
+            failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
+        )
+        write_diagnoses(written["diagnoses.parquet"], rows, failures, frame)
         write_corrections(written["corrections.parquet"], nightly.corrected, frame)
         write_model(written["retrained.json"], nightly.retrained, provenance)
-        written["report.md"].write_text(markdown(columns))
+        phrases = dict(library.cause_phrases)
+        markdown = nightly_markdown(summary, rows, logs.files, logs.reports, phrases)
+        written["report.md"].write_text(markdown)
         if "plot" in written:
-            corrections = nightly.corrected.corrections.corrected
-            draw_failures(
-                written["plot"], failures, columns.relations, nightly.model.library, corrections
-            )
+            corrected = nightly.corrected.corrections.corrected
+            draw_failures(written["plot"], failures, rows.relations, library, corrected)
     return model_file
