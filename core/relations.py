@@ -447,6 +447,8 @@ class RelationLibrary:
         boxes = np.asarray(experiences.boxes, dtype=float)
         if self.positions_only:  # today's arithmetic, bit for bit
             axes = list(self.axes)
+            if axes == list(range(BOX_AXES)):  # no copy: a copy's sums differ in the last bit
+                return gripper - centres_of(boxes), half_sizes_of(boxes)
             return gripper[:, axes] - centres_of(boxes)[:, axes], half_sizes_of(boxes)[:, axes]
         n = len(gripper)
         params = np.zeros((n, self.n_parameters))

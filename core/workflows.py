@@ -129,16 +129,53 @@ def precondition_masks(
 def logged_failures(experiences: Experiences, model: ExecutionModel) -> LoggedFailures:
     """The labelled, non-synthetic failures among ``experiences`` (of the model's action)."""
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
-    required, expected = precondition_masks(model, failures.mode.tolist(), failures.source)
-    batch = FailureBatch(
-        model.library,
-        failures.params,
-        failures.half_sizes,
-        model.thresholds,
-        required,
-        expected,
-    )
+    library = model.library
+    modes = library.modes_of(failures).tolist()
+    required, expected = precondition_masks(model, modes, failures.source)
+    params, half_sizes = parameters_of(library, failures)
+    batch = FailureBatch(library, params, half_sizes, model.thresholds, required, expected)
     return LoggedFailures(failures, batch)
+
+
+def parameters_of(library: RelationLibrary, rows: Experiences) -> tuple[np.ndarray, np.ndarray]:
+    """The action parameters and half box sizes of the rows (``(N, P)`` each); a column the
+    action needs that the rows lack is a DataError naming the file of the first row."""
+    try:
+        return library.parameters_of(rows)
+    except KeyError as error:
+        source = str(rows.source[0]) if len(rows) else None
+        raise DataError(
+            source, f"no {error.args[0]!r} column for the {library.action} action"
+        ) from None
+
+
+def absolute_points(library: RelationLibrary, params: np.ndarray, rows: Experiences) -> np.ndarray:
+    """``(N, P)`` parameters as the robot's own coordinates of each row's object: a position in
+    the base frame (m), an angle as the gripper's yaw (rad), a scalar as it is (the diagnoses'
+    ``falsifying_*`` columns)."""
+    if library.positions_only:
+        return library.box_absolute(params, rows.boxes)
+    gripper, extra = library.raw_of(params, rows)
+    points = np.empty_like(np.asarray(params, dtype=float))
+    for p, parameter in enumerate(library.parameters):
+        own = parameter.columns[0] if parameter.kind != "position" else None
+        points[:, p] = gripper[:, parameter.axis] if own is None else extra[own]
+    return points
+
+
+def relative_points(library: RelationLibrary, points: np.ndarray, rows: Experiences) -> np.ndarray:
+    """The inverse of :func:`absolute_points`: ``(N, P)`` parameters of absolute points."""
+    if library.positions_only:
+        return library.box_relative(points, rows.boxes)
+    points = np.asarray(points, dtype=float)
+    gripper = np.array(rows.gripper, dtype=float)
+    extra = dict(rows.extra)
+    for p, parameter in enumerate(library.parameters):
+        if parameter.kind == "position":
+            gripper[:, parameter.axis] = points[:, p]
+        else:
+            extra[parameter.columns[0]] = points[:, p]
+    return library.parameters_of(replace(rows, gripper=gripper, extra=extra))[0]
 
 
 def relation_names(library: RelationLibrary, found: np.ndarray) -> list[list[str]]:
@@ -255,14 +292,15 @@ def learn(
     selected = of_action(experiences, library.action)
     rows = selected.rows
     labelled = rows.take(rows.labelled & ~rows.synthetic)
+    params, half_sizes = parameters_of(library, labelled)
     with execution.progress("Fitting the success model", fit_work(len(labelled))) as advance:
         try:
             model = learn_model(
                 library,
-                labelled.params,
-                labelled.half_sizes,
+                params,
+                half_sizes,
                 labelled.success,
-                labelled.mode.tolist(),
+                library.modes_of(labelled).tolist(),
                 preconditions=preconditions,
                 progress=advance,
             )
@@ -371,7 +409,7 @@ class Corrected:
         """Per failure: "moved 14 mm back and 6 mm down; predicted success 0.82", or ""."""
         from .explain import explain_correction
 
-        c, params = self.corrections, self.failures.failures.params
+        c, params = self.corrections, self.failures.params
         library = self.failures.batch.library
         return [
             explain_correction(c.corrected[i] - params[i], c.predicted_success[i], library)
@@ -436,11 +474,13 @@ def retrain(
         corrected_failures(rows.failed, rows.synthetic, rows.episode_id, rows.source_episode_id)
     )
     known = learned_from(sorted({str(s) for s in failed.source}))
-    work = retrain_work(model, failed.params, synthetic.params, only_corrections, known)
+    failed_params = parameters_of(model.library, failed)[0]
+    synthetic_params = parameters_of(model.library, synthetic)[0]
+    work = retrain_work(model, failed_params, synthetic_params, only_corrections, known)
     with execution.progress("Refitting the success model", work) as advance:
         try:
             refitted = retrain_model(
-                model, failed.params, synthetic.params, only_corrections, advance, known
+                model, failed_params, synthetic_params, only_corrections, advance, known
             )
         except ValueError as error:
             raise DataError(None, f"cannot refit the success model: {error}") from None
@@ -516,9 +556,10 @@ def score(model: ExecutionModel, experiences: Experiences, execution: Execution 
     """``predict``: every experience of the model's action scored by F and R."""
     selected = of_action(experiences, model.action)
     rows = selected.rows
-    params = rows.params
-    required, expected = precondition_masks(model, rows.mode.tolist(), rows.source)
-    values = model.library.evaluate(params, rows.half_sizes, model.thresholds)
+    params, half_sizes = parameters_of(model.library, rows)
+    modes = model.library.modes_of(rows).tolist()
+    required, expected = precondition_masks(model, modes, rows.source)
+    values = model.library.evaluate(params, half_sizes, model.thresholds)
     holds = ~np.any(required & (values != expected), axis=1)
     success, spread = predict_in_chunks(execution, model.success_model, params)
     return Scores(rows, success, spread, holds, _auc(success, rows), selected.left_out)

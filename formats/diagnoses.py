@@ -271,7 +271,9 @@ def diagnosis_rows(
     """
     library = model_file.model.library
     names = library.names
-    absolute = library.box_absolute(diagnoses.falsifying, failures.boxes)
+    from execmodel.core.workflows import absolute_points
+
+    absolute = absolute_points(library, diagnoses.falsifying, failures)
     params = library.box_relative(failures.gripper, failures.boxes)
     half_sizes = library.box_half_sizes(failures.boxes)
     relations, support, standing, explanation = [], [], [], []

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +47,72 @@ SCHEMA = pa.schema(
 
 #: Columns a file may omit; they are read as null (``synthetic`` as false).
 OPTIONAL_COLUMNS = ("mode", "failure_relations", "synthetic", "source_episode_id")
+
+#: What the box columns are named after, per action (``<prefix>_min_x`` … ``<prefix>_max_z``):
+#: ``handle`` unless listed. The libraries do not declare it (their parameters declare their
+#: raw columns, ``Parameter.columns``), so it is kept here.
+BOX_PREFIX: Mapping[str, str] = {"grasp_object": "object"}
+
+DEFAULT_BOX_PREFIX = "handle"
+
+
+def box_columns(prefix: str) -> tuple[str, ...]:
+    """The six box columns of ``prefix``: ``<prefix>_min_x`` … ``<prefix>_max_z``."""
+    return tuple(f"{prefix}_{end}_{axis}" for end in ("min", "max") for axis in "xyz")
+
+
+@dataclass(frozen=True)
+class TableLayout:
+    """The columns of an action's rows beyond the common ones: its six box columns, and the
+    raw ``extra`` columns its library's parameters are made of (float64, radians, metres or
+    seconds), in the library's order: an object grasp's ``gripper_yaw`` and ``object_yaw``, a
+    pull's ``distance`` and ``duration``; none for the handle grasp."""
+
+    box: tuple[str, ...] = BOX_COLUMNS
+    extra: tuple[str, ...] = ()
+    action: str | None = None
+
+    @property
+    def is_default(self) -> bool:
+        """The handle grasp's columns (the table as it always was)."""
+        return self.box == BOX_COLUMNS and not self.extra
+
+
+def layout_of(action: str) -> TableLayout:
+    """The columns of ``action``'s rows: the box named by :data:`BOX_PREFIX`, the raw columns
+    of its registered library's parameters (``Parameter.columns``) and of its mode rule when
+    that names a raw column. An action no library is registered for has the handle's box and
+    no extra column."""
+    from execmodel.core.actions import ACTIONS
+
+    library = ACTIONS.get(action)
+    extra: list[str] = []
+    if library is not None:
+        for parameter in library.parameters:
+            extra.extend(parameter.columns)
+        rule = library.mode_rule
+        if rule is not None and rule.column not in library.parameter_names:
+            extra.append(rule.column)
+    box = box_columns(BOX_PREFIX.get(action, DEFAULT_BOX_PREFIX))
+    return TableLayout(box=box, extra=tuple(dict.fromkeys(extra)), action=action)
+
+
+def _layout_of_rows(actions: Sequence[str], problem: Callable[[str], Exception]) -> TableLayout:
+    """The one layout of rows of these actions; ``problem(words)`` when they need two."""
+    layouts: dict[TableLayout, str] = {}
+    for action in dict.fromkeys(actions):
+        found = layout_of(action)
+        key = replace(found, action=None)
+        layouts.setdefault(key, action)
+    if len(layouts) > 1:
+        (a, b) = list(layouts.values())[:2]
+        raise problem(
+            f"rows of actions {a!r} and {b!r} need different columns; one table per action"
+        )
+    if not layouts:
+        return TableLayout()
+    key, action = next(iter(layouts.items()))
+    return replace(key, action=action)
 
 
 def concatenate(parts: Sequence[Experiences]) -> Experiences:
@@ -129,14 +195,38 @@ def _finite_floats(table: pa.Table, path: Path, names: Sequence[str]) -> np.ndar
     return out
 
 
-def _boxes(table: pa.Table, path: Path) -> np.ndarray:
-    """``(N, 6)`` handle boxes, finite and with min <= max on every axis."""
-    boxes = _finite_floats(table, path, BOX_COLUMNS)
+def _boxes(table: pa.Table, path: Path, columns: Sequence[str] = BOX_COLUMNS) -> np.ndarray:
+    """``(N, 6)`` boxes (the handle's, or ``columns``), finite and with min <= max on every
+    axis."""
+    boxes = _finite_floats(table, path, columns)
     inverted = boxes[:, :3] > boxes[:, 3:]
     if inverted.any():
         row, axis = (int(v[0]) for v in np.nonzero(inverted))
-        raise _fail(path, BOX_COLUMNS[axis], row, f"box min > max along {'xyz'[axis]}")
+        raise _fail(path, columns[axis], row, f"box min > max along {'xyz'[axis]}")
     return boxes
+
+
+def _table_layout(table: pa.Table, path: Path) -> TableLayout:
+    """The layout of the table's rows, by their actions (a table without rows: the handle's,
+    or the first action's whose columns it has); a missing column of a layout other than the
+    handle grasp's is an error naming the column and the action."""
+    if "action" in table.column_names and table.num_rows:
+        actions = _column(table, path, "action").to_numpy(zero_copy_only=False).tolist()
+        layout = _layout_of_rows(actions, lambda words: _fail(path, "action", None, words))
+    else:
+        layout = TableLayout()
+        for action in BOX_PREFIX:
+            other = layout_of(action)
+            if not set(BOX_COLUMNS) <= set(table.column_names) and set(other.box) <= set(
+                table.column_names
+            ):
+                layout = other
+                break
+    if not layout.is_default:
+        for name in (*GRIPPER_COLUMNS, *layout.box, *layout.extra):
+            if name not in table.column_names:
+                raise _fail(path, name, None, f"missing (a column of action {layout.action!r})")
+    return layout
 
 
 def read_parquet_table(path: str | Path, what: str = "Parquet file") -> pa.Table:
@@ -173,8 +263,10 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
     action = _column(table, path, "action").to_numpy(zero_copy_only=False).astype(object)
     object_type = _column(table, path, "object_type").to_numpy(zero_copy_only=False).astype(object)
 
+    layout = _table_layout(table, path)
     gripper = _finite_floats(table, path, GRIPPER_COLUMNS)
-    boxes = _boxes(table, path)
+    boxes = _boxes(table, path, layout.box)
+    extra = _extra_columns(table, path, layout.extra)
 
     success_column = _column(table, path, "success")
     labelled = ~success_column.is_null().to_numpy(zero_copy_only=False)
@@ -224,9 +316,29 @@ def experiences_from_table(table: pa.Table, path: Path) -> Experiences:
                 synthetic=np.asarray(synthetic, dtype=bool),
                 source_episode_id=source_episode,
                 source=np.full(n, str(path), dtype=object),
+                extra=extra,
             )
         ]
     )
+
+
+def _extra_columns(table: pa.Table, path: Path, names: Sequence[str]) -> dict[str, np.ndarray]:
+    """The raw columns of an action's parameters: float64, finite, no null."""
+    if not names:
+        return {}
+    values = np.empty((table.num_rows, len(names)))
+    for j, name in enumerate(names):
+        column = table.column(name)
+        if not pa.types.is_floating(column.type) and not pa.types.is_integer(column.type):
+            raise _fail(path, name, None, f"expected double, found {column.type}")
+        if column.null_count:
+            row = int(np.flatnonzero(column.is_null().to_numpy(zero_copy_only=False))[0])
+            raise _fail(path, name, row, "null in a required column")
+        values[:, j] = column.to_numpy(zero_copy_only=False).astype(float)
+        bad = ~np.isfinite(values[:, j])
+        if bad.any():
+            raise _fail(path, name, int(np.flatnonzero(bad)[0]), "NaN or infinite value")
+    return {name: values[:, j].copy() for j, name in enumerate(names)}
 
 
 def experiences_to_table(
@@ -234,15 +346,27 @@ def experiences_to_table(
 ) -> pa.Table:
     """An Arrow table in the experience schema, plus ``extra`` columns: float64 from numbers
     (``predicted_success``), string from strings (``correction``). ``kind`` marks the table as
-    one of our outputs (``output_markers.OUTPUT_KINDS``), in its schema metadata."""
+    one of our outputs (``output_markers.OUTPUT_KINDS``), in its schema metadata.
+
+    The box columns are named after the rows' action (:func:`layout_of`: ``object_*`` for an
+    object grasp) and the experiences' own ``extra`` columns follow the standard ones (the
+    action's, in its library's order, then any other), before ``extra``: for the handle grasp,
+    the table as it always was.
+    """
     e = experiences
+    layout = _layout_of_rows(e.action.tolist(), ValueError)
+    own = dict(e.extra)
+    missing = [name for name in layout.extra if name not in own]
+    if missing:
+        raise ValueError(f"experiences of action {layout.action!r} lack column {missing[0]!r}")
+    ordered = [*layout.extra, *(name for name in own if name not in layout.extra)]
     columns = {
         "episode_id": pa.array(e.episode_id.tolist(), pa.string()),
         "stamp": pa.array(e.stamp.astype("datetime64[ns]"), pa.timestamp("ns", tz="UTC")),
         "action": pa.array(e.action.tolist(), pa.string()),
         "object_type": pa.array(e.object_type.tolist(), pa.string()),
         **{n: pa.array(e.gripper[:, j], pa.float64()) for j, n in enumerate(GRIPPER_COLUMNS)},
-        **{n: pa.array(e.boxes[:, j], pa.float64()) for j, n in enumerate(BOX_COLUMNS)},
+        **{n: pa.array(e.boxes[:, j], pa.float64()) for j, n in enumerate(layout.box)},
         "success": pa.array(
             [bool(s) if lab else None for s, lab in zip(e.success, e.labelled, strict=True)],
             pa.bool_(),
@@ -254,7 +378,10 @@ def experiences_to_table(
         "synthetic": pa.array(e.synthetic.tolist(), pa.bool_()),
         "source_episode_id": pa.array(e.source_episode_id.tolist(), pa.string()),
     }
-    fields = list(SCHEMA)
+    fields = list(SCHEMA if layout.box == BOX_COLUMNS else schema_of(layout))
+    for name in ordered:
+        columns[name] = pa.array(np.asarray(own[name], dtype=float), pa.float64())
+        fields.append(pa.field(name, pa.float64(), nullable=False))
     for name, values in (extra or {}).items():
         values = np.asarray(values)
         arrow_type = pa.string() if values.dtype.kind in "OUS" else pa.float64()
@@ -263,6 +390,18 @@ def experiences_to_table(
         fields.append(pa.field(name, arrow_type))
     table = pa.table(columns, schema=pa.schema(fields))
     return table if kind is None else with_kind(table, kind)
+
+
+def schema_of(layout: TableLayout) -> pa.Schema:
+    """The experience schema with ``layout``'s box columns, then its extra columns (float64)."""
+    fields = [
+        pa.field(layout.box[BOX_COLUMNS.index(f.name)], f.type, f.nullable)
+        if f.name in BOX_COLUMNS
+        else f
+        for f in SCHEMA
+    ]
+    fields += [pa.field(name, pa.float64(), nullable=False) for name in layout.extra]
+    return pa.schema(fields)
 
 
 def with_kind(table: pa.Table, kind: str) -> pa.Table:
@@ -353,14 +492,22 @@ def _first_out_of_range(column: pa.ChunkedArray) -> int | None:
 
 
 def synthetic_experiences(
-    failures: Experiences, corrected: np.ndarray, ok: np.ndarray
+    failures: Experiences,
+    corrected: np.ndarray,
+    ok: np.ndarray,
+    corrected_extra: Mapping[str, np.ndarray] | None = None,
 ) -> Experiences:
     """The corrected experiences: success true, synthetic, linked to their failure.
 
     ``corrected`` is ``(F, 3)`` absolute corrected grippers; ``ok`` marks the failures that have
-    a correction.
+    a correction. The failures' ``extra`` columns are kept, each replaced by
+    ``corrected_extra``'s ``(F,)`` column of that name where given (a corrected yaw or duration:
+    ``RelationLibrary.raw_of``).
     """
     rows = failures.take(ok)
+    extra = dict(rows.extra)
+    for name, values in (corrected_extra or {}).items():
+        extra[name] = np.asarray(values, dtype=float)[ok]
     n = len(rows)
     synthetic = Experiences(
         episode_id=np.array([f"{eid}/corrected" for eid in rows.episode_id], dtype=object),
@@ -376,6 +523,7 @@ def synthetic_experiences(
         synthetic=np.ones(n, dtype=bool),
         source_episode_id=rows.episode_id.copy(),
         source=rows.source,
+        extra=extra,
     )
     return synthetic
 

@@ -22,7 +22,7 @@ from .experiences import Experiences, concatenate, read_parquet_experiences
 from .inputs import expand_inputs
 from .log_formats import LOG_FORMAT, is_bag_folder, sniff_format
 from .output_markers import holds_our_experiences
-from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .profile import HSR_HANDLE_GRASP, TopicProfile, profile_for_topics
 
 # The readers of MCAP files and robot recordings (mcap, rosbags, the TF buffer's scipy) are
 # imported where a file needs them: a command on Parquet tables does not pay for them.
@@ -59,15 +59,18 @@ class LogsRead:
 
 def read_logs(
     paths: Iterable[str | Path],
-    profile: TopicProfile = HSR_HANDLE_GRASP,
+    profile: TopicProfile | None = None,
     salvage: bool = False,
     mapper: Callable[[Callable, list], list] | None = None,
 ) -> LogsRead:
     """All experiences in the given files and folders, the files read, and per-recording reports.
 
     Parquet tables are read as they are; robot recordings through ``profile`` (a rosbag2
-    folder's files together); MCAP files of synthetic experiences that ``correct`` wrote, as
-    they are. A file or recording that is a byte-identical copy of one read before is read once.
+    folder's files together), or, when it is None (no ``--profile``), each through the built-in
+    profile whose goal topic it holds (``profile.profile_for_topics``; the default
+    ``hsr-handle-grasp`` when it holds none); MCAP files of synthetic experiences that
+    ``correct`` wrote, as they are. A file or recording that is a byte-identical copy of one
+    read before is read once.
     Rows keep the order of the files. ``mapper(read_unit, units)`` reads the files (default: one
     after the other, here); it may read them elsewhere, in any order, but returns the results in
     order.
@@ -134,7 +137,7 @@ class _UnitRead:
     path: Path
     kind: str  # "ours" (an MCAP file we wrote), "parquet" or "recording"
     recording: Recording | None
-    profile: TopicProfile
+    profile: TopicProfile | None
     salvage: bool
 
 
@@ -149,7 +152,10 @@ def read_unit(unit: _UnitRead) -> tuple[Experiences, ExtractionReport | None]:
     from .recording import read_recording_experiences
 
     with unit.recording as recording:  # closed after: a staged copy of a WAL bag is removed
-        return read_recording_experiences(recording, unit.profile, unit.salvage)
+        profile = unit.profile
+        if profile is None:
+            profile = profile_for_topics(recording.topic_types()) or HSR_HANDLE_GRASP
+        return read_recording_experiences(recording, profile, unit.salvage)
 
 
 def _in_order(function, items: list) -> list:

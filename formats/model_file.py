@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 from execmodel.core.actions import UnknownAction, action_library
-from execmodel.core.model import ExecutionModel, SearchDefaults
+from execmodel.core.model import ExecutionModel, SearchDefaults, success_scales
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import (
     CONSTANT_BOUNDS,
@@ -107,6 +107,7 @@ def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[
         "version": SPARSE_FORMAT_VERSION if sparse else FORMAT_VERSION,
         "action": model.action,
         "parameter_names": list(model.library.parameter_names),
+        **_embedded_library(model.library),
         "thresholds": {k: float(v) for k, v in sorted(model.thresholds.items())},
         "preconditions": {
             mode: {name: bool(value) for name, value in sorted(pre.values.items())}
@@ -126,6 +127,15 @@ def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[
         ),
         "provenance": dict(origin),
     }
+
+
+def _embedded_library(library) -> dict[str, Any]:
+    """``{"library": ...}`` for a library execmodel does not ship (a team's own, read from its
+    TOML file), so that the model reads back without that file; nothing for a built-in one,
+    whose action name suffices (and whose model files keep their bytes)."""
+    from .library_file import is_built_in, library_to_document
+
+    return {} if is_built_in(library) else {"library": library_to_document(library)}
 
 
 def _exact_document(f: SuccessModel) -> dict[str, Any]:
@@ -273,6 +283,7 @@ KNOWN_KEYS = {
         "version",
         "action",
         "parameter_names",
+        "library",
         "thresholds",
         "preconditions",
         "sigma_anchor",
@@ -338,7 +349,7 @@ def _check_keys(path: Path, document: Mapping[str, Any]) -> None:
     known_keys = dict(KNOWN_KEYS)
     if document.get("version") == SPARSE_FORMAT_VERSION:
         known_keys["success_model"] = SPARSE_KEYS
-    for prefix, known in known_keys.items():
+    for prefix, known in known_keys.items():  # "library" is checked by its own reader
         part = document if not prefix else document.get(prefix, {})
         if not isinstance(part, dict):
             continue
@@ -369,14 +380,17 @@ def read_model(path: str | Path) -> ModelFile:
     if anchor.shape != (n_params,) or np.any(anchor <= 0):
         raise reader.fail("sigma_anchor", f"expected {n_params} positive numbers")
     origin = document.get("provenance", {})
+    # F measures parameters in units of their Σ anchors unless every one is a position: the
+    # scales are the anchors' (core.model.success_scales), so the file need not repeat them.
+    scales = success_scales(library, tuple(float(v) for v in anchor))
     model = ExecutionModel(
         action=library.action,
         thresholds=_thresholds(reader, library),
         preconditions=_preconditions(reader, library),
         success_model=(
-            _sparse_success_model(reader.child("success_model"), n_params)
+            _sparse_success_model(reader.child("success_model"), n_params, scales)
             if document["version"] == SPARSE_FORMAT_VERSION
-            else _success_model(reader.child("success_model"), n_params)
+            else _success_model(reader.child("success_model"), n_params, scales)
         ),
         sigma_anchor=tuple(float(v) for v in anchor),
         search=_search(reader.child("search"), n_params) if "search" in document else None,
@@ -395,13 +409,42 @@ def _library(reader: _Reader):
     if file_version not in (FORMAT_VERSION, SPARSE_FORMAT_VERSION):
         raise reader.fail("version", f"unsupported version {file_version}")
     action = reader.get("action", str)
-    try:
-        library = action_library(action)
-    except UnknownAction:
-        raise reader.fail("action", f"unknown action {action!r}") from None
+    if "library" in reader.document:
+        library = _registered_embedded(reader, action)
+    else:
+        try:
+            library = action_library(action)
+        except UnknownAction:
+            raise reader.fail("action", f"unknown action {action!r}") from None
     if reader.get("parameter_names", list) != list(library.parameter_names):
         raise reader.fail("parameter_names", f"expected {list(library.parameter_names)}")
     return library
+
+
+def _registered_embedded(reader: _Reader, action: str):
+    """The model's embedded library (a team's own action), registered under its action name
+    (:func:`~execmodel.core.actions.register`) so that the model's ``library`` finds it; an
+    action already registered with another library is refused."""
+    from execmodel.core.actions import ACTIONS, register
+
+    from .library_file import library_from_model
+
+    library = library_from_model(reader.path, reader.get("library", dict), "library")
+    if library.action != action:
+        raise reader.fail("library", f"is the library of {library.action!r}, not of {action!r}")
+    known = ACTIONS.get(action)
+    if known is not None and known == library:
+        return known  # the registered object itself, not an equal copy
+    if known is not None:
+        raise reader.fail(
+            "library",
+            f"differs from the library registered for action {action!r} (read with another "
+            "library of that name)",
+        )
+    try:
+        return register(library)
+    except ValueError as error:  # LibraryError too
+        raise reader.fail("library", str(error)) from None
 
 
 def _thresholds(reader: _Reader, library) -> dict[str, float]:
@@ -425,7 +468,7 @@ def _preconditions(reader: _Reader, library) -> dict[str, PreconditionSet]:
     return preconditions
 
 
-def _success_model(gp: _Reader, n_params: int) -> SuccessModel:
+def _success_model(gp: _Reader, n_params: int, scales=None) -> SuccessModel:
     if gp.document.get("kernel") != "constant * rbf":
         raise gp.fail("kernel", 'expected "constant * rbf"')
     train_params = gp.numbers("train_params", n_params)
@@ -440,10 +483,11 @@ def _success_model(gp: _Reader, n_params: int) -> SuccessModel:
         jitter=gp.hyperparameter("jitter", JITTER_BOUNDS),
         train_params=train_params,
         train_success=train_success,
+        scales=scales,
     )
 
 
-def _sparse_success_model(gp: _Reader, n_params: int) -> AnySuccessModel:
+def _sparse_success_model(gp: _Reader, n_params: int, scales=None) -> AnySuccessModel:
     """A version 2 file's F; every array checked against M, the inducing points' count."""
     if gp.document.get("kind") != SPARSE_KIND:
         raise gp.fail("kind", f"expected {SPARSE_KIND!r}")
@@ -485,6 +529,7 @@ def _sparse_success_model(gp: _Reader, n_params: int) -> AnySuccessModel:
         n_experiences=experiences,
         n_successes=successes,
         successes=sample,
+        scales=scales,
     )
 
 

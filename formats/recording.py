@@ -15,6 +15,14 @@ experiences through a topic profile:
 - **Boxes.** A detected box (a centre pose and a size, so an oriented box in its frame) becomes
   the axis-aligned box of its eight corners in the profile frame; the handle used is the box
   whose centre is nearest the robot (the profile frame's origin), decided after the transform.
+- **Other actions' quantities** (the raw columns of the profile's action,
+  ``formats.experiences.layout_of``). An angle parameter's two columns are the rotations about
+  its axis, in the profile frame, of the goal pose's orientation (the gripper's:
+  ``gripper_yaw``) and of the chosen box's centre orientation (the object's: ``object_yaw``),
+  radians in (-π, π]; a scalar's column is the ``data`` of the message on its
+  ``quantity_topics`` topic nearest the goal's log time after the previous goal and before the
+  next (a goal without one is skipped and counted, ``without_quantity``). An action whose
+  library makes its modes of a quantity (``mode_rule``) gets them as the rows' ``mode``.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import contextlib
 import json
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -118,16 +126,23 @@ class ExtractionReport:
     dropped_transforms_why: str = ""
     #: The outcome strings that were neither the success nor the failure string, with counts.
     unknown_outcomes: tuple[tuple[str, int], ...] = ()
+    #: Goals without a message on a quantity topic of theirs (a pull's distance or duration).
+    skipped_without_quantity: int = 0
 
     def skipped(self) -> dict[str, int]:
-        """Attempts skipped, per reason (every reason, zero included), as ``--json`` gives it."""
-        return {
+        """Attempts skipped, per reason (every reason, zero included, but ``without_quantity``
+        only when some were: recordings of actions without quantities never have one), as
+        ``--json`` gives it."""
+        skipped = {
             "without_outcome": self.skipped_without_outcome,
             "without_detection": self.skipped_without_detection,
             "unknown_outcome": self.skipped_unknown_outcome,
             "damaged": self.skipped_damaged,
             "untransformable": self.skipped_untransformable,
         }
+        if self.skipped_without_quantity:
+            skipped["without_quantity"] = self.skipped_without_quantity
+        return skipped
 
 
 def skipped_attempts(reports: Sequence[ExtractionReport]) -> dict[str, int]:
@@ -135,7 +150,7 @@ def skipped_attempts(reports: Sequence[ExtractionReport]) -> dict[str, int]:
     total = ExtractionReport(source="").skipped()
     for report in reports:
         for reason, count in report.skipped().items():
-            total[reason] += count
+            total[reason] = total.get(reason, 0) + count
     return total
 
 
@@ -231,6 +246,19 @@ class _Stream:
     def last_at_or_before(self, time: int) -> int | None:
         i = bisect.bisect_right(self.times, time) - 1
         return i if i >= 0 else None
+
+    def nearest_in(self, time: int, after: int, before: int) -> int | None:
+        """The message nearest ``time`` with ``after < t < before`` (the earlier of two as
+        near), or None."""
+        i = bisect.bisect_left(self.times, time)
+        found = []
+        if i < len(self.times) and self.times[i] < before:
+            found.append(i)
+        if i > 0 and self.times[i - 1] > after:
+            found.append(i - 1)
+        if not found:
+            return None
+        return min(found, key=lambda j: (abs(self.times[j] - time), self.times[j]))
 
     def first_in(self, start: int, end: int) -> int | None:
         """First message with start <= time < end."""
@@ -376,6 +404,70 @@ class _Attempt:
     box_stamp: int
     success: bool
     relations: tuple[str, ...] | None
+    #: The goal's orientation and each box's (``(boxes,)`` rotations), in their frames; None
+    #: when the action has no angle.
+    goal_rotation: Any = None
+    box_rotations: Any = None
+    #: Raw column -> value, from the quantity topics.
+    quantities: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class _Needs:
+    """What the profile's action needs of an attempt beyond the gripper and the box: each
+    angle's ``(gripper's column, object's column, axis)``, each quantity's column -> topic, and
+    the library (None for an action no library is registered for)."""
+
+    angles: tuple[tuple[str, str, int], ...] = ()
+    quantities: tuple[tuple[str, str], ...] = ()
+    library: Any = None
+
+
+def _needs(recording: Recording, profile: TopicProfile) -> _Needs:
+    """What :class:`_Needs` the profile's action has; a quantity column the profile names no
+    topic for is an InputError naming the profile key."""
+    from execmodel.core.actions import ACTIONS
+
+    from .experiences import layout_of
+
+    library = ACTIONS.get(profile.action)
+    if library is None:
+        return _Needs()
+    layout = layout_of(profile.action)
+    angles = []
+    for parameter in library.parameters:
+        if parameter.kind == "angle":
+            own, other = parameter.columns
+            angles.append((own, other, int(parameter.axis)))
+    from_angles = {c for own, other, _ in angles for c in (own, other)}
+    topics = profile.quantity_topic
+    quantities = []
+    for column in layout.extra:
+        if column in from_angles:
+            continue
+        if column not in topics:
+            raise InputError(
+                recording.source,
+                f"action {profile.action!r} needs column {column!r}, and profile "
+                f"{profile.name!r} names no topic for it (set quantity_topics = "
+                f'{{ {column} = "/topic" }} in the profile)',
+            )
+        quantities.append((column, topics[column]))
+    return _Needs(tuple(angles), tuple(quantities), library)
+
+
+#: Intrinsic Euler sequences whose first angle is the rotation about axis 0, 1, 2.
+_ABOUT_AXIS = ("XYZ", "YZX", "ZYX")
+
+
+def rotation_about(rotations: Any, axis: int) -> np.ndarray:
+    """``(n,)`` the angle of each rotation about ``axis`` (the first of the intrinsic Euler
+    angles starting there: the yaw of yaw-pitch-roll for z), radians in (-π, π]."""
+    import warnings
+
+    with warnings.catch_warnings():  # gimbal lock: the first angle is still the one asked for
+        warnings.simplefilter("ignore", UserWarning)
+        return np.atleast_2d(rotations.as_euler(_ABOUT_AXIS[axis]))[:, 0]
 
 
 #: Unit-box corners: every sign combination of the half sizes.
@@ -395,12 +487,15 @@ def read_recording_experiences(
     Errors name the offending file, topic and log time; with ``salvage``, damaged chunks and
     attempts whose frames cannot be transformed are skipped and counted instead.
     """
+    needs = _needs(recording, profile)
     topics = [
         profile.detections_topic,
         profile.goal_topic,
         profile.outcome_topic,
         profile.annotation_topic,
+        *(topic for _, topic in needs.quantities),
     ]
+    topics = list(dict.fromkeys(topics))
     streams = {topic: _Stream() for topic in topics}
     notes = []
     note = recording.read(topics, lambda topic, time, m: streams[topic].add(time, m), salvage)
@@ -419,10 +514,17 @@ def read_recording_experiences(
                 f"no messages on the {key.split('_')[0]} topic {topic} (set {key} = … in the "
                 f"profile); " + _topic_list(recording.topic_types()),
             )
+    for column, topic in needs.quantities:
+        if not streams[topic].times:
+            raise InputError(
+                recording.source,
+                f"no messages on the {column} topic {topic} (set quantity_topics = "
+                f'{{ {column} = "…" }} in the profile); ' + _topic_list(recording.topic_types()),
+            )
     streams[profile.outcome_topic] = _decide_outcomes(
         recording, profile, streams[profile.outcome_topic]
     )
-    attempts, skipped, damaged = _segment(recording, profile, streams)
+    attempts, skipped, damaged = _segment(recording, profile, streams, needs)
     if not attempts and not damaged:
         raise InputError(recording.source, _all_skipped(profile, skipped))
     attempts, untransformable, note, dropped = _to_profile_frame(
@@ -442,13 +544,14 @@ def read_recording_experiences(
         salvage="; ".join(notes),
         dropped_transforms=dropped[0],
         dropped_transforms_why=dropped[1],
+        skipped_without_quantity=skipped["quantity"],
     )
-    return _experiences(recording, profile, attempts), report
+    return _experiences(recording, profile, attempts, needs), report
 
 
 def _all_skipped(profile: TopicProfile, skipped: dict) -> str:
     """Why a recording gave no attempt at all: each reason, with the profile key to look at."""
-    goals = sum(skipped[reason] for reason in ("outcome", "detection", "unknown"))
+    goals = sum(skipped[reason] for reason in ("outcome", "detection", "unknown", "quantity"))
     reasons = []
     if skipped["unknown"]:
         seen = ", ".join(f"{text!r} ×{n}" for text, n in _most_seen(skipped["seen"]))
@@ -467,6 +570,11 @@ def _all_skipped(profile: TopicProfile, skipped: dict) -> str:
             f"{skipped['outcome']} without an outcome on {profile.outcome_topic} after the goal "
             "(set outcome_topic = … in the profile to the grasp outcomes' topic)"
         )
+    if skipped["quantity"]:
+        reasons.append(
+            f"{skipped['quantity']} without a message on a quantity topic "
+            f"({', '.join(topic for _, topic in profile.quantity_topics)}) near the goal"
+        )
     return f"none of the {goals} goals gave an attempt: " + "; ".join(reasons)
 
 
@@ -482,36 +590,79 @@ def _topic_list(types: dict[str, str]) -> str:
 
 
 def _segment(
-    recording: Recording, profile: TopicProfile, streams: dict[str, _Stream]
+    recording: Recording,
+    profile: TopicProfile,
+    streams: dict[str, _Stream],
+    needs: _Needs | None = None,
 ) -> tuple[list[_Attempt], dict[str, int], int]:
     """The attempts (in their own frames), the skip counts, and the attempts lost to damage."""
+    needs = needs or _Needs()
     goals = streams[profile.goal_topic]
     detections = streams[profile.detections_topic]
     outcomes = streams[profile.outcome_topic]
     annotations = streams[profile.annotation_topic]
     attempts: list[_Attempt] = []
-    skipped: dict[str, Any] = dict.fromkeys(("outcome", "detection", "unknown"), 0)
+    skipped: dict[str, Any] = dict.fromkeys(("outcome", "detection", "unknown", "quantity"), 0)
     skipped["seen"] = {}  # unknown outcome string -> times seen
     damaged = 0
     never = np.iinfo(np.int64).max
     for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
         next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
+        previous_goal = goals.times[index - 1] if index else -1
         at = {
             "detection": detections.last_at_or_before(time),
             "outcome": outcomes.first_in(time, next_goal),
             "annotation": annotations.first_in(time, next_goal),
         }
-        streams_at = zip((detections, outcomes, annotations), at.values(), strict=True)
+        near = {
+            column: streams[topic].nearest_in(time, previous_goal, next_goal)
+            for column, topic in needs.quantities
+        }
+        quantity_streams = [streams[topic] for _, topic in needs.quantities]
+        streams_at = zip(
+            (detections, outcomes, annotations, *quantity_streams),
+            (*at.values(), *near.values()),
+            strict=True,
+        )
         if goal is LOST or any(i is not None and s.messages[i] is LOST for s, i in streams_at):
             damaged += 1
             continue
         try:
-            attempts.append(_attempt(recording, profile, streams, index, time, goal, at))
+            attempt = _attempt(recording, profile, streams, index, time, goal, at, needs)
+            attempt.quantities = _quantities(recording, streams, needs, near)
+            attempts.append(attempt)
         except _Skip as skip:
             skipped[skip.reason] += 1
             if skip.reason == "unknown":
                 skipped["seen"][skip.seen] = skipped["seen"].get(skip.seen, 0) + 1
     return attempts, skipped, damaged
+
+
+def _quantities(
+    recording: Recording, streams: dict[str, _Stream], needs: _Needs, near: dict[str, int | None]
+) -> dict[str, float]:
+    """Each quantity column's value (the ``data`` of its message); :class:`_Skip` when one has
+    no message near the goal, InputError for a message that is not a finite number."""
+    values = {}
+    for column, topic in needs.quantities:
+        i = near[column]
+        if i is None:
+            raise _Skip("quantity")
+        when = streams[topic].times[i]
+        try:
+            data = get_field(streams[topic].messages[i], "data")
+        except FieldError as error:
+            raise InputError(
+                recording.file_of(topic), f"{topic} at log time {when}: {error}"
+            ) from None
+        if isinstance(data, bool) or not isinstance(data, int | float) or not np.isfinite(data):
+            raise InputError(
+                recording.file_of(topic),
+                f"{topic} at log time {when}: field 'data' is not a finite number "
+                "(std_msgs/Float64 expected)",
+            )
+        values[column] = float(data)
+    return values
 
 
 def _attempt(
@@ -522,6 +673,7 @@ def _attempt(
     time: int,
     goal: Any,
     at: dict[str, int | None],
+    needs: _Needs | None = None,
 ) -> _Attempt:
     """One attempt from its goal and the indices of its messages in the other streams.
 
@@ -533,6 +685,8 @@ def _attempt(
     try:
         goal_frame = normalise_frame(str(get_field(goal, "header.frame_id")))
         gripper = np.array(vector(goal, "pose.position"))
+        angles = needs is not None and bool(needs.angles)
+        goal_rotation = quaternions(quaternion(goal, "pose.orientation")) if angles else None
         # Header stamps matter only for a transform (and some recorders leave them out).
         goal_stamp = stamp_ns(get_field(goal, "header"), time) if goal_frame != target else time
         if at["detection"] is None:
@@ -545,6 +699,7 @@ def _attempt(
         corners = _box_corners(array)
         if not len(corners):
             raise _Skip("detection")
+        box_rotations = _box_rotations(array) if angles else None
         if at["outcome"] is None:
             raise _Skip("outcome")
         outcomes = streams[profile.outcome_topic]
@@ -571,7 +726,19 @@ def _attempt(
         box_stamp=box_stamp,
         success=outcome,
         relations=relations,
+        goal_rotation=goal_rotation,
+        box_rotations=box_rotations,
     )
+
+
+def _box_rotations(array: Any):
+    """The detected boxes' centre orientations, ``(boxes,)`` rotations in the array's frame
+    (an unset all-zero quaternion is the identity)."""
+    orientations = [
+        quaternion(detection, "bbox.center.orientation")
+        for detection in get_field(array, "detections")
+    ]
+    return quaternions(np.array(orientations, dtype=float).reshape(-1, 4))
 
 
 def _box_corners(array: Any) -> np.ndarray:
@@ -632,9 +799,13 @@ def _to_profile_frame(
                 a = attempts[i]
                 if kind == "goal":
                     a.gripper = moved[k : k + 1].apply(a.gripper[None, None, :])[0, 0]
+                    if a.goal_rotation is not None:
+                        a.goal_rotation = moved.rotation[k] * a.goal_rotation
                 else:
                     flat = a.corners.reshape(1, -1, 3)
                     a.corners = moved[k : k + 1].apply(flat).reshape(a.corners.shape)
+                    if a.box_rotations is not None:
+                        a.box_rotations = moved.rotation[k] * a.box_rotations
     if problems and not salvage:
         first = min(problems)
         topic, why = problems[first]
@@ -704,14 +875,25 @@ def _read_transforms(
 
 
 def _experiences(
-    recording: Recording, profile: TopicProfile, attempts: list[_Attempt]
+    recording: Recording,
+    profile: TopicProfile,
+    attempts: list[_Attempt],
+    needs: _Needs | None = None,
 ) -> Experiences:
+    needs = needs or _Needs()
     n = len(attempts)
     boxes = np.empty((n, 6))
+    extra = {column: np.empty(n) for own, other, _ in needs.angles for column in (own, other)}
+    extra.update({column: np.empty(n) for column, _ in needs.quantities})
     for row, a in enumerate(attempts):
         low, high = a.corners.min(axis=1), a.corners.max(axis=1)  # (boxes, 3) each
         nearest = int(np.argmin(np.linalg.norm((low + high) / 2, axis=1)))
         boxes[row] = (*low[nearest], *high[nearest])
+        for own, other, axis in needs.angles:
+            extra[own][row] = rotation_about(a.goal_rotation, axis)[0]
+            extra[other][row] = rotation_about(a.box_rotations[nearest], axis)[0]
+        for column, value in a.quantities.items():
+            extra[column][row] = value
     experiences = Experiences(
         episode_id=np.array(
             [f"{recording.episode_prefix()}-{a.index:05d}" for a in attempts], dtype=object
@@ -728,5 +910,8 @@ def _experiences(
         synthetic=np.zeros(n, dtype=bool),
         source_episode_id=np.full(n, None, dtype=object),
         source=np.full(n, str(recording.source), dtype=object),
+        extra=extra,
     )
+    if needs.library is not None and needs.library.mode_rule is not None and n:
+        experiences = replace(experiences, mode=needs.library.modes_of(experiences))
     return concatenate([experiences])

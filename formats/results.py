@@ -36,14 +36,21 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
 def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     """The synthetic experiences of the corrections as a table, or as MCAP with a 3D scene per
     failed attempt (its grasp, x_f and the corrected grasp)."""
+    from dataclasses import replace
+
+    from execmodel.core.workflows import absolute_points
+
     from .experiences import experiences_to_table, synthetic_experiences
     from .outputs import write_synthetic_output
     from .scenes import attempt_scenes
 
     failures, corrections = corrected.failures.failures, corrected.corrections
-    centres = failures.centres
-    ok = corrections.ok
-    synthetic = synthetic_experiences(failures, corrections.corrected + centres, ok)
+    library, ok = corrected.failures.batch.library, corrections.ok
+    gripper, extra = library.raw_of(corrections.corrected, failures)
+    synthetic = synthetic_experiences(failures, gripper, ok)
+    if extra:  # an angle's or a scalar's corrected raw columns
+        columns = {**synthetic.extra, **{name: v[ok] for name, v in extra.items()}}
+        synthetic = replace(synthetic, extra=columns)
     words = corrected.words
     table = experiences_to_table(
         synthetic,
@@ -59,8 +66,9 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
         for word, made, why in zip(words, ok, corrections.reason, strict=True)
     ]
     found = np.asarray(corrected.diagnosed, dtype=bool).any(axis=1)
-    points = np.where(found[:, None], corrected.falsifying + centres, np.nan)
-    scenes = attempt_scenes(failures, frame, labels, points, corrections.corrected + centres)
+    falsifying = absolute_points(library, corrected.falsifying, failures)
+    points = np.where(found[:, None], falsifying, np.nan)
+    scenes = attempt_scenes(failures, frame, labels, points[:, :3], gripper)
     write_synthetic_output(target, table, scenes)
 
 
@@ -154,11 +162,12 @@ def diagnoses_for(
             f"made with model {others[0]}, not with this model ({model_id}); --force uses them "
             "anyway",
         )
+    from execmodel.core.workflows import relative_points
+
     rows = failures.failures
     row_of = {eid: i for i, eid in enumerate(records.episode_id.tolist())}
     diagnosed = np.zeros((len(rows), len(library.relations)), dtype=bool)
-    falsifying = np.zeros((len(rows), library.n_parameters))
-    centres = rows.centres
+    points = np.zeros((len(rows), library.n_parameters))
     for i, eid in enumerate(rows.episode_id.tolist()):
         if eid not in row_of:
             raise InputError(path, f"no diagnosis for failed episode {eid!r}")
@@ -167,8 +176,8 @@ def diagnoses_for(
             if name not in library.names:
                 raise InputError(path, f"row {row}: unknown relation {name!r}")
             diagnosed[i, library.index(name)] = True
-        falsifying[i] = records.falsifying[row] - centres[i]
-    return diagnosed, falsifying
+        points[i] = records.falsifying[row]
+    return diagnosed, relative_points(library, points, rows)
 
 
 def write_nightly(

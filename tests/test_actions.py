@@ -107,11 +107,12 @@ def test_the_handle_grasp_is_registered_under_its_action() -> None:
 
 def test_an_unknown_action_is_a_typed_error_naming_the_known_ones(toy) -> None:
     with pytest.raises(UnknownAction) as raised:
-        action_library("pull")
+        action_library("open_door")
     error = raised.value
     assert isinstance(error, KeyError) and isinstance(error, ValueError)
-    assert str(error) == "unknown action 'pull' (known: grasp_handle, poke)"
-    assert error.args[0] == str(error) and error.action == "pull"
+    known = "grasp_fridge_handle, grasp_handle, grasp_object, poke, pull"
+    assert str(error) == f"unknown action 'open_door' (known: {known})"
+    assert error.args[0] == str(error) and error.action == "open_door"
     assert str(pickle.loads(pickle.dumps(error))) == str(error)
     with pytest.raises(UnknownAction):
         action_library(["not", "hashable"])  # type: ignore[arg-type]
@@ -361,16 +362,12 @@ def test_parameters_state_a_kind_and_its_unit(make, message) -> None:
         make()
 
 
-def test_angles_and_scalars_can_be_declared_but_not_yet_related() -> None:
+def test_angles_and_scalars_can_be_declared() -> None:
     yaw, duration = Parameter.angle("yaw"), Parameter.scalar("duration")
     assert (yaw.kind, yaw.unit, yaw.axis, yaw.period) == ("angle", "rad", 2, 2 * math.pi)
     assert (duration.kind, duration.unit, duration.axis) == ("scalar", "s", None)
     declared = RelationLibrary("pull", (Parameter.position("x", 0), duration), (), ())
     assert declared.parameter_names == ("x", "duration")
-    with pytest.raises(NotImplementedError, match="duration"):
-        declared.box_half_sizes(BOX)
-    with pytest.raises(NotImplementedError, match="angle parameters"):
-        RelationLibrary("turn", (yaw,), (Relation("left", 0, (Bound(">", "centre"),), "l"),), ())
 
 
 @pytest.mark.parametrize(

@@ -270,3 +270,31 @@ def test_the_library_evaluates_on_the_worlds_raw_data() -> None:
     wanted = np.array([value for _, value in lib.paper_preconditions])
     holds = (values[:, [lib.index(n) for n in names]] == wanted).all(axis=1)
     assert holds[e.success].mean() > 0.9
+
+
+def test_the_diagnosis_finds_the_yaw_cause_of_turned_grasps() -> None:
+    """learn_model -> diagnose_failures on a session's failures (a development seed): the
+    grasps labelled turned are diagnosed with parallel_along_z."""
+    from execmodel.core.batch import FailureBatch
+    from execmodel.core.diagnosis import diagnose_failures
+    from execmodel.core.experiences import stream_keys
+    from execmodel.core.model import learn_model
+    from execmodel.core.settings import SearchParams
+    from execmodel.core.streams import FailureStreams
+
+    lib = GRASP_OBJECT
+    e = w.session_experiences(w.simulate_session(400, 1), START, PERIOD)
+    params, half_sizes = lib.parameters_of(e)
+    model = learn_model(lib, params, half_sizes, e.success, e.mode.tolist())
+    assert model.preconditions[""].values["parallel_along_z"] is True
+    failed = np.flatnonzero(e.failed)[:50]
+    failures = e.take(failed)
+    required, expected = model.precondition_masks(failures.mode.tolist())
+    batch = FailureBatch(
+        lib, params[failed], half_sizes[failed], model.thresholds, required, expected
+    )
+    search = SearchParams(sigma=model.sigma_anchor, runs=10, max_expansions=40)
+    found = diagnose_failures(batch, search, FailureStreams(0, stream_keys(failures), "diagnosis"))
+    turned = np.array(["parallel_along_z" in r for r in failures.failure_relations])
+    assert turned.sum() >= 12
+    assert found.relations[turned, lib.index("parallel_along_z")].mean() >= 0.9

@@ -9,7 +9,6 @@ import math
 
 import numpy as np
 import pytest
-
 from execmodel.core.actions import register, unregister
 from execmodel.core.batch import FailureBatch
 from execmodel.core.correction import correct_failures
@@ -328,11 +327,18 @@ def test_the_fast_diagnosis_of_a_yaw_matches_a_plain_algorithm_1(yaw, required, 
     found, update = plain_yaw_runs(
         batch.take(slice(0, 1)), sigma, k_max, runs, np.random.default_rng(5)
     )
-    np.testing.assert_allclose(fast.support.mean(axis=0), found.mean(axis=0), atol=0.08)
+
+    # Within 4 standard errors of the difference of two independent estimates.
+    def close(a: np.ndarray, b: np.ndarray) -> bool:
+        error = math.sqrt(np.var(a) / len(a) + np.var(b) / len(b))
+        return abs(np.mean(a) - np.mean(b)) <= 4 * error + 1e-3
+
     fast_update = wrap(fast.falsifying[:, YAW] - yaw, math.pi)
-    for statistic in (np.mean, lambda u: np.mean(np.abs(u)), lambda u: np.mean(u > 0)):
-        spread = max(np.std(update) / math.sqrt(runs) * 4, 0.02)
-        assert abs(statistic(fast_update) - statistic(update)) < max(spread, 0.06)
+    for j in range(len(OBJECT.relations)):
+        assert close(fast.support[:, j], found[:, j]), OBJECT.names[j]
+    assert close(fast_update, update)
+    assert close(np.abs(fast_update), np.abs(update))
+    assert close(fast_update > 0, update > 0)
     assert np.all((fast.falsifying[:, YAW] >= -HALF_PI) & (fast.falsifying[:, YAW] < HALF_PI))
 
 
