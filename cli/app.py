@@ -27,6 +27,7 @@ from execmodel.formats import summaries
 from execmodel.formats.errors import InputError
 
 from .options import (
+    ActionOption,
     AlphaOption,
     CandidatesOption,
     CorrectionAlphaOption,
@@ -58,6 +59,7 @@ from .options import (
     TableOutput,
 )
 from .wiring import (
+    action_of,
     begin,
     checked_model,
     execution,
@@ -119,7 +121,7 @@ def simulate(
             "--output", "-o", metavar="FILE", help="Log to write (.parquet or .mcap); may repeat."
         ),
     ],
-    episodes: Annotated[int, typer.Option(help="Number of grasp attempts.", metavar="N")] = 100,
+    episodes: Annotated[int, typer.Option(help="Number of attempts.", metavar="N")] = 100,
     seed: Seed = 0,
     policy: Annotated[
         str,
@@ -130,14 +132,16 @@ def simulate(
     handles_seed: Annotated[
         int | None,
         typer.Option(
-            min=0, help="Seed of the handles alone (same handles, other policy).", metavar="N"
+            min=0, help="Seed of the objects alone (same objects, other policy).", metavar="N"
         ),
     ] = None,
+    action: ActionOption = None,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
-    """Simulate HSR-like drawer-handle grasps, with ground-truth causes of failure.
+    """Simulate HSR-like attempts with ground-truth causes of failure: drawer-handle grasps,
+    or object grasps and drawer pulls with --action grasp_object|pull.
 
     Example: execmodel simulate -o session.parquet -o session.mcap --episodes 100 --seed 1
     """
@@ -146,26 +150,17 @@ def simulate(
     model_path = None if policy == "random" else Path(policy)
     for output in outputs:
         target(output, "session", [model_path] if model_path else [], force)
-    from execmodel.core import world
-    from execmodel.core.workflows import propose_grasps
-    from execmodel.formats.experiences import simulated_experiences
+    from execmodel.core.workflows import simulated_session
     from execmodel.formats.outputs import write_sessions
 
     from . import report
 
+    library = action_of(action)
     model = None if model_path is None else checked_model(model_path).model
-    policy_of = None if model is None else (lambda boxes, rng: propose_grasps(model, boxes, rng))
-    session = world.simulate_session(episodes, seed, handles_seed, policy_of)
-    experiences = simulated_experiences(
-        session.handles.detected_boxes,
-        session.commanded,
-        session.outcomes.success,
-        session.outcomes.failure_relations,
-        start_ns=SIMULATION_EPOCH_NS,
-        period_ns=30 * 10**9,
-        prefix=outputs[0].stem,
-    ).take(session.proposed)
-    others = [o for o, kept in zip(session.others, session.proposed, strict=True) if kept]
+    name = library.action if library else (model.action if model else "grasp_handle")
+    experiences, others = simulated_session(
+        name, episodes, seed, handles_seed, model, SIMULATION_EPOCH_NS, outputs[0].stem
+    )
     write_sessions(outputs, experiences, others)
     report.simulated(experiences, episodes, outputs)
     _emit_json(as_json, summaries.simulated(experiences, episodes, outputs))
@@ -278,6 +273,7 @@ def extract(
     logs: Logs,
     output: ExperiencesOutput,
     profile: ProfileOption = None,
+    action: ActionOption = None,
     salvage: SalvageFlag = False,
     jobs: JobsOption = 1,
     scheduler: SchedulerOption = None,
@@ -290,7 +286,9 @@ def extract(
     Example: execmodel extract /data/hsr/2026-12-13/ -o experiences.parquet
     """
     begin(quiet)
-    loaded = load_logs(logs, profile, salvage, execution(jobs, scheduler))
+    library = action_of(action)
+    name = library.action if library else None
+    loaded = load_logs(logs, profile, salvage, execution(jobs, scheduler), name)
     row_output(output, loaded.files, as_json, mcap=False, force=force)
     from execmodel.formats.outputs import write_experiences
 
@@ -307,6 +305,7 @@ def learn(
     output: ModelOutput,
     preconditions: PreconditionsOption = None,
     profile: ProfileOption = None,
+    action: ActionOption = None,
     salvage: SalvageFlag = False,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
@@ -317,7 +316,8 @@ def learn(
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
     begin(quiet)
-    loaded = load_logs(logs, profile, salvage)
+    chosen = action_of(action)
+    loaded = load_logs(logs, profile, salvage, action=chosen.action if chosen else None)
     target(output, "model", loaded.files, force)
     from execmodel.core.workflows import learn as learn_model
     from execmodel.core.workflows import library_of
@@ -326,7 +326,7 @@ def learn(
 
     from . import report
 
-    library = library_of(loaded.experiences, profile_of(profile).action)
+    library = chosen or library_of(loaded.experiences, profile_of(profile).action)
     given = parse_preconditions_option(preconditions, library)
     learned = learn_model(loaded.experiences, library, given, execution())
     report.left_out(learned.left_out, library.action)
@@ -646,6 +646,40 @@ def info(
         raise typer.Exit(2)
 
 
+def actions(
+    show: Annotated[
+        list[str] | None,
+        typer.Argument(metavar="[show NAME]", help="Print one library as TOML."),
+    ] = None,
+    quiet: QuietFlag = False,
+    as_json: JsonFlag = False,
+) -> None:
+    """The built-in actions (relation libraries): their parameters, relations and causes;
+    `actions show NAME` prints one as TOML, to edit into a library of your own (--action
+    FILE.toml).
+
+    Example: execmodel actions show grasp_object > my_grasp.toml
+    """
+    begin(quiet)
+    from execmodel.core.actions import ACTIONS, UnknownAction, action_library
+
+    from . import report
+
+    if show:
+        if len(show) != 2 or show[0] != "show":
+            raise InputError(None, "usage: execmodel actions [show NAME]")
+        from execmodel.formats.library_file import write_library_toml
+
+        try:
+            library = action_library(show[1])
+        except UnknownAction as error:
+            raise InputError(None, str(error)) from None
+        sys.stdout.write(write_library_toml(library))
+        return
+    report.actions(ACTIONS.values(), to_stdout=not as_json)
+    _emit_json(as_json, summaries.actions(ACTIONS.values()))
+
+
 #: What ``run`` writes into its folder, the model only when it learned one.
 NIGHTLY_OUTPUTS = ("model.json", "diagnoses.parquet", "corrections.parquet", "retrained.json")
 
@@ -724,6 +758,7 @@ def run(
 
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
 for _command in (
+    actions,
     info,
     extract,
     learn,

@@ -62,6 +62,15 @@ PreconditionsOption = Annotated[
         metavar="TEXT",
     ),
 ]
+ActionOption = Annotated[
+    str | None,
+    typer.Option(
+        "--action",
+        metavar="NAME|FILE.toml",
+        help="The action: a built-in (execmodel actions) or a relation library in TOML "
+        "(default: the logs' own action).",
+    ),
+]
 JsonFlag = Annotated[bool, typer.Option("--json", help="Print a JSON summary on stdout.")]
 ForceFlag = Annotated[
     bool, typer.Option("--force", help="Replace an existing output (its permissions are kept).")

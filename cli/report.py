@@ -330,6 +330,22 @@ def tuned(result, model, failures: int, output: Path) -> None:
     out.print(f"Wrote {output}")
 
 
+def actions(libraries, to_stdout: bool) -> None:
+    """``actions``: one row per built-in library."""
+    table = _table("Actions")
+    for name in ("action", "parameters", "relations", "causes"):
+        table.add_column(name)
+    for library in libraries:
+        parameters = ", ".join(f"{p.name} ({p.unit})" for p in library.parameters)
+        table.add_row(
+            library.action,
+            parameters,
+            ", ".join(library.names),
+            ", ".join(library.cause_names),
+        )
+    (_stdout_report() if to_stdout else out).print(table)
+
+
 def described(descriptions: list[dict], to_stdout: bool = False) -> None:
     """``info``: a few lines per file, and a topic table for recordings.
 

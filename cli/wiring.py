@@ -15,6 +15,7 @@ from . import report
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
     from execmodel.core.execution import Execution
     from execmodel.core.experiences import Experiences
+    from execmodel.core.relations import RelationLibrary
     from execmodel.core.workflows import SearchOptions
     from execmodel.formats.model_file import ModelFile
     from execmodel.formats.profile import TopicProfile
@@ -32,11 +33,34 @@ def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
     return Execution(Workers(jobs=jobs, scheduler=scheduler), report.progress)
 
 
-def profile_of(path: Path | None) -> TopicProfile:
-    """The built-in hsr-handle-grasp profile, or the user's TOML profile."""
-    from execmodel.formats.profile import HSR_HANDLE_GRASP, read_profile
+def profile_of(path: Path | None, action: str | None = None) -> TopicProfile:
+    """The user's TOML profile, or the built-in profile of ``action`` (None: hsr-handle-grasp)."""
+    from execmodel.formats.profile import HSR_HANDLE_GRASP, profile_of_action, read_profile
 
-    return HSR_HANDLE_GRASP if path is None else read_profile(path)
+    if path is not None:
+        return read_profile(path)
+    return HSR_HANDLE_GRASP if action is None else profile_of_action(action)
+
+
+def action_of(text: str | None) -> RelationLibrary | None:
+    """``--action``: a built-in library by name, or a relation library in TOML (registered
+    under its action name); None when not given."""
+    if text is None:
+        return None
+    from execmodel.core.actions import UnknownAction, action_library, register
+
+    if text.endswith(".toml") or Path(text).is_file():
+        from execmodel.formats.library_file import read_library_toml
+
+        library = read_library_toml(Path(text))
+        try:
+            return register(library)
+        except ValueError as error:
+            raise InputError(text, str(error)) from None
+    try:
+        return action_library(text)
+    except UnknownAction as error:
+        raise InputError(None, f"--action: {error}") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,12 +75,16 @@ class LoadedLogs:
 
 
 def load_logs(
-    logs: Sequence[Path], profile: Path | None, salvage: bool, where: Execution | None = None
+    logs: Sequence[Path],
+    profile: Path | None,
+    salvage: bool,
+    where: Execution | None = None,
+    action: str | None = None,
 ) -> LoadedLogs:
     """Experiences from LOG... (Parquet and recordings) with a profile; what was skipped, copied
     or passed over is reported on stderr. Files named directly are checked first, as reading
     would (missing, a result of ours, a pipe, no log), before the readers are imported."""
-    chosen = profile_of(profile)
+    chosen = profile_of(profile, action)
     from execmodel.formats.inputs import expand_inputs
     from execmodel.formats.log_formats import sniff_format
 

@@ -137,3 +137,33 @@ def stream_keys(experiences: Experiences) -> tuple[str, ...]:
     stamps = experiences.stamp.astype("datetime64[ns]").astype("int64").tolist()
     ids = experiences.episode_id.tolist()
     return tuple(f"{t}|{episode_key(str(e))}" for t, e in zip(stamps, ids, strict=True))
+
+
+def simulated_experiences(
+    detected_boxes: np.ndarray,
+    commanded: np.ndarray,
+    success: np.ndarray,
+    failure_relations: Sequence[tuple[str, ...]],
+    start_ns: int,
+    period_ns: int,
+    prefix: str = "sim",
+) -> Experiences:
+    """Experience rows for simulated attempts, one every ``period_ns`` from ``start_ns``."""
+    n = len(success)
+    return Experiences(
+        episode_id=np.array([f"{prefix}-{i:05d}" for i in range(n)], dtype=object),
+        stamp=(start_ns + period_ns * np.arange(n, dtype=np.int64)).astype("datetime64[ns]"),
+        action=np.full(n, "grasp_handle", dtype=object),
+        object_type=np.full(n, "DrawerHandle", dtype=object),
+        gripper=np.asarray(commanded, dtype=float),
+        boxes=np.asarray(detected_boxes, dtype=float),
+        success=np.asarray(success, dtype=bool),
+        labelled=np.ones(n, dtype=bool),
+        mode=np.full(n, "", dtype=object),
+        failure_relations=tuple(
+            None if s else tuple(r) for s, r in zip(success, failure_relations, strict=True)
+        ),
+        synthetic=np.zeros(n, dtype=bool),
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, "", dtype=object),
+    )

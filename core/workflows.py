@@ -536,6 +536,59 @@ def nightly(
 
 
 # --------------------------------------------------------------------------------------------
+# simulate
+# --------------------------------------------------------------------------------------------
+
+
+def simulated_session(
+    action: str,
+    episodes: int,
+    seed: int,
+    objects_seed: int | None,
+    model: ExecutionModel | None,
+    start_ns: int,
+    prefix: str,
+) -> tuple[Experiences, list]:
+    """``simulate``: a session of the simulated world of ``action`` (the drawer handle, the
+    object grasp or the pull), with the random policy or ``model``'s proposals; returns its
+    experiences (one attempt every 30 s from ``start_ns``) and, for the handle world, the other
+    detected boxes of each attempt (the recording's clutter)."""
+    period = 30 * 10**9
+    if action == "grasp_handle":
+        from . import world
+        from .experiences import simulated_experiences
+
+        def policy(boxes, rng):
+            return propose_grasps(model, boxes, rng)
+
+        session = world.simulate_session(
+            episodes, seed, objects_seed, None if model is None else policy
+        )
+        outcomes = session.outcomes
+        rows = simulated_experiences(
+            session.handles.detected_boxes,
+            session.commanded,
+            outcomes.success,
+            outcomes.failure_relations,
+            start_ns=start_ns,
+            period_ns=period,
+            prefix=prefix,
+        ).take(session.proposed)
+        others = [o for o, kept in zip(session.others, session.proposed, strict=True) if kept]
+        return rows, others
+    if model is not None:
+        raise DataError(None, f"the simulated {action} world runs the random policy only")
+    if action == "grasp_object":
+        from . import world_object as simulated
+    elif action == "pull":
+        from . import world_pull as simulated
+    else:
+        raise DataError(None, f"no simulated world for the {action} action")
+    session = simulated.simulate_session(episodes, seed, objects_seed)
+    return simulated.session_experiences(session, start_ns, period, prefix), []
+
+
+# --------------------------------------------------------------------------------------------
 # predict, sample
 # --------------------------------------------------------------------------------------------
 
@@ -725,6 +778,7 @@ __all__ = [
     "relation_names",
     "retrain",
     "score",
+    "simulated_session",
     "search_settings",
     "sweep",
     "tune",

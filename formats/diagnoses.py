@@ -274,8 +274,7 @@ def diagnosis_rows(
     from execmodel.core.workflows import absolute_points
 
     absolute = absolute_points(library, diagnoses.falsifying, failures)
-    params = library.box_relative(failures.gripper, failures.boxes)
-    half_sizes = library.box_half_sizes(failures.boxes)
+    params, half_sizes = library.parameters_of(failures)
     relations, support, standing, explanation = [], [], [], []
     for i in range(len(failures)):
         picked = np.flatnonzero(diagnoses.relations[i])

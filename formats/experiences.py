@@ -133,7 +133,11 @@ def _fail(path: Path, column: str, row: int | None, problem: str) -> InputError:
 
 
 def _column(table: pa.Table, path: Path, name: str) -> pa.ChunkedArray:
-    expected = SCHEMA.field(name)
+    expected = (
+        SCHEMA.field(name)
+        if name in SCHEMA.names
+        else pa.field(name, pa.float64(), nullable=False)  # another action's box column
+    )
     if name not in table.column_names:
         raise _fail(path, name, None, "missing")
     column = table.column(name)
@@ -378,7 +382,7 @@ def experiences_to_table(
         "synthetic": pa.array(e.synthetic.tolist(), pa.bool_()),
         "source_episode_id": pa.array(e.source_episode_id.tolist(), pa.string()),
     }
-    fields = list(SCHEMA if layout.box == BOX_COLUMNS else schema_of(layout))
+    fields = list(SCHEMA if layout.box == BOX_COLUMNS else schema_of(replace(layout, extra=())))
     for name in ordered:
         columns[name] = pa.array(np.asarray(own[name], dtype=float), pa.float64())
         fields.append(pa.field(name, pa.float64(), nullable=False))
@@ -526,36 +530,6 @@ def synthetic_experiences(
         extra=extra,
     )
     return synthetic
-
-
-def simulated_experiences(
-    detected_boxes: np.ndarray,
-    commanded: np.ndarray,
-    success: np.ndarray,
-    failure_relations: Sequence[tuple[str, ...]],
-    start_ns: int,
-    period_ns: int,
-    prefix: str = "sim",
-) -> Experiences:
-    """Experience rows for simulated attempts, one every ``period_ns`` from ``start_ns``."""
-    n = len(success)
-    return Experiences(
-        episode_id=np.array([f"{prefix}-{i:05d}" for i in range(n)], dtype=object),
-        stamp=(start_ns + period_ns * np.arange(n, dtype=np.int64)).astype("datetime64[ns]"),
-        action=np.full(n, "grasp_handle", dtype=object),
-        object_type=np.full(n, "DrawerHandle", dtype=object),
-        gripper=np.asarray(commanded, dtype=float),
-        boxes=np.asarray(detected_boxes, dtype=float),
-        success=np.asarray(success, dtype=bool),
-        labelled=np.ones(n, dtype=bool),
-        mode=np.full(n, "", dtype=object),
-        failure_relations=tuple(
-            None if s else tuple(r) for s, r in zip(success, failure_relations, strict=True)
-        ),
-        synthetic=np.zeros(n, dtype=bool),
-        source_episode_id=np.full(n, None, dtype=object),
-        source=np.full(n, "", dtype=object),
-    )
 
 
 def proposal_experiences(

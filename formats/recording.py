@@ -20,8 +20,9 @@ experiences through a topic profile:
   its axis, in the profile frame, of the goal pose's orientation (the gripper's:
   ``gripper_yaw``) and of the chosen box's centre orientation (the object's: ``object_yaw``),
   radians in (-π, π]; a scalar's column is the ``data`` of the message on its
-  ``quantity_topics`` topic nearest the goal's log time after the previous goal and before the
-  next (a goal without one is skipped and counted, ``without_quantity``). An action whose
+  ``quantity_topics`` topic nearest the goal's log time, of those nearer to it than to the
+  previous or the next goal (halfway between two goals: the later one's); a goal without one
+  is skipped and counted, ``without_quantity``. An action whose
   library makes its modes of a quantity (``mode_rule``) gets them as the rows' ``mode``.
 """
 
@@ -247,14 +248,14 @@ class _Stream:
         i = bisect.bisect_right(self.times, time) - 1
         return i if i >= 0 else None
 
-    def nearest_in(self, time: int, after: int, before: int) -> int | None:
-        """The message nearest ``time`` with ``after < t < before`` (the earlier of two as
+    def nearest_in(self, time: int, start: int, end: int) -> int | None:
+        """The message nearest ``time`` with ``start <= t < end`` (the earlier of two as
         near), or None."""
         i = bisect.bisect_left(self.times, time)
         found = []
-        if i < len(self.times) and self.times[i] < before:
+        if i < len(self.times) and self.times[i] < end:
             found.append(i)
-        if i > 0 and self.times[i - 1] > after:
+        if i > 0 and self.times[i - 1] >= start:
             found.append(i - 1)
         if not found:
             return None
@@ -608,14 +609,16 @@ def _segment(
     never = np.iinfo(np.int64).max
     for index, (time, goal) in enumerate(zip(goals.times, goals.messages, strict=True)):
         next_goal = goals.times[index + 1] if index + 1 < len(goals.times) else never
-        previous_goal = goals.times[index - 1] if index else -1
+        # A quantity's message belongs to the goal it is nearest (halfway: the later goal).
+        start = (goals.times[index - 1] + time + 1) // 2 if index else -1
+        end = (time + next_goal + 1) // 2 if next_goal != never else never
         at = {
             "detection": detections.last_at_or_before(time),
             "outcome": outcomes.first_in(time, next_goal),
             "annotation": annotations.first_in(time, next_goal),
         }
         near = {
-            column: streams[topic].nearest_in(time, previous_goal, next_goal)
+            column: streams[topic].nearest_in(time, start, end)
             for column, topic in needs.quantities
         }
         quantity_streams = [streams[topic] for _, topic in needs.quantities]

@@ -200,3 +200,20 @@ def nightly(done, experiences: int, skipped, targets: Mapping[str, Path]) -> dic
         "skipped": dict(skipped),
         "outputs": [str(t) for t in targets.values()],
     }
+
+
+def actions(libraries) -> dict[str, Any]:
+    """``actions --json``: each library's parameters (name, kind, unit), relations and causes."""
+    return {
+        "actions": [
+            {
+                "action": library.action,
+                "parameters": [
+                    {"name": p.name, "kind": p.kind, "unit": p.unit} for p in library.parameters
+                ],
+                "relations": list(library.names),
+                "causes": list(library.cause_names),
+            }
+            for library in libraries
+        ]
+    }

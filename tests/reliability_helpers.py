@@ -18,7 +18,7 @@ def process_env() -> dict[str, str]:
 
 def small_experiences():
     """Three simulated attempts (one success, two failures), as our own writers take them."""
-    from execmodel.formats.experiences import simulated_experiences
+    from execmodel.core.experiences import simulated_experiences
 
     boxes = np.array([[0.70, -0.06, 0.53, 0.72, 0.07, 0.56]] * 3)
     gripper = boxes[:, :3] + 0.01

@@ -142,7 +142,11 @@ def object_events(m: Messages) -> list[tuple[str, int, str, object]]:
         decoy = tuple(c + d for c, d in zip(centre, DECOY_OFFSET, strict=True))
         boxes = [(decoy, size, DECOY_YAW), (centre, size, yaw)]
         events += [
-            ("/object_detector/detections", t - 500_000_000, *m.detections(t - 500_000_000, "odom", boxes)),
+            (
+                "/object_detector/detections",
+                t - 500_000_000,
+                *m.detections(t - 500_000_000, "odom", boxes),
+            ),
             ("/grasp_object/goal_pose", t, *m.goal(t, "odom", goal, goal_yaw)),
             ("/grasp_object/outcome", t + 2 * 10**9, *m.string(outcome)),
         ]
@@ -193,7 +197,9 @@ def write_rosbag2(folder: Path, make, storage: StoragePlugin) -> Path:
         connections = {}
         for topic, time, typename, message in _fix_stamps(make(m)):
             if topic not in connections:
-                connections[topic] = writer.add_connection(topic, typename, **m.definition(typename))
+                connections[topic] = writer.add_connection(
+                    topic, typename, **m.definition(typename)
+                )
             writer.write(connections[topic], time, m.serialize(typename, message))
     return folder
 
@@ -372,7 +378,7 @@ def test_a_pull_goal_without_a_quantity_near_it_is_skipped_and_counted(tmp_path)
         return events[:first] + events[first + 1 :]
 
     read = read_logs([write_bag(tmp_path / "pulls.bag", first_distance_missing)])
-    # the first goal's nearest distance (after no previous goal, before the next) is gone
+    # the first goal's distance is gone; the second goal's, just before it, is nearer to it
     assert len(read.experiences) == len(PULL_ATTEMPTS) - 1
     (report,) = read.reports
     assert report.skipped()["without_quantity"] == 1
