@@ -258,7 +258,7 @@ def evaluate(
 
     from . import report
 
-    library = library_of(loaded.experiences, profile_of(profile).action)
+    library = library_of(loaded.experiences)
     records = read_diagnoses_file(diagnoses_path, library)
     annotated = annotations_of(loaded.experiences)
     if not annotated:
@@ -326,7 +326,7 @@ def learn(
 
     from . import report
 
-    library = chosen or library_of(loaded.experiences, profile_of(profile).action)
+    library = chosen or library_of(loaded.experiences)
     given = parse_preconditions_option(preconditions, library)
     learned = learn_model(loaded.experiences, library, given, execution())
     report.left_out(learned.left_out, library.action)
@@ -734,8 +734,7 @@ def run(
     from . import report
 
     given = None if model_path is None else checked_model(model_path)
-    action = profile_of(profile).action
-    library = given.model.library if given else library_of(loaded.experiences, action)
+    library = given.model.library if given else library_of(loaded.experiences)
     chosen = None if given else parse_preconditions_option(preconditions, library)
     done = nightly(
         loaded.experiences,

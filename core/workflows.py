@@ -60,18 +60,17 @@ def of_action(experiences: Experiences, action: str) -> OfAction:
     return OfAction(experiences.take(mine), counts)
 
 
-def library_of(experiences: Experiences, preferred: str) -> RelationLibrary:
-    """The relation library of the experiences' action: the only one they hold, or
-    ``preferred`` (a profile's action) among several; an action without a library, or several
-    without ``preferred`` among them, is a DataError."""
+def library_of(experiences: Experiences, default: str = "grasp_handle") -> RelationLibrary:
+    """The relation library of the experiences' action (``default`` when they hold no row);
+    an action without a library, or several actions, is a DataError naming them."""
     actions = sorted(set(experiences.action.tolist()))
-    if len(actions) == 1 or (actions and preferred in actions):
-        name = actions[0] if len(actions) == 1 else preferred
-    elif not actions:
-        name = preferred
-    else:
+    if len(actions) > 1:
         source = str(experiences.source[0])
-        raise DataError(source, f"the logs hold several actions ({', '.join(actions)})")
+        raise DataError(
+            source,
+            f"the logs hold several actions ({', '.join(actions)}): choose one with --action",
+        )
+    name = actions[0] if actions else default
     try:
         return action_library(name)
     except KeyError as error:

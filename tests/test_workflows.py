@@ -52,7 +52,7 @@ def experiences() -> Experiences:
 
 @pytest.fixture(scope="module")
 def learned(experiences):
-    library = W.library_of(experiences, "grasp_handle")
+    library = W.library_of(experiences)
     return W.learn(experiences, library)
 
 
@@ -75,9 +75,8 @@ def test_library_of_names_the_unknown_action_and_several_actions(experiences) ->
     with pytest.raises(DataError, match="place_object"):
         W.library_of(_experiences(5, 4, "place_object"), "grasp_handle")
     mixed = _concat(experiences, _experiences(5, 4, "place_object"))
-    assert W.library_of(mixed, "grasp_handle").action == "grasp_handle"
-    with pytest.raises(DataError, match="several actions"):
-        W.library_of(mixed, "open_door")
+    with pytest.raises(DataError, match="several actions .grasp_handle, place_object.: choose"):
+        W.library_of(mixed)
 
 
 def test_search_settings_take_the_models_tuned_values_unless_given(learned) -> None:
@@ -111,7 +110,7 @@ def test_a_failures_diagnosis_does_not_depend_on_the_others(experiences, learned
 
 
 def test_nightly_is_the_composition_of_learn_diagnose_correct_retrain(experiences) -> None:
-    library = W.library_of(experiences, "grasp_handle")
+    library = W.library_of(experiences)
     night = W.nightly(experiences, library, seed=2)
     model = W.learn(experiences, library).model
     found = W.diagnose(model, experiences, W.PAPER_SEARCH, seed=2)
