@@ -5,7 +5,7 @@
                                           [--formats mcap,bag,db3]
 
 Writes (into a temporary folder, deleted afterwards) the same session three ways, each by
-rosbags (the independent writer of tests/mcap_fixtures.py): a rosbag2 folder with MCAP storage,
+rosbags (the independent writer of tests/fixtures/mcap_fixtures.py): a rosbag2 folder with MCAP storage,
 a ROS 1 .bag, and a rosbag2 folder with sqlite3 storage. Each holds --frames sensor_msgs/Image
 frames (rgb8, 1920x1080 = 6.2 MB each by default) on /camera/image_raw, interleaved in time with
 a grasp session of --attempts attempts on the hsr-handle-grasp topics, whose goals are in `odom`
@@ -32,7 +32,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 sys.path.insert(0, str(Path(__file__).parent))
 
-import mcap_fixtures as F  # noqa: E402
+from fixtures import mcap_fixtures as F  # noqa: E402
 from _cli import measured as execmodel_measured  # noqa: E402
 from rosbags.rosbag1 import Writer as Ros1Writer  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin  # noqa: E402
