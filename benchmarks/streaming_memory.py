@@ -32,8 +32,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 sys.path.insert(0, str(Path(__file__).parent))
 
-from fixtures import mcap_fixtures as F  # noqa: E402
 from _cli import measured as execmodel_measured  # noqa: E402
+from fixtures import mcap_fixtures as F  # noqa: E402
 from rosbags.rosbag1 import Writer as Ros1Writer  # noqa: E402
 from rosbags.rosbag2 import StoragePlugin  # noqa: E402
 from rosbags.typesys import get_types_from_msg  # noqa: E402
