@@ -6,8 +6,9 @@
 
 Writes (into a temporary folder, deleted afterwards) the same session three ways, each by
 rosbags (the independent writer of tests/fixtures/mcap_fixtures.py): a rosbag2 folder with
-MCAP storage, a ROS 1 .bag, and a rosbag2 folder with sqlite3 storage. Each holds --frames sensor_msgs/Image
-frames (rgb8, 1920x1080 = 6.2 MB each by default) on /camera/image_raw, interleaved in time with
+MCAP storage, a ROS 1 .bag, and a rosbag2 folder with sqlite3 storage. Each holds --frames
+sensor_msgs/Image frames (rgb8, 1920x1080 = 6.2 MB each by default) on /camera/image_raw,
+interleaved in time with
 a grasp session of --attempts attempts on the hsr-handle-grasp topics, whose goals are in `odom`
 and whose detections are in a camera frame, so every attempt goes through the transform tree:
 /tf carries odom -> base_link at --tf-rate Hz, /tf_static base_link -> camera once. Then runs
