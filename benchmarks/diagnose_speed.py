@@ -2,6 +2,7 @@
 against the plain per-sample Algorithm 1 of tests/test_diagnosis_oracle.py.
 
     python benchmarks/diagnose_speed.py [--failures 2000] [--repeat 3] [--plain-failures 50]
+        [--action grasp_handle|grasp_object|pull]
 
 Prints the wall time of the whole command (process start, reading, diagnosis, writing), the best
 of --repeat runs, and the time per failure; then the time per failure of the plain
@@ -9,7 +10,9 @@ implementation (the test's oracle: one sample after the other, n runs and the α
 failure) on the first --plain-failures of the same failures, with the same model, R_q, Σ and
 settings, and the ratio of the two per-failure times. The paper's implementation needs about
 0.9 s per failure on this project's machines; the target is at most 0.95 ms per failure
-(1,000 times faster).
+(1,000 times faster). With --action grasp_object or pull, the session is of that action's
+simulated world, learned with its library's hand-set preconditions; the plain implementation
+is the handle grasp's alone, so it is not timed then.
 """
 
 from __future__ import annotations
@@ -24,6 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(ROOT / "tests"))  # the plain Algorithm 1: tests/test_diagnosis_oracle.py
 from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+
+#: About this share of random-policy attempts fail in each simulated world.
+FAILING = {"grasp_handle": 0.8, "grasp_object": 0.55, "pull": 0.6}
 
 
 def plain_ms_per_failure(log: Path, model_path: Path, failures: int, seed: int) -> tuple:
@@ -69,15 +75,35 @@ def main() -> None:
     parser.add_argument(
         "--plain-failures", type=int, default=50, help="failures for the plain implementation"
     )
+    parser.add_argument(
+        "--action", choices=sorted(FAILING), default="grasp_handle", help="the simulated world"
+    )
     args = parser.parse_args()
+    from execmodel.core.actions import action_library
+
+    preconditions = ",".join(
+        f"{n}={int(v)}" for n, v in action_library(args.action).paper_preconditions
+    )
+    if args.action == "grasp_handle":
+        preconditions = PAPER_PRECONDITIONS
     with tempfile.TemporaryDirectory() as folder:
         work = Path(folder)
         log = work / "session.parquet"
-        # About 86% of random-policy attempts fail; simulate enough for the requested failures.
-        episodes = int(args.failures / 0.8)
-        sim = execmodel("simulate", "-o", str(log), "--episodes", str(episodes), "--seed", "1")
+        # Simulate enough random-policy attempts for the requested failures.
+        episodes = int(args.failures / FAILING[args.action])
+        sim = execmodel(
+            "simulate",
+            "--action",
+            args.action,
+            "-o",
+            str(log),
+            "--episodes",
+            str(episodes),
+            "--seed",
+            "1",
+        )
         model = str(work / "model.json")
-        execmodel("learn", str(log), "-o", model, "--preconditions", PAPER_PRECONDITIONS)
+        execmodel("learn", str(log), "-o", model, "--preconditions", preconditions)
         times = []
         for _ in range(args.repeat):
             start = time.perf_counter()
@@ -90,14 +116,19 @@ def main() -> None:
                 str(work / "diagnoses.parquet"),
             )
             times.append(time.perf_counter() - start)
-        plain_ms, plain_n = plain_ms_per_failure(log, work / "model.json", args.plain_failures, 0)
+        plain = None
+        if args.action == "grasp_handle":
+            plain = plain_ms_per_failure(log, work / "model.json", args.plain_failures, 0)
     best = min(times)
     ours_ms = 1000 * best / result["failures"]
-    print(f"attempts simulated:     {sim['episodes']}")
+    print(f"attempts simulated:     {sim['episodes']} ({args.action})")
     print(f"failures diagnosed:     {result['failures']} ({result['diagnosed']} with a diagnosis)")
     print("settings:               n=50, alpha=0.8, k_max=200, Σ=anchor, r=0.05")
     print(f"CLI wall time (best):   {best:.2f} s   (all: {', '.join(f'{t:.2f}' for t in times)})")
     print(f"per failure:            {ours_ms:.2f} ms")
+    if plain is None:
+        return
+    plain_ms, plain_n = plain
     print(f"plain Algorithm 1:      {plain_ms:.0f} ms per failure ({plain_n} failures, in process)")
     print(f"ratio plain / ours:     {plain_ms / ours_ms:.0f}×")
 

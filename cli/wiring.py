@@ -42,6 +42,12 @@ def profile_of(path: Path | None, action: str | None = None) -> TopicProfile:
     return HSR_HANDLE_GRASP if action is None else profile_of_action(action)
 
 
+def recording_profile(path: Path | None, action: str | None) -> TopicProfile | None:
+    """The profile recordings are read with: the user's, the built-in one of ``--action``, or
+    None: each recording's own built-in profile, by the goal topic it holds."""
+    return None if path is None and action is None else profile_of(path, action)
+
+
 def action_of(text: str | None) -> RelationLibrary | None:
     """``--action``: a built-in library by name, or a relation library in TOML (registered
     under its action name); None when not given."""
@@ -84,7 +90,7 @@ def load_logs(
     """Experiences from LOG... (Parquet and recordings) with a profile; what was skipped, copied
     or passed over is reported on stderr. Files named directly are checked first, as reading
     would (missing, a result of ours, a pipe, no log), before the readers are imported."""
-    chosen = profile_of(profile, action)
+    chosen = recording_profile(profile, action)
     from execmodel.formats.inputs import expand_inputs
     from execmodel.formats.log_formats import sniff_format
 

@@ -27,7 +27,8 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
     from .outputs import write_diagnoses_output
     from .scenes import attempt_scenes
 
-    falsifying = np.array(rows.falsifying, dtype=float)
+    library = failures.batch.library
+    falsifying = np.array(rows.falsifying, dtype=float)[:, positions_of(library)]
     falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
     scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
     write_diagnoses_output(target, rows.table(), scenes)
@@ -36,8 +37,6 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
 def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     """The synthetic experiences of the corrections as a table, or as MCAP with a 3D scene per
     failed attempt (its grasp, x_f and the corrected grasp)."""
-    from dataclasses import replace
-
     from execmodel.core.workflows import absolute_points
 
     from .experiences import experiences_to_table, synthetic_experiences
@@ -47,10 +46,7 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     failures, corrections = corrected.failures.failures, corrected.corrections
     library, ok = corrected.failures.batch.library, corrections.ok
     gripper, extra = library.raw_of(corrections.corrected, failures)
-    synthetic = synthetic_experiences(failures, gripper, ok)
-    if extra:  # an angle's or a scalar's corrected raw columns
-        columns = {**synthetic.extra, **{name: v[ok] for name, v in extra.items()}}
-        synthetic = replace(synthetic, extra=columns)
+    synthetic = synthetic_experiences(failures, gripper, ok, extra or None)
     words = corrected.words
     table = experiences_to_table(
         synthetic,
@@ -67,9 +63,14 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     ]
     found = np.asarray(corrected.diagnosed, dtype=bool).any(axis=1)
     falsifying = absolute_points(library, corrected.falsifying, failures)
-    points = np.where(found[:, None], falsifying, np.nan)
-    scenes = attempt_scenes(failures, frame, labels, points[:, :3], gripper)
+    points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
+    scenes = attempt_scenes(failures, frame, labels, points, gripper)
     write_synthetic_output(target, table, scenes)
+
+
+def positions_of(library: RelationLibrary) -> list[int]:
+    """The columns of the parameters that are positions: what a 3D scene draws."""
+    return [p for p, parameter in enumerate(library.parameters) if parameter.kind == "position"]
 
 
 def write_predictions(target: Path, scores: Scores) -> None:

@@ -288,6 +288,8 @@ def test_a_toy_model_is_diagnosed_and_its_table_is_named_after_its_parameters(
 
 
 def test_a_model_file_of_an_unregistered_action_is_refused(tmp_path) -> None:
+    import json
+
     from execmodel.formats.errors import InputError
     from execmodel.formats.model_file import read_model, write_model
 
@@ -296,8 +298,13 @@ def test_a_model_file_of_an_unregistered_action_is_refused(tmp_path) -> None:
         write_model(tmp_path / "poke.json", _toy_model(TOY), {})
     finally:
         unregister("poke")
+    # A model of a library that is not built in carries it; without it, the action is unknown.
+    document = json.loads((tmp_path / "poke.json").read_text())
+    assert "library" in document
+    del document["library"]
+    (tmp_path / "bare.json").write_text(json.dumps(document))
     with pytest.raises(InputError, match="unknown action 'poke'"):
-        read_model(tmp_path / "poke.json")
+        read_model(tmp_path / "bare.json")
 
 
 def test_the_handle_grasp_diagnoses_schema_is_unchanged() -> None:

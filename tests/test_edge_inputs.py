@@ -316,7 +316,10 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
         "learn": job(*learn, "s.parquet", "-o", "m.json"),
         "learn_modes": job(*learn, "modes.parquet", "-o", "modes.json"),
         "learn_place": job(*learn, "place.parquet", "-o", "place.json"),
-        "learn_mixed": job(*learn, "s.parquet", "place.parquet", "-o", "mixed.json"),
+        "learn_mixed": job(
+            *learn, "s.parquet", "place.parquet", "--action", "grasp_handle", "-o", "mixed.json"
+        ),
+        "learn_mixed_unchosen": job(*learn, "s.parquet", "place.parquet", "-o", "unchosen.json"),
         "learn_all_failed": job(*learn, "all_failed.parquet", "-o", "all_failed.json"),
         "learn_flat_y": job(*learn, "flat_y.parquet", "-o", "flat_y.json"),
         "learn_twice": job(*learn, "s.parquet", "./sub/../s.parquet", "-o", "twice.json"),
@@ -434,6 +437,11 @@ def test_learn_on_other_action_only_has_nothing_to_learn(runs: Runs) -> None:
     # The logs' own action has no relation library: the line names it and the known ones.
     assert "place_object" in line and "grasp_handle" in line, line
     assert not runs.path("place.json").exists()
+
+
+def test_learn_on_several_actions_asks_which(runs: Runs) -> None:
+    line = runs.error("learn_mixed_unchosen")
+    assert "grasp_handle, place_object" in line and "--action" in line, line
 
 
 def test_learn_and_diagnose_leave_other_actions_out(runs: Runs) -> None:
