@@ -89,7 +89,8 @@ class Counts:
     corrected: int = 0
     executions: int = 0
     executed_successes: int = 0
-    per_cause: dict = field(default_factory=dict)  # cause -> [truth, found]
+    #: cause -> [truth, found, truth alone (the failure's only cause), found alone]
+    per_cause: dict = field(default_factory=dict)
     fp_by_relation: dict = field(default_factory=dict)
     #: cause -> [false positives, of them with the cause's first relation already violated at
     #: the logged parameters (the diagnoses' already_violated)]
@@ -101,7 +102,7 @@ class Counts:
                 mine = getattr(self, name)
                 for k, v in value.items():
                     if isinstance(v, list):
-                        old = mine.setdefault(k, [0, 0])
+                        old = mine.setdefault(k, [0] * len(v))
                         mine[k] = [a + b for a, b in zip(old, v, strict=True)]
                     else:
                         mine[k] = mine.get(k, 0) + v
@@ -155,9 +156,12 @@ def cause_level(action: str, log: Path, diagnoses: Path, session, counts: Counts
         counts.key_truth += key in truth
         counts.key_correct += key in truth and key in got
         for cause in truth:
-            tally = counts.per_cause.setdefault(cause, [0, 0])
+            tally = counts.per_cause.setdefault(cause, [0, 0, 0, 0])
+            alone = len(truth) == 1
             tally[0] += 1
             tally[1] += cause in got
+            tally[2] += alone
+            tally[3] += alone and cause in got
         for cause in got - truth:
             tally = counts.fp_causes.setdefault(cause, [0, 0])
             tally[0] += 1
@@ -197,8 +201,9 @@ def executed_success(
     return executions * len(index), successes
 
 
-def run_seed(action: str, seed: int, args, work: Path) -> dict[str, Counts]:
-    """Simulate, learn (both ways), diagnose, evaluate, correct and execute one seed."""
+def run_seed(action: str, seed: int, args, work: Path) -> tuple[dict[str, Counts], str]:
+    """Simulate, learn (both ways), diagnose, evaluate, correct and execute one seed: the
+    counts of each variant, and the learned preconditions."""
     work = work / f"{action}{seed}"
     work.mkdir()
     log = work / "s.parquet"
@@ -219,7 +224,14 @@ def run_seed(action: str, seed: int, args, work: Path) -> dict[str, Counts]:
     for variant in VARIANTS:
         model = work / f"{variant}.json"
         given = ("--preconditions", preconditions_text(action)) if variant == "paper" else ()
-        execmodel("learn", str(log), *given, "-o", str(model))
+        learned = execmodel("learn", str(log), *given, "-o", str(model))
+        if variant == "learned":
+            by_mode = learned["preconditions_by_mode"]
+            text = "; ".join(
+                (f"{mode}: " if mode else "")
+                + ",".join(f"{n}={v}" for n, v in sorted(by_mode[mode].items()))
+                for mode in sorted(by_mode)
+            )
         diagnoses = work / f"{variant}_d.parquet"
         execmodel(
             "diagnose",
@@ -261,7 +273,7 @@ def run_seed(action: str, seed: int, args, work: Path) -> dict[str, Counts]:
             action, corrections, session, seed, args.executions
         )
         out[variant] = counts
-    return out
+    return out, text
 
 
 def handle_session_with(failures: int, seed: int) -> int:
@@ -280,25 +292,21 @@ def handle_session_with(failures: int, seed: int) -> int:
     return best
 
 
-def timed_diagnose(action: str, episodes: int, seed: int, args, work: Path) -> tuple[float, int]:
-    """``(wall s, failures)`` of `diagnose` (the paper's preconditions, --runs, --jobs) on a
-    session of ``action``: the whole command, alone on the machine's cores."""
-    work = work / f"timing_{action}"
+def handle_session(episodes: int, seed: int, work: Path) -> tuple[Path, Path]:
+    """A handle-grasp session and its model with the paper's preconditions."""
+    work = work / "grasp_handle"
     work.mkdir()
-    log, model = work / "s.parquet", work / "m.json"
-    execmodel(
-        "simulate",
-        "--action",
-        action,
-        "-o",
-        str(log),
-        "--episodes",
-        str(episodes),
-        "--seed",
-        str(seed),
-    )
-    pre = preconditions_text(action)
+    log, model = work / "s.parquet", work / "paper.json"
+    execmodel("simulate", "-o", str(log), "--episodes", str(episodes), "--seed", str(seed))
+    pre = preconditions_text("grasp_handle")
     execmodel("learn", str(log), "--preconditions", pre, "-o", str(model))
+    return log, model
+
+
+def timed_diagnose(log: Path, model: Path, args) -> tuple[float, int]:
+    """``(wall s, failures)`` of `diagnose` (--runs, --jobs) of the log with the model: the
+    whole command, alone on the machine's cores."""
+    work = log.parent
     started = time.perf_counter()
     found = execmodel(
         "diagnose",
@@ -306,7 +314,7 @@ def timed_diagnose(action: str, episodes: int, seed: int, args, work: Path) -> t
         "-m",
         str(model),
         "-o",
-        str(work / "d.parquet"),
+        str(work / "timed_d.parquet"),
         "--runs",
         str(args.runs),
         "-j",
@@ -319,7 +327,7 @@ def verdict(ok: bool) -> str:
     return "PASS" if ok else "FAIL"
 
 
-def print_action(action: str, seeds, per_seed: dict, args) -> dict[str, dict]:
+def print_action(action: str, seeds, per_seed: dict, learned: dict, args) -> dict[str, dict]:
     key = KEY_CAUSE[action]
     print(f"\n{action}: {args.episodes} episodes per seed, diagnose --runs {args.runs}")
     header = (
@@ -343,10 +351,17 @@ def print_action(action: str, seeds, per_seed: dict, args) -> dict[str, dict]:
                 f"{f['corrected']:9.1%} {f['succeed']:7.1%}"
             )
         pooled[variant] = {"figures": total.figures(), "counts": total}
+    for seed in seeds:
+        print(f"  learned preconditions, seed {seed}: {learned[seed]}")
     for variant in VARIANTS:
         total = pooled[variant]["counts"]
+        print(
+            f"  {variant}, relations: {total.rel_correct} of {total.rel_truth} found, "
+            f"{total.rel_fp} false positives"
+        )
         recall = ", ".join(
-            f"{c} {found / n:.2f} ({n})" for c, (n, found) in sorted(total.per_cause.items())
+            f"{c} {found / n:.2f} of {n} (alone {fa / na if na else float('nan'):.2f} of {na})"
+            for c, (n, found, na, fa) in sorted(total.per_cause.items())
         )
         fps = ", ".join(
             f"{r} {n}" for r, n in sorted(total.fp_by_relation.items(), key=lambda kv: -kv[1])
@@ -387,13 +402,15 @@ def main() -> None:
                 zip(tasks, pool.map(lambda t: run_seed(*t, args, work), tasks), strict=True)
             )
         for action in args.actions:
-            per_seed = {seed: done[action, seed] for seed in args.seeds}
-            results[action] = print_action(action, args.seeds, per_seed, args)
+            per_seed = {seed: done[action, seed][0] for seed in args.seeds}
+            learned = {seed: done[action, seed][1] for seed in args.seeds}
+            results[action] = print_action(action, args.seeds, per_seed, learned, args)
         if "grasp_object" in args.actions:
             seed = args.seeds[0]
-            seconds, failures = timed_diagnose("grasp_object", args.episodes, seed, args, work)
-            handle = handle_session_with(failures, seed)
-            handle_s, handle_f = timed_diagnose("grasp_handle", handle, seed, args, work)
+            mine = work / f"grasp_object{seed}"
+            seconds, failures = timed_diagnose(mine / "s.parquet", mine / "paper.json", args)
+            handle = handle_session(handle_session_with(failures, seed), seed, work)
+            handle_s, handle_f = timed_diagnose(*handle, args)
             speed = (seconds, failures, handle_s, handle_f)
     if speed is not None:
         seconds, failures, handle_s, handle_f = speed

@@ -13,6 +13,7 @@ SKIP_REASONS = {
     "unknown_outcome": "with an unknown outcome string",
     "damaged": "in damaged chunks",
     "untransformable": "whose frames have no transform",
+    "without_quantity": "without a duration or distance message near the goal",
 }
 
 
