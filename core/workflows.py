@@ -638,6 +638,10 @@ def propose_grasps(
     from .relations import centres_of, half_sizes_of
     from .sampling import sample_parameters
 
+    if not model.library.positions_only:
+        raise DataError(
+            None, f"proposals are drawn for actions of positions only, not {model.action}"
+        )
     half = half_sizes_of(boxes)
     modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
     required, expected = precondition_masks(model, modes)
