@@ -19,7 +19,9 @@ with the library's hand-set preconditions (`learn --preconditions`, from
   --executions times, with fresh arm noise, in the world on its TRUE object
   (`world_object.execute_grasps` with the corrected gripper and `gripper_yaw`;
   `world_pull.execute_pulls` with the corrected goal, distance and duration): the share that
-  succeeds. Rows are matched by episode id `<stem>-<index:05d>`.
+  succeeds. Rows are matched by episode id `<stem>-<index:05d>`. (`correct` without
+  `--diagnoses` would diagnose again itself, at α = 0.2 and n = 50: about 30 s more per
+  object-grasp session, too slow for the default run.)
 
 The (action, seed) pipelines run --parallel at a time. Then, alone on the machine, the
 whole-command wall time per failure of `diagnose` (the paper's preconditions, the same --runs and
