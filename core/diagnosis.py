@@ -45,8 +45,10 @@ at x_φ; its update is the rotation wrap(x'_φ - x_φ) (never more than half a p
 x_f is wrapped. Its segments are those of its window (``axis_segments``), their masses the
 wrapped normal's (a sum over the periods within 8 Σ_φ; once Σ_φ exceeds the period the wrapped
 normal is uniform to within 5e-9, and is taken as uniform); the coordinates of step 3 and 4 are
-drawn by inverting the wrapped normal's distribution function restricted to their segment
-(bisection), with the same uniforms from the failure's stream as a position's.
+drawn by inverting the wrapped normal's distribution function restricted to their segment,
+with the same uniforms from the failure's stream as a position's: in closed form (the
+truncated normal of one copy) when the other copies carry at most 1e-12 of the segment's
+mass, by bisection otherwise.
 """
 
 from __future__ import annotations
@@ -244,10 +246,33 @@ def _wrapped_segment_masses(
     edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray, period: float
 ) -> np.ndarray:
     """:func:`_segment_masses` for an angle: ``(N, n_rounds, S)`` masses of the window's
-    segments under the wrapped normal."""
-    lo = edges[:, None, :-1]
-    hi = edges[:, None, 1:]
-    return _wrapped_mass(lo, hi, centre[:, None, None], sigma[None, :, None], period)
+    segments under the wrapped normal.
+
+    The same sums as :func:`_wrapped_mass`, term for term: each period's copy is computed only
+    for the rounds whose Σ reaches it (elsewhere its term is 0), and the normal's distribution
+    function once per edge.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    centre = np.asarray(centre, dtype=float)
+    uniform = sigma > period
+    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    top = int(reach.max(initial=0.0))
+    n, n_edges = edges.shape
+    total = np.zeros((n, len(sigma), n_edges - 1))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for k in range(-top, top + 1):
+            used = np.flatnonzero((abs(k) <= reach) & ~uniform)
+            if len(used) == 0:
+                continue
+            shift = k * period - centre
+            z = (edges[:, None, :] + shift[:, None, None]) / sigma[None, used, None]
+            below, above = ndtr(z), ndtr(-z)
+            term = np.where(
+                z[..., :-1] > 0, above[..., :-1] - above[..., 1:], below[..., 1:] - below[..., :-1]
+            )
+            total[:, used] += term
+    flat = np.clip((edges[:, None, 1:] - edges[:, None, :-1]) / period, 0.0, 1.0)
+    return np.where(uniform[None, :, None], flat, np.maximum(total, 0.0))
 
 
 def _circular_gap(y, lo, hi, period: float) -> np.ndarray:
@@ -269,6 +294,79 @@ def _arc_mass(lo, hi, centre, reach, sigma, period: float) -> np.ndarray:
     return total
 
 
+#: A segment's wrapped mass is taken from its single dominant copy of the normal (closed
+#: form, :func:`_truncated_quantile`) when the other copies together carry at most this
+#: fraction of it; otherwise the wrapped distribution is inverted by bisection.
+_NEGLIGIBLE_COPIES = 1e-12
+
+
+def _all_copies(lo, hi, centre, sigma, period: float):
+    """The copies of :func:`_wrapped_mass` for the segments ``[lo, hi]`` (1-D, equal lengths):
+    ``(total, closed, k)`` with ``total`` exactly :func:`_wrapped_mass`, ``closed`` where one
+    copy ``k`` (the normal shifted by k periods) carries all but at most
+    ``_NEGLIGIBLE_COPIES`` of a positive total, away from the uniform regime."""
+    lo, hi, centre, sigma = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
+    )
+    uniform = sigma > period
+    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    top = int(reach.max(initial=0.0))
+    total = np.zeros(lo.shape)
+    best = np.full(lo.shape, -1.0)
+    best_k = np.zeros(lo.shape)
+    terms = []
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for k in range(-top, top + 1):
+            at = np.flatnonzero(abs(k) <= reach)  # elsewhere the copy's term is 0
+            shift = k * period - centre[at]
+            z_lo = (lo[at] + shift) / sigma[at]
+            z_hi = (hi[at] + shift) / sigma[at]
+            term = np.where(z_lo > 0, ndtr(-z_lo) - ndtr(-z_hi), ndtr(z_hi) - ndtr(z_lo))
+            total[at] += term
+            terms.append((k, at, term))
+            larger = term > best[at]
+            best[at[larger]] = term[larger]
+            best_k[at[larger]] = float(k)
+    flat = np.clip((hi - lo) / period, 0.0, 1.0)
+    total = np.where(uniform, flat, np.maximum(total, 0.0))
+    # The other copies' mass, bounded by the sum of their terms' magnitudes.
+    others = np.zeros(lo.shape)
+    for k, at, term in terms:
+        others[at] += np.where(best_k[at] != k, np.abs(term), 0.0)
+    closed = ~uniform & (best > 0) & (others <= _NEGLIGIBLE_COPIES * best)
+    return total, closed, best_k
+
+
+def _dominant_copy(lo, hi, centre, sigma, period: float):
+    """:func:`_all_copies`, screened first: the copy of the normal nearest the segment is
+    dominant when the normal's tails beyond its two neighbouring copies (which bound the mass
+    of every other copy) hold at most ``_NEGLIGIBLE_COPIES`` of its mass; only the segments
+    that fail this test have all their copies summed. ``total`` is then exact where
+    ``closed`` is false, and positive where it is true."""
+    lo, hi, centre, sigma = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
+    )
+    # Offsets of the segment's copies k = -1, 0, 1 from the centre; the nearest is kept.
+    a0, b0 = lo - centre, hi - centre
+    shifts = np.array([-1.0, 0.0, 1.0])
+    a_k = a0[:, None] + shifts * period
+    b_k = b0[:, None] + shifts * period
+    k = shifts[np.argmin(np.maximum(0.0, np.maximum(a_k, -b_k)), axis=1)]
+    a, b = a0 + k * period, b0 + k * period
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z_lo, z_hi = a / sigma, b / sigma
+        best = np.where(z_lo > 0, ndtr(-z_lo) - ndtr(-z_hi), ndtr(z_hi) - ndtr(z_lo))
+        others = ndtr(-(period - b) / sigma) + ndtr(-(a + period) / sigma)
+    closed = (sigma <= period) & (best > 0) & (others <= _NEGLIGIBLE_COPIES * best)
+    total = np.where(closed, best, 0.0)
+    rest = np.flatnonzero(~closed)
+    if len(rest):
+        total[rest], closed[rest], k[rest] = _all_copies(
+            lo[rest], hi[rest], centre[rest], sigma[rest], period
+        )
+    return total, closed, k
+
+
 def _nearest_of_wrapped(
     lo, hi, centre, sigma, period: float, count, pool: UniformPool, owner: np.ndarray
 ) -> np.ndarray:
@@ -277,42 +375,95 @@ def _nearest_of_wrapped(
     magnitude (signed, radians).
 
     With G(t) the probability that a draw is within t of the centre, the nearest has
-    G = v = 1 - (1 - u)^(1 / count); t is found by bisection, and its side is the one on the
-    segment (a fair coin when both are).
+    G = v = 1 - (1 - u)^(1 / count); t is found in closed form where one copy of the normal
+    carries the segment's mass (the nearest of its truncated normal), else by bisection, and
+    its side is the one on the segment (a fair coin when both are).
     """
+    lo, hi, centre, sigma, count = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma, count))
+    )
     u = pool.uniform(owner)
+    coin_u = pool.uniform(owner)  # the same two uniforms per element, in the same order
     v = -np.expm1(np.log1p(-u) / count)
-    total = _wrapped_mass(lo, hi, centre, sigma, period)
+    total, closed, k = _dominant_copy(lo, hi, centre, sigma, period)
+    reach_found = np.empty(len(lo))
+    if np.any(closed):
+        c = closed
+        a = (lo[c] + k[c] * period - centre[c]) / sigma[c]
+        b = (hi[c] + k[c] * period - centre[c]) / sigma[c]
+        reach_found[c] = np.minimum(np.abs(sigma[c] * _nearest_z(a, b, v[c])), period / 2.0)
+    rest = ~closed
+    if np.any(rest):
+        r = rest
+        reach_found[r] = _nearest_reach_by_bisection(
+            lo[r], hi[r], centre[r], sigma[r], period, v[r] * total[r]
+        )
+    # A segment whose mass underflowed: its point nearest the centre.
+    nearest_point = np.minimum(_circular_gap(centre, lo, hi, period), period / 2.0)
+    reach = np.where(total > 0, reach_found, nearest_point)
+    ahead = _circular_gap(centre + reach, lo, hi, period)
+    behind = _circular_gap(centre - reach, lo, hi, period)
+    coin = np.where(coin_u < 0.5, -1.0, 1.0)
+    sign = np.where(ahead < behind, 1.0, np.where(behind < ahead, -1.0, coin))
+    return sign * reach
+
+
+def _nearest_z(lo: np.ndarray, hi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """t with P(|Z| <= t | Z in [lo, hi]) = v for Z ~ N(0, 1): the magnitude of the nearest
+    in :func:`_nearest_of_truncated` (the same formulas, without its draws)."""
+    above = lo >= 0
+    below = hi <= 0
+    one_sided = np.where(above, _truncated_quantile(lo, hi, v), _truncated_quantile(lo, hi, 1 - v))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mass = ndtr(hi) - ndtr(lo)
+        near = np.minimum(-lo, hi)
+        inner = (1.0 - 2.0 * ndtr(-near)) / mass
+        symmetric = ndtri(0.5 + 0.5 * v * mass)
+        upper_tail = ndtri(v * mass + ndtr(lo))
+        lower_tail = -ndtri(ndtr(hi) - v * mass)
+    straddling = np.where(v <= inner, symmetric, np.where(hi > -lo, upper_tail, -lower_tail))
+    straddling = np.clip(np.nan_to_num(straddling, nan=0.0), lo, hi)
+    return np.abs(np.where(above | below, one_sided, straddling))
+
+
+def _nearest_reach_by_bisection(lo, hi, centre, sigma, period: float, target) -> np.ndarray:
+    """The reach t whose arc around ``centre`` holds ``target`` of the segment's mass."""
     low = np.zeros(len(lo))
     high = np.full(len(lo), period / 2.0)
-    target = v * total
     for _ in range(_BISECTIONS):
         middle = (low + high) / 2.0
         below = _arc_mass(lo, hi, centre, middle, sigma, period) < target
         low = np.where(below, middle, low)
         high = np.where(below, high, middle)
-    # A segment whose mass underflowed: its point nearest the centre.
-    nearest_point = np.minimum(_circular_gap(centre, lo, hi, period), period / 2.0)
-    reach = np.where(total > 0, high, nearest_point)
-    ahead = _circular_gap(centre + reach, lo, hi, period)
-    behind = _circular_gap(centre - reach, lo, hi, period)
-    coin = np.where(pool.uniform(owner) < 0.5, -1.0, 1.0)
-    sign = np.where(ahead < behind, 1.0, np.where(behind < ahead, -1.0, coin))
-    return sign * reach
+    return high
 
 
 def _wrapped_quantile(lo, hi, centre, sigma, period: float, u) -> np.ndarray:
     """The ``u``-quantile of the wrapped normal restricted to the window's segment
-    ``[lo, hi]``, as a rotation from ``centre`` (bisection on its distribution function)."""
-    total = _wrapped_mass(lo, hi, centre, sigma, period)
-    low, high = np.array(lo, dtype=float), np.array(hi, dtype=float)
-    target = u * total
-    for _ in range(_BISECTIONS):
-        middle = (low + high) / 2.0
-        below = _wrapped_mass(lo, middle, centre, sigma, period) < target
-        low = np.where(below, middle, low)
-        high = np.where(below, high, middle)
-    point = np.where(total > 0, high, lo + u * (hi - lo))
+    ``[lo, hi]``, as a rotation from ``centre``: the truncated normal's quantile where one copy
+    of the normal carries the segment's mass, else bisection on its distribution function."""
+    lo, hi, centre, sigma, u = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma, u))
+    )
+    total, closed, k = _dominant_copy(lo, hi, centre, sigma, period)
+    point = np.empty(len(lo))
+    if np.any(closed):
+        c = closed
+        shift = k[c] * period - centre[c]
+        z = _truncated_quantile((lo[c] + shift) / sigma[c], (hi[c] + shift) / sigma[c], u[c])
+        point[c] = np.clip(sigma[c] * z - shift, lo[c], hi[c])
+    rest = ~closed
+    if np.any(rest):
+        r = rest
+        low, high = lo[r].copy(), hi[r].copy()
+        target = u[r] * total[r]
+        for _ in range(_BISECTIONS):
+            middle = (low + high) / 2.0
+            below = _wrapped_mass(lo[r], middle, centre[r], sigma[r], period) < target
+            low = np.where(below, middle, low)
+            high = np.where(below, high, middle)
+        point[r] = high
+    point = np.where(total > 0, point, lo + u * (hi - lo))
     return wrap(point - centre, period)
 
 
