@@ -117,7 +117,7 @@ def main() -> None:
             )
             times.append(time.perf_counter() - start)
         plain = None
-        if args.action == "grasp_handle":
+        if args.action == "grasp_handle" and args.plain_failures > 0:
             plain = plain_ms_per_failure(log, work / "model.json", args.plain_failures, 0)
     best = min(times)
     ours_ms = 1000 * best / result["failures"]
