@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -718,41 +719,83 @@ def run(
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
-    output_dir.mkdir(parents=True, exist_ok=True)
-    names = NIGHTLY_OUTPUTS[model_path is not None :] + ("report.md",)
-    targets = {name: output_dir / name for name in names}
+    actions = sorted(set(loaded.experiences.action.tolist()))
+    if model_path is not None or len(actions) < 2:
+        night = _Night(output_dir, preconditions, model_path, seed, plot, force, profile, where)
+        _emit_json(as_json, night.run(loaded, night.checked(loaded)))
+        return
+    # Logs of several actions: one model per action, each in a folder named after it.
     if plot is not None:
-        targets["plot"] = plot
-    inputs = [*loaded.files, *([model_path] if model_path else [])]
-    for path in targets.values():
-        target(path, Path(path).suffix.lower(), inputs, force)
-    from execmodel.core.workflows import library_of, nightly
-    from execmodel.formats.model_file import ModelFile, learned_from, provenance
-    from execmodel.formats.preconditions_file import parse_preconditions_option
-    from execmodel.formats.results import write_nightly
+        raise InputError(None, "--plot draws one action's failures: run each action on its own")
+    from dataclasses import replace
 
-    from . import report
+    from execmodel.core.workflows import of_action
 
-    given = None if model_path is None else checked_model(model_path)
-    library = given.model.library if given else library_of(loaded.experiences)
-    chosen = None if given else parse_preconditions_option(preconditions, library)
-    done = nightly(
-        loaded.experiences,
-        library,
-        given.model if given else None,
-        chosen,
-        seed,
-        lambda sources: learned_from(given, [Path(s) for s in sources]) if given else True,
-        where,
-    )
-    report.left_out(done.diagnosed.left_out, done.model.action)
-    model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
-    summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
-    origin = provenance(inputs, "run")
-    frame = profile_of(profile).frame
-    write_nightly(targets, done, model_file, origin, frame, seed, summary, loaded)
-    report.ran(summary, output_dir, dict(library.cause_phrases))
-    _emit_json(as_json, summary)
+    nights = {}
+    for action in actions:  # every folder's outputs checked before any work
+        night = _Night(output_dir / action, preconditions, None, seed, None, force, profile, where)
+        rows = replace(loaded, experiences=of_action(loaded.experiences, action).rows)
+        nights[action] = (night, rows, night.checked(rows))
+    done = {action: night.run(rows, targets) for action, (night, rows, targets) in nights.items()}
+    _emit_json(as_json, {"actions": done, "skipped": loaded.skipped})
+
+
+@dataclass(frozen=True)
+class _Night:
+    """``run``'s options, for one folder of results."""
+
+    folder: Path
+    preconditions: str | None
+    model_path: Path | None
+    seed: int
+    plot: Path | None
+    force: bool
+    profile: Path | None
+    where: object
+
+    def checked(self, loaded) -> dict[str, Path]:
+        """The folder's outputs by name, checked before any work (and the folder made)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        names = NIGHTLY_OUTPUTS[self.model_path is not None :] + ("report.md",)
+        targets = {name: self.folder / name for name in names}
+        if self.plot is not None:
+            targets["plot"] = self.plot
+        for path in targets.values():
+            target(path, Path(path).suffix.lower(), self._inputs(loaded), self.force)
+        return targets
+
+    def _inputs(self, loaded) -> list[Path]:
+        return [*loaded.files, *([self.model_path] if self.model_path else [])]
+
+    def run(self, loaded, targets: dict[str, Path]) -> dict:
+        """Learn (or read the model), diagnose, correct, retrain; write; report; the summary."""
+        from execmodel.core.workflows import library_of, nightly
+        from execmodel.formats.model_file import ModelFile, learned_from, provenance
+        from execmodel.formats.preconditions_file import parse_preconditions_option
+        from execmodel.formats.results import write_nightly
+
+        from . import report
+
+        given = None if self.model_path is None else checked_model(self.model_path)
+        library = given.model.library if given else library_of(loaded.experiences)
+        chosen = None if given else parse_preconditions_option(self.preconditions, library)
+        done = nightly(
+            loaded.experiences,
+            library,
+            given.model if given else None,
+            chosen,
+            self.seed,
+            lambda sources: learned_from(given, [Path(s) for s in sources]) if given else True,
+            self.where,
+        )
+        report.left_out(done.diagnosed.left_out, done.model.action)
+        model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
+        summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
+        origin = provenance(self._inputs(loaded), "run")
+        frame = profile_of(self.profile).frame
+        write_nightly(targets, done, model_file, origin, frame, self.seed, summary, loaded)
+        report.ran(summary, self.folder, dict(library.cause_phrases))
+        return summary
 
 
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.

@@ -98,8 +98,8 @@ def _rows_of(value, rows: np.ndarray):
 
 
 def concatenate_rows(parts: Sequence[Experiences]) -> Experiences:
-    """The rows of several sets of experiences, in order (every part with the same ``extra``
-    columns)."""
+    """The rows of several sets of experiences, in order; the ``extra`` columns of them all
+    (NaN in the rows of a part that has none of a column)."""
     if len(parts) == 1:
         return parts[0]
     fields = {}
@@ -107,8 +107,13 @@ def concatenate_rows(parts: Sequence[Experiences]) -> Experiences:
         if isinstance(value, tuple):
             fields[name] = tuple(v for part in parts for v in getattr(part, name))
         elif isinstance(value, Mapping):
+            # Every part's columns; a part without one (another action's rows) gets NaN there.
+            columns = dict.fromkeys(column for part in parts for column in part.extra)
             fields[name] = {
-                column: np.concatenate([part.extra[column] for part in parts]) for column in value
+                column: np.concatenate(
+                    [part.extra.get(column, np.full(len(part), np.nan)) for part in parts]
+                )
+                for column in columns
             }
         else:
             fields[name] = np.concatenate([getattr(part, name) for part in parts])

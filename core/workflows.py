@@ -143,9 +143,7 @@ def parameters_of(library: RelationLibrary, rows: Experiences) -> tuple[np.ndarr
         return library.parameters_of(rows)
     except KeyError as error:
         source = str(rows.source[0]) if len(rows) else None
-        raise DataError(
-            source, f"no {error.args[0]!r} column for the {library.action} action"
-        ) from None
+        raise DataError(source, f"{error.args[0]} (the {library.action} action needs it)") from None
 
 
 def absolute_points(library: RelationLibrary, params: np.ndarray, rows: Experiences) -> np.ndarray:
