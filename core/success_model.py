@@ -499,50 +499,8 @@ def fit_sparse_success_model(
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
     scales = _check_scales(scales, params.shape[1])
-    if scales is not None:
-        return _fit_scaled_sparse(
-            params, success, jitter, rng, progress, hyperparameters, inducing_params, scales
-        )
-    rng = np.random.default_rng(FIT_SEED) if rng is None else rng
-    report = progress if progress is not None else (lambda rows: None)
-    n = len(params)
-    if hyperparameters is None:
-        rows = np.sort(rng.choice(n, size=min(HYPERPARAMETER_ROWS, n), replace=False))
-        constant, length_scale = _fit_hyperparameters(params[rows], success[rows], jitter)
-        report(len(rows))
-    else:
-        constant, length_scale = (float(v) for v in hyperparameters)
-    if inducing_params is None:
-        inducing_params = choose_inducing_points(params, INDUCING_POINTS, rng)
-    inducing_params = np.asarray(inducing_params, dtype=float)
-    inducing_jitter = INDUCING_JITTER * constant
-    factor = _inducing_factor(inducing_params, constant, length_scale, inducing_jitter)
-    gram, projected_targets = _accumulate(
-        params, success, inducing_params, constant, length_scale, factor, jitter, report
-    )
-    successful = np.flatnonzero(success >= 0.5)
-    kept = np.sort(rng.choice(successful, size=min(SUCCESS_SAMPLE, len(successful)), replace=False))
-    return _sparse_model(
-        constant,
-        length_scale,
-        float(jitter),
-        inducing_jitter,
-        inducing_params,
-        factor,
-        gram,
-        projected_targets,
-        n_experiences=n,
-        n_successes=len(successful),
-        successes=params[kept],
-    )
-
-
-def _fit_scaled_sparse(
-    params, success, jitter, rng, progress, hyperparameters, inducing_params, scales
-) -> SparseSuccessModel:
-    """The sparse F with scales: fitted on ``params / scales``; its inducing points (rounded
-    once to the parameters' units, and the fit made on exactly those) and successes are stored
-    in the parameters' units."""
+    # With scales the kernel sees params / scales; the inducing points (rounded once to the
+    # parameters' units, and the fit made on exactly those) and successes stay in those units.
     scaled = _scaled(params, scales)
     rng = np.random.default_rng(FIT_SEED) if rng is None else rng
     report = progress if progress is not None else (lambda rows: None)
@@ -554,7 +512,9 @@ def _fit_scaled_sparse(
     else:
         constant, length_scale = (float(v) for v in hyperparameters)
     if inducing_params is None:
-        inducing_params = choose_inducing_points(scaled, INDUCING_POINTS, rng) * np.asarray(scales)
+        inducing_params = choose_inducing_points(scaled, INDUCING_POINTS, rng)
+        if scales is not None:
+            inducing_params = inducing_params * np.asarray(scales)
     inducing_params = np.asarray(inducing_params, dtype=float)
     kernel_inducing = _scaled(inducing_params, scales)
     inducing_jitter = INDUCING_JITTER * constant
