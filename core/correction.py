@@ -212,22 +212,26 @@ def _intervals(batch: FailureBatch) -> tuple[np.ndarray, np.ndarray]:
         segments = batch.segments(axis)
         inside_all = segments.inside  # computed from all N rows: once per axis, not per row
         for i in range(n):
-            inside, edges, x = inside_all[i], segments.edges[i], params[i, axis]
-            best = np.inf
-            s = 0
-            while s < len(inside):
-                if not inside[s]:
-                    s += 1
-                    continue
-                end = s
-                while end + 1 < len(inside) and inside[end + 1]:
-                    end += 1
-                lo, hi = edges[s], edges[end + 1]
+            x, best = params[i, axis], np.inf
+            for lo, hi in _runs(inside_all[i], segments.edges[i]):
                 distance = lo - x if x < lo else x - hi if x > hi else 0.0
                 if distance < best:
                     best, lows[i, axis], highs[i, axis] = distance, lo, hi
-                s = end + 1
     return lows, highs
+
+
+def _runs(inside: np.ndarray, edges: np.ndarray):
+    """The ``[low, high]`` of each run of consecutive segments where ``inside`` holds."""
+    s = 0
+    while s < len(inside):
+        if not inside[s]:
+            s += 1
+            continue
+        end = s
+        while end + 1 < len(inside) and inside[end + 1]:
+            end += 1
+        yield edges[s], edges[end + 1]
+        s = end + 1
 
 
 def _arcs(batch: FailureBatch, axis: int, period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -247,17 +251,7 @@ def _arcs(batch: FailureBatch, axis: int, period: float) -> tuple[np.ndarray, np
         if inside.all():
             lows[i], highs[i] = -np.inf, np.inf
             continue
-        arcs = []
-        s = 0
-        while s < len(inside):
-            if not inside[s]:
-                s += 1
-                continue
-            end = s
-            while end + 1 < len(inside) and inside[end + 1]:
-                end += 1
-            arcs.append([edges[s], edges[end + 1]])
-            s = end + 1
+        arcs = [[lo, hi] for lo, hi in _runs(inside, edges)]
         if len(arcs) > 1 and inside[0] and inside[-1]:  # the first and last meet on the circle
             first = arcs.pop(0)
             arcs[-1][1] = first[1] + period
@@ -296,7 +290,8 @@ def _onto_arc(x, lows, highs, period) -> np.ndarray:
 def _arc_middles(lows, highs, params, period) -> np.ndarray:
     """The middle of each arc, wrapped; the angle itself on the whole circle."""
     bounded = np.isfinite(lows) & np.isfinite(highs)
-    middle = wrap(np.where(bounded, (lows + highs) / 2.0, 0.0), period)
+    with np.errstate(invalid="ignore"):  # -inf + inf of the whole circle: not used
+        middle = wrap(np.where(bounded, (lows + highs) / 2.0, 0.0), period)
     out = np.where(bounded, middle, params)
     return np.where(np.isnan(lows), np.nan, out)
 
@@ -306,7 +301,8 @@ def _centres(
 ) -> np.ndarray:
     """``(N, P)``: the middle of each interval; on an interval open on one side, the median of
     the successes inside it (the finite end otherwise); unbounded: the parameter itself."""
-    centres = (lows + highs) / 2
+    with np.errstate(invalid="ignore"):  # -inf + inf of an unbounded axis: replaced below
+        centres = (lows + highs) / 2
     for axis in range(params.shape[1]):
         lo, hi = lows[:, axis], highs[:, axis]
         half_open = np.isfinite(lo) != np.isfinite(hi)
@@ -343,7 +339,8 @@ def _algorithm_2(
     n_failures, n_params = params.shape
     delta = np.asarray(falsifying, dtype=float) - params
     projected = start != params
-    middle = np.where(np.isfinite(lows) & np.isfinite(highs), (lows + highs) / 2, start)
+    with np.errstate(invalid="ignore"):  # -inf + inf of an unbounded axis: not used
+        middle = np.where(np.isfinite(lows) & np.isfinite(highs), (lows + highs) / 2, start)
     to_start, to_middle = start - params, middle - start
     angles = [] if periods is None else np.flatnonzero(~np.isnan(periods))
     for axis in angles:
