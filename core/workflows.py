@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .actions import action_library
+from .actions import DEFAULT_ACTION, action_library
 from .batch import FailureBatch
 from .correction import CORRECTION_ALPHA, CorrectionParams, Corrections
 from .diagnosis import Diagnoses
@@ -60,7 +60,7 @@ def of_action(experiences: Experiences, action: str) -> OfAction:
     return OfAction(experiences.take(mine), counts)
 
 
-def library_of(experiences: Experiences, default: str = "grasp_handle") -> RelationLibrary:
+def library_of(experiences: Experiences, default: str = DEFAULT_ACTION) -> RelationLibrary:
     """The relation library of the experiences' action (``default`` when they hold no row);
     an action without a library, or several actions, is a DataError naming them."""
     actions = sorted(set(experiences.action.tolist()))

@@ -164,7 +164,7 @@ class DiagnosisRows:
     """The rows of a diagnoses table, by column group: F failures, P parameters.
 
     ``table()`` is the Parquet table; ``columns()`` the column lists by name, and
-    ``rows["relations"]`` one of them (the form :func:`diagnosis_columns` returned before).
+    ``rows["relations"]`` one of them (the form the diagnoses once had: a dict of columns).
 
     Attributes
     ----------
@@ -245,7 +245,7 @@ class DiagnosisRows:
         return {name: self.column(name) for name in self.schema.names}
 
     def __getitem__(self, name: str) -> list:
-        # Compatibility: callers that took diagnosis_columns' dict index it by column name.
+        # The old dict form: a column by its name.
         return self.column(name)
 
     def table(self) -> pa.Table:
@@ -315,15 +315,3 @@ def diagnosis_rows(
         max_expansions=search.max_expansions,
         seed=seed,
     )
-
-
-def diagnosis_columns(
-    failures: Experiences,
-    diagnoses: Diagnoses,
-    expected: np.ndarray,
-    model_file: ModelFile,
-    search: SearchParams,
-    seed: int,
-) -> DiagnosisRows:
-    """Compatibility name of :func:`diagnosis_rows` (its result indexes by column name)."""
-    return diagnosis_rows(failures, diagnoses, expected, model_file, search, seed)

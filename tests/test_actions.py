@@ -227,7 +227,6 @@ def test_a_toy_model_is_diagnosed_and_its_table_is_named_after_its_parameters(
     from execmodel.formats.diagnoses import (
         DiagnosisRows,
         diagnoses_table,
-        diagnosis_columns,
         diagnosis_rows,
         read_diagnoses,
     )
@@ -278,8 +277,6 @@ def test_a_toy_model_is_diagnosed_and_its_table_is_named_after_its_parameters(
     assert diagnoses_table(rows.columns(), toy).equals(table)
     with pytest.raises(KeyError):
         rows["falsifying_y"]
-    again = diagnosis_columns(failures, diagnoses, expected, model_file, search, 0)
-    assert again.table().equals(table)
 
     pq.write_table(table, tmp_path / "poke.parquet")
     back = read_diagnoses(tmp_path / "poke.parquet", toy)
