@@ -285,20 +285,25 @@ def _cause_mask(true_boxes: np.ndarray, reached: np.ndarray, world: WorldParams)
     return np.column_stack([columns[cause] for cause in CAUSES])
 
 
-def _pattern_tables() -> tuple[np.ndarray, np.ndarray]:
-    """Object arrays mapping a bit code of causes to its cause names and relation names."""
-    n_codes = 1 << len(CAUSES)
+def pattern_tables(
+    causes: tuple[str, ...],
+    cause_relations: dict[str, tuple[str, ...]],
+    relation_order: tuple[str, ...],
+) -> tuple[np.ndarray, np.ndarray]:
+    """Object arrays mapping a bit code of causes (bit i: ``causes[i]``) to its cause names
+    and its relation names (in ``relation_order``): the labels of a simulated world."""
+    n_codes = 1 << len(causes)
     cause_table = np.empty(n_codes, dtype=object)
     relation_table = np.empty(n_codes, dtype=object)
     for code in range(n_codes):
-        causes = tuple(c for i, c in enumerate(CAUSES) if code >> i & 1)
-        relations = {r for c in causes for r in CAUSE_RELATIONS[c]}
-        cause_table[code] = causes
-        relation_table[code] = tuple(r for r in RELATION_ORDER if r in relations)
+        named = tuple(c for i, c in enumerate(causes) if code >> i & 1)
+        relations = {r for c in named for r in cause_relations[c]}
+        cause_table[code] = named
+        relation_table[code] = tuple(r for r in relation_order if r in relations)
     return cause_table, relation_table
 
 
-_CAUSE_TABLE, _RELATION_TABLE = _pattern_tables()
+_CAUSE_TABLE, _RELATION_TABLE = pattern_tables(CAUSES, CAUSE_RELATIONS, RELATION_ORDER)
 
 
 def execute_grasps(

@@ -37,7 +37,7 @@ from .experiences import Experiences
 from .object_grasp import GRASP_OBJECT
 from .relations import wrap
 from .settings import MAX_EPISODES
-from .world import GraspOutcomes
+from .world import GraspOutcomes, pattern_tables
 
 __all__ = [
     "ACTION",
@@ -314,20 +314,7 @@ def _cause_mask(
     return np.column_stack([columns[cause] for cause in CAUSES])
 
 
-def _pattern_tables() -> tuple[np.ndarray, np.ndarray]:
-    """Object arrays mapping a bit code of causes to its cause names and relation names."""
-    n_codes = 1 << len(CAUSES)
-    cause_table = np.empty(n_codes, dtype=object)
-    relation_table = np.empty(n_codes, dtype=object)
-    for code in range(n_codes):
-        causes = tuple(c for i, c in enumerate(CAUSES) if code >> i & 1)
-        relations = {r for c in causes for r in CAUSE_RELATIONS[c]}
-        cause_table[code] = causes
-        relation_table[code] = tuple(r for r in RELATION_ORDER if r in relations)
-    return cause_table, relation_table
-
-
-_CAUSE_TABLE, _RELATION_TABLE = _pattern_tables()
+_CAUSE_TABLE, _RELATION_TABLE = pattern_tables(CAUSES, CAUSE_RELATIONS, RELATION_ORDER)
 
 
 def execute_grasps(
