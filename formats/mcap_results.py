@@ -38,6 +38,7 @@ from .experiences import Experiences, experiences_from_table
 from .files import open_regular
 from .output_markers import DIAGNOSES_TOPIC, EXPERIENCES_TOPIC, MCAP_METADATA_NAME
 from .recording import FieldError, time_ns
+from .tables import timestamp_ns
 from .value_types import is_json_number
 
 #: The topics of results: DIAGNOSES_TOPIC and EXPERIENCES_TOPIC (:mod:`.output_markers`, which
@@ -236,7 +237,7 @@ def _json_values(array: pa.Array, where: str) -> list:
     if pa.types.is_dictionary(kind):
         return _json_values(array.cast(kind.value_type), where)
     if pa.types.is_timestamp(kind):
-        ns = array.cast(pa.timestamp("ns", tz=kind.tz)).cast(pa.int64()).to_pylist()
+        ns = timestamp_ns(array).to_pylist()
         if any(v is not None and v < 0 for v in ns):
             raise ValueError(f"column {where!r}: time before 1970 cannot be written")
         return [None if v is None else _time(v) for v in ns]
@@ -276,7 +277,7 @@ def _check_log_times(target: str | Path, table: pa.Table, name: str) -> None:
     if name not in table.column_names or not pa.types.is_timestamp(table.column(name).type):
         return
     column = table.column(name)
-    ns = column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64())
+    ns = timestamp_ns(column)
     negative = np.flatnonzero(np.nan_to_num(ns.to_numpy(zero_copy_only=False), nan=0.0) < 0)
     if len(negative):
         row = int(negative[0])
@@ -298,7 +299,7 @@ def _stamps_ns(table: pa.Table, name: str) -> list[int]:
         raise TypeError(f"stamp column {name!r}: expected a timestamp, found {column.type}")
     if column.null_count:
         raise ValueError(f"stamp column {name!r}: null stamp")
-    ns = column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64()).to_pylist()
+    ns = timestamp_ns(column).to_pylist()
     if any(v < 0 for v in ns):
         raise ValueError(f"stamp column {name!r}: time before 1970 cannot be a log time")
     return ns

@@ -20,6 +20,11 @@ def rfc3339(ns: np.ndarray) -> np.ndarray:
     return np.char.add(np.datetime_as_string(np.asarray(ns, dtype="datetime64[ns]"), "ns"), "Z")
 
 
+def timestamp_ns(column):
+    """A timestamp array or column (any unit, any zone) as int64 nanoseconds since the epoch."""
+    return column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64())
+
+
 def stamps_as_text(table: pa.Table) -> pa.Table:
     """The table with each timestamp column as RFC 3339 strings (nulls stay null), for the
     text outputs (JSON Lines, CSV): Python's datetime holds only microseconds, and a recorded
@@ -28,7 +33,7 @@ def stamps_as_text(table: pa.Table) -> pa.Table:
         column = table.column(name)
         if not pa.types.is_timestamp(column.type):
             continue
-        ns = column.cast(pa.timestamp("ns", tz=column.type.tz)).cast(pa.int64())
+        ns = timestamp_ns(column)
         valid = ns.is_valid().to_numpy(zero_copy_only=False)
         values = ns.fill_null(0).to_numpy()
         text = pa.array(rfc3339(values).tolist(), pa.string(), mask=~valid)
