@@ -24,9 +24,10 @@ from execmodel.core.settings import (
     SweepSettings,
     TuneSettings,
 )
-from execmodel.formats import summaries
+from execmodel.formats import summaries, terminal_report
 from execmodel.formats.errors import InputError
 
+from . import report
 from .options import (
     ActionOption,
     AlphaOption,
@@ -60,10 +61,14 @@ from .options import (
     TableOutput,
 )
 from .wiring import (
+    LoadedLogs,
     action_of,
     begin,
     checked_model,
+    counts_sources,
+    emit_json,
     execution,
+    finish,
     load_logs,
     profile_of,
     row_output,
@@ -110,11 +115,6 @@ def _options(
     """
 
 
-def _emit_json(enabled: bool, summary: dict) -> None:
-    if enabled:
-        sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
-
-
 def simulate(
     outputs: Annotated[
         list[Path],
@@ -150,21 +150,23 @@ def simulate(
     SimulationSettings(episodes=episodes)
     model_path = None if policy == "random" else Path(policy)
     for output in outputs:
-        target(output, "session", [model_path] if model_path else [], force)
+        target(output, "session", [model_path], force)
+    from execmodel.core.actions import DEFAULT_ACTION
     from execmodel.core.workflows import simulated_session
     from execmodel.formats.outputs import write_sessions
 
-    from . import report
-
     library = action_of(action)
     model = None if model_path is None else checked_model(model_path).model
-    name = library.action if library else (model.action if model else "grasp_handle")
+    name = library.action if library else (model.action if model else DEFAULT_ACTION)
     experiences, others = simulated_session(
         name, episodes, seed, handles_seed, model, SIMULATION_EPOCH_NS, outputs[0].stem
     )
     write_sessions(outputs, experiences, others)
-    report.simulated(experiences, episodes, outputs)
-    _emit_json(as_json, summaries.simulated(experiences, episodes, outputs))
+    finish(
+        terminal_report.simulated(experiences, episodes, outputs),
+        summaries.simulated(experiences, episodes, outputs),
+        as_json,
+    )
 
 
 def sample(
@@ -192,14 +194,16 @@ def sample(
     from execmodel.formats.experiences import proposal_experiences, read_handle_table
     from execmodel.formats.outputs import write_experiences
 
-    from . import report
-
     handles = read_handle_table(handles_path)
     rng = np.random.default_rng(seed)
     commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)
     write_experiences(output, proposal_experiences(handles, commanded, accepted), "proposals")
-    report.sampled(len(handles), int(accepted.sum()), output)
-    _emit_json(as_json, summaries.sampled(len(handles), int(accepted.sum()), output))
+    proposals = int(accepted.sum())
+    finish(
+        terminal_report.sampled(len(handles), proposals, output),
+        summaries.sampled(len(handles), proposals, output),
+        as_json,
+    )
 
 
 def predict(
@@ -227,13 +231,14 @@ def predict(
     from execmodel.core.workflows import score
     from execmodel.formats.results import write_predictions
 
-    from . import report
-
     scores = score(model, loaded.experiences, where)
-    report.left_out(scores.left_out, model.action)
+    report.show(terminal_report.left_out(scores.left_out, model.action))
     write_predictions(output, scores)
-    report.predicted(scores, output)
-    _emit_json(as_json, summaries.predicted(scores, output, loaded.skipped))
+    finish(
+        terminal_report.predicted(scores, output),
+        summaries.predicted(scores, output, loaded.skipped),
+        as_json,
+    )
 
 
 def evaluate(
@@ -257,8 +262,6 @@ def evaluate(
     from execmodel.core.workflows import annotations_of, library_of
     from execmodel.formats.logs import read_diagnoses_file
 
-    from . import report
-
     library = library_of(loaded.experiences)
     records = read_diagnoses_file(diagnoses_path, library)
     annotated = annotations_of(loaded.experiences)
@@ -266,8 +269,7 @@ def evaluate(
         raise InputError(truth[0], "no annotated failures (failure_relations) in the truth logs")
     found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
     result = evaluate_diagnoses(annotated, found, library)
-    report.evaluated(result)
-    _emit_json(as_json, summaries.evaluated(result, loaded.skipped))
+    finish(terminal_report.evaluated(result), summaries.evaluated(result, loaded.skipped), as_json)
 
 
 def extract(
@@ -290,15 +292,16 @@ def extract(
     library = action_of(action)
     name = library.action if library else None
     loaded = load_logs(logs, profile, salvage, execution(jobs, scheduler), name)
-    row_output(output, loaded.files, as_json, mcap=False, force=force)
+    row_output(output, loaded.files, as_json, force=force, kind="experiences")
     from execmodel.formats.outputs import write_experiences
 
-    from . import report
-
     write_experiences(output, loaded.experiences, "experiences")
-    report.extracted(len(loaded.experiences), output)
     e, files, reports = loaded.experiences, loaded.files, loaded.reports
-    _emit_json(as_json, summaries.extracted(e, files, reports, loaded.skipped, output))
+    finish(
+        terminal_report.extracted(len(e), output),
+        summaries.extracted(e, files, reports, loaded.skipped, output),
+        as_json,
+    )
 
 
 def learn(
@@ -325,15 +328,16 @@ def learn(
     from execmodel.formats.model_file import provenance, write_model
     from execmodel.formats.preconditions_file import parse_preconditions_option
 
-    from . import report
-
     library = chosen or library_of(loaded.experiences)
     given = parse_preconditions_option(preconditions, library)
     learned = learn_model(loaded.experiences, library, given, execution())
-    report.left_out(learned.left_out, library.action)
+    report.show(terminal_report.left_out(learned.left_out, library.action))
     write_model(output, learned.model, provenance(loaded.files, "learn"))
-    report.learned(learned, output, given is not None)
-    _emit_json(as_json, summaries.learned(learned, output, loaded.skipped))
+    finish(
+        terminal_report.learned(learned, output, given is not None),
+        summaries.learned(learned, output, loaded.skipped),
+        as_json,
+    )
 
 
 def diagnose(
@@ -366,29 +370,21 @@ def diagnose(
 
     model_file = read_model(model_path)
     loaded = load_logs(logs, profile, salvage, where)
-    row_output(output, [*loaded.files, model_path], as_json, force=force)
-    if plot is not None:
-        target(plot, "figure", [], force)
+    row_output(output, [*loaded.files, model_path], as_json, plot, force)
     options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import diagnose as diagnose_logs
-    from execmodel.formats.diagnoses import diagnosis_rows
-    from execmodel.formats.results import draw_failures, write_diagnoses
-
-    from . import report
+    from execmodel.formats.results import write_diagnosis_outputs
 
     model = model_file.model
     found = diagnose_logs(model, loaded.experiences, options, seed, where)
-    report.left_out(found.left_out, model.action)
-    failures = found.failures
-    rows = diagnosis_rows(
-        failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
+    report.show(terminal_report.left_out(found.left_out, model.action))
+    frame = profile_of(profile).frame
+    rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame)
+    finish(
+        terminal_report.diagnosed(found, rows, model.library, output),
+        summaries.diagnosed(found, rows, model.library, output, loaded.skipped),
+        as_json,
     )
-    if plot is not None:  # first: a figure that cannot be drawn leaves no result
-        draw_failures(plot, failures, rows.relations, model.library)
-    write_diagnoses(output, rows, failures, profile_of(profile).frame)
-    report.diagnosed(found, rows, model.library, output)
-    summary = summaries.diagnosed(found, rows, model.library, output, loaded.skipped)
-    _emit_json(as_json, summary)
 
 
 def correct(
@@ -419,34 +415,22 @@ def correct(
     model_file = checked_model(model_path)
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
-    inputs = [*loaded.files, model_path, *([diagnoses_path] if diagnoses_path else [])]
-    row_output(output, inputs, as_json, force=force)
-    if plot is not None:
-        target(plot, "figure", [], force)
+    inputs = [*loaded.files, model_path, diagnoses_path]
+    row_output(output, inputs, as_json, plot, force)
     correction = CorrectionParams(kappa, candidates, method, min_success)
     from execmodel.core.workflows import correct as correct_logs
-    from execmodel.core.workflows import relation_names
-    from execmodel.formats.results import diagnoses_for, draw_failures, write_corrections
-
-    from . import report
+    from execmodel.formats.results import diagnoses_file_reader, write_correction_outputs
 
     model = model_file.model
-    given = None
-    if diagnoses_path is not None:
-
-        def given(failures):
-            return diagnoses_for(
-                diagnoses_path, failures, model.library, model_file.model_id, force
-            )
-
+    given = diagnoses_file_reader(diagnoses_path, model_file, force)
     done = correct_logs(model, loaded.experiences, correction, seed, given, alpha, where)
-    report.left_out(done.left_out, model.action)
-    if plot is not None:
-        names = relation_names(model.library, done.diagnosed)
-        draw_failures(plot, done.failures, names, model.library, done.corrections.corrected)
-    write_corrections(output, done, profile_of(profile).frame)
-    report.corrected(done, output)
-    _emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
+    report.show(terminal_report.left_out(done.left_out, model.action))
+    write_correction_outputs(output, plot, done, profile_of(profile).frame)
+    finish(
+        terminal_report.corrected(done, output),
+        summaries.corrected(done, output, loaded.skipped),
+        as_json,
+    )
 
 
 def sweep(
@@ -491,26 +475,26 @@ def sweep(
 
     model = read_model(model_path).model
     loaded = load_logs(logs, profile, salvage)
-    target(output, "table", [*loaded.files, model_path], force)
+    inputs = [*loaded.files, model_path]
+    target(output, "table", inputs, force)
     if plot is not None:
-        target(plot, "figure", [*loaded.files, model_path], force)
+        target(plot, "figure", inputs, force)
     SweepSettings(repeats=repeats)
     from execmodel.core.search_tuning import parse_values
-
-    chosen = parse_values(values)
-    options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import sweep as sweep_logs
     from execmodel.formats.results import write_sweep
 
-    from . import report
-
+    chosen = parse_values(values)
+    options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     swept = sweep_logs(
         model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
     )
     write_sweep(output, plot, swept, parameter, repeats)
-    report.swept(parameter, swept, output, plot)
-    summary = summaries.swept(parameter, swept, repeats, output, plot, loaded.skipped)
-    _emit_json(as_json, summary)
+    finish(
+        terminal_report.swept(parameter, swept, output, plot),
+        summaries.swept(parameter, swept, repeats, output, plot, loaded.skipped),
+        as_json,
+    )
 
 
 def tune(
@@ -549,32 +533,28 @@ def tune(
     Example: execmodel tune annotated.parquet -m model.json -o tuned.json
     """
     begin(quiet)
-    from execmodel.formats.model_file import provenance, read_model, write_model
+    from execmodel.formats.model_file import read_model
 
     model_file = read_model(model_path)
     loaded = load_logs(logs, profile, salvage)
-    target(output, "model", [*loaded.files, model_path], force)
+    inputs = [*loaded.files, model_path]
+    target(output, "model", inputs, force)
     settings = TuneSettings(objective, min_precision, folds, per_parameter)
     options = search_options(runs, None, samples, 1.0, expansion, max_expansions)
     from execmodel.core.workflows import tune as tune_search
+    from execmodel.formats.results import write_tuned_model
 
-    from . import report
-
+    tuning = (settings.min_precision, settings.folds, settings.per_parameter)
     data, tuned, model = tune_search(
-        model_file.model,
-        loaded.experiences,
-        options,
-        seed,
-        settings.min_precision,
-        settings.folds,
-        settings.per_parameter,
-        execution(),
+        model_file.model, loaded.experiences, options, seed, *tuning, execution()
     )
-    origin = provenance([*loaded.files, model_path], "tune")
-    origin["tuning"] = summaries.tuning(tuned, len(data.failures))
-    write_model(output, model, origin)
-    report.tuned(tuned, model, len(data.failures), output)
-    _emit_json(as_json, summaries.tuned(tuned, len(data.failures), output, loaded.skipped))
+    failures = len(data.failures)
+    write_tuned_model(output, model, tuned, failures, inputs)
+    finish(
+        terminal_report.tuned(tuned, model, failures, output),
+        summaries.tuned(tuned, failures, output, loaded.skipped),
+        as_json,
+    )
 
 
 def retrain(
@@ -595,26 +575,25 @@ def retrain(
     Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
     """
     begin(quiet)
-    from execmodel.formats.model_file import learned_from, provenance, read_model, write_model
+    from execmodel.formats.model_file import provenance, read_model, write_model
 
     model_file = read_model(model_path)
     loaded = load_logs(logs, profile, salvage)
-    target(output, "model", [*loaded.files, model_path], force)
+    inputs = [*loaded.files, model_path]
+    target(output, "model", inputs, force)
     from execmodel.core.workflows import retrain as retrain_model
 
-    from . import report
-
+    counted = counts_sources(model_file)
     done = retrain_model(
-        model_file.model,
-        loaded.experiences,
-        only_corrections,
-        lambda sources: learned_from(model_file, [Path(s) for s in sources]),
-        execution(),
+        model_file.model, loaded.experiences, only_corrections, counted, execution()
     )
     command = "retrain --only-corrections" if only_corrections else "retrain"
-    write_model(output, done.model, provenance([*loaded.files, model_path], command))
-    report.retrained(done, output)
-    _emit_json(as_json, summaries.retrained(done, output, loaded.skipped))
+    write_model(output, done.model, provenance(inputs, command))
+    finish(
+        terminal_report.retrained(done, output),
+        summaries.retrained(done, output, loaded.skipped),
+        as_json,
+    )
 
 
 def info(
@@ -635,11 +614,9 @@ def info(
     chosen = profile_of(profile)
     from execmodel.formats.info import describe, unreadable
 
-    from . import report
-
     described = [describe(path, chosen) for path in paths]
-    report.described(described, to_stdout=not as_json)
-    _emit_json(as_json, {"files": described})
+    report.show(terminal_report.described(described), to_stdout=not as_json)
+    emit_json(as_json, {"files": described})
     failed = unreadable(described)
     for path, problem in failed:
         typer.echo(f"execmodel: error: {InputError(path, problem)}", err=True)
@@ -664,8 +641,6 @@ def actions(
     begin(quiet)
     from execmodel.core.actions import ACTIONS, UnknownAction, action_library
 
-    from . import report
-
     if show:
         if len(show) != 2 or show[0] != "show":
             raise InputError(None, "usage: execmodel actions [show NAME]")
@@ -677,12 +652,8 @@ def actions(
             raise InputError(None, str(error)) from None
         sys.stdout.write(write_library_toml(library))
         return
-    report.actions(ACTIONS.values(), to_stdout=not as_json)
-    _emit_json(as_json, summaries.actions(ACTIONS.values()))
-
-
-#: What ``run`` writes into its folder, the model only when it learned one.
-NIGHTLY_OUTPUTS = ("model.json", "diagnoses.parquet", "corrections.parquet", "retrained.json")
+    report.show(terminal_report.actions(ACTIONS.values()), to_stdout=not as_json)
+    emit_json(as_json, summaries.actions(ACTIONS.values()))
 
 
 def run(
@@ -719,10 +690,11 @@ def run(
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
+    night = _Night(preconditions, model_path, seed, force, profile, where)
     actions = sorted(set(loaded.experiences.action.tolist()))
     if model_path is not None or len(actions) < 2:
-        night = _Night(output_dir, preconditions, model_path, seed, plot, force, profile, where)
-        _emit_json(as_json, night.run(loaded, night.checked(loaded)))
+        targets = night.checked(output_dir, loaded, plot)
+        emit_json(as_json, night.run(output_dir, loaded, targets))
         return
     # Logs of several actions: one model per action, each in a folder named after it.
     if plot is not None:
@@ -731,70 +703,59 @@ def run(
 
     from execmodel.core.workflows import of_action
 
-    nights = {}
-    for action in actions:  # every folder's outputs checked before any work
-        night = _Night(output_dir / action, preconditions, None, seed, None, force, profile, where)
-        rows = replace(loaded, experiences=of_action(loaded.experiences, action).rows)
-        nights[action] = (night, rows, night.checked(rows))
-    done = {action: night.run(rows, targets) for action, (night, rows, targets) in nights.items()}
-    _emit_json(as_json, {"actions": done, "skipped": loaded.skipped})
+    logs_of = {
+        a: replace(loaded, experiences=of_action(loaded.experiences, a).rows) for a in actions
+    }
+    # Every folder's outputs are checked before any work.
+    targets = {a: night.checked(output_dir / a, rows, None) for a, rows in logs_of.items()}
+    done = {a: night.run(output_dir / a, rows, targets[a]) for a, rows in logs_of.items()}
+    emit_json(as_json, {"actions": done, "skipped": loaded.skipped})
 
 
 @dataclass(frozen=True)
 class _Night:
-    """``run``'s options, for one folder of results."""
+    """``run``'s options, for any folder of results."""
 
-    folder: Path
     preconditions: str | None
     model_path: Path | None
     seed: int
-    plot: Path | None
     force: bool
     profile: Path | None
     where: object
 
-    def checked(self, loaded) -> dict[str, Path]:
+    def checked(self, folder: Path, loaded: LoadedLogs, plot: Path | None) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
-        self.folder.mkdir(parents=True, exist_ok=True)
-        names = NIGHTLY_OUTPUTS[self.model_path is not None :] + ("report.md",)
-        targets = {name: self.folder / name for name in names}
-        if self.plot is not None:
-            targets["plot"] = self.plot
+        from execmodel.formats.results import nightly_targets
+
+        folder.mkdir(parents=True, exist_ok=True)
+        targets = nightly_targets(folder, self.model_path is None, plot)
         for path in targets.values():
-            target(path, Path(path).suffix.lower(), self._inputs(loaded), self.force)
+            target(path, path.suffix.lower(), self._inputs(loaded), self.force)
         return targets
 
-    def _inputs(self, loaded) -> list[Path]:
+    def _inputs(self, loaded: LoadedLogs) -> list[Path]:
         return [*loaded.files, *([self.model_path] if self.model_path else [])]
 
-    def run(self, loaded, targets: dict[str, Path]) -> dict:
+    def run(self, folder: Path, loaded: LoadedLogs, targets: dict[str, Path]) -> dict:
         """Learn (or read the model), diagnose, correct, retrain; write; report; the summary."""
         from execmodel.core.workflows import library_of, nightly
-        from execmodel.formats.model_file import ModelFile, learned_from, provenance
+        from execmodel.formats.model_file import ModelFile, provenance
         from execmodel.formats.preconditions_file import parse_preconditions_option
         from execmodel.formats.results import write_nightly
-
-        from . import report
 
         given = None if self.model_path is None else checked_model(self.model_path)
         library = given.model.library if given else library_of(loaded.experiences)
         chosen = None if given else parse_preconditions_option(self.preconditions, library)
-        done = nightly(
-            loaded.experiences,
-            library,
-            given.model if given else None,
-            chosen,
-            self.seed,
-            lambda sources: learned_from(given, [Path(s) for s in sources]) if given else True,
-            self.where,
-        )
-        report.left_out(done.diagnosed.left_out, done.model.action)
+        model = given.model if given else None
+        e, seed = loaded.experiences, self.seed
+        done = nightly(e, library, model, chosen, seed, counts_sources(given), self.where)
+        report.show(terminal_report.left_out(done.diagnosed.left_out, done.model.action))
         model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
         origin = provenance(self._inputs(loaded), "run")
         frame = profile_of(self.profile).frame
-        write_nightly(targets, done, model_file, origin, frame, self.seed, summary, loaded)
-        report.ran(summary, self.folder, dict(library.cause_phrases))
+        write_nightly(targets, done, model_file, origin, frame, seed, summary, loaded)
+        report.show(terminal_report.ran(summary, folder, dict(library.cause_phrases)))
         return summary
 
 

@@ -4,10 +4,13 @@ models read and reported, outputs checked before any work starts."""
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+import json
+import sys
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from execmodel.formats import terminal_report
 from execmodel.formats.errors import InputError
 
 from . import report
@@ -106,9 +109,7 @@ def load_logs(
         if where.workers.scheduler is not None:  # cluster workers open them from their folder
             logs = [Path(log).absolute() for log in logs]
     read = read_logs(logs, chosen, salvage, mapper)
-    report.extraction(read.reports)
-    report.copies(read.copies)
-    report.passed_over(read.passed_over)
+    report.show(terminal_report.read_logs(read.reports, read.copies, read.passed_over))
     return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
 
 
@@ -134,19 +135,49 @@ def target(path: Path, kind: str, inputs: Sequence[Path | None], force: bool) ->
 
 
 def row_output(
-    output: Path, inputs: list[Path], as_json: bool, mcap: bool = True, force: bool = False
+    output: Path,
+    inputs: Sequence[Path | None],
+    as_json: bool,
+    plot: Path | None = None,
+    force: bool = False,
+    kind: str = "rows",
 ) -> None:
-    """Check a row result's target: ``-`` (JSON Lines on stdout) or a file of a known ending."""
+    """Check a row result's target, ``-`` (JSON Lines on stdout) or a file of a known ending,
+    and ``--plot``'s figure, if any."""
     from execmodel.formats.outputs import STDOUT
 
-    if str(output) == STDOUT:
-        if as_json:
-            raise InputError(None, "-o - and --json both write to stdout: choose one")
-        return
-    target(output, "rows" if mcap else "experiences", inputs, force)
+    if str(output) != STDOUT:
+        target(output, kind, inputs, force)
+    elif as_json:
+        raise InputError(None, "-o - and --json both write to stdout: choose one")
+    if plot is not None:
+        target(plot, "figure", [], force)
+
+
+def counts_sources(model_file: ModelFile | None) -> Callable[[Sequence[str]], bool]:
+    """Whether a model's F already counts the experiences of these source files (retraining
+    must not count them twice); a model learned in this run (None) counts them all."""
+    if model_file is None:
+        return lambda sources: True
+    from execmodel.formats.model_file import learned_from
+
+    return lambda sources: learned_from(model_file, [Path(s) for s in sources])
 
 
 def search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions) -> SearchOptions:
+    """``diagnose``'s search options as given (None: the model's tuned value, else the paper's)."""
     from execmodel.core.workflows import SearchOptions
 
     return SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
+
+
+def emit_json(enabled: bool, summary: dict) -> None:
+    """``--json``: the summary on stdout, one line, keys sorted."""
+    if enabled:
+        sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
+
+
+def finish(items: Iterable, summary: dict, as_json: bool) -> None:
+    """A command's last step: its report on stderr, and with ``--json`` its summary."""
+    report.show(items)
+    emit_json(as_json, summary)

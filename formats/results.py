@@ -5,7 +5,7 @@ it in the format the target's ending asks for (:mod:`.outputs`), atomically.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -15,7 +15,7 @@ from .errors import InputError
 
 if TYPE_CHECKING:
     from execmodel.core.relations import RelationLibrary
-    from execmodel.core.workflows import Corrected, LoggedFailures, Nightly, Scores
+    from execmodel.core.workflows import Corrected, Diagnosed, LoggedFailures, Nightly, Scores
 
     from .model_file import ModelFile
 
@@ -66,6 +66,63 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
     scenes = attempt_scenes(failures, frame, labels, points, gripper)
     write_synthetic_output(target, table, scenes)
+
+
+def diagnosis_rows_of(found: Diagnosed, model_file: ModelFile, seed: int):
+    """The diagnoses table of what ``diagnose`` found (:class:`~.diagnoses.DiagnosisRows`),
+    each row naming the model file and the search settings and seed it was made with."""
+    from .diagnoses import diagnosis_rows
+
+    failures = found.failures
+    return diagnosis_rows(
+        failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
+    )
+
+
+def write_diagnosis_outputs(
+    output: Path, plot: Path | None, found: Diagnosed, model_file: ModelFile, seed: int, frame: str
+):
+    """``diagnose``'s table (and with ``plot`` its figure, drawn first: a figure that cannot
+    be drawn leaves no table); returns the rows written."""
+    rows = diagnosis_rows_of(found, model_file, seed)
+    if plot is not None:
+        draw_failures(plot, found.failures, rows.relations, model_file.model.library)
+    write_diagnoses(output, rows, found.failures, frame)
+    return rows
+
+
+def write_correction_outputs(output: Path, plot: Path | None, done: Corrected, frame: str) -> None:
+    """``correct``'s synthetic experiences (and with ``plot`` the figure of the failures and
+    their corrections, drawn first)."""
+    if plot is not None:
+        from execmodel.core.workflows import relation_names
+
+        library = done.failures.batch.library
+        names = relation_names(library, done.diagnosed)
+        draw_failures(plot, done.failures, names, library, done.corrections.corrected)
+    write_corrections(output, done, frame)
+
+
+def diagnoses_file_reader(
+    path: Path | None, model_file: ModelFile, force: bool
+) -> Callable[[LoggedFailures], tuple[np.ndarray, np.ndarray]] | None:
+    """``--diagnoses``: D and x_f of the failures to correct, read from the file when the
+    correction asks (:func:`diagnoses_for`); None without a file (the failures are diagnosed)."""
+    if path is None:
+        return None
+    library, model_id = model_file.model.library, model_file.model_id
+    return lambda failures: diagnoses_for(path, failures, library, model_id, force)
+
+
+def write_tuned_model(output: Path, model, tuned, failures: int, inputs: Sequence[Path]) -> None:
+    """``tune``'s model; its provenance holds the settings chosen and their cross-validated
+    counts on the ``failures`` annotated failures."""
+    from .model_file import provenance, write_model
+    from .summaries import tuning
+
+    origin = provenance(inputs, "tune")
+    origin["tuning"] = tuning(tuned, failures)
+    write_model(output, model, origin)
 
 
 def positions_of(library: RelationLibrary) -> list[int]:
@@ -181,6 +238,21 @@ def diagnoses_for(
     return diagnosed, relative_points(library, points, rows)
 
 
+#: What ``run`` writes into its folder besides report.md, the model only when it learned one.
+NIGHTLY_OUTPUTS = ("model.json", "diagnoses.parquet", "corrections.parquet", "retrained.json")
+
+
+def nightly_targets(folder: Path, learned: bool, plot: Path | None) -> dict[str, Path]:
+    """``run``'s outputs by name (the keys :func:`write_nightly` takes): the files of
+    :data:`NIGHTLY_OUTPUTS` in ``folder`` (the model only when ``learned``), report.md, and
+    ``plot`` when given."""
+    names = NIGHTLY_OUTPUTS[0 if learned else 1 :] + ("report.md",)
+    targets = {name: folder / name for name in names}
+    if plot is not None:
+        targets["plot"] = plot
+    return targets
+
+
 def write_nightly(
     targets: Mapping[str, Path],
     nightly: Nightly,
@@ -197,20 +269,17 @@ def write_nightly(
     extraction ``reports`` the report names. Returns the model file (with its id when it was
     written here, which the diagnoses carry)."""
     from .atomic import atomic_outputs
-    from .diagnoses import diagnosis_rows
     from .model_file import ModelFile, write_model
     from .nightly_report import nightly_markdown
 
-    found, failures = nightly.diagnosed, nightly.diagnosed.failures
+    failures = nightly.diagnosed.failures
     library = nightly.model.library
     with atomic_outputs(list(targets.values())) as temporary:
         written = dict(zip(targets, temporary, strict=True))
         if "model.json" in written:
             sha = write_model(written["model.json"], model_file.model, model_file.provenance)
             model_file = ModelFile(model_file.model, model_file.provenance, sha)
-        rows = diagnosis_rows(
-            failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
-        )
+        rows = diagnosis_rows_of(nightly.diagnosed, model_file, seed)
         write_diagnoses(written["diagnoses.parquet"], rows, failures, frame)
         write_corrections(written["corrections.parquet"], nightly.corrected, frame)
         write_model(written["retrained.json"], nightly.retrained, provenance)

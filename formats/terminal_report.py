@@ -1,0 +1,313 @@
+"""What the commands tell a person: each function turns a command's result into the items a
+terminal shows, in order: rich tables, and lines of text with rich markup (``[yellow]...``).
+
+Nothing here prints. The command line prints the items on stderr (``cli.report``), as rich
+text on a terminal and as plain Markdown-style rows in a pipe; ``--quiet`` prints none. The
+``--json`` summaries are :mod:`.summaries`, the nightly ``report.md`` :mod:`.nightly_report`.
+rich is imported by the first function that draws a table.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from .nightly_report import skipped_words
+from .summaries import cause_counts
+
+if TYPE_CHECKING:
+    from execmodel.core.evaluation import Evaluation
+    from execmodel.core.relations import RelationLibrary
+    from rich.table import Table
+
+    from .recording import ExtractionReport
+
+#: What a report function returns: rich tables and lines of rich markup, shown in order.
+Items = list[Any]
+
+#: The rows of a per-failure detail table (the output file has all of them).
+FIRST_FAILURES = 10
+
+
+def _table(title: str, *columns: str, right: Iterable[str] = ()) -> Table:
+    """A rich table with these columns; those named in ``right`` are right-justified."""
+    from rich.table import Table
+
+    table = Table(title=title)
+    right = set(right)
+    for name in columns:
+        table.add_column(name, justify="right" if name in right else "left")
+    return table
+
+
+def _percent(value: float) -> str:
+    return "–" if value != value else f"{100 * value:.1f}%"
+
+
+def left_out(counts: Mapping[str, int], action: str) -> Items:
+    """Rows of other actions than the model's, left out (``counts``: rows per action)."""
+    if not counts:
+        return []
+    names = ", ".join(counts)
+    return [
+        f"[yellow]Left out {sum(counts.values())} rows of other actions ({names}); "
+        f"this model is for {action}"
+    ]
+
+
+def _failures_by_cause(title: str, counts: Mapping[str, int], phrases: Mapping[str, str]) -> Table:
+    """One row per cause, named by the words that complete "the gripper was ..."."""
+    table = _table(title, "the gripper was", "failures", right=["failures"])
+    for cause, count in counts.items():
+        table.add_row(phrases.get(cause, cause), str(count))
+    return table
+
+
+def _first_failures(episodes, texts: list[str], column: str) -> Table:
+    """The first failures' episode ids beside one text each (an explanation, a correction)."""
+    shown = min(FIRST_FAILURES, len(texts))
+    table = _table(f"First {shown} failures", "episode", column)
+    for i in range(shown):
+        table.add_row(str(episodes[i]), texts[i])
+    return table
+
+
+def learned(learned, output: Path, given: bool) -> Items:
+    """``learn``: the preconditions per mode and F (``given``: set by --preconditions)."""
+    model, labelled = learned.model, learned.labelled
+    n, successes = len(labelled), int(labelled.success.sum())
+    origin = "given (--preconditions)" if given else "learned"
+    title = f"Preconditions {origin}; F from {n} experiences ({successes} successes)"
+    table = _table(title, "mode", "relation", "required value", right=["required value"])
+    for mode, pre in sorted(model.preconditions.items()):
+        for name, value in pre.values.items():
+            table.add_row(mode or "(default)", name, "1" if value else "0")
+    f = model.success_model
+    sparse = f"sparse ({len(f.weights)} inducing points) " if hasattr(f, "weights") else ""
+    items = [
+        table,
+        f"Success model: {sparse}GP, constant × RBF (constant {f.constant:.3g}, "
+        f"length scale {f.length_scale:.3g} m); Σ anchor "
+        + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
+        + f" mm. Wrote {output}",
+    ]
+    bounds = f.at_bounds()
+    if bounds:
+        items.append(f"[yellow]Warning: the success model's {', '.join(bounds)}")
+    return items
+
+
+def diagnosed(found, rows, library: RelationLibrary, output: Path) -> Items:
+    """``diagnose``: the failures by cause and the first ten explained."""
+    n = len(found.failures)
+    done = int(found.diagnoses.found.sum())
+    title = f"Diagnoses of {n} failed attempts ({done} diagnosed), by cause"
+    causes = cause_counts(rows.relations, library)
+    table = _failures_by_cause(title, causes, dict(library.cause_phrases))
+    if n - done:
+        table.add_row("(no diagnosis)", str(n - done))
+    items = [table]
+    if n:
+        items.append(
+            _first_failures(rows.episode_id, rows.explanation[:FIRST_FAILURES], "explanation")
+        )
+    return [*items, f"Wrote {output}"]
+
+
+def corrected(done, output: Path) -> Items:
+    """``correct``: how the failures were corrected, the first ten."""
+    failures, corrections, words = done.failures.failures, done.corrections, done.words
+    title = f"Corrections of {len(failures)} failed attempts"
+    table = _table(title, "outcome", "failures", right=["failures"])
+    table.add_row("corrected from the failed grasp", str(corrections.how.count("local")))
+    table.add_row(
+        "corrected from the nearest point of R", str(corrections.how.count("from_violation"))
+    )
+    for reason, count in Counter(r for r in corrections.reason if r).most_common():
+        table.add_row(f"not corrected: {reason}", str(count))
+    items = [table]
+    if words:
+        shown = words[:FIRST_FAILURES]
+        texts = [word or why for word, why in zip(shown, corrections.reason, strict=False)]
+        items.append(_first_failures(failures.episode_id, texts, "correction"))
+    return [*items, f"Wrote {output}"]
+
+
+def retrained(done, output: Path) -> Items:
+    """``retrain``: what F was refitted on."""
+    f = done.model.success_model
+    failed, synthetic = len(done.failed), len(done.synthetic)
+    return [
+        f"Retrained the success model on {f.n_experiences} experiences "
+        f"({failed} failures as 0, {synthetic} corrections as 1). Wrote {output}"
+    ]
+
+
+def simulated(experiences, episodes: int, outputs: list[Path]) -> Items:
+    """``simulate``: attempts and failures written."""
+    n = len(experiences)
+    failures = int((~experiences.success).sum())
+    line = f"Simulated {n} attempts, {failures} failures"
+    if episodes - n:
+        line += f" ({episodes - n} handles got no proposal from the model)"
+    return [line + ". Wrote " + ", ".join(str(o) for o in outputs)]
+
+
+def sampled(handles: int, proposals: int, output: Path) -> Items:
+    """``sample``: how many handles got a proposal."""
+    return [f"Proposed grasps for {proposals} of {handles} handles. Wrote {output}"]
+
+
+def extracted(n: int, output: Path) -> Items:
+    """``extract``: the experiences written."""
+    return [f"Extracted {n} experiences. Wrote {output}"]
+
+
+def evaluated(result: Evaluation) -> Items:
+    """``evaluate``: recall per cause and false positives."""
+    counted = ("failures", "ground truth", "correct", "recall")
+    title = f"Diagnoses against ground truth ({result.failures} failures)"
+    table = _table(title, "cause", *counted, right=counted)
+    for cause, counts in result.by_category.items():
+        table.add_row(
+            cause.replace("_", " "),
+            str(counts.failures),
+            str(counts.ground_truth),
+            str(counts.correct),
+            _percent(counts.recall),
+        )
+    table.add_row(
+        "[bold]all relations",
+        "",
+        str(result.ground_truth),
+        str(result.correct),
+        _percent(result.recall),
+        end_section=True,
+    )
+    fps = ", ".join(f"{k} {v}" for k, v in result.false_positives_by_relation.items())
+    items = [
+        table,
+        f"False positives: {result.false_positives} (precision {_percent(result.precision)})"
+        + (f": {fps}" if fps else ""),
+    ]
+    if result.missing:
+        items.append(f"[yellow]{result.missing} annotated failures have no diagnosis row")
+    return items
+
+
+def read_logs(
+    reports: list[ExtractionReport],
+    copies: list[tuple[Path, Path]],
+    passed_over: list[tuple[Path, str]],
+) -> Items:
+    """What reading LOG... skipped, per recording that skipped anything; the files read once
+    because they are byte-identical copies of another input; our own results found in log
+    folders and not read as logs."""
+    from rich.markup import escape
+
+    items = []
+    for r in reports:
+        if any(r.skipped().values()):
+            line = f"{r.source}: skipped {skipped_words(r.skipped())}"
+            if r.unknown_outcomes:
+                seen = ", ".join(f"{text!r} ×{n}" for text, n in r.unknown_outcomes[:5])
+                line += f"; unknown outcome strings: {seen}"
+            items.append(f"[yellow]{escape(line)}")
+        if r.dropped_transforms:
+            items.append(f"[yellow]{escape(f'{r.source}: {r.dropped_transforms_why}')}")
+        if r.salvage:
+            items.append(f"[yellow]{escape(f'{r.source}: salvaged: {r.salvage}')}")
+    items += [
+        f"[yellow]{copy}: a byte-identical copy of {original}, read once"
+        for copy, original in copies
+    ]
+    return items + [f"[yellow]{path}: passed over: {what}" for path, what in passed_over]
+
+
+def swept(parameter: str, swept, output: Path, plot: Path | None) -> Items:
+    """``sweep``: mean counts per value (about 20 rows: the table has the rest)."""
+    data, chosen, rows = swept
+    columns = ("value", "correct", "false positives", "ground truth", "recall")
+    table = _table(f"Sweep of {parameter}", *columns, right=columns)
+    by_value: dict[float, list] = {}
+    for row in rows:
+        by_value.setdefault(row.value, []).append(row.counts)
+    step = max(1, len(by_value) // 20)
+    for k, (value, counts) in enumerate(by_value.items()):
+        if k % step and k != len(by_value) - 1:
+            continue
+        correct = sum(c.correct for c in counts) / len(counts)
+        wrong = sum(c.false_positives for c in counts) / len(counts)
+        truth = counts[0].ground_truth
+        table.add_row(
+            f"{value:g}", f"{correct:.1f}", f"{wrong:.1f}", str(truth), _percent(correct / truth)
+        )
+    return [table, f"Wrote {output}" + (f", {plot}" if plot else "")]
+
+
+def tuned(result, model, failures: int, output: Path) -> Items:
+    """``tune``: the chosen settings, and their cross-validated score."""
+    ratios = ", ".join(f"{r:g}" for r in result.ratios)
+    sigmas = ", ".join(f"{1000 * s:.1f}" for s in model.search.sigma)
+    cv = result.cross_validated
+    return [
+        f"Tuned on {failures} annotated failures ({result.objective}, {result.folds}-fold): "
+        f"Σ = {sigmas} mm ({ratios} × anchor), α = {result.alpha:g}",
+        f"Held-out (cross-validated): recall {_percent(cv.recall)}, precision "
+        f"{_percent(cv.precision)}, F1 {cv.f1:.3f}",
+        f"Wrote {output}",
+    ]
+
+
+def actions(libraries: Iterable[RelationLibrary]) -> Items:
+    """``actions``: one row per built-in library."""
+    table = _table("Actions", "action", "parameters", "relations", "causes")
+    for library in libraries:
+        parameters = ", ".join(f"{p.name} ({p.unit})" for p in library.parameters)
+        table.add_row(
+            library.action,
+            parameters,
+            ", ".join(library.names),
+            ", ".join(library.cause_names),
+        )
+    return [table]
+
+
+def described(descriptions: list[dict]) -> Items:
+    """``info``: a few lines per file, and a topic table for recordings; a folder's logs after
+    the folder's own lines."""
+    from .info_text import description_lines
+
+    items = []
+    for d in descriptions:
+        items += description_lines(d)
+        if d["kind"] == "folder":
+            items += described(d["logs"])
+    return items
+
+
+def ran(summary: dict, folder: Path, phrases: Mapping[str, str]) -> Items:
+    """``run``: the failures by cause, what each stage did (``summary``: its ``--json``)."""
+    table = _failures_by_cause(
+        f"{summary['failures']} failures, by cause", summary["causes"], phrases
+    )
+    items = [
+        table,
+        f"Diagnosed {summary['diagnosed']} of {summary['failures']} failures, corrected "
+        f"{summary['corrected']}; the retrained model learned from "
+        f"{summary['training_experiences']} experiences. Wrote {folder}",
+    ]
+    if any(summary["skipped"].values()):
+        items.append(f"[yellow]Skipped {skipped_words(summary['skipped'])}")
+    return items
+
+
+def predicted(scores, output: Path) -> Items:
+    """``predict``: how many were scored, and F's AUC."""
+    n, holding, auc = len(scores.experiences), int(scores.holds.sum()), scores.auc
+    line = f"Scored {n} experiences; the preconditions hold for {holding}"
+    if auc is not None:
+        line += f"; AUC of F against the known outcomes {auc:.3f}"
+    return [f"{line}. Wrote {output}"]
