@@ -27,50 +27,18 @@ from execmodel.core.settings import (
 from execmodel.formats import summaries, terminal_report
 from execmodel.formats.errors import InputError
 
+from . import options as opt
 from . import report
-from .options import (
-    ActionOption,
-    AlphaOption,
-    CandidatesOption,
-    CorrectionAlphaOption,
-    DiagnosesOption,
-    ExpansionOption,
-    ExperiencesOutput,
-    ForceFlag,
-    JobsOption,
-    JsonFlag,
-    KappaOption,
-    Logs,
-    MaxExpansionsOption,
-    MethodOption,
-    MinSuccessOption,
-    ModelOption,
-    ModelOutput,
-    PlotOption,
-    PreconditionsOption,
-    ProfileOption,
-    ProposalsOutput,
-    QuietFlag,
-    RowsOutput,
-    RunsOption,
-    SalvageFlag,
-    SamplesOption,
-    SchedulerOption,
-    Seed,
-    SigmaRatioOption,
-    TableOutput,
-)
 from .wiring import (
     LoadedLogs,
     action_of,
     begin,
-    checked_model,
     counts_sources,
     emit_json,
     execution,
     finish,
     load_logs,
-    profile_of,
+    model_and_logs,
     row_output,
     search_options,
     target,
@@ -123,7 +91,7 @@ def simulate(
         ),
     ],
     episodes: Annotated[int, typer.Option(help="Number of attempts.", metavar="N")] = 100,
-    seed: Seed = 0,
+    seed: opt.Seed = 0,
     policy: Annotated[
         str,
         typer.Option(
@@ -136,10 +104,10 @@ def simulate(
             min=0, help="Seed of the objects alone (same objects, other policy).", metavar="N"
         ),
     ] = None,
-    action: ActionOption = None,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    action: opt.ActionOption = None,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Simulate HSR-like attempts with ground-truth causes of failure: drawer-handle grasps,
     or object grasps and drawer pulls with --action grasp_object|pull.
@@ -153,10 +121,11 @@ def simulate(
         target(output, "session", [model_path], force)
     from execmodel.core.actions import DEFAULT_ACTION
     from execmodel.core.workflows import simulated_session
+    from execmodel.formats.model_file import read_usable_model
     from execmodel.formats.outputs import write_sessions
 
     library = action_of(action)
-    model = None if model_path is None else checked_model(model_path).model
+    model = None if model_path is None else read_usable_model(model_path).model
     name = library.action if library else (model.action if model else DEFAULT_ACTION)
     experiences, others = simulated_session(
         name, episodes, seed, handles_seed, model, SIMULATION_EPOCH_NS, outputs[0].stem
@@ -170,16 +139,16 @@ def simulate(
 
 
 def sample(
-    model_path: ModelOption,
+    model_path: opt.ModelOption,
     handles_path: Annotated[
         Path,
         typer.Option("--handles", help="Experiences or detected handles (any log).", metavar="LOG"),
     ],
-    output: ProposalsOutput,
-    seed: Seed = 0,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    output: opt.ProposalsOutput,
+    seed: opt.Seed = 0,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Propose grasps for detected handles from a model: draws around its successful
     experiences, with the success model's predictive spread, kept once the preconditions hold.
@@ -187,7 +156,9 @@ def sample(
     Example: execmodel sample -m model.json --handles detected.parquet -o proposals.parquet
     """
     begin(quiet)
-    model = checked_model(model_path).model
+    from execmodel.formats.model_file import read_usable_model
+
+    model = read_usable_model(model_path).model
     target(output, "proposals", [model_path, handles_path], force)
     import numpy as np
     from execmodel.core.workflows import propose_grasps
@@ -207,16 +178,16 @@ def sample(
 
 
 def predict(
-    logs: Logs,
-    model_path: ModelOption,
-    output: RowsOutput,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    jobs: JobsOption = 1,
-    scheduler: SchedulerOption = None,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
+    output: opt.RowsOutput,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    jobs: opt.JobsOption = 1,
+    scheduler: opt.SchedulerOption = None,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Score grasps (planned or recorded) with the model: F, its predictive std, and whether
     the preconditions hold, one row per experience.
@@ -225,12 +196,12 @@ def predict(
     """
     begin(quiet)
     where = execution(jobs, scheduler)
-    model = checked_model(model_path).model
-    loaded = load_logs(logs, profile, salvage, where)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where, usable=True)
     row_output(output, [*loaded.files, model_path], as_json, force=force)
     from execmodel.core.workflows import score
     from execmodel.formats.results import write_predictions
 
+    model = model_file.model
     scores = score(model, loaded.experiences, where)
     report.show(terminal_report.left_out(scores.left_out, model.action))
     write_predictions(output, scores)
@@ -247,10 +218,10 @@ def evaluate(
         list[Path],
         typer.Option("--truth", help="Logs with the ground-truth annotations.", metavar="FILE"),
     ],
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """The paper's accounting: ground-truth relations, correctly identified, false positives.
 
@@ -273,16 +244,16 @@ def evaluate(
 
 
 def extract(
-    logs: Logs,
-    output: ExperiencesOutput,
-    profile: ProfileOption = None,
-    action: ActionOption = None,
-    salvage: SalvageFlag = False,
-    jobs: JobsOption = 1,
-    scheduler: SchedulerOption = None,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    logs: opt.Logs,
+    output: opt.ExperiencesOutput,
+    profile: opt.ProfileOption = None,
+    action: opt.ActionOption = None,
+    salvage: opt.SalvageFlag = False,
+    jobs: opt.JobsOption = 1,
+    scheduler: opt.SchedulerOption = None,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table.
 
@@ -305,15 +276,15 @@ def extract(
 
 
 def learn(
-    logs: Logs,
-    output: ModelOutput,
-    preconditions: PreconditionsOption = None,
-    profile: ProfileOption = None,
-    action: ActionOption = None,
-    salvage: SalvageFlag = False,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    logs: opt.Logs,
+    output: opt.ModelOutput,
+    preconditions: opt.PreconditionsOption = None,
+    profile: opt.ProfileOption = None,
+    action: opt.ActionOption = None,
+    salvage: opt.SalvageFlag = False,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Learn an execution model (preconditions + success model) from labelled experiences.
 
@@ -341,24 +312,24 @@ def learn(
 
 
 def diagnose(
-    logs: Logs,
-    model_path: ModelOption,
-    output: RowsOutput,
-    runs: RunsOption = SearchParams.runs,
-    alpha: AlphaOption = None,
-    samples: SamplesOption = SearchParams.samples,
-    sigma_ratio: SigmaRatioOption = None,
-    expansion: ExpansionOption = SearchParams.expansion,
-    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
-    seed: Seed = 0,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    plot: PlotOption = None,
-    jobs: JobsOption = 1,
-    scheduler: SchedulerOption = None,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
+    output: opt.RowsOutput,
+    runs: opt.RunsOption = SearchParams.runs,
+    alpha: opt.AlphaOption = None,
+    samples: opt.SamplesOption = SearchParams.samples,
+    sigma_ratio: opt.SigmaRatioOption = None,
+    expansion: opt.ExpansionOption = SearchParams.expansion,
+    max_expansions: opt.MaxExpansionsOption = SearchParams.max_expansions,
+    seed: opt.Seed = 0,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    plot: opt.PlotOption = None,
+    jobs: opt.JobsOption = 1,
+    scheduler: opt.SchedulerOption = None,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α).
 
@@ -366,19 +337,17 @@ def diagnose(
     """
     begin(quiet)
     where = execution(jobs, scheduler)
-    from execmodel.formats.model_file import read_model
-
-    model_file = read_model(model_path)
-    loaded = load_logs(logs, profile, salvage, where)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where)
     row_output(output, [*loaded.files, model_path], as_json, plot, force)
     options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     from execmodel.core.workflows import diagnose as diagnose_logs
+    from execmodel.formats.profile import chosen_profile
     from execmodel.formats.results import write_diagnosis_outputs
 
     model = model_file.model
     found = diagnose_logs(model, loaded.experiences, options, seed, where)
     report.show(terminal_report.left_out(found.left_out, model.action))
-    frame = profile_of(profile).frame
+    frame = chosen_profile(profile).frame
     rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame)
     finish(
         terminal_report.diagnosed(found, rows, model.library, output),
@@ -388,44 +357,44 @@ def diagnose(
 
 
 def correct(
-    logs: Logs,
-    model_path: ModelOption,
-    output: RowsOutput,
-    diagnoses_path: DiagnosesOption = None,
-    method: MethodOption = CorrectionParams.method,
-    min_success: MinSuccessOption = CorrectionParams.min_success,
-    kappa: KappaOption = CorrectionParams.kappa,
-    candidates: CandidatesOption = CorrectionParams.candidates,
-    alpha: CorrectionAlphaOption = None,
-    seed: Seed = 0,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    plot: PlotOption = None,
-    jobs: JobsOption = 1,
-    scheduler: SchedulerOption = None,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
+    output: opt.RowsOutput,
+    diagnoses_path: opt.DiagnosesOption = None,
+    method: opt.MethodOption = CorrectionParams.method,
+    min_success: opt.MinSuccessOption = CorrectionParams.min_success,
+    kappa: opt.KappaOption = CorrectionParams.kappa,
+    candidates: opt.CandidatesOption = CorrectionParams.candidates,
+    alpha: opt.CorrectionAlphaOption = None,
+    seed: opt.Seed = 0,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    plot: opt.PlotOption = None,
+    jobs: opt.JobsOption = 1,
+    scheduler: opt.SchedulerOption = None,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Propose corrected grasps for failed attempts (Algorithm 2, or aimed at R's middle).
 
     Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
     """
     begin(quiet)
-    model_file = checked_model(model_path)
     where = execution(jobs, scheduler)
-    loaded = load_logs(logs, profile, salvage, where)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where, usable=True)
     inputs = [*loaded.files, model_path, diagnoses_path]
     row_output(output, inputs, as_json, plot, force)
     correction = CorrectionParams(kappa, candidates, method, min_success)
     from execmodel.core.workflows import correct as correct_logs
+    from execmodel.formats.profile import chosen_profile
     from execmodel.formats.results import diagnoses_file_reader, write_correction_outputs
 
     model = model_file.model
     given = diagnoses_file_reader(diagnoses_path, model_file, force)
     done = correct_logs(model, loaded.experiences, correction, seed, given, alpha, where)
     report.show(terminal_report.left_out(done.left_out, model.action))
-    write_correction_outputs(output, plot, done, profile_of(profile).frame)
+    write_correction_outputs(output, plot, done, chosen_profile(profile).frame)
     finish(
         terminal_report.corrected(done, output),
         summaries.corrected(done, output, loaded.skipped),
@@ -434,8 +403,8 @@ def correct(
 
 
 def sweep(
-    logs: Logs,
-    model_path: ModelOption,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
     parameter: Annotated[
         str, typer.Option(help="What to vary: sigma-ratio, expansion or samples.", metavar="TEXT")
     ],
@@ -443,7 +412,7 @@ def sweep(
         str,
         typer.Option(help="Values: a,b,c or start:stop:count (e.g. 0.05:2:100).", metavar="TEXT"),
     ],
-    output: TableOutput,
+    output: opt.TableOutput,
     repeats: Annotated[
         int, typer.Option(help="Diagnoses per value, seeds S, S+1, ...", metavar="N")
     ] = SweepSettings.repeats,
@@ -451,18 +420,18 @@ def sweep(
         Path | None,
         typer.Option(help="Also draw the paper's Fig. 3 into this PNG.", metavar="FILE"),
     ] = None,
-    runs: RunsOption = SearchParams.runs,
-    alpha: AlphaOption = None,
-    samples: SamplesOption = SearchParams.samples,
-    sigma_ratio: SigmaRatioOption = None,
-    expansion: ExpansionOption = SearchParams.expansion,
-    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
-    seed: Seed = 0,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    runs: opt.RunsOption = SearchParams.runs,
+    alpha: opt.AlphaOption = None,
+    samples: opt.SamplesOption = SearchParams.samples,
+    sigma_ratio: opt.SigmaRatioOption = None,
+    expansion: opt.ExpansionOption = SearchParams.expansion,
+    max_expansions: opt.MaxExpansionsOption = SearchParams.max_expansions,
+    seed: opt.Seed = 0,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
     false-positive relations against the annotations.
@@ -471,10 +440,7 @@ def sweep(
     0.05:2:100 -o sweep.parquet --plot fig3a.png
     """
     begin(quiet)
-    from execmodel.formats.model_file import read_model
-
-    model = read_model(model_path).model
-    loaded = load_logs(logs, profile, salvage)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage)
     inputs = [*loaded.files, model_path]
     target(output, "table", inputs, force)
     if plot is not None:
@@ -487,7 +453,7 @@ def sweep(
     chosen = parse_values(values)
     options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     swept = sweep_logs(
-        model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
+        model_file.model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
     )
     write_sweep(output, plot, swept, parameter, repeats)
     finish(
@@ -498,9 +464,9 @@ def sweep(
 
 
 def tune(
-    logs: Logs,
-    model_path: ModelOption,
-    output: ModelOutput,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
+    output: opt.ModelOutput,
     objective: Annotated[
         str, typer.Option(help="What to maximise: f1 (of relations).", metavar="TEXT")
     ] = TuneSettings.objective,
@@ -516,16 +482,16 @@ def tune(
     per_parameter: Annotated[
         bool, typer.Option(help="Tune each parameter's Σ on its own (a grid of 125 settings).")
     ] = False,
-    runs: RunsOption = SearchParams.runs,
-    samples: SamplesOption = SearchParams.samples,
-    expansion: ExpansionOption = SearchParams.expansion,
-    max_expansions: MaxExpansionsOption = SearchParams.max_expansions,
-    seed: Seed = 0,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    runs: opt.RunsOption = SearchParams.runs,
+    samples: opt.SamplesOption = SearchParams.samples,
+    expansion: opt.ExpansionOption = SearchParams.expansion,
+    max_expansions: opt.MaxExpansionsOption = SearchParams.max_expansions,
+    seed: opt.Seed = 0,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
     in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise.
@@ -533,10 +499,7 @@ def tune(
     Example: execmodel tune annotated.parquet -m model.json -o tuned.json
     """
     begin(quiet)
-    from execmodel.formats.model_file import read_model
-
-    model_file = read_model(model_path)
-    loaded = load_logs(logs, profile, salvage)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage)
     inputs = [*loaded.files, model_path]
     target(output, "model", inputs, force)
     settings = TuneSettings(objective, min_precision, folds, per_parameter)
@@ -558,30 +521,28 @@ def tune(
 
 
 def retrain(
-    logs: Logs,
-    model_path: ModelOption,
-    output: ModelOutput,
+    logs: opt.Logs,
+    model_path: opt.ModelOption,
+    output: opt.ModelOutput,
     only_corrections: Annotated[
         bool, typer.Option(help="Learn F only from failures and their corrections.")
     ] = False,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    force: ForceFlag = False,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """Refit the success model: failed attempts as 0, synthetic corrections as 1.
 
     Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
     """
     begin(quiet)
-    from execmodel.formats.model_file import provenance, read_model, write_model
-
-    model_file = read_model(model_path)
-    loaded = load_logs(logs, profile, salvage)
+    model_file, loaded = model_and_logs(model_path, logs, profile, salvage)
     inputs = [*loaded.files, model_path]
     target(output, "model", inputs, force)
     from execmodel.core.workflows import retrain as retrain_model
+    from execmodel.formats.model_file import provenance, write_model
 
     counted = counts_sources(model_file)
     done = retrain_model(
@@ -600,9 +561,9 @@ def info(
     paths: Annotated[
         list[Path], typer.Argument(metavar="PATH...", help="Logs, models or results.")
     ],
-    profile: ProfileOption = None,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    profile: opt.ProfileOption = None,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """What a log, a recording, a model or a result file holds (like `mcap info`), on stdout;
     with --json, stdout is the JSON alone (the description goes to stderr). A path that cannot
@@ -611,8 +572,10 @@ def info(
     Example: execmodel info sample_logs/handle_grasps.mcap model.json diagnoses.parquet
     """
     begin(quiet)
-    chosen = profile_of(profile)
     from execmodel.formats.info import describe, unreadable
+    from execmodel.formats.profile import chosen_profile
+
+    chosen = chosen_profile(profile)
 
     described = [describe(path, chosen) for path in paths]
     report.show(terminal_report.described(described), to_stdout=not as_json)
@@ -629,8 +592,8 @@ def actions(
         list[str] | None,
         typer.Argument(metavar="[show NAME]", help="Print one library as TOML."),
     ] = None,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """The built-in actions (relation libraries): their parameters, relations and causes;
     `actions show NAME` prints one as TOML, to edit into a library of your own (--action
@@ -657,27 +620,27 @@ def actions(
 
 
 def run(
-    logs: Logs,
+    logs: opt.Logs,
     output_dir: Annotated[
         Path,
         typer.Option(
             "--output", "-o", metavar="FOLDER", help="Folder for the results (made if missing)."
         ),
     ],
-    preconditions: PreconditionsOption = None,
+    preconditions: opt.PreconditionsOption = None,
     model_path: Annotated[
         Path | None,
         typer.Option("--model", "-m", metavar="MODEL", help="Use this model; do not learn one."),
     ] = None,
-    seed: Seed = 0,
-    plot: PlotOption = None,
+    seed: opt.Seed = 0,
+    plot: opt.PlotOption = None,
     force: Annotated[bool, typer.Option(help="Replace results already in the folder.")] = False,
-    profile: ProfileOption = None,
-    salvage: SalvageFlag = False,
-    jobs: JobsOption = 1,
-    scheduler: SchedulerOption = None,
-    quiet: QuietFlag = False,
-    as_json: JsonFlag = False,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    jobs: opt.JobsOption = 1,
+    scheduler: opt.SchedulerOption = None,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
 ) -> None:
     """The nightly job in one pass over the logs: learn (or use --model), diagnose, correct,
     retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json and
@@ -739,11 +702,12 @@ class _Night:
     def run(self, folder: Path, loaded: LoadedLogs, targets: dict[str, Path]) -> dict:
         """Learn (or read the model), diagnose, correct, retrain; write; report; the summary."""
         from execmodel.core.workflows import library_of, nightly
-        from execmodel.formats.model_file import ModelFile, provenance
+        from execmodel.formats.model_file import ModelFile, provenance, read_usable_model
         from execmodel.formats.preconditions_file import parse_preconditions_option
+        from execmodel.formats.profile import chosen_profile
         from execmodel.formats.results import write_nightly
 
-        given = None if self.model_path is None else checked_model(self.model_path)
+        given = None if self.model_path is None else read_usable_model(self.model_path)
         library = given.model.library if given else library_of(loaded.experiences)
         chosen = None if given else parse_preconditions_option(self.preconditions, library)
         model = given.model if given else None
@@ -753,7 +717,7 @@ class _Night:
         model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
         origin = provenance(self._inputs(loaded), "run")
-        frame = profile_of(self.profile).frame
+        frame = chosen_profile(self.profile).frame
         write_nightly(targets, done, model_file, origin, frame, seed, summary, loaded)
         report.show(terminal_report.ran(summary, folder, dict(library.cause_phrases)))
         return summary

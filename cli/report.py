@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import io
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING
+
+from execmodel.formats.terminal_report import plain_text
 
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
     from rich.console import Console
@@ -43,27 +44,7 @@ class Report:
         if self.is_terminal:
             self.terminal.print(*objects, **options)
             return
-        from rich import box
-        from rich.console import Console
-        from rich.table import Table
-
-        plain = Console(
-            file=io.StringIO(),
-            width=10_000,
-            soft_wrap=True,
-            no_color=True,
-            highlight=False,
-            force_terminal=False,
-            emoji=False,
-        )
-        for item in objects:
-            if isinstance(item, Table):
-                item.box = box.MARKDOWN
-                item.title_justify = "left"
-        with plain.capture() as captured:
-            plain.print(*objects, **options)
-        text = "\n".join(line.rstrip() for line in captured.get().splitlines())
-        sys.stderr.write(text + "\n")
+        sys.stderr.write(plain_text(*objects, **options) + "\n")
 
 
 #: The report, on stderr (``--quiet``: nothing).

@@ -21,7 +21,6 @@ if TYPE_CHECKING:  # imported where used: a command that fails on its input impo
     from execmodel.core.relations import RelationLibrary
     from execmodel.core.workflows import SearchOptions
     from execmodel.formats.model_file import ModelFile
-    from execmodel.formats.profile import TopicProfile
 
 
 def begin(quiet: bool) -> None:
@@ -34,21 +33,6 @@ def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
     from execmodel.core.execution import Execution, Workers
 
     return Execution(Workers(jobs=jobs, scheduler=scheduler), report.progress)
-
-
-def profile_of(path: Path | None, action: str | None = None) -> TopicProfile:
-    """The user's TOML profile, or the built-in profile of ``action`` (None: hsr-handle-grasp)."""
-    from execmodel.formats.profile import HSR_HANDLE_GRASP, profile_of_action, read_profile
-
-    if path is not None:
-        return read_profile(path)
-    return HSR_HANDLE_GRASP if action is None else profile_of_action(action)
-
-
-def recording_profile(path: Path | None, action: str | None) -> TopicProfile | None:
-    """The profile recordings are read with: the user's, the built-in one of ``--action``, or
-    None: each recording's own built-in profile, by the goal topic it holds."""
-    return None if path is None and action is None else profile_of(path, action)
 
 
 def action_of(text: str | None) -> RelationLibrary | None:
@@ -93,9 +77,11 @@ def load_logs(
     """Experiences from LOG... (Parquet and recordings) with a profile; what was skipped, copied
     or passed over is reported on stderr. Files named directly are checked first, as reading
     would (missing, a result of ours, a pipe, no log), before the readers are imported."""
-    chosen = recording_profile(profile, action)
     from execmodel.formats.inputs import expand_inputs
     from execmodel.formats.log_formats import sniff_format
+    from execmodel.formats.profile import recording_profile
+
+    chosen = recording_profile(profile, action)
 
     if not any(Path(log).is_dir() for log in logs):
         for path in expand_inputs(logs):
@@ -113,16 +99,20 @@ def load_logs(
     return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
 
 
-def checked_model(path: Path) -> ModelFile:
-    """A model file whose F can be evaluated; otherwise bad input naming the file."""
-    from execmodel.formats.model_file import read_model
+def model_and_logs(
+    model_path: Path,
+    logs: Sequence[Path],
+    profile: Path | None,
+    salvage: bool,
+    where: Execution | None = None,
+    usable: bool = False,
+) -> tuple[ModelFile, LoadedLogs]:
+    """The model file (``usable``: its F must evaluate, as predictions and corrections need),
+    then the logs (:func:`load_logs`)."""
+    from execmodel.formats.model_file import read_model, read_usable_model
 
-    model_file = read_model(path)
-    try:
-        model_file.model.success_model.check()
-    except ValueError as error:
-        raise InputError(path, f"unusable success model: {error}") from None
-    return model_file
+    model_file = (read_usable_model if usable else read_model)(model_path)
+    return model_file, load_logs(logs, profile, salvage, where)
 
 
 def target(path: Path, kind: str, inputs: Sequence[Path | None], force: bool) -> Path:

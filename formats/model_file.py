@@ -361,6 +361,17 @@ def _check_keys(path: Path, document: Mapping[str, Any]) -> None:
             )
 
 
+def read_usable_model(path: str | Path) -> ModelFile:
+    """A model file whose F can be evaluated (F's own check after :func:`read_model`);
+    otherwise bad input naming the file."""
+    model_file = read_model(path)
+    try:
+        model_file.model.success_model.check()
+    except ValueError as error:
+        raise InputError(Path(path), f"unusable success model: {error}") from None
+    return model_file
+
+
 def read_model(path: str | Path) -> ModelFile:
     """Load and validate a model file written by :func:`write_model`."""
     path = Path(path)

@@ -108,6 +108,20 @@ def profile_of_action(action: str) -> TopicProfile:
     return HSR_HANDLE_GRASP
 
 
+def chosen_profile(path: Path | None, action: str | None = None) -> TopicProfile:
+    """``--profile``: the user's TOML profile, or the built-in profile of ``action`` (None:
+    hsr-handle-grasp)."""
+    if path is not None:
+        return read_profile(path)
+    return HSR_HANDLE_GRASP if action is None else profile_of_action(action)
+
+
+def recording_profile(path: Path | None, action: str | None) -> TopicProfile | None:
+    """The profile recordings are read with: the user's, the built-in one of ``--action``, or
+    None: each recording's own built-in profile, by the goal topic it holds."""
+    return None if path is None and action is None else chosen_profile(path, action)
+
+
 def read_profile(path: str | Path) -> TopicProfile:
     """A user profile from TOML: the profile's fields, at top level or under [profile].
 

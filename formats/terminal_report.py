@@ -2,13 +2,14 @@
 terminal shows, in order: rich tables, and lines of text with rich markup (``[yellow]...``).
 
 Nothing here prints. The command line prints the items on stderr (``cli.report``), as rich
-text on a terminal and as plain Markdown-style rows in a pipe; ``--quiet`` prints none. The
+text on a terminal and as :func:`plain_text` in a pipe; ``--quiet`` prints none. The
 ``--json`` summaries are :mod:`.summaries`, the nightly ``report.md`` :mod:`.nightly_report`.
 rich is imported by the first function that draws a table.
 """
 
 from __future__ import annotations
 
+import io
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -29,6 +30,32 @@ Items = list[Any]
 
 #: The rows of a per-failure detail table (the output file has all of them).
 FIRST_FAILURES = 10
+
+
+def plain_text(*items: Any, **options: Any) -> str:
+    """The items as a pipe or a cron job takes them: no colour, prose and paths never wrapped,
+    tables as Markdown-style rows with left-aligned titles, no trailing spaces (``options``:
+    rich's ``Console.print`` options)."""
+    from rich import box
+    from rich.console import Console
+    from rich.table import Table
+
+    plain = Console(
+        file=io.StringIO(),
+        width=10_000,
+        soft_wrap=True,
+        no_color=True,
+        highlight=False,
+        force_terminal=False,
+        emoji=False,
+    )
+    for item in items:
+        if isinstance(item, Table):
+            item.box = box.MARKDOWN
+            item.title_justify = "left"
+    with plain.capture() as captured:
+        plain.print(*items, **options)
+    return "\n".join(line.rstrip() for line in captured.get().splitlines())
 
 
 def _table(title: str, *columns: str, right: Iterable[str] = ()) -> Table:
