@@ -12,7 +12,7 @@ import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from execmodel.core.errors import DataError, SchedulerError
@@ -30,19 +30,20 @@ from execmodel.formats.errors import InputError
 from . import options as opt
 from . import report
 from .wiring import (
-    LoadedLogs,
     action_of,
     begin,
     counts_sources,
     emit_json,
     execution,
-    finish,
     load_logs,
     model_and_logs,
     row_output,
     search_options,
     target,
 )
+
+if TYPE_CHECKING:
+    from execmodel.formats.logs import LogsRead
 
 app = typer.Typer(
     name="execmodel",
@@ -131,11 +132,8 @@ def simulate(
         name, episodes, seed, handles_seed, model, SIMULATION_EPOCH_NS, outputs[0].stem
     )
     write_sessions(outputs, experiences, others)
-    finish(
-        terminal_report.simulated(experiences, episodes, outputs),
-        summaries.simulated(experiences, episodes, outputs),
-        as_json,
-    )
+    report.show(terminal_report.simulated(experiences, episodes, outputs))
+    emit_json(as_json, summaries.simulated(experiences, episodes, outputs))
 
 
 def sample(
@@ -170,11 +168,8 @@ def sample(
     commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)
     write_experiences(output, proposal_experiences(handles, commanded, accepted), "proposals")
     proposals = int(accepted.sum())
-    finish(
-        terminal_report.sampled(len(handles), proposals, output),
-        summaries.sampled(len(handles), proposals, output),
-        as_json,
-    )
+    report.show(terminal_report.sampled(len(handles), proposals, output))
+    emit_json(as_json, summaries.sampled(len(handles), proposals, output))
 
 
 def predict(
@@ -205,11 +200,8 @@ def predict(
     scores = score(model, loaded.experiences, where)
     report.show(terminal_report.left_out(scores.left_out, model.action))
     write_predictions(output, scores)
-    finish(
-        terminal_report.predicted(scores, output),
-        summaries.predicted(scores, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.predicted(scores, output))
+    emit_json(as_json, summaries.predicted(scores, output, loaded.skipped))
 
 
 def evaluate(
@@ -240,7 +232,8 @@ def evaluate(
         raise InputError(truth[0], "no annotated failures (failure_relations) in the truth logs")
     found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
     result = evaluate_diagnoses(annotated, found, library)
-    finish(terminal_report.evaluated(result), summaries.evaluated(result, loaded.skipped), as_json)
+    report.show(terminal_report.evaluated(result))
+    emit_json(as_json, summaries.evaluated(result, loaded.skipped))
 
 
 def extract(
@@ -268,11 +261,8 @@ def extract(
 
     write_experiences(output, loaded.experiences, "experiences")
     e, files, reports = loaded.experiences, loaded.files, loaded.reports
-    finish(
-        terminal_report.extracted(len(e), output),
-        summaries.extracted(e, files, reports, loaded.skipped, output),
-        as_json,
-    )
+    report.show(terminal_report.extracted(len(e), output))
+    emit_json(as_json, summaries.extracted(e, files, reports, loaded.skipped, output))
 
 
 def learn(
@@ -304,11 +294,8 @@ def learn(
     learned = learn_model(loaded.experiences, library, given, execution())
     report.show(terminal_report.left_out(learned.left_out, library.action))
     write_model(output, learned.model, provenance(loaded.files, "learn"))
-    finish(
-        terminal_report.learned(learned, output, given is not None),
-        summaries.learned(learned, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.learned(learned, output, given is not None))
+    emit_json(as_json, summaries.learned(learned, output, loaded.skipped))
 
 
 def diagnose(
@@ -349,11 +336,8 @@ def diagnose(
     report.show(terminal_report.left_out(found.left_out, model.action))
     frame = chosen_profile(profile).frame
     rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame)
-    finish(
-        terminal_report.diagnosed(found, rows, model.library, output),
-        summaries.diagnosed(found, rows, model.library, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.diagnosed(found, rows, model.library, output))
+    emit_json(as_json, summaries.diagnosed(found, rows, model.library, output, loaded.skipped))
 
 
 def correct(
@@ -395,11 +379,8 @@ def correct(
     done = correct_logs(model, loaded.experiences, correction, seed, given, alpha, where)
     report.show(terminal_report.left_out(done.left_out, model.action))
     write_correction_outputs(output, plot, done, chosen_profile(profile).frame)
-    finish(
-        terminal_report.corrected(done, output),
-        summaries.corrected(done, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.corrected(done, output))
+    emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
 
 
 def sweep(
@@ -456,11 +437,8 @@ def sweep(
         model_file.model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
     )
     write_sweep(output, plot, swept, parameter, repeats)
-    finish(
-        terminal_report.swept(parameter, swept, output, plot),
-        summaries.swept(parameter, swept, repeats, output, plot, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.swept(parameter, swept, output, plot))
+    emit_json(as_json, summaries.swept(parameter, swept, repeats, output, plot, loaded.skipped))
 
 
 def tune(
@@ -513,11 +491,8 @@ def tune(
     )
     failures = len(data.failures)
     write_tuned_model(output, model, tuned, failures, inputs)
-    finish(
-        terminal_report.tuned(tuned, model, failures, output),
-        summaries.tuned(tuned, failures, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.tuned(tuned, model, failures, output))
+    emit_json(as_json, summaries.tuned(tuned, failures, output, loaded.skipped))
 
 
 def retrain(
@@ -550,11 +525,8 @@ def retrain(
     )
     command = "retrain --only-corrections" if only_corrections else "retrain"
     write_model(output, done.model, provenance(inputs, command))
-    finish(
-        terminal_report.retrained(done, output),
-        summaries.retrained(done, output, loaded.skipped),
-        as_json,
-    )
+    report.show(terminal_report.retrained(done, output))
+    emit_json(as_json, summaries.retrained(done, output, loaded.skipped))
 
 
 def info(
@@ -686,7 +658,7 @@ class _Night:
     profile: Path | None
     where: object
 
-    def checked(self, folder: Path, loaded: LoadedLogs, plot: Path | None) -> dict[str, Path]:
+    def checked(self, folder: Path, loaded: LogsRead, plot: Path | None) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
         from execmodel.formats.results import nightly_targets
 
@@ -696,10 +668,10 @@ class _Night:
             target(path, path.suffix.lower(), self._inputs(loaded), self.force)
         return targets
 
-    def _inputs(self, loaded: LoadedLogs) -> list[Path]:
+    def _inputs(self, loaded: LogsRead) -> list[Path]:
         return [*loaded.files, *([self.model_path] if self.model_path else [])]
 
-    def run(self, folder: Path, loaded: LoadedLogs, targets: dict[str, Path]) -> dict:
+    def run(self, folder: Path, loaded: LogsRead, targets: dict[str, Path]) -> dict:
         """Learn (or read the model), diagnose, correct, retrain; write; report; the summary."""
         from execmodel.core.workflows import library_of, nightly
         from execmodel.formats.model_file import ModelFile, provenance, read_usable_model
@@ -711,14 +683,15 @@ class _Night:
         library = given.model.library if given else library_of(loaded.experiences)
         chosen = None if given else parse_preconditions_option(self.preconditions, library)
         model = given.model if given else None
-        e, seed = loaded.experiences, self.seed
-        done = nightly(e, library, model, chosen, seed, counts_sources(given), self.where)
+        done = nightly(
+            loaded.experiences, library, model, chosen, self.seed, counts_sources(given), self.where
+        )
         report.show(terminal_report.left_out(done.diagnosed.left_out, done.model.action))
         model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
         origin = provenance(self._inputs(loaded), "run")
         frame = chosen_profile(self.profile).frame
-        write_nightly(targets, done, model_file, origin, frame, seed, summary, loaded)
+        write_nightly(targets, done, model_file, origin, frame, self.seed, summary, loaded)
         report.show(terminal_report.ran(summary, folder, dict(library.cause_phrases)))
         return summary
 

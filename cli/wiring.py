@@ -3,10 +3,9 @@ models read and reported, outputs checked before any work starts."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -17,9 +16,9 @@ from . import report
 
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
     from execmodel.core.execution import Execution
-    from execmodel.core.experiences import Experiences
     from execmodel.core.relations import RelationLibrary
     from execmodel.core.workflows import SearchOptions
+    from execmodel.formats.logs import LogsRead
     from execmodel.formats.model_file import ModelFile
 
 
@@ -56,24 +55,13 @@ def action_of(text: str | None) -> RelationLibrary | None:
         raise InputError(None, f"--action: {error}") from None
 
 
-@dataclasses.dataclass(frozen=True)
-class LoadedLogs:
-    """What LOG... gave: the experiences, every file read, and per recording what was read and
-    skipped (``skipped``: attempts per reason, summed, for every ``--json`` summary)."""
-
-    experiences: Experiences
-    files: list[Path]
-    reports: list
-    skipped: dict[str, int]
-
-
 def load_logs(
     logs: Sequence[Path],
     profile: Path | None,
     salvage: bool,
     where: Execution | None = None,
     action: str | None = None,
-) -> LoadedLogs:
+) -> LogsRead:
     """Experiences from LOG... (Parquet and recordings) with a profile; what was skipped, copied
     or passed over is reported on stderr. Files named directly are checked first, as reading
     would (missing, a result of ours, a pipe, no log), before the readers are imported."""
@@ -87,7 +75,6 @@ def load_logs(
         for path in expand_inputs(logs):
             sniff_format(path)
     from execmodel.formats.logs import read_logs
-    from execmodel.formats.recording import skipped_attempts
 
     mapper = None
     if where is not None and where.parallel:
@@ -96,7 +83,7 @@ def load_logs(
             logs = [Path(log).absolute() for log in logs]
     read = read_logs(logs, chosen, salvage, mapper)
     report.show(terminal_report.read_logs(read.reports, read.copies, read.passed_over))
-    return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
+    return read
 
 
 def model_and_logs(
@@ -106,7 +93,7 @@ def model_and_logs(
     salvage: bool,
     where: Execution | None = None,
     usable: bool = False,
-) -> tuple[ModelFile, LoadedLogs]:
+) -> tuple[ModelFile, LogsRead]:
     """The model file (``usable``: its F must evaluate, as predictions and corrections need),
     then the logs (:func:`load_logs`)."""
     from execmodel.formats.model_file import read_model, read_usable_model
@@ -165,9 +152,3 @@ def emit_json(enabled: bool, summary: dict) -> None:
     """``--json``: the summary on stdout, one line, keys sorted."""
     if enabled:
         sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
-
-
-def finish(items: Iterable, summary: dict, as_json: bool) -> None:
-    """A command's last step: its report on stderr, and with ``--json`` its summary."""
-    report.show(items)
-    emit_json(as_json, summary)

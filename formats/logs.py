@@ -52,6 +52,14 @@ class LogsRead:
     copies: list[tuple[Path, Path]] = field(default_factory=list)
     passed_over: list[tuple[Path, str]] = field(default_factory=list)
 
+    @property
+    def skipped(self) -> dict[str, int]:
+        """Attempts skipped per reason, summed over the recordings (every ``--json`` summary
+        has them)."""
+        from .recording import skipped_attempts
+
+        return skipped_attempts(self.reports)
+
     def __iter__(self):
         """Unpacks as ``experiences, files, reports``."""
         return iter((self.experiences, self.files, self.reports))
