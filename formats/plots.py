@@ -90,83 +90,281 @@ def cause_colours(causes: Sequence[str]) -> dict[str, str]:
     return {**colours, "": NO_CAUSE_COLOUR}
 
 
-def write_diagnosis_figure(
-    target: str | Path,
+#: Above this many failures the views draw a seeded sample of them, and say so on the figure
+#: (the bars and the histograms count every failure): a night of tens of thousands of
+#: failures would otherwise be one mass of overlapping markers.
+POINTS_DRAWN = 2000
+#: At most this many correction arrows per view, a seeded sample of the failures drawn.
+ARROWS_DRAWN = 200
+#: The seed of both samples: the same failures give the same figure, byte for byte.
+SAMPLE_SEED = 0
+#: With more values than this on an axis, its limits hold the central 99% of them (the rest
+#: are drawn on the edge, and counted on the figure); with fewer, every value.
+ROBUST_LIMITS_FROM = 200
+
+#: The words of the box axes (the profile frame: x forward, y left, z up).
+AXIS_WORDS = ("forward", "left", "up")
+
+#: The label of the bar chart's bars, by which tests find them before the figure is saved.
+CAUSE_BARS = "causes"
+
+
+def diagnosis_figure(
+    library,
     params: np.ndarray,
     half_sizes: np.ndarray,
-    causes: Sequence[str],
-    labels: dict[str, str],
+    relations: Sequence[Sequence[str]],
+    corrected: np.ndarray | None = None,
+    title: str = "",
+):
+    """The paper's Fig. 2b for any action, as a matplotlib ``Figure`` (not saved).
+
+    ``params`` and ``half_sizes`` are ``(N, P)`` in the library's parameters
+    (:class:`~execmodel.core.relations.Parameter`): positions in metres relative to the box
+    centre (half sizes in metres), angles in radians, scalars in their unit. ``relations``
+    holds each failure's diagnosed relation names; ``corrected`` the ``(N, P)`` corrected
+    parameters (NaN rows: not corrected), drawn as arrows from the failed grasp.
+
+    Panels: positions in pairs, in mm from the box centre, with the box of median size (top view
+    x, y and side view x, z for a grasp); each angle (degrees) and scalar (its unit) as a
+    histogram stacked by cause, the corrections as an outline; and a bar chart of every cause
+    of every failure, counted as the diagnoses table counts them
+    (:func:`~.summaries.cause_counts`). Failures are coloured by their first cause.
+    """
+    from matplotlib.figure import Figure
+
+    n = len(relations)
+    params = np.asarray(params, dtype=float).reshape(n, library.n_parameters)
+    half_sizes = np.asarray(half_sizes, dtype=float).reshape(n, library.n_parameters)
+    moved = None
+    if corrected is not None:
+        moved = np.asarray(corrected, dtype=float).reshape(n, library.n_parameters)
+    first = np.array([(library.causes_of(names) or [""])[0] for names in relations], dtype=object)
+    kinds = [parameter.kind for parameter in library.parameters]
+    positions = [p for p, kind in enumerate(kinds) if kind == "position"]
+    views = [(positions[0], q) for q in positions[1:]]
+    strips = [p for p, kind in enumerate(kinds) if kind != "position" or len(positions) == 1]
+    widths = [1.0] * len(views) + [0.8] * len(strips) + [0.9]
+    figure = Figure(figsize=(4.3 * sum(widths) + 1.0, 5.2), dpi=110, layout="constrained")
+    axes = np.atleast_1d(figure.subplots(1, len(widths), width_ratios=widths))
+
+    drawn = _seeded_sample(np.arange(n), POINTS_DRAWN)
+    arrows = np.array([], dtype=int)
+    if moved is not None:
+        arrows = _seeded_sample(drawn[np.isfinite(moved[drawn]).all(axis=1)], ARROWS_DRAWN)
+    colours = cause_colours(library.cause_names)
+    phrases = {**dict(library.cause_phrases), "": "no diagnosis"}
+    order = [c for c in [*library.cause_names, ""] if np.any(first == c)]
+    legend: dict[str, object] = {}
+    look = _Look(colours, phrases, order, legend)
+    for ax, (a, b) in zip(axes[: len(views)], views, strict=True):
+        _position_view(ax, library, params, half_sizes, moved, first, drawn, arrows, (a, b), look)
+    for ax, p in zip(axes[len(views) : -1], strips, strict=True):
+        _histogram(ax, library.parameters[p], params[:, p], first, moved, p, look)
+    _cause_bars(axes[-1], library, relations, look)
+
+    if legend:
+        figure.legend(
+            list(legend.values()),
+            list(legend),
+            loc="outside lower center",
+            ncol=min(4, len(legend)),
+            fontsize=8,
+            frameon=False,
+        )
+    notes = ["colours: each failure's first cause; bars: every cause of every failure"]
+    if len(drawn) < n:
+        notes.append(
+            f"views: a seeded sample of {len(drawn):,} of {n:,} failures (seed {SAMPLE_SEED}); "
+            "the histograms and bars count them all"
+        )
+    if moved is not None and 0 < len(arrows) < np.isfinite(moved).all(axis=1).sum():
+        notes.append(f"corrections: {len(arrows):,} arrows drawn, a seeded sample of them")
+    heading = title or f"{n:,} failed attempts"
+    figure.suptitle("\n".join([heading, *notes]), fontsize=10)
+    return figure
+
+
+def write_diagnosis_figure(
+    target: str | Path,
+    library,
+    params: np.ndarray,
+    half_sizes: np.ndarray,
+    relations: Sequence[Sequence[str]],
     corrected: np.ndarray | None = None,
     title: str = "",
 ) -> None:
-    """The paper's Fig. 2b: failed grasps around the handle box, by diagnosed cause.
-
-    ``params`` and ``corrected`` are ``(F, 3)`` gripper positions relative to each handle's box
-    centre, drawn in units of the box's half size so every handle is the same square (x forward,
-    y left, z up): a top view (x, y) and a side view (x, z), corrections as arrows, and a bar
-    chart of the causes. ``causes`` holds each failure's first cause ("" for none), ``labels``
-    their words (``library.cause_phrases``), in the library's order of causes, which gives
-    their colours (:func:`cause_colours`).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-    from matplotlib.patches import Rectangle
-
-    colours = cause_colours(list(labels))
-    units = np.asarray(params, dtype=float) / np.asarray(half_sizes, dtype=float)
-    moved = None if corrected is None else np.asarray(corrected) / np.asarray(half_sizes)
-    figure, axes = plt.subplots(
-        1, 3, figsize=(13, 4.2), dpi=110, gridspec_kw={"width_ratios": [1, 1, 0.8]}
-    )
-    limits = (-15.0, 3.0)  # x: a grasp 15 half depths in front is far out of reach
-    for ax, (axis, name) in zip(axes[:2], ((1, "y (left)"), (2, "z (up)")), strict=True):
-        ax.add_patch(Rectangle((-1, -1), 2, 2, fill=False, color="black", linewidth=1.5))
-        for cause in dict.fromkeys(causes):
-            rows = [i for i, c in enumerate(causes) if c == cause]
-            ax.scatter(
-                np.clip(units[rows, 0], *limits),
-                np.clip(units[rows, axis], -4, 4),
-                s=14,
-                color=colours.get(cause, OTHER_CAUSE_COLOUR),
-                label=labels.get(cause, cause) or "no diagnosis",
-            )
-        if moved is not None:
-            ok = ~np.isnan(moved).any(axis=1)
-            start = np.clip(units[ok][:, [0, axis]], [limits[0], -4], [limits[1], 4])
-            end = np.clip(moved[ok][:, [0, axis]], [limits[0], -4], [limits[1], 4])
-            ax.quiver(
-                start[:, 0],
-                start[:, 1],
-                *(end - start).T,
-                angles="xy",
-                scale_units="xy",
-                scale=1,
-                width=0.002,
-                color="tab:gray",
-                alpha=0.6,
-            )
-        ax.set_xlim(limits[0] - 0.3, limits[1] + 0.3)
-        ax.set_ylim(-4.3, 4.3)
-        ax.set_xlabel("x (forward), box half sizes")
-        ax.set_ylabel(f"{name}, box half sizes")
-        ax.set_title("top view" if axis == 1 else "side view")
-        ax.set_aspect("auto")
-    axes[0].legend(loc="upper left", fontsize=7)
-    counts = {c: causes.count(c) for c in dict.fromkeys(causes)}
-    order = sorted(counts, key=lambda c: -counts[c])
-    axes[2].barh(
-        [labels.get(c, c) or "no diagnosis" for c in order],
-        [counts[c] for c in order],
-        color=[colours.get(c, OTHER_CAUSE_COLOUR) for c in order],
-    )
-    axes[2].invert_yaxis()
-    axes[2].set_xlabel("failures")
-    axes[2].set_title("causes")
-    axes[2].tick_params(axis="y", labelsize=7)
-    figure.suptitle(title)
-    figure.tight_layout()
+    """:func:`diagnosis_figure` written as PNG, atomically, with no date or tool version in it
+    (the same inputs, the same bytes)."""
+    figure = diagnosis_figure(library, params, half_sizes, relations, corrected, title)
     with atomic_output(target) as temporary:
         figure.savefig(temporary, format="png", metadata={"Software": None})
-    plt.close(figure)
+
+
+class _Look:
+    """What every panel shares: colours and words of causes, their order, the legend's marks
+    by label (each mark once, whichever panel drew it first)."""
+
+    def __init__(self, colours, phrases, order, legend) -> None:
+        self.colours, self.phrases, self.order, self.legend = colours, phrases, order, legend
+
+    def colour(self, cause: str) -> str:
+        return self.colours.get(cause, OTHER_CAUSE_COLOUR)
+
+    def mark(self, label: str, artist) -> None:
+        self.legend.setdefault(label, artist)
+
+
+def _seeded_sample(rows: np.ndarray, most: int) -> np.ndarray:
+    """``rows`` when there are at most ``most``, else ``most`` of them drawn without
+    replacement by a Generator seeded with :data:`SAMPLE_SEED`, in their order."""
+    if len(rows) <= most:
+        return rows
+    generator = np.random.default_rng(SAMPLE_SEED)
+    return np.sort(generator.choice(rows, size=most, replace=False))
+
+
+def _limits(values: np.ndarray, half: float) -> tuple[float, float]:
+    """Axis limits fitted to the values (mm) and the box's half size ``half`` (mm): every value,
+    or the central 99% of them when there are many, with a margin."""
+    values = values[np.isfinite(values)]
+    low, high = -half, half
+    if len(values) > ROBUST_LIMITS_FROM:
+        low, high = min(low, np.percentile(values, 0.5)), max(high, np.percentile(values, 99.5))
+    elif len(values):
+        low, high = min(low, values.min()), max(high, values.max())
+    span = (high - low) or 1.0
+    return float(low - 0.06 * span), float(high + 0.06 * span)
+
+
+def _axis_label(parameter) -> str:
+    return f"{parameter.name} ({AXIS_WORDS[parameter.axis]}), mm from the box centre"
+
+
+def _position_view(ax, library, params, half_sizes, moved, first, drawn, arrows, pair, look):
+    """One view of two positions (mm): the box of median size, the failures drawn by first
+    cause, the correction arrows; points beyond the fitted limits on the edge, counted."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Rectangle
+
+    a, b = pair
+    mm = 1000.0
+    half = [float(np.median(half_sizes[:, p])) * mm if len(half_sizes) else 0.0 for p in pair]
+    ends = np.empty((0, 2)) if moved is None else moved[arrows][:, [a, b]] * mm
+    points = params[drawn][:, [a, b]] * mm
+    limits = [_limits(np.concatenate([points[:, k], ends[:, k]]), half[k]) for k in (0, 1)]
+    low, high = np.array([lim[0] for lim in limits]), np.array([lim[1] for lim in limits])
+    beyond = int(((points < low) | (points > high)).any(axis=1).sum())
+    box = Rectangle(
+        (-half[0], -half[1]), 2 * half[0], 2 * half[1], fill=False, edgecolor="black", lw=1.5
+    )
+    ax.add_patch(box)
+    look.mark("detected box (median size)", box)
+    size, alpha = (16, 0.85) if len(drawn) <= 300 else (6, 0.6)
+    for cause in look.order:
+        rows = np.flatnonzero(first[drawn] == cause)
+        if len(rows):
+            shown = ax.scatter(
+                *np.clip(points[rows], low, high).T,
+                s=size,
+                color=look.colour(cause),
+                alpha=alpha,
+                linewidths=0,
+                zorder=2,
+            )
+            look.mark(look.phrases.get(cause, cause), shown)
+    if len(arrows):
+        start = np.clip(params[arrows][:, [a, b]] * mm, low, high)
+        end = np.clip(ends, low, high)
+        ax.quiver(
+            *start.T,
+            *(end - start).T,
+            angles="xy",
+            scale_units="xy",
+            scale=1,
+            width=0.004,
+            color="black",
+            alpha=0.55,
+            zorder=3,
+        )
+        proxy = Line2D([], [], color="black", alpha=0.55, marker=">", markersize=5)
+        look.mark("correction: from the failed to the corrected grasp", proxy)
+    if beyond:
+        ax.text(
+            0.01,
+            0.01,
+            f"{beyond} beyond the limits, drawn on the edge",
+            transform=ax.transAxes,
+            fontsize=7,
+            color="dimgray",
+        )
+    ax.set_xlim(*limits[0])
+    ax.set_ylim(*limits[1])
+    first_axis, second_axis = (library.parameters[p] for p in pair)
+    ax.set_xlabel(_axis_label(first_axis), fontsize=8)
+    ax.set_ylabel(_axis_label(second_axis), fontsize=8)
+    views = {(0, 1): "top view", (0, 2): "side view"}
+    ax.set_title(
+        views.get((first_axis.axis, second_axis.axis), f"{first_axis.name}, {second_axis.name}")
+    )
+
+
+def _in_unit(parameter, values: np.ndarray) -> tuple[np.ndarray, str]:
+    """Values of an angle in degrees, of a position in mm, of a scalar in its unit; the label."""
+    if parameter.kind == "angle":
+        half = np.degrees(parameter.period) / 2
+        return np.degrees(values), f"{parameter.name}, degrees (gripper − object, ±{half:g}°)"
+    if parameter.kind == "position":
+        return values * 1000.0, _axis_label(parameter)
+    return values, f"{parameter.name}, {parameter.unit}"
+
+
+def _histogram(ax, parameter, values, first, moved, column, look) -> None:
+    """One angle or scalar: its failed values stacked by first cause, the corrected values as
+    an outline over the same bins."""
+    failed, label = _in_unit(parameter, values)
+    after = np.empty(0)
+    if moved is not None:
+        after, _ = _in_unit(parameter, moved[:, column])
+        after = after[np.isfinite(after)]
+    both = np.concatenate([failed[np.isfinite(failed)], after])
+    count = int(np.clip(np.sqrt(max(len(failed), 1)), 10, 40))
+    bins = np.histogram_bin_edges(both, bins=count) if len(both) else np.linspace(-1, 1, 11)
+    groups = [c for c in look.order if np.any(first == c)]
+    if groups:
+        _, _, stacks = ax.hist(
+            [failed[first == c] for c in groups],
+            bins=bins,
+            stacked=True,
+            color=[look.colour(c) for c in groups],
+        )
+        for cause, stack in zip(groups, stacks, strict=True):
+            look.mark(look.phrases.get(cause, cause), stack[0] if len(stack) else stack)
+    if len(after):
+        from matplotlib.lines import Line2D
+
+        ax.hist(after, bins=bins, histtype="step", color="black", lw=1.4, linestyle="--")
+        look.mark("corrected values (dashed outline)", Line2D([], [], color="black", ls="--"))
+    ax.set_xlabel(label, fontsize=8)
+    ax.set_ylabel("failures", fontsize=8)
+    ax.set_title(parameter.name)
+
+
+def _cause_bars(ax, library, relations, look) -> None:
+    """Failures per cause, every cause of every failure (as the diagnoses table counts them),
+    most frequent first; failures without a diagnosis last, in grey."""
+    from .summaries import cause_counts
+
+    counts = cause_counts(relations, library)
+    undiagnosed = sum(1 for names in relations if not library.causes_of(names))
+    causes = list(counts) + ([""] if undiagnosed else [])
+    heights = [counts[c] for c in counts] + ([undiagnosed] if undiagnosed else [])
+    bars = ax.barh(
+        range(len(causes)), heights, color=[look.colour(c) for c in causes], label=CAUSE_BARS
+    )
+    ax.set_yticks(range(len(causes)), [look.phrases.get(c, c) for c in causes], fontsize=7)
+    ax.invert_yaxis()
+    ax.bar_label(bars, padding=2, fontsize=7)
+    ax.set_xlim(0, 1.15 * max(heights, default=1))
+    ax.set_xlabel("failures (a failure may have several causes)", fontsize=8)
+    ax.set_title("causes, as in the diagnoses table")

@@ -101,18 +101,18 @@ def draw_failures(
     library: RelationLibrary,
     corrected: np.ndarray | None = None,
 ) -> None:
-    """``--plot``: the failed grasps around the normalised handle box, by diagnosed cause."""
+    """``--plot``: the failures around the box in mm by diagnosed cause, every cause counted as
+    the diagnoses table counts it, and the corrections (``(N, P)``, relative) where given."""
     from .plots import write_diagnosis_figure
 
-    causes = [(library.causes_of(names) or [""])[0] for names in relations]
     write_diagnosis_figure(
         plot,
+        library,
         failures.params,
         failures.half_sizes,
-        causes,
-        dict(library.cause_phrases),
+        relations,
         corrected,
-        title=f"{len(failures)} failed grasps, by diagnosed cause",
+        title=f"{len(failures):,} failed {library.action} attempts, by diagnosed cause",
     )
 
 
