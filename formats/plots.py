@@ -332,14 +332,16 @@ def _histogram(ax, parameter, values, first, moved, column, look) -> None:
     bins = np.histogram_bin_edges(both, bins=count) if len(both) else np.linspace(-1, 1, 11)
     groups = [c for c in look.order if np.any(first == c)]
     if groups:
-        _, _, stacks = ax.hist(
+        from matplotlib.patches import Patch
+
+        ax.hist(
             [failed[first == c] for c in groups],
             bins=bins,
             stacked=True,
             color=[look.colour(c) for c in groups],
         )
-        for cause, stack in zip(groups, stacks, strict=True):
-            look.mark(look.phrases.get(cause, cause), stack[0] if len(stack) else stack)
+        for cause in groups:  # the views' markers stand for the cause where there are views
+            look.mark(look.phrases.get(cause, cause), Patch(color=look.colour(cause)))
     if len(after):
         from matplotlib.lines import Line2D
 
@@ -367,4 +369,4 @@ def _cause_bars(ax, library, relations, look) -> None:
     ax.bar_label(bars, padding=2, fontsize=7)
     ax.set_xlim(0, 1.15 * max(heights, default=1))
     ax.set_xlabel("failures (a failure may have several causes)", fontsize=8)
-    ax.set_title("causes, as in the diagnoses table")
+    ax.set_title("causes, counted as the diagnoses table counts them", fontsize=10)
