@@ -166,7 +166,7 @@ def diagnosed(found, rows, library: RelationLibrary, output: Path) -> None:
         for i in range(shown):
             detail.add_row(str(rows.episode_id[i]), rows.explanation[i])
         out.print(detail)
-    out.print(f"Wrote {output}")
+    out.print(f"Wrote {_with_layouts([output])}")
 
 
 def corrected(done, output: Path) -> None:
@@ -190,7 +190,7 @@ def corrected(done, output: Path) -> None:
         for i in range(min(10, len(words))):
             detail.add_row(str(failures.episode_id[i]), words[i] or corrections.reason[i])
         out.print(detail)
-    out.print(f"Wrote {output}")
+    out.print(f"Wrote {_with_layouts([output])}")
 
 
 def retrained(done, output: Path) -> None:
@@ -210,7 +210,14 @@ def simulated(experiences, episodes: int, outputs: list[Path]) -> None:
     line = f"Simulated {n} attempts, {failures} failures"
     if episodes - n:
         line += f" ({episodes - n} handles got no proposal from the model)"
-    out.print(line + ". Wrote " + ", ".join(str(o) for o in outputs))
+    out.print(line + ". Wrote " + _with_layouts(outputs))
+
+
+def _with_layouts(outputs: list[Path]) -> str:
+    """The outputs' names, each MCAP file's Foxglove layout after it."""
+    from execmodel.formats.outputs import written_files
+
+    return ", ".join(str(f) for output in outputs for f in written_files(output) or [output])
 
 
 def sampled(handles: int, proposals: int, output: Path) -> None:

@@ -7,10 +7,11 @@ on stdout, for shell pipelines.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -44,24 +45,63 @@ def is_mcap(target: Path) -> bool:
     return output_format(target) == "mcap"
 
 
-def write_diagnoses_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
-    """The diagnoses table in the target's format (MCAP with its 3D scenes)."""
+def write_diagnoses_output(
+    target: Path, table: pa.Table, scenes: Sequence[AttemptScene], frame: str = "base_link"
+) -> None:
+    """The diagnoses table in the target's format (MCAP with its 3D scenes in ``frame``, and
+    its Foxglove layout beside it)."""
     if is_mcap(target):
         from .mcap_results import write_diagnoses_mcap
+        from .output_markers import DIAGNOSES_TOPIC
 
-        write_diagnoses_mcap(target, table, scenes)
+        with _with_layout(target, DIAGNOSES_TOPIC, scenes, frame) as temporary:
+            write_diagnoses_mcap(temporary, table, scenes)
     else:
         write_rows(target, table)
 
 
-def write_synthetic_output(target: Path, table: pa.Table, scenes: Sequence[AttemptScene]) -> None:
-    """Synthetic experiences in the target's format (MCAP with its 3D scenes)."""
+def write_synthetic_output(
+    target: Path, table: pa.Table, scenes: Sequence[AttemptScene], frame: str = "base_link"
+) -> None:
+    """Synthetic experiences in the target's format (MCAP with its 3D scenes in ``frame``, and
+    its Foxglove layout beside it)."""
     if is_mcap(target):
         from .mcap_results import write_experiences_mcap
+        from .output_markers import EXPERIENCES_TOPIC
 
-        write_experiences_mcap(target, table, scenes)
+        with _with_layout(target, EXPERIENCES_TOPIC, scenes, frame) as temporary:
+            write_experiences_mcap(temporary, table, scenes)
     else:
         write_rows(target, table)
+
+
+@contextlib.contextmanager
+def _with_layout(
+    target: Path, table_topic: str, scenes: Sequence[AttemptScene], frame: str
+) -> Iterator[Path]:
+    """A results MCAP's temporary path, its layout written beside it; both renamed into place
+    when the MCAP is written, neither when it is not."""
+    from .atomic import atomic_outputs
+    from .foxglove_layout import layout_bytes, layout_path, results_layout
+    from .mcap_results import SCENE_TOPIC
+
+    boxes = np.array([scene.box for scene in scenes], dtype=float).reshape(-1, 6)
+    layout = results_layout(SCENE_TOPIC, table_topic, frame, boxes)
+    with atomic_outputs([target, layout_path(target)]) as (mcap, layout_file):
+        yield mcap
+        layout_file.write_bytes(layout_bytes(layout))
+
+
+def written_files(target: str | Path) -> list[Path]:
+    """The files a row or session output writes: the target, and beside an MCAP file its
+    Foxglove layout (none for ``-``)."""
+    if str(target) == STDOUT:
+        return []
+    if is_mcap(target):
+        from .foxglove_layout import layout_path
+
+        return [Path(target), layout_path(target)]
+    return [Path(target)]
 
 
 def write_rows(target: str | Path, table: pa.Table) -> None:
@@ -128,7 +168,10 @@ def check_target(target: str | Path, kind: str, inputs: Sequence[Path], force: b
     checked before any work (see :func:`~.inputs.check_output`)."""
     from .files import check_output
 
-    return check_output(target, inputs, ENDINGS.get(kind, (kind,)), force=force)
+    checked = check_output(target, inputs, ENDINGS.get(kind, (kind,)), force=force)
+    for beside in written_files(checked)[1:]:  # an MCAP's layout: replaced only with --force
+        check_output(beside, inputs, (), force=force)
+    return checked
 
 
 def write_experiences(target: str | Path, experiences: Experiences, kind: str) -> None:
@@ -139,9 +182,19 @@ def write_experiences(target: str | Path, experiences: Experiences, kind: str) -
 def write_sessions(
     targets: Sequence[Path], experiences: Experiences, others: list[np.ndarray] | None
 ) -> None:
-    """A simulated session into every target (Parquet or MCAP by ending), all or none."""
+    """A simulated session into every target (Parquet or MCAP by ending, an MCAP with its
+    Foxglove layout beside it), all or none."""
     from .atomic import atomic_outputs
 
-    with atomic_outputs(targets) as temporaries:
-        for target, temporary in zip(targets, temporaries, strict=True):
-            write_session_output(temporary, experiences, others, like=target)
+    files = [written for target in targets for written in written_files(target)]
+    with atomic_outputs(files) as temporaries:
+        temporary_of = dict(zip(files, temporaries, strict=True))
+        for target in targets:
+            write_session_output(temporary_of[Path(target)], experiences, others, like=target)
+            if is_mcap(target):
+                from .foxglove_layout import layout_bytes, layout_path, session_layout
+                from .profile import HSR_HANDLE_GRASP
+
+                # The profile write_session_mcap records the session with.
+                layout = session_layout(HSR_HANDLE_GRASP, experiences.boxes)
+                temporary_of[layout_path(target)].write_bytes(layout_bytes(layout))

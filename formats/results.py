@@ -31,7 +31,7 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
     falsifying = np.array(rows.falsifying, dtype=float)[:, positions_of(library)]
     falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
     scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
-    write_diagnoses_output(target, rows.table(), scenes)
+    write_diagnoses_output(target, rows.table(), scenes, frame)
 
 
 def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
@@ -65,7 +65,7 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     falsifying = absolute_points(library, corrected.falsifying, failures)
     points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
     scenes = attempt_scenes(failures, frame, labels, points, gripper)
-    write_synthetic_output(target, table, scenes)
+    write_synthetic_output(target, table, scenes, frame)
 
 
 def positions_of(library: RelationLibrary) -> list[int]:

@@ -24,6 +24,19 @@ def cause_counts(relations: Sequence[Sequence[str]], library) -> dict[str, int]:
     return dict(counts.most_common())
 
 
+def layouts(outputs: Sequence[Path]) -> list[str]:
+    """The Foxglove layouts written beside the MCAP files among ``outputs``."""
+    from .outputs import written_files
+
+    return [str(beside) for output in outputs for beside in written_files(output)[1:]]
+
+
+def _layout_of(output: Path) -> dict[str, str]:
+    """``{"layout": path}`` for an MCAP output, nothing for another."""
+    found = layouts([output])
+    return {"layout": found[0]} if found else {}
+
+
 def learned(learned, output: Path, skipped: Mapping[str, int]) -> dict[str, Any]:
     from execmodel.core.preconditions import DEFAULT_MODE
 
@@ -51,6 +64,7 @@ def diagnosed(found, rows, library, output: Path, skipped: Mapping[str, int]) ->
         "causes": cause_counts(rows.relations, library),
         "skipped": dict(skipped),
         "output": str(output),
+        **_layout_of(output),
     }
 
 
@@ -65,6 +79,7 @@ def corrected(done, output: Path, skipped: Mapping[str, int]) -> dict[str, Any]:
         "below_min_success": corrections.reason.count(BELOW_MIN_SUCCESS),
         "skipped": dict(skipped),
         "output": str(output),
+        **_layout_of(output),
     }
 
 
@@ -86,6 +101,7 @@ def simulated(experiences, episodes: int, outputs: Sequence[Path]) -> dict[str, 
         "successes": n - failures,
         "no_proposal": episodes - n,
         "outputs": [str(o) for o in outputs],
+        **({"layouts": layouts(outputs)} if layouts(outputs) else {}),
     }
 
 
