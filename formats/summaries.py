@@ -31,7 +31,7 @@ def layouts(outputs: Sequence[Path]) -> list[str]:
     return [str(beside) for output in outputs for beside in written_files(output)[1:]]
 
 
-def _layout_of(output: Path) -> dict[str, str]:
+def layout_entry(output: Path) -> dict[str, str]:
     """``{"layout": path}`` for an MCAP output, nothing for another."""
     found = layouts([output])
     return {"layout": found[0]} if found else {}
@@ -64,7 +64,7 @@ def diagnosed(found, rows, library, output: Path, skipped: Mapping[str, int]) ->
         "causes": cause_counts(rows.relations, library),
         "skipped": dict(skipped),
         "output": str(output),
-        **_layout_of(output),
+        **layout_entry(output),
     }
 
 
@@ -79,7 +79,7 @@ def corrected(done, output: Path, skipped: Mapping[str, int]) -> dict[str, Any]:
         "below_min_success": corrections.reason.count(BELOW_MIN_SUCCESS),
         "skipped": dict(skipped),
         "output": str(output),
-        **_layout_of(output),
+        **layout_entry(output),
     }
 
 
