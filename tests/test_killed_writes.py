@@ -132,4 +132,5 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     assert _temporaries(target) == []
     assert target.read_bytes().startswith(b"\x89MCAP0\r\n")
     assert stat.S_IMODE(target.stat().st_mode) == 0o640
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.mcap"]
+    # The MCAP and its Foxglove layout, and no temporary file of either.
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["big.layout.json", "big.mcap"]
