@@ -369,4 +369,4 @@ def _cause_bars(ax, library, relations, look) -> None:
     ax.bar_label(bars, padding=2, fontsize=7)
     ax.set_xlim(0, 1.15 * max(heights, default=1))
     ax.set_xlabel("failures (a failure may have several causes)", fontsize=8)
-    ax.set_title("causes, counted as the diagnoses table counts them", fontsize=10)
+    ax.set_title("causes, as the table counts them", fontsize=10)
