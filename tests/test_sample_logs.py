@@ -110,7 +110,7 @@ def test_every_subcommand_gives_the_same_results_on_both(runs) -> None:
     for command in ("learn", "diagnose", "diagnose_{}_mcap", "correct", "evaluate", "retrain"):
         a = summaries[command.format("parquet") if "{}" in command else f"{command}_parquet"]
         b = summaries[command.format("mcap") if "{}" in command else f"{command}_mcap"]
-        strip = {"output", "model", "files"}
+        strip = {"output", "layout", "model", "files"}  # the paths written and read
         assert {k: v for k, v in a.items() if k not in strip} == {
             k: v for k, v in b.items() if k not in strip
         }, command
