@@ -31,7 +31,7 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
     falsifying = np.array(rows.falsifying, dtype=float)[:, positions_of(library)]
     falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
     scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
-    write_diagnoses_output(target, rows.table(), scenes)
+    write_diagnoses_output(target, rows.table(), scenes, frame)
 
 
 def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
@@ -65,7 +65,7 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     falsifying = absolute_points(library, corrected.falsifying, failures)
     points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
     scenes = attempt_scenes(failures, frame, labels, points, gripper)
-    write_synthetic_output(target, table, scenes)
+    write_synthetic_output(target, table, scenes, frame)
 
 
 def diagnosis_rows_of(found: Diagnosed, model_file: ModelFile, seed: int):
@@ -158,18 +158,18 @@ def draw_failures(
     library: RelationLibrary,
     corrected: np.ndarray | None = None,
 ) -> None:
-    """``--plot``: the failed grasps around the normalised handle box, by diagnosed cause."""
+    """``--plot``: the failures around the box in mm by diagnosed cause, every cause counted as
+    the diagnoses table counts it, and the corrections (``(N, P)``, relative) where given."""
     from .plots import write_diagnosis_figure
 
-    causes = [(library.causes_of(names) or [""])[0] for names in relations]
     write_diagnosis_figure(
         plot,
+        library,
         failures.params,
         failures.half_sizes,
-        causes,
-        dict(library.cause_phrases),
+        relations,
         corrected,
-        title=f"{len(failures)} failed grasps, by diagnosed cause",
+        title=f"{len(failures):,} failed {library.action} attempts, by diagnosed cause",
     )
 
 

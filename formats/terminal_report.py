@@ -140,7 +140,7 @@ def diagnosed(found, rows, library: RelationLibrary, output: Path) -> Items:
         items.append(
             _first_failures(rows.episode_id, rows.explanation[:FIRST_FAILURES], "explanation")
         )
-    return [*items, f"Wrote {output}"]
+    return [*items, f"Wrote {with_layouts([output])}"]
 
 
 def corrected(done, output: Path) -> Items:
@@ -159,7 +159,7 @@ def corrected(done, output: Path) -> Items:
         shown = words[:FIRST_FAILURES]
         texts = [word or why for word, why in zip(shown, corrections.reason, strict=False)]
         items.append(_first_failures(failures.episode_id, texts, "correction"))
-    return [*items, f"Wrote {output}"]
+    return [*items, f"Wrote {with_layouts([output])}"]
 
 
 def retrained(done, output: Path) -> Items:
@@ -179,7 +179,14 @@ def simulated(experiences, episodes: int, outputs: list[Path]) -> Items:
     line = f"Simulated {n} attempts, {failures} failures"
     if episodes - n:
         line += f" ({episodes - n} handles got no proposal from the model)"
-    return [line + ". Wrote " + ", ".join(str(o) for o in outputs)]
+    return [line + ". Wrote " + with_layouts(outputs)]
+
+
+def with_layouts(outputs: list[Path]) -> str:
+    """The outputs' names, each MCAP file's Foxglove layout after it."""
+    from .outputs import written_files
+
+    return ", ".join(str(f) for output in outputs for f in written_files(output) or [output])
 
 
 def sampled(handles: int, proposals: int, output: Path) -> Items:
