@@ -756,7 +756,7 @@ class _Night:
     def checked(self, loaded) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        names = NIGHTLY_OUTPUTS[self.model_path is not None :] + ("report.md",)
+        names = NIGHTLY_OUTPUTS[self.model_path is not None :] + ("report.md", "report.html")
         targets = {name: self.folder / name for name in names}
         if self.plot is not None:
             targets["plot"] = self.plot

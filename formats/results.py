@@ -5,6 +5,7 @@ it in the format the target's ending asks for (:mod:`.outputs`), atomically.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -20,10 +21,14 @@ if TYPE_CHECKING:
     from .model_file import ModelFile
 
 
-def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) -> None:
+def write_diagnoses(
+    target: Path, rows, failures: LoggedFailures, frame: str, foxglove_base: str | None = None
+) -> None:
     """The diagnoses table as Parquet, JSON Lines, CSV or stdout, or as MCAP with one 3D scene
     per failed attempt (the scenes are cheap to build; the output module decides whether they
-    are written). ``rows``: the diagnoses' :class:`~.diagnoses.DiagnosisRows`."""
+    are written). ``rows``: the diagnoses' :class:`~.diagnoses.DiagnosisRows`; with
+    ``foxglove_base``, a ``foxglove_url`` column (:mod:`.foxglove`)."""
+    from .foxglove import with_links
     from .outputs import write_diagnoses_output
     from .scenes import attempt_scenes
 
@@ -31,32 +36,28 @@ def write_diagnoses(target: Path, rows, failures: LoggedFailures, frame: str) ->
     falsifying = np.array(rows.falsifying, dtype=float)[:, positions_of(library)]
     falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
     scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
-    write_diagnoses_output(target, rows.table(), scenes)
+    table = with_links(rows.table(), foxglove_base, failures.failures.source.tolist())
+    write_diagnoses_output(target, table, scenes)
 
 
-def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
+def write_corrections(
+    target: Path, corrected: Corrected, frame: str, foxglove_base: str | None = None
+) -> None:
     """The synthetic experiences of the corrections as a table, or as MCAP with a 3D scene per
-    failed attempt (its grasp, x_f and the corrected grasp)."""
+    failed attempt (its grasp, x_f and the corrected grasp); with ``foxglove_base``, a
+    ``foxglove_url`` column (:mod:`.foxglove`)."""
     from execmodel.core.workflows import absolute_points
 
-    from .experiences import experiences_to_table, synthetic_experiences
+    from .foxglove import with_links
     from .outputs import write_synthetic_output
     from .scenes import attempt_scenes
 
-    failures, corrections = corrected.failures.failures, corrected.corrections
-    library, ok = corrected.failures.batch.library, corrections.ok
-    gripper, extra = library.raw_of(corrections.corrected, failures)
-    synthetic = synthetic_experiences(failures, gripper, ok, extra or None)
-    words = corrected.words
-    table = experiences_to_table(
-        synthetic,
-        {
-            "predicted_success": corrections.predicted_success[ok],
-            "correction": np.array(corrections.how, dtype=object)[ok],
-            "explanation": np.array(words, dtype=object)[ok],
-        },
-        kind="synthetic",
-    )
+    failures = corrected.failures.failures
+    library = corrected.failures.batch.library
+    ok = corrected.corrections.ok
+    table = with_links(corrections_table(corrected), foxglove_base, failures.source[ok].tolist())
+    words, corrections = corrected.words, corrected.corrections
+    gripper, _ = library.raw_of(corrections.corrected, failures)
     labels = [
         word if made else f"not corrected: {why}"
         for word, made, why in zip(words, ok, corrections.reason, strict=True)
@@ -66,6 +67,30 @@ def write_corrections(target: Path, corrected: Corrected, frame: str) -> None:
     points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
     scenes = attempt_scenes(failures, frame, labels, points, gripper)
     write_synthetic_output(target, table, scenes)
+
+
+def corrections_table(corrected: Corrected):
+    """The corrections as synthetic experiences, one row per corrected failure, with what the
+    reports need beside them: ``predicted_success``, ``correction`` (how it was found),
+    ``explanation`` (what moved), and per action parameter ``failed_<name>`` and
+    ``corrected_<name>``: the failed and the corrected value relative to the object's box
+    (positions in metres from the box centre, angles in radians, scalars in their unit)."""
+    from .experiences import experiences_to_table, synthetic_experiences
+
+    failures, corrections = corrected.failures.failures, corrected.corrections
+    library, ok = corrected.failures.batch.library, corrections.ok
+    gripper, extra = library.raw_of(corrections.corrected, failures)
+    synthetic = synthetic_experiences(failures, gripper, ok, extra or None)
+    failed, _ = library.parameters_of(failures)
+    columns = {
+        "predicted_success": corrections.predicted_success[ok],
+        "correction": np.array(corrections.how, dtype=object)[ok],
+        "explanation": np.array(corrected.words, dtype=object)[ok],
+    }
+    for p, name in enumerate(library.parameter_names):
+        columns[f"failed_{name}"] = failed[ok, p]
+        columns[f"corrected_{name}"] = np.asarray(corrections.corrected, dtype=float)[ok, p]
+    return experiences_to_table(synthetic, columns, kind="synthetic")
 
 
 def positions_of(library: RelationLibrary) -> list[int]:
@@ -190,14 +215,18 @@ def write_nightly(
     seed: int,
     summary: dict,
     logs,
+    foxglove_base: str | None = None,
 ) -> ModelFile:
     """Every output of ``run``, or none of them: ``targets`` maps ``model.json`` (when the
     model was learned), ``diagnoses.parquet``, ``corrections.parquet``, ``retrained.json``,
-    ``report.md`` and ``plot`` (optional) to their paths; ``logs`` has the ``files`` and
-    extraction ``reports`` the report names. Returns the model file (with its id when it was
-    written here, which the diagnoses carry)."""
+    ``report.md``, ``report.html`` and ``plot`` (optional) to their paths; ``logs`` has the
+    ``files`` and extraction ``reports`` the reports name; ``foxglove_base`` adds the
+    ``foxglove_url`` column to the tables and links to the page. Returns the model file (with
+    its id when it was written here, which the diagnoses carry)."""
     from .atomic import atomic_outputs
     from .diagnoses import diagnosis_rows
+    from .foxglove import with_links
+    from .html_report import night_line, night_of_run, nightly_page
     from .model_file import ModelFile, write_model
     from .nightly_report import nightly_markdown
 
@@ -211,12 +240,34 @@ def write_nightly(
         rows = diagnosis_rows(
             failures.failures, found.diagnoses, failures.expected, model_file, found.search, seed
         )
-        write_diagnoses(written["diagnoses.parquet"], rows, failures, frame)
-        write_corrections(written["corrections.parquet"], nightly.corrected, frame)
+        write_diagnoses(written["diagnoses.parquet"], rows, failures, frame, foxglove_base)
+        write_corrections(written["corrections.parquet"], nightly.corrected, frame, foxglove_base)
         write_model(written["retrained.json"], nightly.retrained, provenance)
         phrases = dict(library.cause_phrases)
-        markdown = nightly_markdown(summary, rows, logs.files, logs.reports, phrases)
+        night = night_of_run(summary, logs)
+        figure = None
+        if "plot" in targets:  # the link from the report's folder to the figure
+            folder = Path(targets["report.md"]).absolute().parent
+            figure = Path(os.path.relpath(Path(targets["plot"]).absolute(), folder)).as_posix()
+        markdown = nightly_markdown(
+            summary, rows, logs.files, logs.reports, phrases, figure, night_line(night)
+        )
         written["report.md"].write_text(markdown)
+        if "report.html" in written:
+            sources = failures.failures.source.tolist()
+            ok = nightly.corrected.corrections.ok
+            page = nightly_page(
+                with_links(rows.table(), foxglove_base, sources),
+                with_links(
+                    corrections_table(nightly.corrected),
+                    foxglove_base,
+                    failures.failures.source[ok].tolist(),
+                ),
+                library,
+                night,
+                seed,
+            )
+            written["report.html"].write_text(page, encoding="utf-8")
         if "plot" in written:
             corrected = nightly.corrected.corrections.corrected
             draw_failures(written["plot"], failures, rows.relations, library, corrected)

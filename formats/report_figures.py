@@ -1,0 +1,219 @@
+"""The figures of ``report.html``, as inline SVG drawn by matplotlib: per cause the paper's
+Fig. 2b views (the failures around the object's box, their corrections as arrows) in display
+units (mm, degrees), and the failures by cause over time.
+
+SVG text stays text (``svg.fonttype = none``, escaped by matplotlib) and the ids inside it
+are salted by a constant, so the same rows give the same bytes.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+#: A colour per cause, in the order of the counts (matplotlib's tab10, without grey).
+COLOURS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#d62728",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#bcbd22",
+    "#17becf",
+)
+
+#: The display factor and unit of each library unit.
+_UNITS = {"m": (1000.0, "mm"), "rad": (180.0 / np.pi, "°"), "s": (1.0, "s")}
+
+
+def _svg(figure) -> str:
+    """The figure as an SVG element that scales with the page (no XML prolog, no fixed
+    size), deterministic."""
+    import matplotlib
+
+    buffer = io.StringIO()
+    with matplotlib.rc_context({"svg.fonttype": "none", "svg.hashsalt": "execmodel"}):
+        figure.savefig(buffer, format="svg", metadata={"Date": None, "Creator": None})
+    text = buffer.getvalue()
+    text = text[text.index("<svg") :]
+    head, rest = text.split(">", 1)
+    head = re.sub(r'\s(width|height)="[^"]*"', "", head)
+    return f'{head} class="figure" role="img">{rest}'
+
+
+def _figure(width: float, height: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), dpi=100, layout="constrained")
+
+
+def views(library) -> list[tuple[str, int, int]]:
+    """The views of a cause's figure: ``(name, horizontal parameter, vertical parameter)``.
+    Positions along box x and y make the top view, x and z the side view; a library without
+    them is drawn in its first two parameters (or its one parameter against the attempt)."""
+    axis_of = {
+        p.axis: j for j, p in enumerate(library.parameters) if p.kind == "position"
+    }  # box axis -> parameter
+    found = []
+    if 0 in axis_of and 1 in axis_of:
+        found.append(("top view", axis_of[0], axis_of[1]))
+    if 0 in axis_of and 2 in axis_of:
+        found.append(("side view", axis_of[0], axis_of[2]))
+    if not found and library.n_parameters >= 2:
+        found.append(("", 0, 1))
+    if not found:
+        found.append(("", 0, -1))
+    return found
+
+
+def _label(parameter) -> str:
+    factor, unit = _UNITS.get(parameter.unit, (1.0, parameter.unit))
+    where = {
+        "position": "from the box centre",
+        "angle": "relative to the object",
+        "scalar": "",
+    }[parameter.kind]
+    return f"{parameter.name} ({unit}{', ' + where if where else ''})"
+
+
+def cause_figures(
+    rows, library, counts: Mapping[str, int], phrases: Mapping[str, str], limit: int, seed: int
+) -> list[dict]:
+    """Per cause (in the order of ``counts``): ``cause``, ``phrase``, ``count``, ``drawn``
+    (failures drawn: those with parameters in the results, at most ``limit``, a seeded
+    sample) and ``svg`` ("" when none can be drawn)."""
+    out = []
+    finite = np.isfinite(rows.failed).all(axis=1) if len(rows) else np.zeros(0, dtype=bool)
+    for k, (cause, count) in enumerate(counts.items()):
+        members = np.array([cause in causes for causes in rows.causes], dtype=bool)
+        drawable = np.flatnonzero(members & finite)
+        if len(drawable) > limit:
+            generator = np.random.default_rng([seed, k])
+            drawable = np.sort(generator.choice(drawable, size=limit, replace=False))
+        svg = (
+            _cause_svg(rows, library, drawable, COLOURS[k % len(COLOURS)]) if len(drawable) else ""
+        )
+        out.append(
+            {
+                "cause": cause,
+                "phrase": phrases.get(cause, cause),
+                "count": count,
+                "drawn": len(drawable),
+                "svg": svg,
+            }
+        )
+    return out
+
+
+def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
+    """The cause's views of the failures ``chosen`` (indices into ``rows``)."""
+    from matplotlib.patches import Rectangle
+
+    shown = views(library)
+    figure = _figure(3.6 * len(shown), 3.3)
+    factors = np.array([_UNITS.get(p.unit, (1.0, p.unit))[0] for p in library.parameters])
+    failed = rows.failed[chosen] * factors
+    corrected = rows.corrected[chosen] * factors
+    half = rows.half_sizes[chosen] * factors
+    moved = np.isfinite(corrected).all(axis=1)
+    for v, (name, across, up) in enumerate(shown):
+        axes = figure.add_subplot(1, len(shown), v + 1)
+        x = failed[:, across]
+        y = failed[:, up] if up >= 0 else np.zeros(len(chosen))
+        kinds = {library.parameters[across].kind, library.parameters[up].kind if up >= 0 else ""}
+        if kinds == {"position"}:
+            h = np.nanmedian(half[:, [across, up]], axis=0)
+            if np.all(np.isfinite(h)):
+                axes.add_patch(
+                    Rectangle(
+                        (-h[0], -h[1]),
+                        2 * h[0],
+                        2 * h[1],
+                        fill=False,
+                        edgecolor="black",
+                        linewidth=1.2,
+                        label="the object's box (median size)",
+                    )
+                )
+        if moved.any():
+            cx = corrected[moved, across]
+            cy = corrected[moved, up] if up >= 0 else np.zeros(int(moved.sum()))
+            axes.quiver(
+                x[moved],
+                y[moved],
+                cx - x[moved],
+                cy - y[moved],
+                angles="xy",
+                scale_units="xy",
+                scale=1,
+                width=0.004,
+                color="#777777",
+                alpha=0.6,
+                label="correction",
+            )
+            axes.scatter(cx, cy, s=9, color="#2ca02c", label="corrected grasp", zorder=3)
+        axes.scatter(x, y, s=12, marker="x", color=colour, label="failed grasp", zorder=4)
+        axes.set_xlabel(_label(library.parameters[across]), fontsize=8)
+        if up >= 0:
+            axes.set_ylabel(_label(library.parameters[up]), fontsize=8)
+        else:
+            axes.set_yticks([])
+        if kinds == {"position"}:
+            axes.set_aspect("equal", adjustable="datalim")
+        axes.autoscale_view()
+        axes.tick_params(labelsize=7)
+        axes.grid(alpha=0.3)
+        if name:
+            axes.set_title(name, fontsize=9)
+        if v == 0:
+            axes.legend(fontsize=7, loc="best", framealpha=0.8)
+    return _svg(figure)
+
+
+def time_figure(rows, counts: Mapping[str, int], phrases: Mapping[str, str]) -> str:
+    """Failures by cause per hour (per day when the logs span more than two days), stacked."""
+    stamps = rows.stamp_ns
+    hourly = int(stamps.max() - stamps.min()) <= 2 * 86_400 * 10**9
+    unit = "h" if hourly else "D"
+    bins = stamps.astype("datetime64[ns]").astype(f"datetime64[{unit}]")
+    edges = np.arange(bins.min(), bins.max() + np.timedelta64(1, unit), dtype=f"datetime64[{unit}]")
+    causes = list(counts)
+    figure = _figure(7.2, 2.8)
+    axes = figure.add_subplot(1, 1, 1)
+    position = (edges - edges[0]).astype(int)
+    bottom = np.zeros(len(edges))
+    index = (bins - edges[0]).astype(int)
+    for k, cause in enumerate(causes):
+        members = np.array([cause in c for c in rows.causes], dtype=bool)
+        per_bin = np.bincount(index[members], minlength=len(edges)).astype(float)
+        axes.bar(
+            position,
+            per_bin,
+            bottom=bottom,
+            width=0.9,
+            color=COLOURS[k % len(COLOURS)],
+            label=phrases.get(cause, cause),
+        )
+        bottom += per_bin
+    step = max(1, len(edges) // 8)
+    axes.set_xticks(position[::step])
+    axes.set_xticklabels(
+        [str(e).replace("T", " ") + (":00" if hourly else "") for e in edges[::step]],
+        fontsize=7,
+        rotation=20,
+    )
+    axes.set_ylabel("failures (each cause counted)", fontsize=8)
+    axes.set_xlabel("hour (UTC)" if hourly else "day (UTC)", fontsize=8)
+    axes.tick_params(labelsize=7)
+    axes.legend(fontsize=7, ncols=2, loc="upper left", framealpha=0.8)
+    return _svg(figure)
+
+
+def palette(causes: Sequence[str]) -> dict[str, str]:
+    """The colour of each cause, as the figures draw it."""
+    return {c: COLOURS[k % len(COLOURS)] for k, c in enumerate(causes)}
