@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated
 
@@ -36,6 +36,7 @@ from .options import (
     ExpansionOption,
     ExperiencesOutput,
     ForceFlag,
+    FoxgloveOption,
     JobsOption,
     JsonFlag,
     KappaOption,
@@ -353,6 +354,7 @@ def diagnose(
     jobs: JobsOption = 1,
     scheduler: SchedulerOption = None,
     force: ForceFlag = False,
+    foxglove_base: FoxgloveOption = None,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -385,7 +387,9 @@ def diagnose(
     )
     if plot is not None:  # first: a figure that cannot be drawn leaves no result
         draw_failures(plot, failures, rows.relations, model.library)
-    write_diagnoses(output, rows, failures, profile_of(profile).frame)
+    from execmodel.formats.foxglove import check_base
+
+    write_diagnoses(output, rows, failures, profile_of(profile).frame, check_base(foxglove_base))
     report.diagnosed(found, rows, model.library, output)
     summary = summaries.diagnosed(found, rows, model.library, output, loaded.skipped)
     _emit_json(as_json, summary)
@@ -408,6 +412,7 @@ def correct(
     jobs: JobsOption = 1,
     scheduler: SchedulerOption = None,
     force: ForceFlag = False,
+    foxglove_base: FoxgloveOption = None,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
@@ -444,7 +449,9 @@ def correct(
     if plot is not None:
         names = relation_names(model.library, done.diagnosed)
         draw_failures(plot, done.failures, names, model.library, done.corrections.corrected)
-    write_corrections(output, done, profile_of(profile).frame)
+    from execmodel.formats.foxglove import check_base
+
+    write_corrections(output, done, profile_of(profile).frame, check_base(foxglove_base))
     report.corrected(done, output)
     _emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
 
@@ -705,35 +712,39 @@ def run(
     salvage: SalvageFlag = False,
     jobs: JobsOption = 1,
     scheduler: SchedulerOption = None,
+    foxglove_base: FoxgloveOption = None,
     quiet: QuietFlag = False,
     as_json: JsonFlag = False,
 ) -> None:
     """The nightly job in one pass over the logs: learn (or use --model), diagnose, correct,
-    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json and
-    report.md into the folder, all or none of them.
+    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json,
+    report.md and report.html into the folder, all or none of them.
 
     Example: execmodel run /data/hsr/2026-12-13/ --preconditions paper.toml -o nightly/
     """
     begin(quiet)
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
+    from execmodel.formats.foxglove import check_base
+
+    check_base(foxglove_base)  # before any work
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
     actions = sorted(set(loaded.experiences.action.tolist()))
     if model_path is not None or len(actions) < 2:
         night = _Night(output_dir, preconditions, model_path, seed, plot, force, profile, where)
+        night = replace(night, foxglove_base=check_base(foxglove_base))
         _emit_json(as_json, night.run(loaded, night.checked(loaded)))
         return
     # Logs of several actions: one model per action, each in a folder named after it.
     if plot is not None:
         raise InputError(None, "--plot draws one action's failures: run each action on its own")
-    from dataclasses import replace
-
     from execmodel.core.workflows import of_action
 
     nights = {}
     for action in actions:  # every folder's outputs checked before any work
         night = _Night(output_dir / action, preconditions, None, seed, None, force, profile, where)
+        night = replace(night, foxglove_base=check_base(foxglove_base))
         rows = replace(loaded, experiences=of_action(loaded.experiences, action).rows)
         nights[action] = (night, rows, night.checked(rows))
     done = {action: night.run(rows, targets) for action, (night, rows, targets) in nights.items()}
@@ -752,6 +763,7 @@ class _Night:
     force: bool
     profile: Path | None
     where: object
+    foxglove_base: str | None = None
 
     def checked(self, loaded) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
@@ -793,9 +805,43 @@ class _Night:
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
         origin = provenance(self._inputs(loaded), "run")
         frame = profile_of(self.profile).frame
-        write_nightly(targets, done, model_file, origin, frame, self.seed, summary, loaded)
+        write_nightly(
+            targets, done, model_file, origin, frame, self.seed, summary, loaded, self.foxglove_base
+        )
         report.ran(summary, self.folder, dict(library.cause_phrases))
         return summary
+
+
+def report_command(
+    diagnoses: Annotated[
+        Path, typer.Argument(metavar="DIAGNOSES", help="Diagnoses as diagnose or run wrote them.")
+    ],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="REPORT.html", help="The page (.html).")
+    ],
+    corrections: Annotated[
+        Path | None,
+        typer.Argument(metavar="[CORRECTIONS]", help="Corrections as correct or run wrote them."),
+    ] = None,
+    foxglove_base: FoxgloveOption = None,
+    seed: Seed = 0,
+    force: ForceFlag = False,
+    quiet: QuietFlag = False,
+) -> None:
+    """Write the HTML report of any results: diagnoses (and corrections) in Parquet, MCAP,
+    JSON Lines or CSV, as diagnose, correct or run wrote them.
+
+    Example: execmodel report nightly/diagnoses.parquet nightly/corrections.parquet -o report.html
+    """
+    begin(quiet)
+    from execmodel.formats.foxglove import check_base
+    from execmodel.formats.html_report import results_page, write_page
+
+    target(output, "report", [diagnoses, corrections], force)
+    write_page(output, results_page(diagnoses, corrections, seed, check_base(foxglove_base)))
+    from . import report
+
+    report.out.print(f"Wrote {output}")
 
 
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
@@ -816,6 +862,7 @@ for _command in (
     sample,
 ):
     app.command()(_command)
+app.command("report")(report_command)
 
 
 #: The settings' fields and the options that set them (an error names the option).

@@ -79,6 +79,15 @@ PlotOption = Annotated[
     Path | None,
     typer.Option(metavar="FIG.png", help="Also draw the failures around the handle box (PNG)."),
 ]
+FoxgloveOption = Annotated[
+    str | None,
+    typer.Option(
+        "--foxglove-base",
+        metavar="URL",
+        help="Where the recordings are served (https://...): each row gets a foxglove_url "
+        "that opens its recording in Foxglove at the attempt's time.",
+    ),
+]
 QuietFlag = Annotated[
     bool, typer.Option("--quiet", "-q", help="Print no report (errors still go to stderr).")
 ]

@@ -15,6 +15,7 @@ from urllib.parse import quote, unquote, urlsplit
 import numpy as np
 import pyarrow as pa
 
+from .errors import InputError
 from .tables import rfc3339
 
 #: Foxglove's web app; ``ds=remote-file`` opens the file at ``ds.url``.
@@ -24,14 +25,18 @@ FOXGLOVE_VIEW = "https://app.foxglove.dev/view"
 COLUMN = "foxglove_url"
 
 
-def check_base(base: str) -> str:
-    """The base as given, if it is an http(s) URL; otherwise a ValueError saying what is wrong
-    (Foxglove fetches a remote file over HTTP, so a local path cannot be opened from it)."""
+def check_base(base: str | None) -> str | None:
+    """``--foxglove-base``: the base as given if it is an http(s) URL (Foxglove fetches a
+    remote file over HTTP, so a local path cannot be opened from it); None stays None;
+    anything else is an InputError saying what is wrong."""
+    if base is None:
+        return None
     parts = urlsplit(base)
-    if parts.scheme not in ("http", "https") or not parts.netloc:
-        raise ValueError(
-            f"--foxglove-base {base!r}: expected an http:// or https:// URL the recordings are "
-            "served from"
+    if parts.scheme not in ("http", "https") or not parts.netloc or parts.query:
+        raise InputError(
+            None,
+            f"--foxglove-base {base!r}: expected an http:// or https:// URL, without a query, "
+            "that the recordings are served from",
         )
     return base
 

@@ -119,6 +119,7 @@ ENDINGS = {
     "proposals": (".parquet",),
     "model": (".json",),
     "figure": (".png",),
+    "report": (".html",),  # report.html: the page of a night's results
     "table": (".parquet", ".csv"),  # sweep tables
 }
 

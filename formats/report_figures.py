@@ -115,7 +115,7 @@ def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
     from matplotlib.patches import Rectangle
 
     shown = views(library)
-    figure = _figure(3.6 * len(shown), 3.3)
+    figure = _figure(3.6 * len(shown), 3.5)
     factors = np.array([_UNITS.get(p.unit, (1.0, p.unit))[0] for p in library.parameters])
     failed = rows.failed[chosen] * factors
     corrected = rows.corrected[chosen] * factors
@@ -156,22 +156,20 @@ def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
                 alpha=0.6,
                 label="correction",
             )
-            axes.scatter(cx, cy, s=9, color="#2ca02c", label="corrected grasp", zorder=3)
+            axes.scatter(cx, cy, s=9, color="#222222", label="corrected grasp", zorder=3)
         axes.scatter(x, y, s=12, marker="x", color=colour, label="failed grasp", zorder=4)
         axes.set_xlabel(_label(library.parameters[across]), fontsize=8)
         if up >= 0:
             axes.set_ylabel(_label(library.parameters[up]), fontsize=8)
         else:
             axes.set_yticks([])
-        if kinds == {"position"}:
-            axes.set_aspect("equal", adjustable="datalim")
-        axes.autoscale_view()
+        axes.autoscale_view()  # limits fitted to the failures, the corrections and the box
         axes.tick_params(labelsize=7)
         axes.grid(alpha=0.3)
         if name:
             axes.set_title(name, fontsize=9)
-        if v == 0:
-            axes.legend(fontsize=7, loc="best", framealpha=0.8)
+    handles, labels = figure.axes[0].get_legend_handles_labels()
+    figure.legend(handles, labels, fontsize=7, loc="outside lower center", ncols=len(labels))
     return _svg(figure)
 
 

@@ -208,6 +208,7 @@ def test_run_is_the_nightly_pipeline_in_one_pass(work: Path) -> None:
         "corrections.parquet",
         "retrained.json",
         "report.md",
+        "report.html",
     }
     assert {p.name for p in out.iterdir()} == names
     # The same diagnoses as `diagnose` with the model `run` learned (same seed).

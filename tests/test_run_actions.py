@@ -27,6 +27,7 @@ def test_run_learns_one_model_per_action_in_a_folder_each(tmp_path: Path) -> Non
             "corrections.parquet",
             "retrained.json",
             "report.md",
+            "report.html",
         }, names
         assert night["failures"] > 0 and night["diagnosed"] > 0, night
         assert str(folder / "report.md") in night["outputs"]
