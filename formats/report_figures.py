@@ -41,6 +41,8 @@ def _svg(figure) -> str:
         figure.savefig(buffer, format="svg", metadata={"Date": None, "Creator": None})
     text = buffer.getvalue()
     text = text[text.index("<svg") :]
+    # The metadata block names RDF vocabularies by URL; the page needs none of it.
+    text = re.sub(r"<metadata>.*?</metadata>\s*", "", text, flags=re.DOTALL)
     head, rest = text.split(">", 1)
     head = re.sub(r'\s(width|height)="[^"]*"', "", head)
     return f'{head} class="figure" role="img">{rest}'
@@ -49,7 +51,10 @@ def _svg(figure) -> str:
 def _figure(width: float, height: float):
     from matplotlib.figure import Figure
 
-    return Figure(figsize=(width, height), dpi=100, layout="constrained")
+    # A fixed layout: the constrained one draws every figure several times.
+    figure = Figure(figsize=(width, height), dpi=100)
+    figure.subplots_adjust(left=0.1, right=0.98, top=0.9, bottom=0.27, wspace=0.3)
+    return figure
 
 
 def views(library) -> list[tuple[str, int, int]]:
@@ -169,7 +174,7 @@ def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
         if name:
             axes.set_title(name, fontsize=9)
     handles, labels = figure.axes[0].get_legend_handles_labels()
-    figure.legend(handles, labels, fontsize=7, loc="outside lower center", ncols=len(labels))
+    figure.legend(handles, labels, fontsize=7, loc="lower center", ncols=len(labels), frameon=False)
     return _svg(figure)
 
 
