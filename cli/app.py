@@ -35,6 +35,7 @@ from .wiring import (
     counts_sources,
     emit_json,
     execution,
+    foxglove_base_of,
     load_logs,
     model_and_logs,
     row_output,
@@ -315,6 +316,7 @@ def diagnose(
     jobs: opt.JobsOption = 1,
     scheduler: opt.SchedulerOption = None,
     force: opt.ForceFlag = False,
+    foxglove_base: opt.FoxgloveOption = None,
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
@@ -323,6 +325,7 @@ def diagnose(
     Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
     """
     begin(quiet)
+    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where)
     row_output(output, [*loaded.files, model_path], as_json, plot, force)
@@ -335,7 +338,7 @@ def diagnose(
     found = diagnose_logs(model, loaded.experiences, options, seed, where)
     report.show(terminal_report.left_out(found.left_out, model.action))
     frame = chosen_profile(profile).frame
-    rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame)
+    rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame, links)
     report.show(terminal_report.diagnosed(found, rows, model.library, output))
     emit_json(as_json, summaries.diagnosed(found, rows, model.library, output, loaded.skipped))
 
@@ -357,6 +360,7 @@ def correct(
     jobs: opt.JobsOption = 1,
     scheduler: opt.SchedulerOption = None,
     force: opt.ForceFlag = False,
+    foxglove_base: opt.FoxgloveOption = None,
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
@@ -365,6 +369,7 @@ def correct(
     Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
     """
     begin(quiet)
+    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where, usable=True)
     inputs = [*loaded.files, model_path, diagnoses_path]
@@ -378,7 +383,7 @@ def correct(
     given = diagnoses_file_reader(diagnoses_path, model_file, force)
     done = correct_logs(model, loaded.experiences, correction, seed, given, alpha, where)
     report.show(terminal_report.left_out(done.left_out, model.action))
-    write_correction_outputs(output, plot, done, chosen_profile(profile).frame)
+    write_correction_outputs(output, plot, done, chosen_profile(profile).frame, links)
     report.show(terminal_report.corrected(done, output))
     emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
 
@@ -611,21 +616,23 @@ def run(
     salvage: opt.SalvageFlag = False,
     jobs: opt.JobsOption = 1,
     scheduler: opt.SchedulerOption = None,
+    foxglove_base: opt.FoxgloveOption = None,
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
     """The nightly job in one pass over the logs: learn (or use --model), diagnose, correct,
-    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json and
-    report.md into the folder, all or none of them.
+    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json,
+    report.md and report.html into the folder, all or none of them.
 
     Example: execmodel run /data/hsr/2026-12-13/ --preconditions paper.toml -o nightly/
     """
     begin(quiet)
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
+    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
-    night = _Night(preconditions, model_path, seed, force, profile, where)
+    night = _Night(preconditions, model_path, seed, force, profile, where, links)
     actions = sorted(set(loaded.experiences.action.tolist()))
     if model_path is not None or len(actions) < 2:
         targets = night.checked(output_dir, loaded, plot)
@@ -657,6 +664,7 @@ class _Night:
     force: bool
     profile: Path | None
     where: object
+    foxglove_base: str | None = None
 
     def checked(self, folder: Path, loaded: LogsRead, plot: Path | None) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
@@ -691,9 +699,41 @@ class _Night:
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
         origin = provenance(self._inputs(loaded), "run")
         frame = chosen_profile(self.profile).frame
-        write_nightly(targets, done, model_file, origin, frame, self.seed, summary, loaded)
+        write_nightly(
+            targets, done, model_file, origin, frame, self.seed, summary, loaded, self.foxglove_base
+        )
         report.show(terminal_report.ran(summary, folder, dict(library.cause_phrases)))
         return summary
+
+
+def report_command(
+    diagnoses: Annotated[
+        Path, typer.Argument(metavar="DIAGNOSES", help="Diagnoses as diagnose or run wrote them.")
+    ],
+    output: Annotated[
+        Path, typer.Option("--output", "-o", metavar="REPORT.html", help="The page (.html).")
+    ],
+    corrections: Annotated[
+        Path | None,
+        typer.Argument(metavar="[CORRECTIONS]", help="Corrections as correct or run wrote them."),
+    ] = None,
+    foxglove_base: opt.FoxgloveOption = None,
+    seed: opt.Seed = 0,
+    force: opt.ForceFlag = False,
+    quiet: opt.QuietFlag = False,
+) -> None:
+    """Write the HTML report of any results: diagnoses (and corrections) in Parquet, MCAP,
+    JSON Lines or CSV, as diagnose, correct or run wrote them.
+
+    Example: execmodel report nightly/diagnoses.parquet nightly/corrections.parquet -o report.html
+    """
+    begin(quiet)
+    links = foxglove_base_of(foxglove_base)
+    from execmodel.formats.html_report import results_page, write_page
+
+    target(output, "report", [diagnoses, corrections], force)
+    write_page(output, results_page(diagnoses, corrections, seed, links))
+    report.show([f"Wrote {output}"])
 
 
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
@@ -714,6 +754,7 @@ for _command in (
     sample,
 ):
     app.command()(_command)
+app.command("report")(report_command)
 
 
 #: The settings' fields and the options that set them (an error names the option).

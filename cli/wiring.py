@@ -152,3 +152,12 @@ def emit_json(enabled: bool, summary: dict) -> None:
     """``--json``: the summary on stdout, one line, keys sorted."""
     if enabled:
         sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
+
+
+def foxglove_base_of(text: str | None) -> str | None:
+    """``--foxglove-base``: checked before any work (an http(s) URL), or None."""
+    if text is None:
+        return None
+    from execmodel.formats.foxglove import check_base
+
+    return check_base(text)
