@@ -35,6 +35,7 @@ from .relations import RelationLibrary
 from .settings import SearchParams, SettingError
 from .streams import FailureStreams
 from .success_model import fit_work
+from .verification import GateThresholds, Verdict
 
 # --------------------------------------------------------------------------------------------
 # Which rows: the action, the failures, their random streams
@@ -784,3 +785,76 @@ __all__ = [
     "sweep",
     "tune",
 ]
+
+
+# --------------------------------------------------------------------------------------------
+# verify: the promotion gate
+# --------------------------------------------------------------------------------------------
+
+#: Attempts of the simulated closed loop ``verify --world`` runs for each model.
+CLOSED_LOOP_EPISODES = 1000
+
+
+def closed_loop_success(
+    model: ExecutionModel, seed: int, episodes: int = CLOSED_LOOP_EPISODES
+) -> float:
+    """Share of the grasps ``model`` proposes that succeed in the simulated world of its action
+    (``simulate --policy``), on the handles of ``seed``."""
+    rows, _ = simulated_session(model.action, episodes, seed, None, model, 0, "verify")
+    return float(rows.success.mean()) if len(rows) else 0.0
+
+
+def verify(
+    new: ExecutionModel,
+    current: ExecutionModel,
+    experiences: Experiences,
+    thresholds: GateThresholds | None = None,
+    world_seed: int | None = None,
+    execution: Execution = HERE,
+) -> Verdict:
+    """``verify``: the gate's verdict on promoting ``new`` over ``current``, from held-out
+    ``experiences`` (the caller has left out those either model was trained on); with
+    ``world_seed``, the simulated closed loop of both models too."""
+    from .verification import (
+        check_comparable,
+        gate_reasons,
+        held_out_scores,
+        lost_preconditions,
+        precondition_changes,
+        rejected,
+    )
+
+    thresholds = GateThresholds() if thresholds is None else thresholds
+    check_comparable(new.action, current.action)
+    rows = of_action(experiences, new.action).rows
+    known = np.flatnonzero(rows.labelled & ~rows.synthetic)
+    if len(known) == 0:
+        raise DataError(None, f"no recorded {new.action} attempt with an outcome to verify on")
+    rows = rows.take(known)
+    by_new, by_current = score(new, rows, execution), score(current, rows, execution)
+    outcome = rows.success.astype(bool)
+    new_scores = held_out_scores(by_new.success, by_new.holds, outcome)
+    current_scores = held_out_scores(by_current.success, by_current.holds, outcome)
+    new_sets = {mode: dict(s.values) for mode, s in new.preconditions.items()}
+    current_sets = {mode: dict(s.values) for mode, s in current.preconditions.items()}
+    params, half_sizes = parameters_of(current.library, rows)
+    values = current.library.evaluate(params, half_sizes, current.thresholds)
+    names = [relation.name for relation in current.library.relations]
+    modes = current.library.modes_of(rows).tolist()
+    lost = lost_preconditions(new_sets, current_sets, names, values, modes, outcome)
+    newly = rejected(by_new.success, by_new.holds) & ~rejected(by_current.success, by_current.holds)
+    newly_rejected = float(newly[outcome].mean()) if outcome.any() else float("nan")
+    loop = None
+    if world_seed is not None:
+        loop = (closed_loop_success(new, world_seed), closed_loop_success(current, world_seed))
+    return Verdict(
+        new=new_scores,
+        current=current_scores,
+        attempts=len(rows),
+        successes=int(outcome.sum()),
+        newly_rejected=newly_rejected,
+        changes=precondition_changes(new_sets, current_sets),
+        lost=lost,
+        closed_loop=loop,
+        reasons=gate_reasons(new_scores, current_scores, newly_rejected, lost, loop, thresholds),
+    )
