@@ -217,3 +217,38 @@ def actions(libraries) -> dict[str, Any]:
             for library in libraries
         ]
     }
+
+
+def _held_out(scores) -> dict[str, Any]:
+    return {
+        "auc": None if scores.auc is None else _number(scores.auc),
+        "brier": _number(scores.brier),
+        "calibration_error": _number(scores.calibration_error),
+        "rejected_successes": _number(scores.rejected_successes),
+    }
+
+
+def verified(verdict, held_out: Mapping[str, int], skipped: Mapping[str, int]) -> dict[str, Any]:
+    """``verify``: both models' held-out scores, what changed, and the verdict with its reasons.
+
+    ``held_out`` counts the experiences left out because a model was trained on their file."""
+    loop = verdict.closed_loop
+    return {
+        "promote": verdict.promote,
+        "reasons": list(verdict.reasons),
+        "attempts": verdict.attempts,
+        "successes": verdict.successes,
+        "new": _held_out(verdict.new),
+        "current": _held_out(verdict.current),
+        "newly_rejected_successes": _number(verdict.newly_rejected),
+        "preconditions": {
+            change.mode: {"added": list(change.added), "removed": list(change.removed)}
+            for change in verdict.changes
+        },
+        "lost_preconditions": list(verdict.lost),
+        "closed_loop": None
+        if loop is None
+        else {"new": _number(loop[0]), "current": _number(loop[1])},
+        "left_out": dict(held_out),
+        "skipped": dict(skipped),
+    }
