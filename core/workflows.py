@@ -493,13 +493,35 @@ def retrain(
 @dataclass(frozen=True)
 class Nightly:
     """What ``run`` computed: the model (learned or given), the diagnoses, the corrections and
-    the retrained model."""
+    the retrained model; with a model to verify against, the gate's verdict and the attempts
+    held out for it."""
 
     model: ExecutionModel
     diagnosed: Diagnosed
     corrected: Corrected
     retrained: ExecutionModel
     learned: Learned | None = None  # None when the model was given
+    verdict: Verdict | None = None
+    held_out: int = 0  # attempts held out of learning and retraining for the verdict
+
+
+#: Share of the night's attempts that ``run --verify-against`` holds out of learning and
+#: retraining, to verify the retrained model on attempts it has not seen.
+VERIFY_HOLDOUT = 0.2
+
+
+def held_out_keys(experiences: Experiences, share: float, seed: int) -> frozenset[str]:
+    """The stream keys of a seeded ``share`` of the attempts (an attempt read twice is held out
+    or kept as one), at least one when there are two or more, never all."""
+    unique = sorted(set(stream_keys(experiences)))
+    count = min(len(unique) - 1, max(1, round(share * len(unique))))
+    rng = np.random.default_rng((seed, 0x4B1D))  # a stream of its own, not the search's
+    return frozenset(unique[i] for i in rng.permutation(len(unique))[: max(count, 0)])
+
+
+def rows_with_keys(rows: Experiences, keys: frozenset[str]) -> np.ndarray:
+    """``(len(rows),)`` bool: the rows whose stream key is one of ``keys``."""
+    return np.fromiter((key in keys for key in stream_keys(rows)), dtype=bool, count=len(rows))
 
 
 def nightly(
@@ -510,12 +532,24 @@ def nightly(
     seed: int = 0,
     learned_from: Callable[[Sequence[str]], bool] = lambda sources: True,
     execution: Execution = HERE,
+    verify_against: ExecutionModel | None = None,
+    thresholds: GateThresholds | None = None,
 ) -> Nightly:
     """Learn (unless ``model`` is given), diagnose with the paper's search, correct by the
-    middle of R the relations found in a fifth of the runs or more, and refit F."""
+    middle of R the relations found in a fifth of the runs or more, and refit F.
+
+    With ``verify_against`` (the model on the robot), :data:`VERIFY_HOLDOUT` of the attempts
+    are held out of learning and retraining; every failure is still diagnosed and corrected,
+    and the retrained model is verified against ``verify_against`` on the held-out attempts.
+    """
+    held_keys = frozenset()
+    if verify_against is not None:
+        held_keys = held_out_keys(experiences, VERIFY_HOLDOUT, seed)
+    held = rows_with_keys(experiences, held_keys)
+    training = experiences.take(np.flatnonzero(~held))
     learned = None
     if model is None:
-        learned = learn(experiences, library, preconditions, execution)
+        learned = learn(training, library, preconditions, execution)
         model = learned.model
     found = diagnose(model, experiences, PAPER_SEARCH, seed, execution)
     moved = found.diagnoses.relations | (found.diagnoses.support > CORRECTION_ALPHA)
@@ -525,12 +559,18 @@ def nightly(
     )
     corrected = Corrected(failures, moved, found.diagnoses.falsifying, corrections, found.left_out)
     ok = corrections.ok
+    if verify_against is not None:  # the held-out failures teach the retrained model nothing
+        ok = ok & ~rows_with_keys(failures.failures, held_keys)
     # A model learned here counts these failures already; a given one may not (a sparse F).
     known = learned is not None or learned_from(sorted({str(s) for s in failures.failures.source}))
     retrained = retrain_model(
         model, failures.params[ok], corrections.corrected[ok], failures_learned=known
     )
-    return Nightly(model, found, corrected, retrained, learned)
+    verdict = None
+    if verify_against is not None:
+        checked = experiences.take(np.flatnonzero(held))
+        verdict = verify(retrained, verify_against, checked, thresholds, None, execution)
+    return Nightly(model, found, corrected, retrained, learned, verdict, int(held.sum()))
 
 
 # --------------------------------------------------------------------------------------------
