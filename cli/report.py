@@ -281,6 +281,13 @@ def copies(pairs: list[tuple[Path, Path]]) -> None:
         out.print(f"[yellow]{copy}: a byte-identical copy of {original}, read once")
 
 
+def repeats(found: list[tuple[Path, Path, int]]) -> None:
+    """Attempts read once because an earlier file holds them with the same values."""
+    for later, earlier, n in found:
+        what = f"{n} attempt{'s' if n != 1 else ''}"
+        out.print(f"[yellow]{later}: {what} also in {earlier} (the same values), read once")
+
+
 def passed_over(files: list[tuple[Path, str]]) -> None:
     """Our own results found in log folders, not read as logs."""
     for path, what in files:

@@ -108,6 +108,7 @@ def load_logs(
     read = read_logs(logs, chosen, salvage, mapper)
     report.extraction(read.reports)
     report.copies(read.copies)
+    report.repeats(read.repeats)
     report.passed_over(read.passed_over)
     return LoadedLogs(read.experiences, read.files, read.reports, skipped_attempts(read.reports))
 

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections import Counter
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+from execmodel.core.experiences import concatenate_rows, stream_keys
 
 from .diagnoses import DiagnosisRecords, read_diagnoses
 from .errors import InputError
@@ -23,6 +25,7 @@ from .inputs import expand_inputs
 from .log_formats import LOG_FORMAT, is_bag_folder, sniff_format
 from .output_markers import holds_our_experiences
 from .profile import HSR_HANDLE_GRASP, TopicProfile, profile_for_topics
+from .tables import rfc3339
 
 # The readers of MCAP files and robot recordings (mcap, rosbags, the TF buffer's scipy) are
 # imported where a file needs them: a command on Parquet tables does not pay for them.
@@ -44,6 +47,9 @@ class LogsRead:
         One per robot recording.
     copies : list of (Path, Path)
         A file left out, and the byte-identical file read in its place.
+    repeats : list of (Path, Path, int)
+        A file, an earlier file that holds some of its attempts with the same values (a session
+        as a Parquet table and as its recording), and how many: read once, from the earlier.
     """
 
     experiences: Experiences
@@ -51,6 +57,7 @@ class LogsRead:
     reports: list[ExtractionReport]
     copies: list[tuple[Path, Path]] = field(default_factory=list)
     passed_over: list[tuple[Path, str]] = field(default_factory=list)
+    repeats: list[tuple[Path, Path, int]] = field(default_factory=list)
 
     def __iter__(self):
         """Unpacks as ``experiences, files, reports``."""
@@ -106,7 +113,60 @@ def read_logs(
     parts = [experiences for experiences, _ in done]
     reports = [report for _, report in done if report is not None]
     copied = [(path, copies[path]) for path in copies]
-    return LogsRead(_concatenated(parts), files, reports, copied, passed_over)
+    experiences, repeats = _read_once(concatenate_rows(parts)) if len(parts) > 1 else (None, [])
+    if experiences is not None:
+        parts = [experiences]
+    return LogsRead(_concatenated(parts), files, reports, copied, passed_over, repeats)
+
+
+#: Two readings of one attempt agree to this (metres, radians, seconds): a recording's numbers
+#: pass through transforms, a table's are stored as they are.
+SAME_VALUE_TOLERANCE = 1e-9
+
+
+def _read_once(merged: Experiences) -> tuple[Experiences, list[tuple[Path, Path, int]]]:
+    """The rows without the attempts already read from an earlier file (the same stream key:
+    stamp and episode id, its recording's start left out), and per file how many were left out
+    and where they were read. The same attempt with other values is an error naming both files.
+    Repeats within one file are left as they are (their episode ids say whether they clash)."""
+    keys = np.asarray(stream_keys(merged), dtype=object)
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    earlier = first[inverse]
+    repeat = (earlier != np.arange(len(keys))) & (merged.source[earlier] != merged.source)
+    if not repeat.any():
+        return merged, []
+    rows, before = np.flatnonzero(repeat), earlier[repeat]
+    differs = ~_same_values(merged, rows, before)
+    if differs.any():
+        row, other = int(rows[differs][0]), int(before[differs][0])
+        stamp = rfc3339(int(merged.stamp[row].astype("datetime64[ns]").astype("int64")))
+        raise InputError(
+            merged.source[row],
+            f"attempt {merged.episode_id[row]!r} at {stamp} is also in {merged.source[other]} "
+            "with other values",
+        )
+    pairs = Counter(zip(merged.source[rows].tolist(), merged.source[before].tolist(), strict=True))
+    repeats = [(Path(a), Path(b), n) for (a, b), n in pairs.items()]
+    return merged.take(~repeat), repeats
+
+
+def _same_values(merged: Experiences, rows: np.ndarray, before: np.ndarray) -> np.ndarray:
+    """``(len(rows),)`` bool: row ``rows[i]`` holds what row ``before[i]`` holds."""
+
+    def close(values: np.ndarray) -> np.ndarray:
+        near = np.isclose(
+            values[rows], values[before], rtol=0.0, atol=SAME_VALUE_TOLERANCE, equal_nan=True
+        )
+        return near.reshape(len(rows), -1).all(axis=1)
+
+    same = close(merged.gripper) & close(merged.boxes)
+    for column in merged.extra.values():
+        same &= close(np.asarray(column, dtype=float))
+    same &= merged.action[rows] == merged.action[before]
+    same &= merged.labelled[rows] == merged.labelled[before]
+    labelled = merged.labelled[rows]
+    same &= ~labelled | (merged.success[rows] == merged.success[before])
+    return same
 
 
 def _concatenated(parts: list[Experiences]) -> Experiences:
@@ -114,7 +174,7 @@ def _concatenated(parts: list[Experiences]) -> Experiences:
     try:
         return concatenate(parts)
     except InputError as error:
-        if len(parts) < 2 or not error.problem.startswith("duplicate episode_id"):
+        if not error.problem.startswith("duplicate episode_id"):
             raise
         ids = np.concatenate([part.episode_id for part in parts])
         sources = np.concatenate([part.source for part in parts])

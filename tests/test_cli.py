@@ -437,8 +437,19 @@ def _case_duplicate_in_file(folder: Path) -> Case:
     return Case(args, ("bad.parquet", "s-00002"), "out.json")
 
 
+def _moved_gripper(table):
+    """The same attempts with the gripper 1 cm further along x: other values."""
+    import pyarrow.compute as pc
+
+    column = table.schema.get_field_index("gripper_x")
+    return table.set_column(column, "gripper_x", pc.add(table["gripper_x"], 0.01))
+
+
 def _case_duplicate_across_files(folder: Path) -> Case:
-    _rewrite(folder / "s.parquet", folder / "again.parquet", lambda t: t.slice(40, 5))
+    # The same attempts with the same values would be read once; with other values they clash.
+    _rewrite(
+        folder / "s.parquet", folder / "again.parquet", lambda t: _moved_gripper(t.slice(40, 5))
+    )
     args = ("learn", "s.parquet", "again.parquet", "-o", "out.json")
     return Case(args, ("again.parquet", "s-00040"), "out.json")
 

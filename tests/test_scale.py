@@ -123,8 +123,8 @@ def test_same_named_recordings_of_two_days_keep_their_rows(work: Path) -> None:
 
 
 def test_two_recordings_of_one_name_and_start_are_refused_naming_both(work: Path) -> None:
-    """Other bytes, the same name and the same start second: the same ids, bad input naming
-    both files."""
+    """Other bytes, the same name and the same start second: the same attempts with other
+    values, bad input naming both files."""
     for day, recording in (("same1", "robot-1.mcap"), ("same2", "robot-2.mcap")):
         (work / day).mkdir(exist_ok=True)
         shutil.copy(work / recording, work / day / "grasps.mcap")
@@ -134,7 +134,7 @@ def test_two_recordings_of_one_name_and_start_are_refused_naming_both(work: Path
     )
     result = run(work, "extract", "same1", "same2/grasps.mcap", "-o", "same.parquet")
     line = bad_input(result)
-    assert "duplicate episode_id" in line, line
+    assert "with other values" in line, line
     assert "same1/grasps.mcap" in line and "same2/grasps.mcap" in line, line
     assert not (work / "same.parquet").exists()
 
