@@ -1,6 +1,7 @@
 """One human sentence per diagnosis: the causes in the robot's terms, with distances.
 
-"The gripper was 12 mm left of the handle's left end and 8 mm above the handle's top edge."
+"The gripper was too far left: 12 mm left of the handle's left end, and too high: 8.0 mm above
+the handle's top edge."
 Each diagnosed relation is described by its distance from the commanded grasp to the relation's
 nearest bound (the boundary it crossed, or came close to), in its parameter's unit: millimetres
 for metres (centimetres from 10 cm up), degrees for radians, seconds; a ``centered_*`` relation
@@ -116,7 +117,8 @@ def explain_diagnosis(
             continue
         unit = library.parameters[relation.parameter].unit
         parts.append(template.format(d=amount_words(x - nearest, unit)))
-    sentence = "The gripper was " + _join(parts)
+    # Parts carry a colon ("too low: 2.2 mm from ..."): a comma before "and" keeps them apart.
+    sentence = "The gripper was " + _join(parts, serial=True)
     if not any(already_violated[j] for j in picked) and expansions:
         sentence += f" (found after {expansions} search-region expansions)"
     return sentence + "."
@@ -157,7 +159,8 @@ def explain_correction(
     return f"{moves}; predicted success {predicted_success:.2f}"
 
 
-def _join(parts: list[str]) -> str:
+def _join(parts: list[str], serial: bool = False) -> str:
+    """``a and b``, ``a, b and c``; ``serial``: ``a, and b``, ``a, b, and c``."""
     if len(parts) == 1:
         return parts[0]
-    return ", ".join(parts[:-1]) + " and " + parts[-1]
+    return ", ".join(parts[:-1]) + (", and " if serial else " and ") + parts[-1]

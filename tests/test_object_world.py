@@ -70,7 +70,7 @@ def test_the_object_grasp_speaks_of_the_object() -> None:
     assert all("handle" not in text and "drawer" not in text for text in words), words
     assert "{d}" in GRASP_OBJECT.relations[GRASP_OBJECT.index("parallel_along_z")].beyond
     collision = GRASP_OBJECT.cause_phrases["collision"]
-    assert collision == "too close: into the object"
+    assert collision == "too close, into the object"
 
 
 @pytest.mark.parametrize(
@@ -111,7 +111,7 @@ def test_the_fridge_handle_is_the_handle_grasp_under_its_own_name() -> None:
     assert lib.paper_preconditions == HANDLE_GRASP.paper_preconditions
     words = [text for r in lib.relations for text in (r.phrase, r.beyond, r.close)]
     assert not any("drawer" in text for text in words)
-    assert lib.cause_phrases["collision"] == "too close: into the handle or the fridge door"
+    assert lib.cause_phrases["collision"] == "too close, into the handle or the fridge door"
 
 
 # The world

@@ -282,8 +282,8 @@ def test_explanations_give_causes_in_words_with_distances() -> None:
         thresholds={"eps": 0.05},
     )
     assert sentence == (
-        "The gripper was too far left (12 mm left of the handle's left end) and too high "
-        "(8.0 mm above the handle's top edge)."
+        "The gripper was too far left: 12 mm left of the handle's left end, and too high: "
+        "8.0 mm above the handle's top edge."
     )
     for name in names:  # relation names stay in their column ("above" is also English)
         assert "_" not in name or name not in sentence
@@ -299,8 +299,7 @@ def test_explanations_give_causes_in_words_with_distances() -> None:
         thresholds={"eps": 0.05},
     )
     assert far == (
-        "The gripper was too far in front of the handle to reach it (90 mm beyond the fingers' "
-        "reach)."
+        "The gripper was too far in front of the handle: 90 mm beyond the fingers' reach."
     )
     assert explain_correction(np.array([-0.014, 0.0, -0.006]), 0.82) == (
         "moved 14 mm back and 6.0 mm down; predicted success 0.82"
