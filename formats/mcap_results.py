@@ -39,6 +39,7 @@ from .files import open_regular
 from .output_markers import DIAGNOSES_TOPIC, EXPERIENCES_TOPIC, MCAP_METADATA_NAME
 from .recording import FieldError, time_ns
 from .tables import timestamp_ns
+from .times import iso_time
 from .value_types import is_json_number
 
 #: The topics of results: DIAGNOSES_TOPIC and EXPERIENCES_TOPIC (:mod:`.output_markers`, which
@@ -460,7 +461,7 @@ def read_diagnoses_mcap(path: str | Path) -> DiagnosisRecords:
     """The diagnoses on DIAGNOSES_TOPIC of an MCAP file, in log-time order."""
     path = Path(path)
     rows = [
-        _diagnosis(path, f"message {i} on {DIAGNOSES_TOPIC} (log time {log_time} ns)", data)
+        _diagnosis(path, f"message {i} on {DIAGNOSES_TOPIC} (at {iso_time(log_time)})", data)
         for i, (log_time, data) in enumerate(_read_topic(path, DIAGNOSES_TOPIC))
     ]
     return DiagnosisRecords(
@@ -521,7 +522,7 @@ def read_experiences_mcap(path: str | Path) -> Experiences:
     path = Path(path)
     rows = []
     for i, (log_time, data) in enumerate(_read_topic(path, EXPERIENCES_TOPIC)):
-        where = f"message {i} on {EXPERIENCES_TOPIC} (log time {log_time} ns)"
+        where = f"message {i} on {EXPERIENCES_TOPIC} (at {iso_time(log_time)})"
         try:
             row = json.loads(data, parse_constant=_reject_constant)
         except ValueError as error:

@@ -42,6 +42,7 @@ import numpy as np
 from .errors import InputError
 from .experiences import Experiences, concatenate
 from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .times import iso_time
 from .transforms import (
     TransformBuffer,
     TransformCollector,
@@ -383,11 +384,6 @@ def _decide_outcomes(recording: Recording, profile: TopicProfile, stream: _Strea
     return decided
 
 
-def iso_time(ns: int) -> str:
-    """A log time as ISO 8601 UTC to the nanosecond, for messages."""
-    return str(np.datetime64(int(ns), "ns")) + "Z"
-
-
 @dataclass
 class _Attempt:
     """One attempt as recorded, before its frames are resolved.
@@ -656,12 +652,12 @@ def _quantities(
             data = get_field(streams[topic].messages[i], "data")
         except FieldError as error:
             raise InputError(
-                recording.file_of(topic), f"{topic} at log time {when}: {error}"
+                recording.file_of(topic), f"{topic} at {iso_time(when)}: {error}"
             ) from None
         if isinstance(data, bool) or not isinstance(data, int | float) or not np.isfinite(data):
             raise InputError(
                 recording.file_of(topic),
-                f"{topic} at log time {when}: field 'data' is not a finite number "
+                f"{topic} at {iso_time(when)}: field 'data' is not a finite number "
                 "(std_msgs/Float64 expected)",
             )
         values[column] = float(data)
@@ -717,7 +713,9 @@ def _attempt(
             text = get_field(annotations.messages[at["annotation"]], "data")
             relations = _relations(recording.file_of(topic), when, text)
     except FieldError as error:
-        raise InputError(recording.file_of(topic), f"{topic} at log time {when}: {error}") from None
+        raise InputError(
+            recording.file_of(topic), f"{topic} at {iso_time(when)}: {error}"
+        ) from None
     return _Attempt(
         index=index,
         time=time,
@@ -763,7 +761,7 @@ def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
         value = json.loads(text)
         if isinstance(value, list) and all(isinstance(v, str) for v in value):
             return tuple(value)
-    raise InputError(path, f"annotation at log time {time}: not a JSON list of relation names")
+    raise InputError(path, f"annotation at {iso_time(time)}: not a JSON list of relation names")
 
 
 def _to_profile_frame(
@@ -817,7 +815,7 @@ def _to_profile_frame(
         if dropped[0]:
             why += f" ({dropped[1]})"
         path = recording.file_of(topic)
-        raise InputError(path, f"{topic} at log time {attempts[first].time}: {why}")
+        raise InputError(path, f"{topic} at {iso_time(attempts[first].time)}: {why}")
     kept = [a for i, a in enumerate(attempts) if i not in problems]
     return kept, len(problems), note, dropped
 
@@ -866,7 +864,7 @@ def _read_transforms(
                 )
         except FieldError as error:
             raise InputError(
-                recording.file_of(topic), f"{topic} at log time {time}: {error}"
+                recording.file_of(topic), f"{topic} at {iso_time(time)}: {error}"
             ) from None
 
     note = recording.read(list(profile.tf_topics), collect, salvage)

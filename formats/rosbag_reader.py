@@ -22,6 +22,7 @@ from .files import check_regular_file, open_regular
 from .log_formats import LOG_FORMAT, has_log_ending, is_sidecar, sniff_format
 from .recording import Recording, Sink
 from .ros2_messages import DETECTIONS_TYPE, ros2msg_schema
+from .times import iso_time
 
 #: The ending rosbags needs a sqlite3 storage file to have.
 _SQLITE3_ENDING = LOG_FORMAT["sqlite3"].endings[0]
@@ -187,8 +188,8 @@ class RosbagsRecording(Recording):
                 except Exception as error:  # noqa: BLE001 - any serde failure is bad bytes
                     raise InputError(
                         path,
-                        f"cannot decode {connection.topic} ({connection.msgtype}) at log time "
-                        f"{time}: {type(error).__name__}: {error}",
+                        f"cannot decode {connection.topic} ({connection.msgtype}) at "
+                        f"{iso_time(time)}: {type(error).__name__}: {error}",
                     ) from None
                 self._origin.setdefault(connection.topic, path)
                 sink(connection.topic, time, message)

@@ -44,15 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from .times import iso_time
+
 
 def normalise_frame(frame: str) -> str:
     """A frame id as tf2 compares them: without a leading slash (ROS 1 wrote ``/base_link``)."""
     return frame.lstrip("/")
-
-
-def seconds(stamp_ns: int) -> str:
-    """A stamp in seconds with nanosecond digits, for messages."""
-    return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d} s"
 
 
 @dataclass(frozen=True)
@@ -233,7 +230,7 @@ class TransformBuffer:
                 else ("no chain of transforms connects them")
             )
             problem = f"no transform from frame {source!r} to {target!r} ({known})"
-            return Transforms.identity(n), [f"{problem} at stamp {seconds(int(s))}" for s in stamps]
+            return Transforms.identity(n), [f"{problem} at {iso_time(int(s))}" for s in stamps]
         total = Transforms.identity(n)
         problems: list[str | None] = [None] * n
         for child, parent in zip(path, path[1:], strict=False):
@@ -247,7 +244,7 @@ class TransformBuffer:
                 if problems[i] is None:
                     problems[i] = (
                         f"no transform from frame {source!r} to {target!r} at stamp "
-                        f"{seconds(int(stamps[i]))}: {reason}"
+                        f"{iso_time(int(stamps[i]))}: {reason}"
                     )
         return total, problems
 
@@ -269,8 +266,8 @@ class TransformBuffer:
             gap = max(first - int(stamp), int(stamp) - last)
             if gap > self._tolerance:
                 failed[i] = (
-                    f"{parent!r} -> {child!r} has transforms from {seconds(first)} to "
-                    f"{seconds(last)}, {gap / 1e9:.3f} s away (tf_tolerance "
+                    f"{parent!r} -> {child!r} has transforms from {iso_time(first)} to "
+                    f"{iso_time(last)}, {gap / 1e9:.3f} s away (tf_tolerance "
                     f"{self._tolerance / 1e9:g} s)"
                 )
         clamped = np.clip(stamps, first, last)
@@ -375,9 +372,7 @@ class TransformCollector:
         why = rejected(*edge, translation, quaternion)
         if why is not None:
             self.dropped[why] += 1
-            self._first_dropped.setdefault(
-                why, f"{edge[0]!r} -> {edge[1]!r} at stamp {seconds(stamp)}"
-            )
+            self._first_dropped.setdefault(why, f"{edge[0]!r} -> {edge[1]!r} at {iso_time(stamp)}")
             return False
         self._samples[edge] += 1
         if static:
@@ -454,7 +449,7 @@ class TransformCollector:
             if len(of) > 1:
                 listed = [
                     f"{p!r} ({'static' if edges[(p, child)] else 'moving'}, from stamp "
-                    f"{seconds(self._span((p, child))[0])})"
+                    f"{iso_time(self._span((p, child))[0])})"
                     for p in of
                 ]
                 count = "two" if len(of) == 2 else str(len(of))

@@ -23,6 +23,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
+from execmodel.formats.times import iso_time
 from fixtures import hsr_fixtures as H
 from fixtures import mcap_fixtures as F
 from fixtures.experience_rows import FLOAT_COLUMNS, assert_same_rows, read_rows, write_parquet_rows
@@ -675,7 +676,7 @@ def test_a_frame_with_no_path_to_base_link_is_an_error(world: World) -> None:
         world.paths["disconnected"].name,
         H.DISCONNECTED_FRAME,
         "base_link",
-        str(stamp // 10**9),
+        iso_time(stamp),  # errors give times as info and the tables do
     )
 
 
@@ -687,7 +688,7 @@ def test_a_stamp_past_the_tolerance_is_an_error(world: World) -> None:
         world.paths["past_tolerance"].name,
         "odom",
         "base_link",
-        str(stamp // 10**9),
+        iso_time(stamp),  # errors give times as info and the tables do
     )
 
 

@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from execmodel.formats.transforms import TransformCollector, TreeError, seconds
+from execmodel.formats.times import iso_time
+from execmodel.formats.transforms import TransformCollector, TreeError
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -93,7 +94,7 @@ def test_a_stamp_past_the_tolerance_fails_naming_both_frames_and_the_stamp() -> 
     buffer = collector.buffer(S // 10)
     _, problems = buffer.lookup("base", "pan", np.array([2 * S + S // 20, late]))
     assert problems[0] is None  # 50 ms past the last sample: within 0.1 s, the last sample
-    assert "'pan'" in problems[1] and "'base'" in problems[1] and seconds(late) in problems[1]
+    assert "'pan'" in problems[1] and "'base'" in problems[1] and iso_time(late) in problems[1]
     assert "tf_tolerance" in problems[1]
 
 
