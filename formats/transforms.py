@@ -188,10 +188,39 @@ class TransformBuffer:
             self._neighbours.setdefault(parent, []).append(child)
             self._neighbours.setdefault(child, []).append(parent)
         self._slerps: dict[tuple[str, str], Slerp] = {}
+        self._parent = {child: parent for parent, child in dict.fromkeys([*static, *dynamic])}
 
     @property
     def frames(self) -> set[str]:
         return set(self._neighbours)
+
+    def root_of(self, frame: str) -> str:
+        """The top of ``frame``'s tree: its parent's parent's ..., as far as transforms go."""
+        seen = {frame}
+        while frame in self._parent and self._parent[frame] not in seen:
+            frame = self._parent[frame]
+            seen.add(frame)
+        return frame
+
+    def missing_link(self, source: str, target: str) -> str:
+        """Why no chain of transforms joins ``source`` to ``target``, naming the frames a
+        transform is missing between, and what to set instead."""
+        if source not in self._neighbours:
+            return (
+                f"{source!r} is in no transform on the profile's tf_topics: record a transform "
+                f"from {source!r} into the tree, or add the topic that has it to tf_topics"
+            )
+        if target not in self._neighbours:
+            return (
+                f"{target!r} is in no transform on the profile's tf_topics: set the profile's "
+                f"frame to a frame of the tree (its top is {self.root_of(source)!r})"
+            )
+        top, other = self.root_of(source), self.root_of(target)
+        return (
+            f"{source!r} is in the tree under {top!r}, {target!r} in the one under {other!r}, "
+            f"and no transform joins {top!r} and {other!r}: record one, or set the profile's "
+            f"frame to a frame under {top!r}"
+        )
 
     def path(self, source: str, target: str) -> list[str] | None:
         """The frames from ``source`` to ``target`` (both included), or None if unconnected."""
@@ -224,13 +253,9 @@ class TransformBuffer:
         n = len(stamps)
         path = self.path(source, target)
         if path is None:
-            known = (
-                "it is not in the transform tree"
-                if source not in self._neighbours
-                else ("no chain of transforms connects them")
-            )
-            problem = f"no transform from frame {source!r} to {target!r} ({known})"
-            return Transforms.identity(n), [f"{problem} at {iso_time(int(s))}" for s in stamps]
+            why = self.missing_link(source, target)
+            problem = f"no transform from frame {source!r} to {target!r} at"
+            return Transforms.identity(n), [f"{problem} {iso_time(int(s))}: {why}" for s in stamps]
         total = Transforms.identity(n)
         problems: list[str | None] = [None] * n
         for child, parent in zip(path, path[1:], strict=False):

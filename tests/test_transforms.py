@@ -124,9 +124,11 @@ def test_disconnected_and_unknown_frames_fail() -> None:
     collector.add("c", "d", 0, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=True)
     buffer = collector.buffer(0)
     _, (problem,) = buffer.lookup("a", "d", np.array([0]))
-    assert "'d'" in problem and "'a'" in problem and "no chain" in problem
+    # The error names the tops of both trees: the frames a transform is missing between.
+    assert "'d' is in the tree under 'c', 'a' in the one under 'a'" in problem
+    assert "no transform joins 'c' and 'a'" in problem and "profile's frame" in problem
     _, (problem,) = buffer.lookup("a", "camera", np.array([0]))
-    assert "not in the transform tree" in problem
+    assert "'camera' is in no transform on the profile's tf_topics" in problem
 
 
 def test_leading_slashes_are_stripped() -> None:
@@ -144,7 +146,7 @@ def test_a_zero_quaternion_is_no_rotation_and_its_sample_is_dropped() -> None:
     kept = collector.add("/odom", "/base_link", 0, (1.0, 0, 0), (0.0, 0.0, 0.0, 0.0), static=True)
     assert kept is False and collector.dropped == {"quaternion": 1}
     _, (problem,) = collector.buffer(0).lookup("odom", "base_link", np.array([0]))
-    assert "not in the transform tree" in problem
+    assert "'base_link' is in no transform" in problem
     assert "1 TF sample dropped" in collector.dropped_why and "'odom' -> 'base_link'" in (
         collector.dropped_why
     )
