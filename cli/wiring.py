@@ -82,7 +82,7 @@ def load_logs(
         if where.workers.scheduler is not None:  # cluster workers open them from their folder
             logs = [Path(log).absolute() for log in logs]
     read = read_logs(logs, chosen, salvage, mapper)
-    report.show(terminal_report.read_logs(read.reports, read.copies, read.passed_over))
+    report.show(terminal_report.read_logs(read))
     return read
 
 

@@ -23,7 +23,7 @@ if TYPE_CHECKING:
     from execmodel.core.relations import RelationLibrary
     from rich.table import Table
 
-    from .recording import ExtractionReport
+    from .logs import LogsRead
 
 #: What a report function returns: rich tables and lines of rich markup, shown in order.
 Items = list[Any]
@@ -231,18 +231,15 @@ def evaluated(result: Evaluation) -> Items:
     return items
 
 
-def read_logs(
-    reports: list[ExtractionReport],
-    copies: list[tuple[Path, Path]],
-    passed_over: list[tuple[Path, str]],
-) -> Items:
+def read_logs(read: LogsRead) -> Items:
     """What reading LOG... skipped, per recording that skipped anything; the files read once
-    because they are byte-identical copies of another input; our own results found in log
-    folders and not read as logs."""
+    because they are byte-identical copies of another input, and the attempts read once because
+    an earlier file holds them with the same values; our own results found in log folders and
+    not read as logs."""
     from rich.markup import escape
 
     items = []
-    for r in reports:
+    for r in read.reports:
         if any(r.skipped().values()):
             line = f"{r.source}: skipped {skipped_words(r.skipped())}"
             if r.unknown_outcomes:
@@ -255,9 +252,12 @@ def read_logs(
             items.append(f"[yellow]{escape(f'{r.source}: salvaged: {r.salvage}')}")
     items += [
         f"[yellow]{copy}: a byte-identical copy of {original}, read once"
-        for copy, original in copies
+        for copy, original in read.copies
     ]
-    return items + [f"[yellow]{path}: passed over: {what}" for path, what in passed_over]
+    for later, earlier, n in read.repeats:
+        what = f"{n} attempt{'s' if n != 1 else ''}"
+        items.append(f"[yellow]{later}: {what} also in {earlier} (the same values), read once")
+    return items + [f"[yellow]{path}: passed over: {what}" for path, what in read.passed_over]
 
 
 def swept(parameter: str, swept, output: Path, plot: Path | None) -> Items:

@@ -44,15 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from .times import iso_time
+
 
 def normalise_frame(frame: str) -> str:
     """A frame id as tf2 compares them: without a leading slash (ROS 1 wrote ``/base_link``)."""
     return frame.lstrip("/")
-
-
-def seconds(stamp_ns: int) -> str:
-    """A stamp in seconds with nanosecond digits, for messages."""
-    return f"{stamp_ns // 10**9}.{stamp_ns % 10**9:09d} s"
 
 
 @dataclass(frozen=True)
@@ -191,10 +188,39 @@ class TransformBuffer:
             self._neighbours.setdefault(parent, []).append(child)
             self._neighbours.setdefault(child, []).append(parent)
         self._slerps: dict[tuple[str, str], Slerp] = {}
+        self._parent = {child: parent for parent, child in dict.fromkeys([*static, *dynamic])}
 
     @property
     def frames(self) -> set[str]:
         return set(self._neighbours)
+
+    def root_of(self, frame: str) -> str:
+        """The top of ``frame``'s tree: its parent's parent's ..., as far as transforms go."""
+        seen = {frame}
+        while frame in self._parent and self._parent[frame] not in seen:
+            frame = self._parent[frame]
+            seen.add(frame)
+        return frame
+
+    def missing_link(self, source: str, target: str) -> str:
+        """Why no chain of transforms joins ``source`` to ``target``, naming the frames a
+        transform is missing between, and what to set instead."""
+        if source not in self._neighbours:
+            return (
+                f"{source!r} is in no transform on the profile's tf_topics: record a transform "
+                f"from {source!r} into the tree, or add the topic that has it to tf_topics"
+            )
+        if target not in self._neighbours:
+            return (
+                f"{target!r} is in no transform on the profile's tf_topics: set the profile's "
+                f"frame to a frame of the tree (its top is {self.root_of(source)!r})"
+            )
+        top, other = self.root_of(source), self.root_of(target)
+        return (
+            f"{source!r} is in the tree under {top!r}, {target!r} in the one under {other!r}, "
+            f"and no transform joins {top!r} and {other!r}: record one, or set the profile's "
+            f"frame to a frame under {top!r}"
+        )
 
     def path(self, source: str, target: str) -> list[str] | None:
         """The frames from ``source`` to ``target`` (both included), or None if unconnected."""
@@ -227,13 +253,9 @@ class TransformBuffer:
         n = len(stamps)
         path = self.path(source, target)
         if path is None:
-            known = (
-                "it is not in the transform tree"
-                if source not in self._neighbours
-                else ("no chain of transforms connects them")
-            )
-            problem = f"no transform from frame {source!r} to {target!r} ({known})"
-            return Transforms.identity(n), [f"{problem} at stamp {seconds(int(s))}" for s in stamps]
+            why = self.missing_link(source, target)
+            problem = f"no transform from frame {source!r} to {target!r} at"
+            return Transforms.identity(n), [f"{problem} {iso_time(int(s))}: {why}" for s in stamps]
         total = Transforms.identity(n)
         problems: list[str | None] = [None] * n
         for child, parent in zip(path, path[1:], strict=False):
@@ -247,7 +269,7 @@ class TransformBuffer:
                 if problems[i] is None:
                     problems[i] = (
                         f"no transform from frame {source!r} to {target!r} at stamp "
-                        f"{seconds(int(stamps[i]))}: {reason}"
+                        f"{iso_time(int(stamps[i]))}: {reason}"
                     )
         return total, problems
 
@@ -269,8 +291,8 @@ class TransformBuffer:
             gap = max(first - int(stamp), int(stamp) - last)
             if gap > self._tolerance:
                 failed[i] = (
-                    f"{parent!r} -> {child!r} has transforms from {seconds(first)} to "
-                    f"{seconds(last)}, {gap / 1e9:.3f} s away (tf_tolerance "
+                    f"{parent!r} -> {child!r} has transforms from {iso_time(first)} to "
+                    f"{iso_time(last)}, {gap / 1e9:.3f} s away (tf_tolerance "
                     f"{self._tolerance / 1e9:g} s)"
                 )
         clamped = np.clip(stamps, first, last)
@@ -375,9 +397,7 @@ class TransformCollector:
         why = rejected(*edge, translation, quaternion)
         if why is not None:
             self.dropped[why] += 1
-            self._first_dropped.setdefault(
-                why, f"{edge[0]!r} -> {edge[1]!r} at stamp {seconds(stamp)}"
-            )
+            self._first_dropped.setdefault(why, f"{edge[0]!r} -> {edge[1]!r} at {iso_time(stamp)}")
             return False
         self._samples[edge] += 1
         if static:
@@ -454,7 +474,7 @@ class TransformCollector:
             if len(of) > 1:
                 listed = [
                     f"{p!r} ({'static' if edges[(p, child)] else 'moving'}, from stamp "
-                    f"{seconds(self._span((p, child))[0])})"
+                    f"{iso_time(self._span((p, child))[0])})"
                     for p in of
                 ]
                 count = "two" if len(of) == 2 else str(len(of))
