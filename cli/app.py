@@ -15,17 +15,16 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from execmodel.core.errors import DataError, SchedulerError
 from execmodel.core.settings import (
     CorrectionParams,
+    GateThresholds,
     SearchParams,
-    SettingError,
     SimulationSettings,
     SweepSettings,
     TuneSettings,
 )
 from execmodel.formats import summaries, terminal_report
-from execmodel.formats.errors import InputError
+from execmodel.formats.errors import InputError, bad_input_errors, bad_input_line
 
 from . import options as opt
 from . import report
@@ -222,17 +221,14 @@ def evaluate(
     """
     begin(quiet)
     loaded = load_logs(truth, profile, salvage)
-    from execmodel.core.evaluation import evaluate_diagnoses
-    from execmodel.core.workflows import annotations_of, library_of
+    from execmodel.core.workflows import evaluate as evaluate_logged
+    from execmodel.core.workflows import library_of
     from execmodel.formats.logs import read_diagnoses_file
 
     library = library_of(loaded.experiences)
     records = read_diagnoses_file(diagnoses_path, library)
-    annotated = annotations_of(loaded.experiences)
-    if not annotated:
-        raise InputError(truth[0], "no annotated failures (failure_relations) in the truth logs")
-    found = dict(zip(records.episode_id.tolist(), records.relations, strict=True))
-    result = evaluate_diagnoses(annotated, found, library)
+    ids = records.episode_id.tolist()
+    result = evaluate_logged(loaded.experiences, library, ids, records.relations)
     report.show(terminal_report.evaluated(result))
     emit_json(as_json, summaries.evaluated(result, loaded.skipped))
 
@@ -552,9 +548,7 @@ def info(
     from execmodel.formats.info import describe, unreadable
     from execmodel.formats.profile import chosen_profile
 
-    chosen = chosen_profile(profile)
-
-    described = [describe(path, chosen) for path in paths]
+    described = [describe(path, chosen_profile(profile)) for path in paths]
     report.show(terminal_report.described(described), to_stdout=not as_json)
     emit_json(as_json, {"files": described})
     failed = unreadable(described)
@@ -579,18 +573,14 @@ def actions(
     Example: execmodel actions show grasp_object > my_grasp.toml
     """
     begin(quiet)
-    from execmodel.core.actions import ACTIONS, UnknownAction, action_library
+    from execmodel.core.actions import ACTIONS
 
     if show:
         if len(show) != 2 or show[0] != "show":
             raise InputError(None, "usage: execmodel actions [show NAME]")
-        from execmodel.formats.library_file import write_library_toml
+        from execmodel.formats.library_file import built_in_toml
 
-        try:
-            library = action_library(show[1])
-        except UnknownAction as error:
-            raise InputError(None, str(error)) from None
-        sys.stdout.write(write_library_toml(library))
+        sys.stdout.write(built_in_toml(show[1]))
         return
     report.show(terminal_report.actions(ACTIONS.values()), to_stdout=not as_json)
     emit_json(as_json, summaries.actions(ACTIONS.values()))
@@ -617,6 +607,15 @@ def run(
     jobs: opt.JobsOption = 1,
     scheduler: opt.SchedulerOption = None,
     foxglove_base: opt.FoxgloveOption = None,
+    verify_against: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="CURRENT",
+            help="Hold a fifth of the night out of learning and retraining and verify the "
+            "retrained model against this one on it; written as retrained.promoted.json or "
+            "retrained.refused.json.",
+        ),
+    ] = None,
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
@@ -632,7 +631,7 @@ def run(
     links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
-    night = _Night(preconditions, model_path, seed, force, profile, where, links)
+    night = _Night(preconditions, model_path, seed, force, profile, where, links, verify_against)
     actions = sorted(set(loaded.experiences.action.tolist()))
     if model_path is not None or len(actions) < 2:
         targets = night.checked(output_dir, loaded, plot)
@@ -665,19 +664,22 @@ class _Night:
     profile: Path | None
     where: object
     foxglove_base: str | None = None
+    verify_against: Path | None = None
 
     def checked(self, folder: Path, loaded: LogsRead, plot: Path | None) -> dict[str, Path]:
         """The folder's outputs by name, checked before any work (and the folder made)."""
         from execmodel.formats.results import nightly_targets
 
         folder.mkdir(parents=True, exist_ok=True)
-        targets = nightly_targets(folder, self.model_path is None, plot)
+        verifying = self.verify_against is not None
+        targets = nightly_targets(folder, self.model_path is None, plot, verifying)
         for path in targets.values():
             target(path, path.suffix.lower(), self._inputs(loaded), self.force)
         return targets
 
     def _inputs(self, loaded: LogsRead) -> list[Path]:
-        return [*loaded.files, *([self.model_path] if self.model_path else [])]
+        models = [m for m in (self.model_path, self.verify_against) if m is not None]
+        return [*loaded.files, *models]
 
     def run(self, folder: Path, loaded: LogsRead, targets: dict[str, Path]) -> dict:
         """Learn (or read the model), diagnose, correct, retrain; write; report; the summary."""
@@ -685,15 +687,18 @@ class _Night:
         from execmodel.formats.model_file import ModelFile, provenance, read_usable_model
         from execmodel.formats.preconditions_file import parse_preconditions_option
         from execmodel.formats.profile import chosen_profile
-        from execmodel.formats.results import write_nightly
+        from execmodel.formats.results import verified_targets, write_nightly
 
         given = None if self.model_path is None else read_usable_model(self.model_path)
+        current = self.verify_against and read_usable_model(self.verify_against).model
         library = given.model.library if given else library_of(loaded.experiences)
         chosen = None if given else parse_preconditions_option(self.preconditions, library)
         model = given.model if given else None
+        counted = counts_sources(given)
         done = nightly(
-            loaded.experiences, library, model, chosen, self.seed, counts_sources(given), self.where
+            loaded.experiences, library, model, chosen, self.seed, counted, self.where, current
         )
+        targets = verified_targets(targets, done)
         report.show(terminal_report.left_out(done.diagnosed.left_out, done.model.action))
         model_file = given or ModelFile(done.model, provenance(loaded.files, "run"))
         summary = summaries.nightly(done, len(loaded.experiences), loaded.skipped, targets)
@@ -736,6 +741,55 @@ def report_command(
     report.show([f"Wrote {output}"])
 
 
+def _share(help: str):
+    return Annotated[float, typer.Option(metavar="SHARE", help=help)]
+
+
+def verify(
+    new_path: Annotated[Path, typer.Argument(metavar="NEW", help="The model to promote (JSON).")],
+    model_path: Annotated[
+        Path, typer.Option("--model", "-m", metavar="CURRENT", help="The model on the robot.")
+    ],
+    logs: opt.Logs,
+    auc_drop: _share("Refuse when the held-out AUC falls by more.") = GateThresholds.auc_drop,
+    calibration_rise: _share(
+        "Refuse when the calibration error rises by more."
+    ) = GateThresholds.calibration_rise,
+    max_rejected: _share(
+        "Refuse when more of the recorded successes are newly rejected."
+    ) = GateThresholds.max_rejected,
+    closed_loop_drop: _share(
+        "With --world: refuse when the simulated success falls by more."
+    ) = GateThresholds.closed_loop_drop,
+    world: Annotated[
+        int | None,
+        typer.Option(metavar="SEED", help="Also run both models in the simulated world."),
+    ] = None,
+    profile: opt.ProfileOption = None,
+    salvage: opt.SalvageFlag = False,
+    quiet: opt.QuietFlag = False,
+    as_json: opt.JsonFlag = False,
+) -> None:
+    """The promotion gate: compare NEW with the current model on held-out logs (attempts in
+    files either model was made from are left out). Exit 0: promote; exit 3: do not.
+
+    Example: execmodel verify nightly/retrained.json -m current.json /data/hsr/2026-12-14/
+    """
+    begin(quiet)
+    limits = GateThresholds(auc_drop, calibration_rise, max_rejected, closed_loop_drop)
+    from execmodel.core.workflows import verify as verify_models
+    from execmodel.formats.model_file import held_out, read_usable_model
+
+    new_file = read_usable_model(new_path)
+    current_file, loaded = model_and_logs(model_path, logs, profile, salvage, usable=True)
+    rows, left_out = held_out(loaded.experiences, loaded.files, [new_file, current_file])
+    verdict = verify_models(new_file.model, current_file.model, rows, limits, world)
+    report.show(terminal_report.verified(verdict, left_out))
+    emit_json(as_json, summaries.verified(verdict, {"trained_on": left_out}, loaded.skipped))
+    if not verdict.promote:
+        raise typer.Exit(3)
+
+
 #: The commands, in the order of the work: recordings -> model -> diagnoses -> corrections.
 for _command in (
     actions,
@@ -746,6 +800,7 @@ for _command in (
     evaluate,
     correct,
     retrain,
+    verify,
     predict,
     tune,
     sweep,
@@ -755,40 +810,6 @@ for _command in (
 ):
     app.command()(_command)
 app.command("report")(report_command)
-
-
-#: The settings' fields and the options that set them (an error names the option).
-OPTION_OF_FIELD = {
-    "sigma": "--sigma-ratio",
-    "samples": "--samples",
-    "expansion": "--expansion",
-    "max_expansions": "--max-expansions",
-    "runs": "--runs",
-    "alpha": "--alpha",
-    "kappa": "--kappa",
-    "candidates": "--candidates",
-    "method": "--method",
-    "min_success": "--min-success",
-    "episodes": "--episodes",
-    "repeats": "--repeats",
-    "objective": "--objective",
-    "min_precision": "--min-precision",
-    "folds": "--folds",
-    "parameter": "--parameter",
-    "values": "--values",
-}
-
-
-def bad_input_line(error: Exception) -> str:
-    """The one line of bad input: a file and its problem, or an option and what it allows."""
-    if isinstance(error, SettingError):
-        option = OPTION_OF_FIELD.get(error.field)
-        return f"{option}: {error}" if option else str(error)
-    if isinstance(error, DataError):
-        return str(InputError(error.source, error.problem))
-    if isinstance(error, SchedulerError):
-        return f"--scheduler {error}"
-    return str(error)
 
 
 def main() -> None:
@@ -805,11 +826,8 @@ def main() -> None:
     except typer.TyperException as error:  # usage errors: bad option values, unknown options
         # The parser's own message, on one line ("Invalid value for '--seed': ..."), no box.
         _fail(error.format_message(), getattr(error, "exit_code", 2))
-    except (InputError, SettingError, DataError, SchedulerError) as error:
-        _fail(bad_input_line(error), 2)
-    except OSError as error:  # the machine's answer about a file: full disk, permissions
-        where = f"{error.filename}: " if error.filename else ""
-        _fail(f"{where}{error.strerror or error}", 2)
+    except bad_input_errors() as error:
+        _fail(bad_input_line(error, opt.option_of), 2)
     except Exception as error:  # noqa: BLE001 - the one place that turns bugs into exit 1
         _fail(f"internal error: {type(error).__name__}: {error}", 1, internal=True)
 

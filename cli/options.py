@@ -26,6 +26,15 @@ def _plain_argument_types() -> None:
 
 _plain_argument_types()
 
+#: The settings' fields whose option is not named after them.
+_OPTION_OF_FIELD = {"sigma": "--sigma-ratio"}
+
+
+def option_of(field: str) -> str:
+    """The option that sets a settings field (an error names it): ``max_expansions`` is
+    ``--max-expansions``."""
+    return _OPTION_OF_FIELD.get(field, "--" + field.replace("_", "-"))
+
 
 def _output(help: str):
     return Annotated[Path, typer.Option("--output", "-o", metavar="FILE", help=help)]

@@ -35,24 +35,10 @@ def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
 
 
 def action_of(text: str | None) -> RelationLibrary | None:
-    """``--action``: a built-in library by name, or a relation library in TOML (registered
-    under its action name); None when not given."""
-    if text is None:
-        return None
-    from execmodel.core.actions import UnknownAction, action_library, register
+    """``--action``: a built-in library or a TOML one (None when not given)."""
+    from execmodel.formats.library_file import action_option
 
-    if text.endswith(".toml") or Path(text).is_file():
-        from execmodel.formats.library_file import read_library_toml
-
-        library = read_library_toml(Path(text))
-        try:
-            return register(library)
-        except ValueError as error:
-            raise InputError(text, str(error)) from None
-    try:
-        return action_library(text)
-    except UnknownAction as error:
-        raise InputError(None, f"--action: {error}") from None
+    return action_option(text)
 
 
 def load_logs(
@@ -156,8 +142,6 @@ def emit_json(enabled: bool, summary: dict) -> None:
 
 def foxglove_base_of(text: str | None) -> str | None:
     """``--foxglove-base``: checked before any work (an http(s) URL), or None."""
-    if text is None:
-        return None
     from execmodel.formats.foxglove import check_base
 
     return check_base(text)

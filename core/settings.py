@@ -212,3 +212,33 @@ class SimulationSettings(Validated):
     episodes: int = 100
 
     constraints: ClassVar[dict] = {"episodes": Interval(1, MAX_EPISODES, whole=True)}
+
+
+@dataclass(frozen=True)
+class GateThresholds(Validated):
+    """How much worse a new model may be before it is not promoted.
+
+    Attributes
+    ----------
+    auc_drop : float
+        largest allowed fall of the held-out AUC, in [0, 1].
+    calibration_rise : float
+        largest allowed rise of the expected calibration error (10 bins), in [0, 1].
+    max_rejected : float
+        largest share of the recorded successes the new model may newly reject (the current
+        model accepted them), in [0, 1].
+    closed_loop_drop : float
+        largest allowed fall of the simulated closed-loop success rate, in [0, 1].
+    """
+
+    auc_drop: float = 0.02
+    calibration_rise: float = 0.02
+    max_rejected: float = 0.05
+    closed_loop_drop: float = 0.05
+
+    constraints: ClassVar[dict] = {
+        "auc_drop": Interval(0, 1),
+        "calibration_rise": Interval(0, 1),
+        "max_rejected": Interval(0, 1),
+        "closed_loop_drop": Interval(0, 1),
+    }

@@ -21,45 +21,14 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import ClassVar
 
 import numpy as np
 
 from .errors import DataError
-from .settings import Interval, Validated
+from .settings import GateThresholds
 
 #: Equal-width bins of the expected calibration error.
 CALIBRATION_BINS = 10
-
-
-@dataclass(frozen=True)
-class GateThresholds(Validated):
-    """How much worse a new model may be before it is not promoted.
-
-    Attributes
-    ----------
-    auc_drop : float
-        largest allowed fall of the held-out AUC, in [0, 1].
-    calibration_rise : float
-        largest allowed rise of the expected calibration error (10 bins), in [0, 1].
-    max_rejected : float
-        largest share of the recorded successes the new model may newly reject (the current
-        model accepted them), in [0, 1].
-    closed_loop_drop : float
-        largest allowed fall of the simulated closed-loop success rate, in [0, 1].
-    """
-
-    auc_drop: float = 0.02
-    calibration_rise: float = 0.02
-    max_rejected: float = 0.05
-    closed_loop_drop: float = 0.05
-
-    constraints: ClassVar[dict] = {
-        "auc_drop": Interval(0, 1),
-        "calibration_rise": Interval(0, 1),
-        "max_rejected": Interval(0, 1),
-        "closed_loop_drop": Interval(0, 1),
-    }
 
 
 @dataclass(frozen=True)

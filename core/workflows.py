@@ -21,6 +21,7 @@ from .batch import FailureBatch
 from .correction import CORRECTION_ALPHA, CorrectionParams, Corrections
 from .diagnosis import Diagnoses
 from .errors import DataError
+from .evaluation import Evaluation
 from .execution import (
     HERE,
     Execution,
@@ -825,6 +826,25 @@ __all__ = [
     "sweep",
     "tune",
 ]
+
+
+def evaluate(
+    experiences: Experiences,
+    library: RelationLibrary,
+    episode_ids: Sequence[str],
+    relations: Sequence[Sequence[str]],
+) -> Evaluation:
+    """``evaluate``: the diagnosed ``relations`` of each episode against the annotations of
+    the logged ``experiences`` (the paper's accounting); logs without annotated failures are a
+    DataError naming the first file."""
+    from .evaluation import evaluate_diagnoses
+
+    annotated = annotations_of(experiences)
+    if not annotated:
+        source = str(experiences.source[0]) if len(experiences) else None
+        raise DataError(source, "no annotated failures (failure_relations) in the truth logs")
+    found = dict(zip(episode_ids, relations, strict=True))
+    return evaluate_diagnoses(annotated, found, library)
 
 
 # --------------------------------------------------------------------------------------------

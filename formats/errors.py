@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
 
@@ -39,3 +40,30 @@ class InputError(Exception):
         # Rebuilt from (path, problem), so that an error raised in a worker process or on a
         # cluster reaches the client as the same one-line error.
         return (type(self), (self.path, self.problem))
+
+
+def bad_input_errors() -> tuple[type[Exception], ...]:
+    """What errors are bad input (exit 2), whatever raised them: ours, core's, the machine's."""
+    from execmodel.core.errors import DataError, SchedulerError
+    from execmodel.core.settings import SettingError
+
+    return (InputError, SettingError, DataError, SchedulerError, OSError)
+
+
+def bad_input_line(error: Exception, option_of: Callable[[str], str]) -> str:
+    """The one line of bad input: a file and its problem, an option and what it allows
+    (``option_of`` names the option of a setting's field), or the machine's answer about a
+    file (full disk, permissions)."""
+    from execmodel.core.errors import DataError, SchedulerError
+    from execmodel.core.settings import SettingError
+
+    if isinstance(error, SettingError):
+        return f"{option_of(error.field)}: {error}"
+    if isinstance(error, DataError):
+        return str(InputError(error.source, error.problem))
+    if isinstance(error, SchedulerError):
+        return f"--scheduler {error}"
+    if isinstance(error, OSError) and not isinstance(error, InputError):
+        where = f"{error.filename}: " if error.filename else ""
+        return f"{where}{error.strerror or error}"
+    return str(error)

@@ -476,3 +476,32 @@ def is_built_in(library: RelationLibrary) -> bool:
         library is known or (library.action == known.action and library == known)
         for known in built_in_libraries()
     )
+
+
+def action_option(text: str | None) -> RelationLibrary | None:
+    """``--action``: a built-in library by name, or a relation library in TOML (registered
+    under its action name); None when not given. An unknown name or a library that clashes
+    with a registered one is bad input."""
+    if text is None:
+        return None
+    from execmodel.core.actions import UnknownAction, action_library, register
+
+    if text.endswith(".toml") or Path(text).is_file():
+        try:
+            return register(read_library_toml(Path(text)))
+        except ValueError as error:
+            raise InputError(text, str(error)) from None
+    try:
+        return action_library(text)
+    except UnknownAction as error:
+        raise InputError(None, f"--action: {error}") from None
+
+
+def built_in_toml(name: str) -> str:
+    """``actions show NAME``: a built-in library as TOML; an unknown name is bad input."""
+    from execmodel.core.actions import UnknownAction, action_library
+
+    try:
+        return write_library_toml(action_library(name))
+    except UnknownAction as error:
+        raise InputError(None, str(error)) from None

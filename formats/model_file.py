@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 from execmodel.core.actions import UnknownAction, action_library
+from execmodel.core.experiences import Experiences
 from execmodel.core.model import ExecutionModel, SearchDefaults, success_scales
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import (
@@ -552,6 +553,33 @@ def _search(settings: _Reader, n_params: int) -> SearchDefaults:
     if not 0 <= alpha < 1:
         raise settings.fail("alpha", "expected a fraction in [0, 1)")
     return SearchDefaults(sigma=tuple(float(v) for v in sigma), alpha=alpha)
+
+
+def trained_inputs(model_files: Sequence[ModelFile]) -> set[str]:
+    """The SHA-256 of every input file these models were made from (their provenance)."""
+    return {
+        entry.get("sha256")
+        for model_file in model_files
+        for entry in model_file.provenance.get("inputs", [])
+    }
+
+
+def held_out(
+    experiences: Experiences, files: Sequence[Path], model_files: Sequence[ModelFile]
+) -> tuple[Experiences, int]:
+    """The experiences of the files none of the models was made from (by SHA-256), and how
+    many were left out; none left is bad input naming the first file."""
+    known = trained_inputs(model_files)
+    trained = [Path(path) for path in files if sha256_of(path) in known]
+    sources = {str(path) for path in trained} | {str(path.parent) for path in trained}
+    out = np.isin(experiences.source.astype(str), sorted(sources))
+    if len(experiences) and out.all():
+        raise InputError(
+            files[0] if files else None,
+            "every attempt in the logs is in a file the models were made from: "
+            "give logs neither model was trained on",
+        )
+    return experiences.take(~out), int(out.sum())
 
 
 def learned_from(model_file: ModelFile, paths: Sequence[Path]) -> bool:

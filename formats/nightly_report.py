@@ -91,6 +91,7 @@ def nightly_markdown(
         f"- corrected: {summary['corrected']} ({summary['corrected_from_violation']} from a "
         "grasp that violated the preconditions as commanded)",
         f"- retrained success model: {summary['training_experiences']} experiences",
+        *_verification_lines(summary.get("verification")),
         "",
         "## Failures by cause",
         "",
@@ -128,3 +129,14 @@ def nightly_markdown(
         "",
     ]
     return "\n".join(lines)
+
+
+def _verification_lines(verification: Mapping | None) -> list[str]:
+    """``run --verify-against``: the gate's verdict, and why."""
+    if verification is None:
+        return []
+    held_out = verification["left_out"]["held_out"]
+    if verification["promote"]:
+        return [f"- verified on {held_out} held-out attempts: promote"]
+    reasons = [f"  - {_cell(reason)}" for reason in verification["reasons"]]
+    return [f"- verified on {held_out} held-out attempts: do not promote", *reasons]

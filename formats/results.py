@@ -275,15 +275,35 @@ def diagnoses_for(
 NIGHTLY_OUTPUTS = ("model.json", "diagnoses.parquet", "corrections.parquet", "retrained.json")
 
 
-def nightly_targets(folder: Path, learned: bool, plot: Path | None) -> dict[str, Path]:
+#: The names of a verified retrained model (``run --verify-against``): whether it passed.
+VERIFIED_NAMES = {True: "retrained.promoted.json", False: "retrained.refused.json"}
+
+
+def nightly_targets(
+    folder: Path, learned: bool, plot: Path | None, verifying: bool = False
+) -> dict[str, Path]:
     """``run``'s outputs by name (the keys :func:`write_nightly` takes): the files of
     :data:`NIGHTLY_OUTPUTS` in ``folder`` (the model only when ``learned``), report.md,
-    report.html, and ``plot`` when given."""
+    report.html, and ``plot`` when given; ``verifying``: both of :data:`VERIFIED_NAMES` in
+    place of retrained.json (checked before any work; :func:`verified_targets` keeps one)."""
     names = NIGHTLY_OUTPUTS[0 if learned else 1 :] + ("report.md", "report.html")
     targets = {name: folder / name for name in names}
+    if verifying:
+        del targets["retrained.json"]
+        targets.update({name: folder / name for name in VERIFIED_NAMES.values()})
     if plot is not None:
         targets["plot"] = plot
     return targets
+
+
+def verified_targets(targets: Mapping[str, Path], nightly: Nightly) -> dict[str, Path]:
+    """The outputs to write once the gate has spoken: the retrained model under the name of
+    its verdict (the key stays ``retrained.json``)."""
+    if nightly.verdict is None:
+        return dict(targets)
+    kept = {k: v for k, v in targets.items() if k not in VERIFIED_NAMES.values()}
+    kept["retrained.json"] = targets[VERIFIED_NAMES[nightly.verdict.promote]]
+    return kept
 
 
 def write_nightly(
@@ -348,4 +368,7 @@ def write_nightly(
         if "plot" in written:
             corrected = nightly.corrected.corrections.corrected
             draw_failures(written["plot"], failures, rows.relations, library, corrected)
+    if nightly.verdict is not None:  # last night's model of the other verdict must not stay
+        folder = Path(targets["retrained.json"]).parent
+        (folder / VERIFIED_NAMES[not nightly.verdict.promote]).unlink(missing_ok=True)
     return model_file

@@ -215,7 +215,11 @@ def nightly(done, experiences: int, skipped, targets: Mapping[str, Path]) -> dic
         "training_experiences": done.retrained.success_model.n_experiences,
         "skipped": dict(skipped),
         "outputs": [str(t) for t in targets.values()],
-    }
+    } | (
+        {}
+        if done.verdict is None
+        else {"verification": verified(done.verdict, {"held_out": done.held_out}, {})}
+    )
 
 
 def actions(libraries) -> dict[str, Any]:

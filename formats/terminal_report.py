@@ -335,6 +335,10 @@ def ran(summary: dict, folder: Path, phrases: Mapping[str, str]) -> Items:
     ]
     if any(summary["skipped"].values()):
         items.append(f"[yellow]Skipped {skipped_words(summary['skipped'])}")
+    gate = summary.get("verification")
+    if gate is not None:
+        why = "; ".join(gate["reasons"])
+        items.append("[green]Verified: promote" if gate["promote"] else f"[red]Refused: {why}")
     return items
 
 
@@ -345,3 +349,44 @@ def predicted(scores, output: Path) -> Items:
     if auc is not None:
         line += f"; AUC of F against the known outcomes {auc:.3f}"
     return [f"{line}. Wrote {output}"]
+
+
+def _score(value: float | None, share: bool = False) -> str:
+    if value is None or value != value:
+        return "-"
+    return f"{value:.1%}" if share else f"{value:.3f}"
+
+
+def verified(verdict, left_out: int) -> Items:
+    """``verify``: both models on the held-out attempts, what changed, and the verdict."""
+    title = (
+        f"Held-out attempts: {verdict.attempts} ({verdict.successes} successes; "
+        f"{left_out} left out, in files a model was made from)"
+    )
+    table = _table(title, "", "new", "current", right=["new", "current"])
+    new, current = verdict.new, verdict.current
+    table.add_row("AUC", _score(new.auc), _score(current.auc))
+    table.add_row("Brier score", _score(new.brier), _score(current.brier))
+    table.add_row(
+        "calibration error", _score(new.calibration_error), _score(current.calibration_error)
+    )
+    table.add_row(
+        "recorded successes rejected",
+        _score(new.rejected_successes, True),
+        _score(current.rejected_successes, True),
+    )
+    if verdict.closed_loop is not None:
+        loop_new, loop_current = verdict.closed_loop
+        table.add_row(
+            "simulated closed-loop success", _score(loop_new, True), _score(loop_current, True)
+        )
+    items: list = [table]
+    for change in verdict.changes:
+        added = ", ".join(change.added) or "none"
+        removed = ", ".join(change.removed) or "none"
+        items.append(
+            f"Preconditions ({change.mode or 'default'}): added {added}; removed {removed}"
+        )
+    if verdict.promote:
+        return [*items, "[green]Promote: the new model is no worse on the held-out attempts."]
+    return [*items, "[red]Do not promote:", *(f"[red]  - {r}" for r in verdict.reasons)]
