@@ -48,7 +48,7 @@ if TYPE_CHECKING:
 app = typer.Typer(
     name="execmodel",
     help="Diagnose failed robot grasps and correct them, from recorded logs.",
-    no_args_is_help=True,
+    invoke_without_command=True,
     add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
@@ -58,30 +58,27 @@ app = typer.Typer(
 SIMULATION_EPOCH_NS = 1_767_603_600 * 10**9
 
 
-def _version(shown: bool) -> None:
-    if shown:
-        from importlib.metadata import version
-
-        typer.echo(f"execmodel {version('execmodel')}")
-        raise typer.Exit()
-
-
 @app.callback()
 def _options(
+    context: typer.Context,
     version: Annotated[
         bool,
-        typer.Option(
-            "--version", callback=_version, is_eager=True, help="Print the version and exit."
-        ),
+        typer.Option("--version", is_eager=True, help="Print the version and exit."),
     ] = False,
 ) -> None:
     """Diagnose failed robot grasps and correct them, from recorded logs.
 
-    A nightly pass: execmodel extract LOG... -o experiences.parquet; execmodel learn
-    experiences.parquet -o model.json; execmodel diagnose experiences.parquet -m model.json -o
-    diagnoses.parquet; execmodel correct ... -o corrections.parquet; execmodel retrain ... -o
-    model2.json.
+    The nightly job in one command: execmodel run LOG... -o nightly/ (and execmodel verify
+    before a retrained model goes on the robot).
     """
+    if version:
+        from importlib.metadata import version as installed
+
+        typer.echo(f"execmodel {installed('execmodel')}")
+        raise typer.Exit()
+    if context.invoked_subcommand is None:  # plain `execmodel`: the help, as help
+        typer.echo(context.get_help())
+        raise typer.Exit()
 
 
 def simulate(
@@ -110,7 +107,7 @@ def simulate(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Simulate HSR-like attempts with ground-truth causes of failure: drawer-handle grasps,
+    """Simulate HSR-like attempts with ground-truth causes of failure. Drawer-handle grasps,
     or object grasps and drawer pulls with --action grasp_object|pull.
 
     Example: execmodel simulate -o session.parquet -o session.mcap --episodes 100 --seed 1
@@ -148,7 +145,7 @@ def sample(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Propose grasps for detected handles from a model: draws around its successful
+    """Propose grasps for detected handles from a model. It draws around its successful
     experiences, with the success model's predictive spread, kept once the preconditions hold.
 
     Example: execmodel sample -m model.json --handles detected.parquet -o proposals.parquet
@@ -158,14 +155,13 @@ def sample(
 
     model = read_usable_model(model_path).model
     target(output, "proposals", [model_path, handles_path], force)
-    import numpy as np
-    from execmodel.core.workflows import propose_grasps
-    from execmodel.formats.experiences import proposal_experiences, read_handle_table
+    from execmodel.core.workflows import sample as propose
+    from execmodel.formats.experiences import proposal_experiences
+    from execmodel.formats.logs import read_handles
     from execmodel.formats.outputs import write_experiences
 
-    handles = read_handle_table(handles_path)
-    rng = np.random.default_rng(seed)
-    commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)
+    handles = read_handles(handles_path)
+    commanded, accepted = propose(model, handles, seed)
     write_experiences(output, proposal_experiences(handles, commanded, accepted), "proposals")
     proposals = int(accepted.sum())
     report.show(terminal_report.sampled(len(handles), proposals, output))
@@ -184,7 +180,7 @@ def predict(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Score grasps (planned or recorded) with the model: F, its predictive std, and whether
+    """Score planned or recorded grasps with the model. F, its predictive std, and whether
     the preconditions hold, one row per experience.
 
     Example: execmodel predict planned_grasps.parquet -m model.json -o - | jq .predicted_success
@@ -215,7 +211,8 @@ def evaluate(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """The paper's accounting: ground-truth relations, correctly identified, false positives.
+    """Count diagnosed relations against the annotated ones. The paper's accounting, by
+    relation (a failure may have several): ground truth, correctly identified, false positives.
 
     Example: execmodel evaluate diagnoses.parquet --truth session.parquet
     """
@@ -245,7 +242,7 @@ def extract(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Robot logs (MCAP, ROS 1 .bag, rosbag2 folders, Parquet) to one experience table.
+    """Read robot logs into one experience table. MCAP, ROS 1 .bag, rosbag2 folders, Parquet.
 
     Example: execmodel extract /data/hsr/2026-12-13/ -o experiences.parquet
     """
@@ -273,7 +270,7 @@ def learn(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Learn an execution model (preconditions + success model) from labelled experiences.
+    """Learn an execution model from labelled experiences. Its preconditions and F.
 
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
@@ -316,7 +313,7 @@ def diagnose(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Diagnose every failed attempt in the logs (Algorithm 1, n runs, threshold α).
+    """Diagnose every failed attempt in the logs. Algorithm 1: n runs, threshold α.
 
     Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
     """
@@ -360,7 +357,8 @@ def correct(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Propose corrected grasps for failed attempts (Algorithm 2, or aimed at R's middle).
+    """Propose corrected grasps for failed attempts. Aimed at the middle of the region where
+    the preconditions hold, or Algorithm 2 (--method paper).
 
     Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
     """
@@ -415,8 +413,8 @@ def sweep(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """The paper's Fig. 3: diagnose the annotated failures for each value and count correct and
-    false-positive relations against the annotations.
+    """Sweep a search setting over annotated failures. Figure 3 of the paper: for each value,
+    diagnose them and count correct and false-positive relations.
 
     Example: execmodel sweep session.parquet -m model.json --parameter sigma-ratio --values
     0.05:2:100 -o sweep.parquet --plot fig3a.png
@@ -472,8 +470,8 @@ def tune(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Choose Σ per parameter and α from annotated failures by cross-validation, and store them
-    in the model: `diagnose` uses them unless --sigma-ratio or --alpha say otherwise.
+    """Tune Σ and α on annotated failures and store them in the model. Cross-validated;
+    `diagnose` uses them unless --sigma-ratio or --alpha say otherwise.
 
     Example: execmodel tune annotated.parquet -m model.json -o tuned.json
     """
@@ -509,7 +507,8 @@ def retrain(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """Refit the success model: failed attempts as 0, synthetic corrections as 1.
+    """Refit the success model on failures and their corrections. Failed attempts count as 0,
+    synthetic corrections as 1.
 
     Example: execmodel retrain experiences.parquet corrections.parquet -m model.json -o model2.json
     """
@@ -538,9 +537,9 @@ def info(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """What a log, a recording, a model or a result file holds (like `mcap info`), on stdout;
-    with --json, stdout is the JSON alone (the description goes to stderr). A path that cannot
-    be read is described too, and named on stderr: then the exit code is 2.
+    """Describe what a log, a recording, a model or a result holds. Like `mcap info`, on
+    stdout; with --json, stdout is the JSON alone (the description goes to stderr). A path
+    that cannot be read is described too, and named on stderr: then the exit code is 2.
 
     Example: execmodel info sample_logs/handle_grasps.mcap model.json diagnoses.parquet
     """
@@ -566,7 +565,7 @@ def actions(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """The built-in actions (relation libraries): their parameters, relations and causes;
+    """List the built-in actions (relation libraries). Their parameters, relations and causes;
     `actions show NAME` prints one as TOML, to edit into a library of your own (--action
     FILE.toml).
 
@@ -619,9 +618,9 @@ def run(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """The nightly job in one pass over the logs: learn (or use --model), diagnose, correct,
-    retrain; writes model.json, diagnoses.parquet, corrections.parquet, retrained.json,
-    report.md and report.html into the folder, all or none of them.
+    """The nightly job: learn, diagnose, correct, retrain, report. Learns unless --model; writes
+    model.json, diagnoses.parquet, corrections.parquet, retrained.json, report.md and
+    report.html into the folder, all or none of them.
 
     Example: execmodel run /data/hsr/2026-12-13/ --preconditions paper.toml -o nightly/
     """
@@ -727,7 +726,7 @@ def report_command(
     force: opt.ForceFlag = False,
     quiet: opt.QuietFlag = False,
 ) -> None:
-    """Write the HTML report of any results: diagnoses (and corrections) in Parquet, MCAP,
+    """Write the HTML report of any results. Diagnoses (and corrections) in Parquet, MCAP,
     JSON Lines or CSV, as diagnose, correct or run wrote them.
 
     Example: execmodel report nightly/diagnoses.parquet nightly/corrections.parquet -o report.html
@@ -770,8 +769,9 @@ def verify(
     quiet: opt.QuietFlag = False,
     as_json: opt.JsonFlag = False,
 ) -> None:
-    """The promotion gate: compare NEW with the current model on held-out logs (attempts in
-    files either model was made from are left out). Exit 0: promote; exit 3: do not.
+    """Check a retrained model against the current one. Both are scored on held-out logs
+    (attempts in files either model was made from are left out). Exit 0: promote; exit 3: do
+    not, with one line per reason.
 
     Example: execmodel verify nightly/retrained.json -m current.json /data/hsr/2026-12-14/
     """

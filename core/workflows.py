@@ -668,6 +668,13 @@ def _auc(scores: np.ndarray, experiences: Experiences) -> float | None:
     return float(roc_auc_score(labels, np.asarray(scores)[known]))
 
 
+def sample(model: ExecutionModel, handles: Experiences, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``sample``: grasps the model proposes for the handles' detected boxes (their modes), from
+    ``seed``; absolute ``(N, 3)`` and accepted ``(N,)``."""
+    rng = np.random.default_rng(seed)
+    return propose_grasps(model, handles.boxes, rng, modes=handles.mode)
+
+
 def propose_grasps(
     model: ExecutionModel,
     boxes: np.ndarray,

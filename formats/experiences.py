@@ -537,4 +537,12 @@ def proposal_experiences(
 ) -> Experiences:
     """Proposed grasps in the experience schema, outcome unknown, one per accepted handle."""
     rows = handles.take(accepted)
-    return replace(rows, gripper=commanded[accepted])
+    n = len(rows)
+    unknown = np.zeros(n, dtype=bool)
+    return replace(
+        rows,
+        gripper=commanded[accepted],
+        success=unknown,
+        labelled=unknown,
+        failure_relations=(None,) * n,
+    )

@@ -386,3 +386,14 @@ def read_diagnoses_file(path: str | Path, library=None) -> DiagnosisRecords:
 
         return read_diagnoses_mcap(path)
     return read_diagnoses(path, library)
+
+
+def read_handles(path: Path, profile: TopicProfile | None = None) -> Experiences:
+    """Detected handles to propose grasps for (``sample --handles``): a Parquet table with the
+    box columns (experiences or detections alone), or any log, whose attempts give their
+    detected boxes and modes."""
+    from .experiences import read_handle_table
+
+    if sniff_format(path) == "parquet":
+        return read_handle_table(path)
+    return read_logs([path], profile).experiences
