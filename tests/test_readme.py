@@ -1,10 +1,11 @@
-"""Every example in the README is run, and its shown output must be what the command prints.
+"""The README walk: its set-up command, then every example in the order written, in one
+folder, as a newcomer types them; each must exit 0 and print what the README shows.
 
 An example is an indented block whose first line is ``$ execmodel ...``; the lines after it, up
 to the next blank line, are the output: the report (stderr, as a pipe sees it) and then the
-``--json`` summary (stdout). Each example runs in its own copy of a folder that holds
-``sample_logs/`` and what the README's own set-up writes (``model.json``, ``diagnoses.parquet``,
-``corrections.parquet``), less the example's own outputs.
+``--json`` summary (stdout). The set-up is the README's own set-up line (its ``execmodel``
+commands), so an example that needs a file nothing before it wrote fails here as it would for
+a user.
 
     python tests/test_readme.py --update    # rewrite the README's outputs from real runs
 """
@@ -54,56 +55,41 @@ def examples(text: str) -> list[tuple[int, str, list[str]]]:
     return found
 
 
-def outputs_of(args: list[str]) -> list[str]:
-    """The files an example writes (its -o and --plot targets)."""
-    return [args[k + 1] for k, a in enumerate(args[:-1]) if a in ("-o", "--output", "--plot")]
+def setup_commands(text: str) -> list[str]:
+    """The ``execmodel`` commands of the README's set-up line (``pip install . && ...``)."""
+    line = next(line for line in text.split("\n") if line.startswith("    pip install . && "))
+    return [part.strip() for part in line.split("&&") if part.strip().startswith("execmodel ")]
 
 
-@pytest.fixture(scope="module")
-def workspace(tmp_path_factory) -> Path:
-    return make_workspace(tmp_path_factory.mktemp("readme"))
-
-
-def make_workspace(folder: Path) -> Path:
-    """sample_logs/ and the outputs of the README's set-up command, made once."""
+def walk(folder: Path, text: str) -> dict[int, list[str]]:
+    """Copy sample_logs/ into ``folder``, run the set-up, then every example in order there:
+    what each printed, by the example's line index."""
     shutil.copytree(ROOT / "sample_logs", folder / "sample_logs")
-    setup = [
-        "learn sample_logs/handle_grasps.parquet --preconditions "
-        "sample_logs/paper_preconditions.toml -o model.json",
-        "diagnose sample_logs/handle_grasps.parquet -m model.json -o diagnoses.parquet",
-        "correct sample_logs/handle_grasps.parquet -m model.json --diagnoses diagnoses.parquet "
-        "-o corrections.parquet",
-    ]
-    for command in setup:
-        result = run(folder, *shlex.split(command))
-        assert result.returncode == 0, result.stderr
-    return folder
-
-
-def printed(workspace: Path, tmp_path: Path, command: str) -> list[str]:
-    args = shlex.split(command)[1:]
-    folder = tmp_path / "example"
-    shutil.copytree(workspace, folder)
-    for target in outputs_of(args):
-        path = folder / target
-        if path.is_dir():
-            shutil.rmtree(path)
-        elif path.exists():
-            path.unlink()
-    result = run(folder, *args)
-    assert result.returncode == 0, (command, result.stderr)
-    text = result.stderr + result.stdout
-    return [line.rstrip() for line in text.rstrip("\n").split("\n")]
+    for command in setup_commands(text):
+        result = run(folder, *shlex.split(command)[1:])
+        assert result.returncode == 0, (command, result.stderr)
+    printed = {}
+    for index, command, _ in examples(text):
+        result = run(folder, *shlex.split(command)[1:])
+        assert result.returncode == 0, (f"README line {index + 1}", command, result.stderr)
+        text_out = result.stderr + result.stdout
+        printed[index] = [line.rstrip() for line in text_out.rstrip("\n").split("\n")]
+    return printed
 
 
 EXAMPLES = examples(README.read_text())
 
 
+@pytest.fixture(scope="module")
+def walked(tmp_path_factory) -> dict[int, list[str]]:
+    return walk(tmp_path_factory.mktemp("readme"), README.read_text())
+
+
 @pytest.mark.parametrize(
     ("index", "command", "shown"), EXAMPLES, ids=[e[1][10:40] for e in EXAMPLES]
 )
-def test_readme_example_prints_what_it_shows(workspace, tmp_path, index, command, shown) -> None:
-    assert printed(workspace, tmp_path, command) == shown, f"README line {index + 1}: {command}"
+def test_readme_example_prints_what_it_shows(walked, index, command, shown) -> None:
+    assert walked[index] == shown, f"README line {index + 1}: {command}"
 
 
 def test_the_readme_has_examples_of_every_command() -> None:
@@ -112,22 +98,17 @@ def test_the_readme_has_examples_of_every_command() -> None:
 
 
 def update() -> None:
-    """Rewrite every example's output from a real run (a developer's tool)."""
+    """Rewrite every example's output from a real walk (a developer's tool)."""
     import tempfile
 
     text = README.read_text()
     lines = text.split("\n")
     with tempfile.TemporaryDirectory() as folder:
-        base = Path(folder)
-        (base / "workspace").mkdir()
-        ws = make_workspace(base / "workspace")
-        for index, command, shown in reversed(examples(text)):
-            scratch = base / f"run{index}"
-            scratch.mkdir()
-            new = printed(ws, scratch, command)
-            lines[index + 1 : index + 1 + len(shown)] = [
-                "    " + line if line else "" for line in new
-            ]
+        printed = walk(Path(folder), text)
+    for index, _, shown in reversed(examples(text)):
+        lines[index + 1 : index + 1 + len(shown)] = [
+            "    " + line if line else "" for line in printed[index]
+        ]
     README.write_text("\n".join(lines))
     print(f"Rewrote the outputs of {len(examples(text))} examples in {README}")
 
