@@ -39,6 +39,7 @@ from .options import (
     JobsOption,
     JsonFlag,
     KappaOption,
+    KernelOption,
     Logs,
     MaxExpansionsOption,
     MethodOption,
@@ -307,6 +308,7 @@ def learn(
     preconditions: PreconditionsOption = None,
     profile: ProfileOption = None,
     action: ActionOption = None,
+    kernel: KernelOption = "ard",
     salvage: SalvageFlag = False,
     force: ForceFlag = False,
     quiet: QuietFlag = False,
@@ -317,6 +319,8 @@ def learn(
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
     begin(quiet)
+    if kernel not in ("ard", "paper"):  # core.success_model.KERNELS, without importing it
+        raise SettingError("kernel", f"must be 'ard' or 'paper', not {kernel!r}")
     chosen = action_of(action)
     loaded = load_logs(logs, profile, salvage, action=chosen.action if chosen else None)
     target(output, "model", loaded.files, force)
@@ -329,7 +333,7 @@ def learn(
 
     library = chosen or library_of(loaded.experiences)
     given = parse_preconditions_option(preconditions, library)
-    learned = learn_model(loaded.experiences, library, given, execution())
+    learned = learn_model(loaded.experiences, library, given, execution(), kernel=kernel)
     report.left_out(learned.left_out, library.action)
     write_model(output, learned.model, provenance(loaded.files, "learn"))
     report.learned(learned, output, given is not None)
@@ -829,6 +833,7 @@ OPTION_OF_FIELD = {
     "kappa": "--kappa",
     "candidates": "--candidates",
     "method": "--method",
+    "kernel": "--kernel",
     "min_success": "--min-success",
     "episodes": "--episodes",
     "repeats": "--repeats",

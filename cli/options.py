@@ -168,6 +168,14 @@ MethodOption = Annotated[
         metavar="TEXT",
     ),
 ]
+KernelOption = Annotated[
+    str,
+    typer.Option(
+        help="F's kernel: 'ard', a length scale per parameter and a noise term (calibrated); "
+        "'paper', the published constant × RBF with no noise term (to reproduce the paper).",
+        metavar="TEXT",
+    ),
+]
 MinSuccessOption = Annotated[
     float,
     typer.Option(

@@ -132,16 +132,19 @@ def learned(learned, output: Path, given: bool) -> None:
             table.add_row(mode or "(default)", name, "1" if value else "0")
     out.print(table)
     f = model.success_model
+    from execmodel.core.success_model import describe_kernel
+
     sparse = f"sparse ({len(f.weights)} inducing points) " if hasattr(f, "weights") else ""
     out.print(
-        f"Success model: {sparse}GP, constant × RBF (constant {f.constant:.3g}, "
-        f"length scale {f.length_scale:.3g} m); Σ anchor "
+        f"Success model: {sparse}GP, {describe_kernel(f)}; Σ anchor "
         + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
         + f" mm. Wrote {output}"
     )
     bounds = f.at_bounds()
     if bounds:
         out.print(f"[yellow]Warning: the success model's {', '.join(bounds)}")
+    for line in learned.warnings:
+        out.print(f"[yellow]Warning: {line}")
 
 
 def diagnosed(found, rows, library: RelationLibrary, output: Path) -> None:

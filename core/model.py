@@ -11,6 +11,7 @@ from .actions import action_library
 from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
 from .relations import RelationLibrary
 from .success_model import (
+    DEFAULT_KERNEL,
     AnySuccessModel,
     SparseSuccessModel,
     add_experiences,
@@ -141,6 +142,7 @@ def learn_model(
     thresholds: Mapping[str, float] | None = None,
     preconditions: Mapping[str, PreconditionSet] | None = None,
     progress: Callable[[int], None] | None = None,
+    kernel: str = DEFAULT_KERNEL,
 ) -> ExecutionModel:
     """Learn an execution model from labelled experiences.
 
@@ -164,6 +166,8 @@ def learn_model(
         given preconditions, replacing the learned ones (the operator's hand-set R).
     progress : callable, optional
         called with rows done while F is fitted, ``success_model.fit_work(N)`` in all.
+    kernel : str
+        F's kernel, ``success_model.ARD_KERNEL`` (the default) or ``PAPER_KERNEL``.
 
         Raises ValueError for data that cannot make a model: fewer than two experiences, no
         success, or boxes of zero size along a position's axis (the Σ anchor would be 0).
@@ -196,9 +200,31 @@ def learn_model(
             np.asarray(success, dtype=float),
             progress=progress,
             scales=success_scales(library, anchors),
+            kernel=kernel,
         ),
         sigma_anchor=anchors,
     )
+
+
+#: Fewer successes or failures than this and ``learn`` warns that the model cannot be trusted.
+FEW_OUTCOMES = 10
+
+
+def data_warnings(n_successes: int, n_failures: int) -> list[str]:
+    """What a user should know about the amount of data a model was learned from: one line for
+    fewer than :data:`FEW_OUTCOMES` successes or failures, saying what to do; none otherwise."""
+    few = [
+        f"{count} {name}"
+        for count, name in ((n_successes, "successes"), (n_failures, "failures"))
+        if count < FEW_OUTCOMES
+    ]
+    if not few:
+        return []
+    return [
+        f"only {' and '.join(few)} to learn from: F's predictions and the preconditions are "
+        f"guesses until the logs hold at least {FEW_OUTCOMES} of each; record more attempts "
+        "(or simulate some) and learn again before trusting predict, sample or correct"
+    ]
 
 
 def corrected_failures(
@@ -304,7 +330,7 @@ def retrain_model(
     else:
         params, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
         refitted = fit_success_model(
-            params, success, old.jitter, progress=progress, scales=old.scales
+            params, success, old.jitter, progress=progress, scales=old.scales, kernel=old.kernel
         )
     return ExecutionModel(
         action=model.action,

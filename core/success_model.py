@@ -1,16 +1,44 @@
-"""The success model F: Gaussian-process regression on 0/1 outcomes over the action parameters.
+"""The success model F: a Gaussian process over the action parameters, from 0/1 outcomes.
+
+Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
+
+``ard`` (the default)
+    constant × RBF with one length scale per parameter (automatic relevance determination) plus
+    a white-noise term, around a constant prior mean (the training set's success rate). The
+    hyperparameters (the constant, the P length scales and the noise variance σ²) maximise the
+    marginal likelihood, from :data:`ARD_RESTARTS` + 1 starts (the extra ones drawn from a
+    seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS` experiences (a seeded
+    subsample: that keeps ``learn`` near 5 s at 2,000 experiences); the posterior then takes
+    every experience. The length scales are searched in units of each parameter's spread over
+    the training set, so metres, radians and seconds get bounds that mean the same. F(x) is the
+    posterior mean clipped to [0, 1].
+``paper``
+    the published implementation's kernel: constant × isotropic RBF with no noise term (only
+    :data:`DEFAULT_JITTER` on the diagonal). It interpolates its 0/1 labels: its length scale
+    goes to its 0.01 lower bound, held-out AUC falls as data are added and its predictions are
+    badly calibrated (docs/experiments.md). Kept to reproduce the paper.
+
+Why GP regression with a noise term rather than GP classification
+(``GaussianProcessClassifier``): measured by ``benchmarks/success_model.py`` on held-out
+sessions, both rank grasps alike (AUC within 0.01 of each other at 300 and 2,000 experiences),
+but the regression is as well or better calibrated (its expected calibration error is 0.01-0.03),
+fits in a few seconds where the Laplace classifier takes several times longer, and its mean is
+a weighted sum of kernel values, k(x, X) α: a point's F has the same bits whatever other points
+share the call (corrections and chunked predictions rely on that), which the classifier's
+probit-averaged probability is not.
 
 Up to :data:`EXACT_LIMIT` experiences F is the exact GP. Above it, F is a sparse GP with the same
-kernel (constant × isotropic RBF, jitter as the noise variance): the hyperparameters are fitted by
-the exact marginal likelihood on a seeded subsample of :data:`HYPERPARAMETER_ROWS` experiences,
-then every experience enters a DTC (deterministic training conditional, also called projected
-process) regression on :data:`INDUCING_POINTS` inducing points chosen by k-means++, streamed over
-the rows in blocks of :data:`BLOCK_ROWS`.
+kernel: the hyperparameters are fitted by the exact marginal likelihood on a seeded subsample of
+:data:`HYPERPARAMETER_ROWS` experiences (for ``ard``, :data:`ARD_HYPERPARAMETER_ROWS`), then
+every experience enters a DTC (deterministic training conditional, also called projected
+process) regression on :data:`INDUCING_POINTS` inducing points chosen by k-means++, streamed
+over the rows in blocks of :data:`BLOCK_ROWS`, with the fitted noise variance as σ² (the
+paper's kernel: its jitter).
 
 Parameters of different units (metres, radians, seconds) are measured by F in their own
 scales: a model with ``scales`` (one per parameter, the Σ anchors) evaluates its kernel on
-``params / scales``, so that one isotropic length scale is meaningful; its training rows,
-inducing points and successes stay in the parameters' units. ``scales`` None (every library
+``params / scales``; its training rows, inducing points and successes stay in the parameters'
+units, its length scales are in the units the kernel sees. ``scales`` None (every library
 whose parameters are all positions) is the kernel on the parameters themselves.
 """
 
@@ -26,6 +54,31 @@ import numpy as np
 # scikit-learn and scipy.linalg are imported where a GP is built or evaluated, not at module
 # import: they cost about half a second, and commands that never evaluate F (diagnose) should
 # not pay for them.
+
+#: The kernels F can have (``learn --kernel``): per-parameter length scales and a noise term,
+#: or the published implementation's.
+ARD_KERNEL, PAPER_KERNEL = "ard", "paper"
+KERNELS = (ARD_KERNEL, PAPER_KERNEL)
+DEFAULT_KERNEL = ARD_KERNEL
+
+#: The ARD kernel's search ranges. The constant and the noise variance are in squared success
+#: probability (0/1 outcomes around their mean vary by at most 0.25); the length scales are in
+#: units of each parameter's standard deviation over the training set (the fit standardises the
+#: columns), wide enough for a parameter F should ignore (its length scale at the top).
+ARD_CONSTANT_BOUNDS = (1e-3, 10.0)
+ARD_LENGTH_SCALE_BOUNDS = (0.03, 100.0)
+NOISE_BOUNDS = (1e-3, 1.0)
+
+#: Starts of the ARD fit beyond its first (constant 0.1, length scales 1, noise 0.1), each
+#: drawn log-uniformly within these ranges from the fit's Generator: the marginal likelihood of
+#: 0/1 outcomes has local optima (a short length scale with little noise among them).
+ARD_RESTARTS = 2
+ARD_START_RANGES = {"constant": (0.02, 1.0), "length_scale": (0.3, 3.0), "noise": (0.03, 0.2)}
+
+#: Experiences the ARD hyperparameters are fitted on (a seeded subsample above it); the
+#: posterior takes every experience. Each likelihood evaluation costs O(rows³) and P + 2
+#: gradient matrices of rows²: 1,000 rows fit in a few seconds, 2,000 take four times longer.
+ARD_HYPERPARAMETER_ROWS = 1000
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
 INITIAL_CONSTANT, CONSTANT_BOUNDS = 1.0, (0.1, 100.0)
@@ -65,17 +118,41 @@ INDUCING_JITTER = 1e-6
 FIT_SEED = 0
 
 
-def _at_bounds(constant: float, length_scale: float) -> list[str]:
-    """The hyperparameters that sit at a bound of their search range, in words."""
+def _at_bounds(constant: float, length_scale, kernel: str = PAPER_KERNEL, noise=None) -> list[str]:
+    """The hyperparameters that sit at a bound of their search range, in words (the ARD
+    kernel's constant and noise; its length scales, in units of the data's spread, are not
+    stored in those units, and one at its top is a parameter F rightly ignores)."""
+    if kernel == ARD_KERNEL:
+        checked = [("constant", constant, ARD_CONSTANT_BOUNDS), ("noise", noise, NOISE_BOUNDS)]
+    else:
+        checked = [
+            ("constant", constant, CONSTANT_BOUNDS),
+            ("length scale", length_scale, LENGTH_SCALE_BOUNDS),
+        ]
     out = []
-    for name, value, (low, high) in (
-        ("constant", constant, CONSTANT_BOUNDS),
-        ("length scale", length_scale, LENGTH_SCALE_BOUNDS),
-    ):
+    for name, value, (low, high) in checked:
         if np.isclose(value, low, rtol=1e-3) or np.isclose(value, high, rtol=1e-3):
             bound = low if np.isclose(value, low, rtol=1e-3) else high
             out.append(f"{name} {value:.3g} at its bound {bound:g}")
     return out
+
+
+def describe_kernel(f) -> str:
+    """F's kernel and hyperparameters in words, for reports: length scales in the kernel's units
+    (metres for positions)."""
+    if f.kernel == PAPER_KERNEL:
+        return (
+            f"constant × RBF, the paper's kernel (constant {f.constant:.3g}, "
+            f"length scale {f.length_scale:.3g} m)"
+        )
+    if f.scales is None:
+        scales = ", ".join(f"{1000 * v:.0f}" for v in f.length_scale) + " mm"
+    else:
+        scales = ", ".join(f"{v:.3g}" for v in f.length_scale) + " Σ anchors"
+    return (
+        f"constant × RBF per parameter + noise (constant {f.constant:.3g}, length scales "
+        f"{scales}, noise variance {f.jitter:.3g})"
+    )
 
 
 def _as_points(params: np.ndarray) -> np.ndarray:
@@ -105,11 +182,13 @@ class SuccessModel:
     Attributes
     ----------
     constant : float
-        kernel amplitude (constant kernel value), dimensionless.
-    length_scale : float
-        RBF length scale, metres (in units of ``scales`` when there are scales).
+        kernel amplitude (constant kernel value), squared success probability.
+    length_scale : float or tuple[float, ...]
+        RBF length scale, metres (in units of ``scales`` when there are scales): one for the
+        paper's kernel, ``(n_parameters,)`` for the ARD kernel.
     jitter : float
-        value added to the kernel diagonal (scikit-learn's ``alpha``).
+        value added to the kernel diagonal (scikit-learn's ``alpha``): for the ARD kernel the
+        fitted noise variance σ² of the outcomes.
     train_params : ndarray
         ``(N, n_parameters)`` training inputs, metres (relative to the box centre).
     train_success : ndarray
@@ -117,14 +196,21 @@ class SuccessModel:
     scales : tuple[float, ...] or None
         ``(n_parameters,)`` what each parameter is divided by before the kernel (the Σ
         anchors of a library with angles or scalars); None: 1 for every parameter.
+    kernel : str
+        :data:`ARD_KERNEL` or :data:`PAPER_KERNEL`.
+    prior_mean : float
+        the GP's constant prior mean, a success probability: the training set's success rate
+        for the ARD kernel, 0 for the paper's.
     """
 
     constant: float
-    length_scale: float
+    length_scale: float | tuple[float, ...]
     jitter: float
     train_params: np.ndarray = field(repr=False)
     train_success: np.ndarray = field(repr=False)
     scales: tuple[float, ...] | None = None
+    kernel: str = PAPER_KERNEL
+    prior_mean: float = 0.0
 
     @cached_property
     def _kernel_params(self) -> np.ndarray:
@@ -138,10 +224,12 @@ class SuccessModel:
 
         # Hyperparameters fixed and no optimizer: refitting on the stored training set reproduces
         # the fitted model exactly, so a saved model reloads to identical predictions.
-        kernel = ConstantKernel(self.constant, "fixed") * RBF(self.length_scale, "fixed")
+        kernel = ConstantKernel(self.constant, "fixed") * RBF(
+            _length_scale_value(self.length_scale), "fixed"
+        )
         regressor = GaussianProcessRegressor(kernel=kernel, alpha=self.jitter, optimizer=None)
         try:
-            return regressor.fit(self._kernel_params, self.train_success)
+            return regressor.fit(self._kernel_params, self.train_success - self.prior_mean)
         except np.linalg.LinAlgError:
             raise ValueError(
                 "the kernel matrix of the training set is not positive definite (jitter "
@@ -166,7 +254,7 @@ class SuccessModel:
     def at_bounds(self) -> list[str]:
         """The fitted hyperparameters that sit at a bound of their search range (a sign that
         the data cannot fix them: too few successes, or outcomes that change abruptly)."""
-        return _at_bounds(self.constant, self.length_scale)
+        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter)
 
     def check(self) -> None:
         """Raise ValueError now if the stored training set does not give a usable GP."""
@@ -175,8 +263,9 @@ class SuccessModel:
     def predict(self, params: np.ndarray) -> np.ndarray:
         """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``.
 
-        The GP's mean k(x, X) α (α = (K + jitter I)⁻¹ y, scikit-learn's ``alpha_``), each
-        point's value independent of the others in the call (:func:`pointwise_mean`).
+        The GP's mean m + k(x, X) α (α = (K + jitter I)⁻¹ (y − m), scikit-learn's ``alpha_``,
+        m the prior mean), each point's value independent of the others in the call
+        (:func:`pointwise_mean`).
         """
         params = _as_points(params)
         if params.shape[0] == 0:
@@ -189,6 +278,8 @@ class SuccessModel:
             self.constant,
             self.length_scale,
         )
+        if self.prior_mean:
+            mean = mean + self.prior_mean
         return np.clip(mean, 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray) -> np.ndarray:
@@ -209,7 +300,7 @@ def pointwise_mean(
     centres: np.ndarray,
     weights: np.ndarray,
     constant: float,
-    length_scale: float,
+    length_scale,
 ) -> np.ndarray:
     """Σ_j k(x, c_j) w_j for each of ``(K, P)`` points x: ``(K,)``, centres ``(L, P)``, metres.
 
@@ -228,8 +319,16 @@ def pointwise_mean(
     return out
 
 
-def kernel_matrix(a: np.ndarray, b: np.ndarray, constant: float, length_scale: float) -> np.ndarray:
-    """The kernel constant × RBF between ``(K, P)`` and ``(L, P)`` points (metres): ``(K, L)``.
+def _length_scale_value(length_scale):
+    """A length scale as scikit-learn's RBF and numpy take it: a float, or a ``(P,)`` array."""
+    if isinstance(length_scale, tuple):
+        return np.asarray(length_scale, dtype=float)
+    return length_scale
+
+
+def kernel_matrix(a: np.ndarray, b: np.ndarray, constant: float, length_scale) -> np.ndarray:
+    """The kernel constant × RBF between ``(K, P)`` and ``(L, P)`` points (metres): ``(K, L)``;
+    ``length_scale`` one number or ``(P,)``, one per parameter.
 
     Computed as scikit-learn's ``ConstantKernel * RBF`` computes it (squared distances of the
     points divided by the length scale, by ``scipy.spatial.distance.cdist``), without importing
@@ -237,6 +336,7 @@ def kernel_matrix(a: np.ndarray, b: np.ndarray, constant: float, length_scale: f
     """
     from scipy.spatial.distance import cdist
 
+    length_scale = _length_scale_value(length_scale)
     gram = cdist(a / length_scale, b / length_scale, "sqeuclidean")
     gram *= -0.5
     np.exp(gram, out=gram)
@@ -250,17 +350,18 @@ class SparseSuccessModel:
 
     With u the GP's values at the inducing points Z, K_mm their kernel matrix (plus
     ``inducing_jitter``) = L Lᵀ, and B = I + L⁻¹ K_mn K_nm L⁻ᵀ / σ² = L_B L_Bᵀ (σ² the jitter),
-    the predictive mean at x is k(x, Z) w and the predictive variance
+    the predictive mean at x is m + k(x, Z) w (m the prior mean) and the predictive variance
     c − ‖L⁻¹ k(Z, x)‖² + ‖L_B⁻¹ L⁻¹ k(Z, x)‖², c the constant.
 
     Attributes
     ----------
     constant : float
-        kernel amplitude (constant kernel value), dimensionless.
-    length_scale : float
-        RBF length scale, metres.
+        kernel amplitude (constant kernel value), squared success probability.
+    length_scale : float or tuple[float, ...]
+        RBF length scale, metres: one, or ``(n_parameters,)`` for the ARD kernel.
     jitter : float
-        σ², the noise variance of the outcomes (the exact GP's jitter).
+        σ², the noise variance of the outcomes (the exact GP's jitter; the ARD kernel's fitted
+        noise variance).
     inducing_jitter : float
         value added to the diagonal of K_mm.
     inducing_params : ndarray
@@ -277,10 +378,13 @@ class SparseSuccessModel:
     scales : tuple[float, ...] or None
         as :attr:`SuccessModel.scales`; the inducing points and successes are in the
         parameters' units.
+    kernel, prior_mean :
+        as :class:`SuccessModel`'s (``prior_mean``: the success rate of the experiences the
+        model was first fitted on, kept when experiences are added).
     """
 
     constant: float
-    length_scale: float
+    length_scale: float | tuple[float, ...]
     jitter: float
     inducing_jitter: float
     inducing_params: np.ndarray = field(repr=False)
@@ -290,6 +394,8 @@ class SparseSuccessModel:
     n_successes: int
     successes: np.ndarray = field(repr=False)
     scales: tuple[float, ...] | None = None
+    kernel: str = PAPER_KERNEL
+    prior_mean: float = 0.0
 
     @cached_property
     def _kernel_inducing(self) -> np.ndarray:
@@ -305,7 +411,7 @@ class SparseSuccessModel:
 
     def at_bounds(self) -> list[str]:
         """The hyperparameters (fitted on the subsample) that sit at a bound of their range."""
-        return _at_bounds(self.constant, self.length_scale)
+        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter)
 
     def check(self) -> None:
         """Raise ValueError now if the inducing points do not give a usable GP."""
@@ -340,6 +446,8 @@ class SparseSuccessModel:
             self.constant,
             self.length_scale,
         )
+        if self.prior_mean:
+            mean = mean + self.prior_mean
         return np.clip(mean, 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray) -> np.ndarray:
@@ -382,33 +490,46 @@ def fit_success_model(
     rng: np.random.Generator | None = None,
     progress: Callable[[int], None] | None = None,
     scales: tuple[float, ...] | None = None,
+    kernel: str = DEFAULT_KERNEL,
 ) -> AnySuccessModel:
     """Fit F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
-    Up to :data:`EXACT_LIMIT` experiences, the exact GP: the hyperparameters are fitted by
-    scikit-learn's deterministic L-BFGS-B maximisation of the marginal likelihood from the
-    published initial values (no random restarts). Above it, :func:`fit_sparse_success_model`.
+    Up to :data:`EXACT_LIMIT` experiences, the exact GP. The paper's kernel: the
+    hyperparameters by scikit-learn's deterministic L-BFGS-B maximisation of the marginal
+    likelihood from the published initial values (no random restarts). The ARD kernel:
+    :func:`fit_ard_hyperparameters`. Above the limit, :func:`fit_sparse_success_model`.
 
     Parameters
     ----------
     jitter : float
-        σ², added to the kernel diagonal.
+        the paper's kernel: σ², added to the kernel diagonal (the ARD kernel fits its own).
     rng : numpy.random.Generator, optional
-        the sparse fit's subsamples (default: seeded with :data:`FIT_SEED`); the exact fit
-        draws nothing.
+        the subsamples and the ARD fit's extra starts (default: seeded with
+        :data:`FIT_SEED`); the paper's exact fit draws nothing.
     progress : callable, optional
         called with a number of rows done, :func:`fit_work` of N in all.
     scales : tuple of float, optional
         ``(n_parameters,)`` each parameter's scale (the Σ anchors): the kernel measures
         ``params / scales``; None (position-only libraries): the parameters themselves.
+    kernel : str
+        :data:`ARD_KERNEL` (the default) or :data:`PAPER_KERNEL`.
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
+    _check_kernel(kernel)
     scales = _check_scales(scales, params.shape[1])
     if params.shape[0] > EXACT_LIMIT:
-        return fit_sparse_success_model(params, success, jitter, rng, progress, scales=scales)
-    constant, length_scale = _fit_hyperparameters(_scaled(params, scales), success, jitter)
+        return fit_sparse_success_model(
+            params, success, jitter, rng, progress, scales=scales, kernel=kernel
+        )
+    if kernel == PAPER_KERNEL:
+        constant, length_scale = _fit_hyperparameters(_scaled(params, scales), success, jitter)
+        prior_mean = 0.0
+    else:
+        rng = np.random.default_rng(FIT_SEED) if rng is None else rng
+        fitted = fit_ard_hyperparameters(_scaled(params, scales), success, rng)
+        constant, length_scale, jitter, prior_mean = fitted
     if progress is not None:
         progress(len(params))
     return SuccessModel(
@@ -418,7 +539,14 @@ def fit_success_model(
         train_params=params.copy(),
         train_success=success.copy(),
         scales=scales,
+        kernel=kernel,
+        prior_mean=prior_mean,
     )
+
+
+def _check_kernel(kernel: str) -> None:
+    if kernel not in KERNELS:
+        raise ValueError(f"unknown kernel {kernel!r} (known: {', '.join(KERNELS)})")
 
 
 def fit_work(n_rows: int) -> int:
@@ -428,7 +556,7 @@ def fit_work(n_rows: int) -> int:
 
 
 def _fit_hyperparameters(params: np.ndarray, success: np.ndarray, jitter: float):
-    """``(constant, length_scale)`` of the exact GP's marginal-likelihood fit."""
+    """``(constant, length_scale)`` of the paper's exact GP's marginal-likelihood fit."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel
@@ -447,6 +575,76 @@ def _fit_hyperparameters(params: np.ndarray, success: np.ndarray, jitter: float)
             ) from None
     fitted = regressor.kernel_
     return float(fitted.k1.constant_value), float(fitted.k2.length_scale)
+
+
+def _column_units(points: np.ndarray) -> np.ndarray:
+    """``(P,)`` each column's standard deviation, what the ARD fit measures length scales in
+    (1 for a column that does not vary: its length scale then only has to be positive)."""
+    spread = np.std(points, axis=0)
+    return np.where(spread > 0, spread, 1.0)
+
+
+def fit_ard_hyperparameters(
+    points: np.ndarray, success: np.ndarray, rng: np.random.Generator
+) -> tuple[float, tuple[float, ...], float, float]:
+    """``(constant, length_scales, noise_variance, prior_mean)`` of the ARD kernel.
+
+    ``points`` are ``(N, P)`` as the kernel sees them (metres, or ``params / scales``),
+    ``success`` ``(N,)`` in {0, 1}. The prior mean is the success rate of the rows; the rest
+    maximise the marginal likelihood of the centred outcomes, on a seeded subsample of at most
+    :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
+    drawn from ``rng`` (the best of them kept). The length scales come back ``(P,)`` in the
+    units of ``points``.
+    """
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    points = np.asarray(points, dtype=float)
+    prior_mean = float(np.mean(success))
+    rows = np.arange(len(points))
+    if len(points) > ARD_HYPERPARAMETER_ROWS:
+        rows = np.sort(rng.choice(len(points), size=ARD_HYPERPARAMETER_ROWS, replace=False))
+    units = _column_units(points[rows])
+    standard = points[rows] / units
+    centred = success[rows] - prior_mean
+    n_params = points.shape[1]
+    starts = [(0.1, np.ones(n_params), 0.1)]
+    for _ in range(ARD_RESTARTS):
+        draw = {
+            name: np.exp(rng.uniform(np.log(low), np.log(high), size))
+            for (name, (low, high)), size in zip(
+                ARD_START_RANGES.items(), (1, n_params, 1), strict=True
+            )
+        }
+        starts.append((float(draw["constant"][0]), draw["length_scale"], float(draw["noise"][0])))
+    best = None
+    for constant, length_scale, noise in starts:
+        kernel = ConstantKernel(constant, ARD_CONSTANT_BOUNDS) * RBF(
+            length_scale, ARD_LENGTH_SCALE_BOUNDS
+        ) + WhiteKernel(noise, NOISE_BOUNDS)
+        with warnings.catch_warnings():
+            # A length scale at its top bound is a parameter that does not matter: an optimum.
+            warnings.simplefilter("ignore", ConvergenceWarning)
+            try:
+                regressor = GaussianProcessRegressor(kernel=kernel, alpha=DEFAULT_JITTER).fit(
+                    standard, centred
+                )
+            except np.linalg.LinAlgError:
+                continue
+        likelihood = regressor.log_marginal_likelihood_value_
+        if best is None or likelihood > best[0]:
+            best = (likelihood, regressor.kernel_)
+    if best is None:
+        raise ValueError("the kernel matrix is not positive definite at any start of the fit")
+    fitted = best[1]
+    length_scales = np.atleast_1d(fitted.k1.k2.length_scale) * units
+    return (
+        float(fitted.k1.k1.constant_value),
+        tuple(float(v) for v in np.broadcast_to(length_scales, (n_params,))),
+        float(fitted.k2.noise_level) + DEFAULT_JITTER,
+        prior_mean,
+    )
 
 
 def choose_inducing_points(params: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -473,31 +671,35 @@ def fit_sparse_success_model(
     hyperparameters: tuple[float, float] | None = None,
     inducing_params: np.ndarray | None = None,
     scales: tuple[float, ...] | None = None,
+    kernel: str = DEFAULT_KERNEL,
 ) -> SparseSuccessModel:
     """The sparse F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
     Parameters
     ----------
     jitter : float
-        σ², the outcomes' noise variance.
+        the paper's kernel: σ², the outcomes' noise variance (the ARD kernel fits its own).
     rng : numpy.random.Generator, optional
         every subsample: the hyperparameters', the inducing points' pool and k-means++ seed,
         and the kept successes (default: seeded with :data:`FIT_SEED`).
     progress : callable, optional
         called with a number of rows done (the hyperparameter subsample once fitted, then
         each block), :func:`fit_work` of N in all when the hyperparameters are fitted here.
-    hyperparameters : tuple of float, optional
-        ``(constant, length_scale)`` to use instead of fitting them on a subsample of
-        :data:`HYPERPARAMETER_ROWS` rows by the exact marginal likelihood.
+    hyperparameters : tuple, optional
+        to use instead of fitting them on a subsample of :data:`HYPERPARAMETER_ROWS` rows by
+        the exact marginal likelihood: ``(constant, length_scale)`` for the paper's kernel,
+        ``(constant, length_scales, noise_variance, prior_mean)`` for the ARD kernel (as
+        :func:`fit_ard_hyperparameters` returns them).
     inducing_params : ndarray, optional
         ``(M, n_parameters)`` inducing points instead of :data:`INDUCING_POINTS` chosen by
         :func:`choose_inducing_points` (in the parameters' units).
-    scales : tuple of float, optional
+    scales, kernel :
         as :func:`fit_success_model`'s.
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
+    _check_kernel(kernel)
     scales = _check_scales(scales, params.shape[1])
     # With scales the kernel sees params / scales; the inducing points (rounded once to the
     # parameters' units, and the fit made on exactly those) and successes stay in those units.
@@ -505,12 +707,24 @@ def fit_sparse_success_model(
     rng = np.random.default_rng(FIT_SEED) if rng is None else rng
     report = progress if progress is not None else (lambda rows: None)
     n = len(params)
+    prior_mean = 0.0
     if hyperparameters is None:
         rows = np.sort(rng.choice(n, size=min(HYPERPARAMETER_ROWS, n), replace=False))
-        constant, length_scale = _fit_hyperparameters(scaled[rows], success[rows], jitter)
+        if kernel == PAPER_KERNEL:
+            constant, length_scale = _fit_hyperparameters(scaled[rows], success[rows], jitter)
+        else:
+            fitted = fit_ard_hyperparameters(scaled[rows], success[rows], rng)
+            constant, length_scale, jitter, _ = fitted
+            # The prior mean of every row, not only the subsample's: the DTC regression is
+            # on all of them.
+            prior_mean = float(np.mean(success))
         report(len(rows))
-    else:
+    elif kernel == PAPER_KERNEL:
         constant, length_scale = (float(v) for v in hyperparameters)
+    else:
+        constant, length_scale, jitter, prior_mean = hyperparameters
+        constant, jitter, prior_mean = float(constant), float(jitter), float(prior_mean)
+        length_scale = tuple(float(v) for v in length_scale)
     if inducing_params is None:
         inducing_params = choose_inducing_points(scaled, INDUCING_POINTS, rng)
         if scales is not None:
@@ -520,7 +734,14 @@ def fit_sparse_success_model(
     inducing_jitter = INDUCING_JITTER * constant
     factor = _inducing_factor(kernel_inducing, constant, length_scale, inducing_jitter)
     gram, projected_targets = _accumulate(
-        scaled, success, kernel_inducing, constant, length_scale, factor, jitter, report
+        scaled,
+        success - prior_mean,
+        kernel_inducing,
+        constant,
+        length_scale,
+        factor,
+        jitter,
+        report,
     )
     successful = np.flatnonzero(success >= 0.5)
     kept = np.sort(rng.choice(successful, size=min(SUCCESS_SAMPLE, len(successful)), replace=False))
@@ -537,6 +758,8 @@ def fit_sparse_success_model(
         n_successes=len(successful),
         successes=params[kept],
         scales=scales,
+        kernel=kernel,
+        prior_mean=prior_mean,
     )
 
 
@@ -576,6 +799,8 @@ def _sparse_model(
     n_successes,
     successes,
     scales=None,
+    kernel=PAPER_KERNEL,
+    prior_mean=0.0,
 ) -> SparseSuccessModel:
     """The model from B − I (``gram``, M × M) and L⁻¹ K_mn y / σ² (``projected_targets``)."""
     from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -600,6 +825,8 @@ def _sparse_model(
         n_successes=int(n_successes),
         successes=np.asarray(successes, dtype=float),
         scales=scales,
+        kernel=kernel,
+        prior_mean=float(prior_mean),
     )
 
 
@@ -628,7 +855,7 @@ def add_experiences(
     projected_targets = posterior @ (posterior.T @ (factor.T @ model.weights))
     new_gram, new_targets = _accumulate(
         _scaled(params, model.scales),
-        success,
+        success - model.prior_mean,
         model._kernel_inducing,
         model.constant,
         model.length_scale,
@@ -652,4 +879,6 @@ def add_experiences(
         n_successes=model.n_successes + int(np.sum(success >= 0.5)),
         successes=successes,
         scales=model.scales,
+        kernel=model.kernel,
+        prior_mean=model.prior_mean,
     )

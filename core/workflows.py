@@ -29,12 +29,19 @@ from .execution import (
     predict_in_chunks,
 )
 from .experiences import Experiences, stream_keys
-from .model import ExecutionModel, corrected_failures, learn_model, retrain_model, retrain_work
+from .model import (
+    ExecutionModel,
+    corrected_failures,
+    data_warnings,
+    learn_model,
+    retrain_model,
+    retrain_work,
+)
 from .preconditions import DEFAULT_MODE, PreconditionSet
 from .relations import RelationLibrary
 from .settings import SearchParams, SettingError
 from .streams import FailureStreams
-from .success_model import fit_work
+from .success_model import DEFAULT_KERNEL, fit_work
 
 # --------------------------------------------------------------------------------------------
 # Which rows: the action, the failures, their random streams
@@ -275,6 +282,7 @@ class Learned:
     model: ExecutionModel
     labelled: Experiences
     left_out: Mapping[str, int] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()  # what the user should know: too few successes or failures
 
 
 def learn(
@@ -282,10 +290,12 @@ def learn(
     library: RelationLibrary,
     preconditions: Mapping[str, PreconditionSet] | None = None,
     execution: Execution = HERE,
+    kernel: str = DEFAULT_KERNEL,
 ) -> Learned:
     """An execution model of ``library``'s action from the labelled real experiences
-    (``preconditions`` given: those instead of the learned ones); data that cannot make one is
-    a DataError naming the first row's file."""
+    (``preconditions`` given: those instead of the learned ones; ``kernel`` F's, see
+    ``success_model.KERNELS``); data that cannot make one is a DataError naming the first
+    row's file. ``Learned.warnings`` says when the data are too few to trust the model."""
     selected = of_action(experiences, library.action)
     rows = selected.rows
     labelled = rows.take(rows.labelled & ~rows.synthetic)
@@ -300,11 +310,14 @@ def learn(
                 library.modes_of(labelled).tolist(),
                 preconditions=preconditions,
                 progress=advance,
+                kernel=kernel,
             )
         except ValueError as error:
             source = str(experiences.source[0]) if len(experiences) else None
             raise DataError(source, str(error)) from None
-    return Learned(model, labelled, selected.left_out)
+    successes = int(np.sum(labelled.success))
+    warnings = data_warnings(successes, len(labelled) - successes)
+    return Learned(model, labelled, selected.left_out, tuple(warnings))
 
 
 @dataclass(frozen=True)

@@ -83,7 +83,7 @@ def unreadable(descriptions: list[dict[str, Any]]) -> list[tuple[str, str]]:
 
 
 def _model(path: Path) -> dict[str, Any]:
-    from execmodel.core.success_model import SparseSuccessModel
+    from execmodel.core.success_model import PAPER_KERNEL, SparseSuccessModel, describe_kernel
 
     from .model_file import read_model
 
@@ -101,10 +101,18 @@ def _model(path: Path) -> dict[str, Any]:
         },
         "thresholds": dict(model.thresholds),
         "kernel": {
-            "kind": "constant * rbf",
+            **(
+                {"kind": "constant * rbf", "length_scale": f.length_scale, "jitter": f.jitter}
+                if f.kernel == PAPER_KERNEL
+                else {
+                    "kind": "constant * ard_rbf + white",
+                    "length_scale": list(f.length_scale),
+                    "noise_variance": f.jitter,
+                    "prior_mean": f.prior_mean,
+                }
+            ),
             "constant": f.constant,
-            "length_scale": f.length_scale,
-            "jitter": f.jitter,
+            "words": describe_kernel(f),
             **({"inducing_points": len(f.weights)} if isinstance(f, SparseSuccessModel) else {}),
         },
         "training": {

@@ -36,8 +36,7 @@ def _describe_model(d: dict, out: list) -> None:
     sparse = f"sparse GP on {inducing} inducing points, " if inducing else ""
     out.append(
         f"  {d['action']}, model id {d['model_id']}; F from {training['experiences']} "
-        f"experiences ({training['successes']} successes), {sparse}constant × RBF (constant "
-        f"{kernel['constant']:.3g}, length scale {kernel['length_scale']:.3g} m)"
+        f"experiences ({training['successes']} successes), {sparse}{kernel['words']}"
     )
     for mode, values in d["preconditions"].items():
         required = ", ".join(f"{k}={v}" for k, v in values.items())

@@ -21,9 +21,11 @@ from execmodel.core.actions import UnknownAction, action_library
 from execmodel.core.model import ExecutionModel, SearchDefaults, success_scales
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import (
+    ARD_KERNEL,
     CONSTANT_BOUNDS,
     JITTER_BOUNDS,
     LENGTH_SCALE_BOUNDS,
+    PAPER_KERNEL,
     AnySuccessModel,
     SparseSuccessModel,
     SuccessModel,
@@ -40,6 +42,18 @@ FORMAT_VERSION = 1
 #: exact GP keep version 1, byte for byte.
 SPARSE_FORMAT_VERSION = 2
 SPARSE_KIND = "sparse_gaussian_process_regression"
+EXACT_KIND = "gaussian_process_regression"
+
+#: The version of files whose F has the ARD kernel (a length scale per parameter and a noise
+#: term), exact or sparse by ``success_model.kind``; files of the paper's kernel keep version 1
+#: or 2 and their bytes.
+ARD_FORMAT_VERSION = 3
+
+#: ``success_model.kernel`` of each kernel, as the file names it.
+KERNEL_NAMES = {PAPER_KERNEL: "constant * rbf", ARD_KERNEL: "constant * ard_rbf + white"}
+
+#: The range a stored ARD hyperparameter may have: positive and far from what overflows.
+ARD_VALUE_BOUNDS = (1e-12, 1e12)
 
 
 def tool_version() -> str:
@@ -102,9 +116,13 @@ class ModelFile:
 def model_to_document(model: ExecutionModel, origin: Mapping[str, Any]) -> dict[str, Any]:
     f = model.success_model
     sparse = isinstance(f, SparseSuccessModel)
+    if f.kernel == ARD_KERNEL:
+        file_version = ARD_FORMAT_VERSION
+    else:
+        file_version = SPARSE_FORMAT_VERSION if sparse else FORMAT_VERSION
     return {
         "format": FORMAT,
-        "version": SPARSE_FORMAT_VERSION if sparse else FORMAT_VERSION,
+        "version": file_version,
         "action": model.action,
         "parameter_names": list(model.library.parameter_names),
         **_embedded_library(model.library),
@@ -138,13 +156,30 @@ def _embedded_library(library) -> dict[str, Any]:
     return {} if is_built_in(library) else {"library": library_to_document(library)}
 
 
+def _hyperparameters(f: AnySuccessModel) -> dict[str, Any]:
+    """The kernel and its hyperparameters as the file names them: the paper's kernel as
+    version 1 and 2 files have them; the ARD kernel with its length scales (one per parameter,
+    in the kernel's units), its noise variance (the diagonal added) and its prior mean."""
+    if f.kernel == PAPER_KERNEL:
+        return {
+            "kernel": KERNEL_NAMES[PAPER_KERNEL],
+            "constant": f.constant,
+            "length_scale": f.length_scale,
+            "jitter": f.jitter,
+        }
+    return {
+        "kernel": KERNEL_NAMES[ARD_KERNEL],
+        "constant": f.constant,
+        "length_scale": list(f.length_scale),
+        "noise_variance": f.jitter,
+        "prior_mean": f.prior_mean,
+    }
+
+
 def _exact_document(f: SuccessModel) -> dict[str, Any]:
     return {
-        "kind": "gaussian_process_regression",
-        "kernel": "constant * rbf",
-        "constant": f.constant,
-        "length_scale": f.length_scale,
-        "jitter": f.jitter,
+        "kind": EXACT_KIND,
+        **_hyperparameters(f),
         "prediction_clip": [0.0, 1.0],
         "train_params": f.train_params.tolist(),
         "train_success": f.train_success.tolist(),
@@ -156,10 +191,7 @@ def _sparse_document(f: SparseSuccessModel) -> dict[str, Any]:
     return {
         "kind": SPARSE_KIND,
         "approximation": "dtc",
-        "kernel": "constant * rbf",
-        "constant": f.constant,
-        "length_scale": f.length_scale,
-        "jitter": f.jitter,
+        **_hyperparameters(f),
         "inducing_jitter": f.inducing_jitter,
         "prediction_clip": [0.0, 1.0],
         "experiences": f.n_experiences,
@@ -345,10 +377,25 @@ def _no_block(path: str, flags: int) -> int:
     return os.open(path, flags | os.O_NONBLOCK)
 
 
+#: What the ARD kernel's files hold instead of the paper kernel's ``jitter``.
+ARD_KEYS = {"noise_variance", "prior_mean"}
+
+
+def _is_sparse(document: Mapping[str, Any]) -> bool:
+    """Whether the file's F is the sparse GP: version 2, or version 3 of the sparse kind."""
+    version = document.get("version")
+    if version == ARD_FORMAT_VERSION:
+        f = document.get("success_model")
+        return isinstance(f, dict) and f.get("kind") == SPARSE_KIND
+    return version == SPARSE_FORMAT_VERSION
+
+
 def _check_keys(path: Path, document: Mapping[str, Any]) -> None:
     known_keys = dict(KNOWN_KEYS)
-    if document.get("version") == SPARSE_FORMAT_VERSION:
+    if _is_sparse(document):
         known_keys["success_model"] = SPARSE_KEYS
+    if document.get("version") == ARD_FORMAT_VERSION:
+        known_keys["success_model"] = (known_keys["success_model"] - {"jitter"}) | ARD_KEYS
     for prefix, known in known_keys.items():  # "library" is checked by its own reader
         part = document if not prefix else document.get(prefix, {})
         if not isinstance(part, dict):
@@ -383,14 +430,15 @@ def read_model(path: str | Path) -> ModelFile:
     # F measures parameters in units of their Σ anchors unless every one is a position: the
     # scales are the anchors' (core.model.success_scales), so the file need not repeat them.
     scales = success_scales(library, tuple(float(v) for v in anchor))
+    ard = document["version"] == ARD_FORMAT_VERSION
     model = ExecutionModel(
         action=library.action,
         thresholds=_thresholds(reader, library),
         preconditions=_preconditions(reader, library),
         success_model=(
-            _sparse_success_model(reader.child("success_model"), n_params, scales)
-            if document["version"] == SPARSE_FORMAT_VERSION
-            else _success_model(reader.child("success_model"), n_params, scales)
+            _sparse_success_model(reader.child("success_model"), n_params, scales, ard)
+            if _is_sparse(document)
+            else _success_model(reader.child("success_model"), n_params, scales, ard)
         ),
         sigma_anchor=tuple(float(v) for v in anchor),
         search=_search(reader.child("search"), n_params) if "search" in document else None,
@@ -406,7 +454,7 @@ def _library(reader: _Reader):
     """The relation library of the file's action (from the registry, core.actions), checked
     against its parameter names."""
     file_version = reader.get("version", int)
-    if file_version not in (FORMAT_VERSION, SPARSE_FORMAT_VERSION):
+    if file_version not in (FORMAT_VERSION, SPARSE_FORMAT_VERSION, ARD_FORMAT_VERSION):
         raise reader.fail("version", f"unsupported version {file_version}")
     action = reader.get("action", str)
     if "library" in reader.document:
@@ -468,9 +516,40 @@ def _preconditions(reader: _Reader, library) -> dict[str, PreconditionSet]:
     return preconditions
 
 
-def _success_model(gp: _Reader, n_params: int, scales=None) -> SuccessModel:
-    if gp.document.get("kernel") != "constant * rbf":
-        raise gp.fail("kernel", 'expected "constant * rbf"')
+def _kernel_of(gp: _Reader, n_params: int, ard: bool) -> dict[str, Any]:
+    """The kernel's fields of :class:`SuccessModel` (or the sparse one) from the file: the
+    paper's (versions 1 and 2) or the ARD kernel (version 3), each value in a range that keeps
+    F finite."""
+    expected = KERNEL_NAMES[ARD_KERNEL if ard else PAPER_KERNEL]
+    if gp.document.get("kernel") != expected:
+        raise gp.fail("kernel", f"expected {expected!r}")
+    if not ard:
+        return {
+            "kernel": PAPER_KERNEL,
+            "constant": gp.hyperparameter("constant", CONSTANT_BOUNDS),
+            "length_scale": gp.hyperparameter("length_scale", LENGTH_SCALE_BOUNDS),
+            "jitter": gp.hyperparameter("jitter", JITTER_BOUNDS),
+        }
+    length_scale = gp.numbers("length_scale", None)
+    low, high = ARD_VALUE_BOUNDS
+    if len(length_scale) != n_params or not np.all((length_scale >= low) & (length_scale <= high)):
+        raise gp.fail("length_scale", f"expected {n_params} numbers in [{low:g}, {high:g}]")
+    prior_mean = gp.number("prior_mean")
+    if not 0 <= prior_mean <= 1:
+        raise gp.fail("prior_mean", "expected a success probability in [0, 1]")
+    return {
+        "kernel": ARD_KERNEL,
+        "constant": gp.hyperparameter("constant", ARD_VALUE_BOUNDS),
+        "length_scale": tuple(float(v) for v in length_scale),
+        "jitter": gp.hyperparameter("noise_variance", JITTER_BOUNDS),
+        "prior_mean": prior_mean,
+    }
+
+
+def _success_model(gp: _Reader, n_params: int, scales=None, ard=False) -> SuccessModel:
+    if ard and gp.document.get("kind") != EXACT_KIND:
+        raise gp.fail("kind", f"expected {EXACT_KIND!r} or {SPARSE_KIND!r}")
+    kernel = _kernel_of(gp, n_params, ard)
     train_params = gp.numbers("train_params", n_params)
     train_success = gp.numbers("train_success", None)
     if len(train_success) != len(train_params) or len(train_params) < 2:
@@ -478,23 +557,17 @@ def _success_model(gp: _Reader, n_params: int, scales=None) -> SuccessModel:
     if not np.all((train_success == 0) | (train_success == 1)):
         raise gp.fail("train_success", "labels must be 0 or 1")
     return SuccessModel(
-        constant=gp.hyperparameter("constant", CONSTANT_BOUNDS),
-        length_scale=gp.hyperparameter("length_scale", LENGTH_SCALE_BOUNDS),
-        jitter=gp.hyperparameter("jitter", JITTER_BOUNDS),
-        train_params=train_params,
-        train_success=train_success,
-        scales=scales,
+        **kernel, train_params=train_params, train_success=train_success, scales=scales
     )
 
 
-def _sparse_success_model(gp: _Reader, n_params: int, scales=None) -> AnySuccessModel:
+def _sparse_success_model(gp: _Reader, n_params: int, scales=None, ard=False) -> AnySuccessModel:
     """A version 2 file's F; every array checked against M, the inducing points' count."""
     if gp.document.get("kind") != SPARSE_KIND:
         raise gp.fail("kind", f"expected {SPARSE_KIND!r}")
     if gp.document.get("approximation") != "dtc":
         raise gp.fail("approximation", 'expected "dtc"')
-    if gp.document.get("kernel") != "constant * rbf":
-        raise gp.fail("kernel", 'expected "constant * rbf"')
+    kernel = _kernel_of(gp, n_params, ard)
     inducing = gp.numbers("inducing_params", n_params)
     m = len(inducing)
     if m == 0:
@@ -519,9 +592,7 @@ def _sparse_success_model(gp: _Reader, n_params: int, scales=None) -> AnySuccess
     if len(sample) > successes:
         raise gp.fail("success_sample", f"more rows than the {successes} successes")
     return SparseSuccessModel(
-        constant=gp.hyperparameter("constant", CONSTANT_BOUNDS),
-        length_scale=gp.hyperparameter("length_scale", LENGTH_SCALE_BOUNDS),
-        jitter=gp.hyperparameter("jitter", JITTER_BOUNDS),
+        **kernel,
         inducing_jitter=gp.hyperparameter("inducing_jitter", JITTER_BOUNDS),
         inducing_params=inducing,
         weights=weights,
