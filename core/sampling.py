@@ -1,9 +1,17 @@
 """Sampling action parameters from an execution model, for execution.
 
-The rule of the published implementation: pick a successful training experience at random, draw
-from a normal distribution around it whose standard deviation is the GP's predictive standard
-deviation there, and accept the draw once it satisfies the preconditions R_q for the handle at
-hand; otherwise try again.
+Each round draws :data:`CANDIDATES` candidates per handle, each around a successful training
+experience picked at random, keeps those that satisfy the preconditions R_q for the handle at
+hand, and proposes the one F rates highest; a handle none of whose candidates satisfies R_q
+gets another round. Drawing around past successes alone (the published implementation's rule,
+one candidate) copies old grasps, good and lucky ones alike; ranking several by F keeps those
+where F, which has learned from the failures too, expects success.
+
+The spread of the draws around a success: for F with the ARD kernel, :data:`SPREAD_FRACTION`
+of its length scale along each parameter (F changes little within a length scale, so the
+candidates differ where F can tell them apart); for the paper's kernel, the GP's predictive
+standard deviation there, as published (about 1 mm for its exact F, whose length scale sits at
+its lower bound).
 """
 
 from __future__ import annotations
@@ -15,10 +23,17 @@ import numpy as np
 
 from .batch import FailureBatch
 from .relations import RelationLibrary
-from .success_model import AnySuccessModel
+from .success_model import ARD_KERNEL, AnySuccessModel
 
-#: Attempts per handle before giving up (a handle whose R_q no draw satisfies).
+#: Rounds per handle before giving up (a handle whose R_q no draw satisfies).
 MAX_ATTEMPTS = 1000
+
+#: Candidates drawn per handle and round; the one F rates highest among those that satisfy
+#: R_q is proposed.
+CANDIDATES = 100
+
+#: The ARD kernel's draws: this fraction of F's length scale per parameter as their std.
+SPREAD_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -31,7 +46,7 @@ class Proposals:
         ``(N, P)`` relative to the box centre, metres (angles wrapped into their window,
         radians); NaN where no draw was accepted.
     attempts : ndarray
-        ``(N,)`` draws made until acceptance (``MAX_ATTEMPTS`` when none was).
+        ``(N,)`` rounds of draws made until acceptance (``MAX_ATTEMPTS`` when none was).
     accepted : ndarray
         ``(N,)`` bool.
     """
@@ -39,6 +54,19 @@ class Proposals:
     params: np.ndarray
     attempts: np.ndarray
     accepted: np.ndarray
+
+
+def draw_spread(model: AnySuccessModel, successes: np.ndarray) -> np.ndarray:
+    """``(S, P)`` the std of the draws around each of the ``(S, P)`` successes, in each
+    parameter's unit: :data:`SPREAD_FRACTION` of the ARD kernel's length scales, or the paper
+    kernel's predictive std at each success (the same on every axis)."""
+    n_success, n_params = successes.shape
+    if model.kernel == ARD_KERNEL:
+        length_scale = np.asarray(model.length_scale, dtype=float)
+        if model.scales is not None:  # the kernel's units back to the parameters'
+            length_scale = length_scale * np.asarray(model.scales)
+        return np.broadcast_to(SPREAD_FRACTION * length_scale, (n_success, n_params))
+    return np.repeat(model.predict_std(successes)[:, None], n_params, axis=1)
 
 
 def sample_parameters(
@@ -50,8 +78,10 @@ def sample_parameters(
     expected: np.ndarray,
     rng: np.random.Generator,
     max_attempts: int = MAX_ATTEMPTS,
+    candidates: int = CANDIDATES,
 ) -> Proposals:
-    """One proposal per handle by rejection sampling (vectorized over the handles).
+    """One proposal per handle: the best by F of ``candidates`` draws that satisfy R_q
+    (vectorized over the handles).
 
     Parameters
     ----------
@@ -59,14 +89,19 @@ def sample_parameters(
         ``(N, P)`` half sizes of the detected boxes, metres.
     required, expected : ndarray
         ``(N, n_relations)`` preconditions R_q for each handle's mode.
+    rng : numpy.random.Generator
+        every draw: the successes picked, then the normal steps around them.
+    candidates : int
+        draws per handle and round (1: the published rule, the first draw that satisfies R_q).
     """
     half_sizes = np.asarray(half_sizes, dtype=float)
     n, n_params = half_sizes.shape
     successes = model.successes
     if len(successes) == 0:
         raise ValueError("the success model has no successful experience to sample around")
-    # Predictive std at each successful point, computed once.
-    spread = model.predict_std(successes)
+    if candidates < 1:
+        raise ValueError("candidates must be at least 1")
+    spread = draw_spread(model, successes)  # computed once
     # The handles' preconditions, as a batch (its parameters are not used: only the draws').
     rules = FailureBatch(
         library, np.zeros((n, n_params)), half_sizes, thresholds, required, expected
@@ -77,12 +112,21 @@ def sample_parameters(
     for _ in range(max_attempts):
         if len(pending) == 0:
             break
-        pick = rng.integers(0, len(successes), size=len(pending))
-        draws = successes[pick] + spread[pick, None] * rng.standard_normal((len(pending), n_params))
+        count = len(pending) * candidates
+        pick = rng.integers(0, len(successes), size=count)
+        draws = successes[pick] + spread[pick] * rng.standard_normal((count, n_params))
         draws = library.wrap_angles(draws)  # an angle's draws onto its window (none: as drawn)
-        ok = ~rules.violations(draws, pending).any(axis=1)
+        owners = np.repeat(pending, candidates)
+        ok = ~rules.violations(draws, owners).any(axis=1)
+        scores = np.full(count, -np.inf)
+        if candidates > 1 and ok.any():
+            scores[ok] = model.predict(draws[ok])  # pointwise: each draw's F its own
+        scores = np.where(ok, scores, -np.inf).reshape(len(pending), candidates)
+        best = np.argmax(scores, axis=1)  # the first valid draw when every score ties
+        found = ok.reshape(len(pending), candidates).any(axis=1)
+        chosen = draws.reshape(len(pending), candidates, n_params)[np.arange(len(pending)), best]
         attempts[pending] += 1
-        params[pending[ok]] = draws[ok]
-        pending = pending[~ok]
+        params[pending[found]] = chosen[found]
+        pending = pending[~found]
     accepted = ~np.isnan(params).any(axis=1)
     return Proposals(params=params, attempts=attempts, accepted=accepted)

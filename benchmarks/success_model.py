@@ -1,0 +1,229 @@
+"""F on held-out sessions: ranking, calibration, learn time, and what corrections and proposals
+scored by F do when executed. The ARD kernel (the default) beside the paper's kernel and a GP
+classifier.
+
+    python benchmarks/success_model.py [--sizes 100 300 2000] [--seeds 1 2 3] [--quick]
+
+The world F is measured in is not the one its settings were chosen on: the default simulated
+world (``core.world.WorldParams()``) was used while choosing the kernel, its bounds and the
+sampling rule; this benchmark trains and tests in :data:`HELD_OUT_WORLD`, whose detector errs
+more (centre, size, outliers), with training sessions of seeds 101, 102, ... and one test
+session of :data:`TEST_ATTEMPTS` random-policy attempts of seed 901 (other handles, other
+draws).
+
+For each size N and seed: F of each kernel is fitted on N attempts; printed are its held-out
+ROC AUC and Brier score (``sklearn.metrics``), its expected calibration error over 10 equal
+bins of predicted success (the attempts' share in each bin times the gap between the bin's
+mean prediction and its success rate), and the CPU seconds of the fit. ``gpc`` is scikit-learn's
+GaussianProcessClassifier with the same per-parameter RBF (Laplace approximation), its
+hyperparameters fitted on the same subsample as the ARD regression's: the comparison by which
+F is a regression.
+
+Then, with models learned by ``core.workflows.learn`` (the ``learn`` command's work, learned
+preconditions) from the 300-attempt sessions: the session's failures corrected by both
+methods (``correct``), each corrected grasp executed --executions times on its true handle,
+and the mean predicted success ``correct`` reports set beside the share that succeeds; and
+``sample``'s proposals for 200 fresh handles per seed executed. Targets: AUC ≥ 0.85 at 100,
+≥ 0.88 at 300 and 2,000, never lower with more data; ECE ≤ 0.06; predicted success within
+0.10–0.15 of the executed share; proposals succeeding ≥ 78%.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+import warnings
+
+import numpy as np
+from execmodel.core import world
+from execmodel.core.experiences import simulated_experiences
+from execmodel.core.handle_grasp import HANDLE_GRASP
+from execmodel.core.relations import centres_of
+from execmodel.core.settings import CorrectionParams
+from execmodel.core.success_model import fit_success_model
+from execmodel.core.workflows import correct, learn, propose_grasps
+from sklearn.metrics import brier_score_loss, roc_auc_score
+
+#: The world of the measurements: the default world's detector, noisier.
+HELD_OUT_WORLD = world.WorldParams(
+    detection_centre_noise=(0.010, 0.005, 0.0035),
+    detection_size_noise=0.06,
+    detection_outlier_rate=0.04,
+)
+TEST_ATTEMPTS = 5000
+TEST_SEED = 901
+FRESH_HANDLES = 200
+KERNELS = ("ard", "paper", "gpc")
+
+
+def session(n: int, seed: int, handles_seed: int | None = None, policy=None) -> world.Session:
+    return world.simulate_session(n, seed, handles_seed, policy, world=HELD_OUT_WORLD)
+
+
+def relative(s: world.Session) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, 3)`` commanded grasps relative to the detected box centre (metres), ``(N,)`` 0/1."""
+    return s.commanded - centres_of(s.handles.detected_boxes), s.outcomes.success.astype(float)
+
+
+def calibration_error(predicted: np.ndarray, outcome: np.ndarray, bins: int = 10) -> float:
+    """Expected calibration error over ``bins`` equal bins of [0, 1]."""
+    which = np.minimum((predicted * bins).astype(int), bins - 1)
+    total = 0.0
+    for b in range(bins):
+        members = which == b
+        if members.any():
+            gap = abs(predicted[members].mean() - outcome[members].mean())
+            total += members.sum() * gap
+    return total / len(predicted)
+
+
+def classifier(params: np.ndarray, success: np.ndarray, seed: int):
+    """A GaussianProcessClassifier with a per-parameter RBF on standardised parameters,
+    hyperparameters fitted on the ARD regression's subsample, then fixed for all rows."""
+    from sklearn.gaussian_process import GaussianProcessClassifier
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel
+
+    units = params.std(axis=0)
+    rng = np.random.default_rng(seed)
+    rows = rng.choice(len(params), size=min(1000, len(params)), replace=False)
+    kernel = ConstantKernel(1.0, (1e-2, 1e2)) * RBF(np.ones(params.shape[1]), (0.03, 100.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fitted = GaussianProcessClassifier(kernel).fit(params[rows] / units, success[rows])
+        model = GaussianProcessClassifier(fitted.kernel_, optimizer=None)
+        model.fit(params / units, success)
+    return lambda x: model.predict_proba(x / units)[:, 1]
+
+
+def fit(kernel: str, params: np.ndarray, success: np.ndarray, seed: int):
+    if kernel == "gpc":
+        return classifier(params, success, seed)
+    return fit_success_model(params, success, kernel=kernel).predict
+
+
+def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
+    test_params, test_success = relative(session(TEST_ATTEMPTS, TEST_SEED))
+    lines = [
+        f"held-out session: {TEST_ATTEMPTS} attempts, {test_success.mean():.1%} succeed",
+        "| attempts | F | AUC (mean; per seed) | Brier | ECE (10 bins) | learn CPU s |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in sizes:
+        for kernel in KERNELS:
+            rows = []
+            for seed in seeds:
+                params, success = relative(session(n, 100 + seed))
+                started = time.process_time()
+                predict = fit(kernel, params, success, seed)
+                cpu = time.process_time() - started
+                p = predict(test_params)
+                rows.append(
+                    (
+                        roc_auc_score(test_success, p),
+                        brier_score_loss(test_success, p),
+                        calibration_error(p, test_success),
+                        cpu,
+                    )
+                )
+            r = np.array(rows)
+            per_seed = ", ".join(f"{v:.3f}" for v in r[:, 0])
+            lines.append(
+                f"| {n} | {kernel} | {r[:, 0].mean():.3f} ({per_seed}) | {r[:, 1].mean():.3f} | "
+                f"{r[:, 2].mean():.3f} (max {r[:, 2].max():.3f}) | {r[:, 3].mean():.1f} |"
+            )
+            print(lines[-1], flush=True)
+    return lines
+
+
+def experiences_of(s: world.Session):
+    return simulated_experiences(
+        s.handles.detected_boxes,
+        s.commanded,
+        s.outcomes.success,
+        s.outcomes.failure_relations,
+        start_ns=0,
+        period_ns=30 * 10**9,
+        prefix="sim",
+    )
+
+
+def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
+    """Corrections' predicted against executed success, and proposals' executed success."""
+    lines = [
+        f"models from {n} attempts (learned preconditions), {len(seeds)} seeds:",
+        "| F | correct method | corrected | predicted success | executed success | gap |",
+        "|---|---|---|---|---|---|",
+    ]
+    sampled = []
+    for kernel in ("ard", "paper"):
+        gaps = {}
+        for seed in seeds:
+            s = session(n, 100 + seed)
+            rows = experiences_of(s)
+            model = learn(rows, HANDLE_GRASP, kernel=kernel).model
+            for method in ("centre", "paper"):
+                done = correct(model, rows, CorrectionParams(method=method), seed=seed)
+                c = done.corrections
+                ok = c.ok
+                ids = done.failures.failures.episode_id[ok]
+                index = np.array([int(e.rsplit("-", 1)[1]) for e in ids], dtype=int)
+                true = s.handles.true_boxes[index]
+                grasps = c.corrected[ok] + centres_of(s.handles.detected_boxes[index])
+                executed = np.mean(
+                    [
+                        world.execute_grasps(
+                            true, grasps, np.random.default_rng([seed, 7, k]), HELD_OUT_WORLD
+                        ).success.mean()
+                        for k in range(executions)
+                    ]
+                )
+                gaps.setdefault(method, []).append(
+                    (ok.sum(), float(np.mean(c.predicted_success[ok])), executed)
+                )
+            fresh = session(FRESH_HANDLES, 100 + seed, 1000 + seed)  # only its handles used
+            grasps, accepted = propose_grasps(
+                model, fresh.handles.detected_boxes, np.random.default_rng([seed, 3])
+            )
+            outcome = world.execute_grasps(
+                fresh.handles.true_boxes,
+                np.nan_to_num(grasps),
+                np.random.default_rng([seed, 4]),
+                HELD_OUT_WORLD,
+            )
+            sampled.append((kernel, float(np.mean(outcome.success & accepted))))
+        for method, runs in gaps.items():
+            r = np.array(runs)
+            lines.append(
+                f"| {kernel} | {method} | {r[:, 0].mean():.0f} | {r[:, 1].mean():.2f} | "
+                f"{r[:, 2].mean():.2f} | {r[:, 1].mean() - r[:, 2].mean():+.2f} |"
+            )
+            print(lines[-1], flush=True)
+    lines += [
+        f"sample: proposals for {FRESH_HANDLES} fresh handles per seed, executed:",
+        "| F | proposals succeed (mean; per seed) |",
+        "|---|---|",
+    ]
+    for kernel in ("ard", "paper"):
+        mine = [v for k, v in sampled if k == kernel]
+        per_seed = ", ".join(f"{v:.0%}" for v in mine)
+        lines.append(f"| {kernel} | {np.mean(mine):.0%} ({per_seed}) |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 2000])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
+    parser.add_argument("--executions", type=int, default=10)
+    parser.add_argument("--skip-table", action="store_true", help="only the downstream part")
+    parser.add_argument("--skip-downstream", action="store_true", help="only the table")
+    args = parser.parse_args()
+    lines = [] if args.skip_table else held_out_table(args.sizes, args.seeds)
+    if not args.skip_downstream:
+        lines += downstream(300, args.seeds, args.executions)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
