@@ -72,13 +72,14 @@ NOISE_BOUNDS = (1e-3, 1.0)
 #: Starts of the ARD fit beyond its first (constant 0.1, length scales 1, noise 0.1), each
 #: drawn log-uniformly within these ranges from the fit's Generator: the marginal likelihood of
 #: 0/1 outcomes has local optima (a short length scale with little noise among them).
-ARD_RESTARTS = 2
+ARD_RESTARTS = 1
 ARD_START_RANGES = {"constant": (0.02, 1.0), "length_scale": (0.3, 3.0), "noise": (0.03, 0.2)}
 
 #: Experiences the ARD hyperparameters are fitted on (a seeded subsample above it); the
 #: posterior takes every experience. Each likelihood evaluation costs O(rows³) and P + 2
-#: gradient matrices of rows²: 1,000 rows fit in a few seconds, 2,000 take four times longer.
-ARD_HYPERPARAMETER_ROWS = 1000
+#: gradient matrices of rows², and a fit takes about 25 of them per start: 600 rows take
+#: about 4 CPU seconds, 1,000 rows 16 (benchmarks/success_model.py).
+ARD_HYPERPARAMETER_ROWS = 600
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
 INITIAL_CONSTANT, CONSTANT_BOUNDS = 1.0, (0.1, 100.0)
@@ -596,9 +597,6 @@ def fit_ard_hyperparameters(
     drawn from ``rng`` (the best of them kept). The length scales come back ``(P,)`` in the
     units of ``points``.
     """
-    from sklearn.exceptions import ConvergenceWarning
-    from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
 
     points = np.asarray(points, dtype=float)
     prior_mean = float(np.mean(success))
@@ -619,6 +617,33 @@ def fit_ard_hyperparameters(
         }
         starts.append((float(draw["constant"][0]), draw["length_scale"], float(draw["noise"][0])))
     best = None
+    # One BLAS thread: on matrices of at most ARD_HYPERPARAMETER_ROWS rows threads cost more
+    # than they save (4x the CPU time on a shared 2-core machine), and the fit's bits then do
+    # not depend on the machine's thread count.
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        best = _best_start(starts, standard, centred)
+    if best is None:
+        raise ValueError("the kernel matrix is not positive definite at any start of the fit")
+    fitted = best[1]
+    length_scales = np.atleast_1d(fitted.k1.k2.length_scale) * units
+    return (
+        float(fitted.k1.k1.constant_value),
+        tuple(float(v) for v in np.broadcast_to(length_scales, (n_params,))),
+        float(fitted.k2.noise_level) + DEFAULT_JITTER,
+        prior_mean,
+    )
+
+
+def _best_start(starts, standard: np.ndarray, centred: np.ndarray):
+    """``(log marginal likelihood, fitted kernel)`` of the best of the fits from ``starts``
+    (``(constant, (P,) length scales, noise)`` each), None when none could be fitted."""
+    from sklearn.exceptions import ConvergenceWarning
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    best = None
     for constant, length_scale, noise in starts:
         kernel = ConstantKernel(constant, ARD_CONSTANT_BOUNDS) * RBF(
             length_scale, ARD_LENGTH_SCALE_BOUNDS
@@ -635,16 +660,7 @@ def fit_ard_hyperparameters(
         likelihood = regressor.log_marginal_likelihood_value_
         if best is None or likelihood > best[0]:
             best = (likelihood, regressor.kernel_)
-    if best is None:
-        raise ValueError("the kernel matrix is not positive definite at any start of the fit")
-    fitted = best[1]
-    length_scales = np.atleast_1d(fitted.k1.k2.length_scale) * units
-    return (
-        float(fitted.k1.k1.constant_value),
-        tuple(float(v) for v in np.broadcast_to(length_scales, (n_params,))),
-        float(fitted.k2.noise_level) + DEFAULT_JITTER,
-        prior_mean,
-    )
+    return best
 
 
 def choose_inducing_points(params: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -815,7 +831,11 @@ def _sparse_model(
     weights = solve_triangular(factor, inner, lower=True, trans="T")
     return SparseSuccessModel(
         constant=float(constant),
-        length_scale=float(length_scale),
+        length_scale=(
+            tuple(float(v) for v in length_scale)
+            if isinstance(length_scale, tuple)
+            else float(length_scale)
+        ),
         jitter=float(jitter),
         inducing_jitter=float(inducing_jitter),
         inducing_params=inducing_params,

@@ -1,0 +1,244 @@
+"""F with the ARD kernel (a length scale per parameter and a noise term): what it learns, its
+calibration, its model file, its sparse form, and the proposals ranked by it.
+
+Small synthetic data sets (a few hundred rows), so that every fit takes well under a second;
+`benchmarks/success_model.py` measures F on the simulated world."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_runner import run
+from execmodel.core import success_model as sm
+from execmodel.core.handle_grasp import HANDLE_GRASP
+from execmodel.core.model import data_warnings, learn_model, retrain_model
+from execmodel.core.sampling import sample_parameters
+from execmodel.core.success_model import (
+    ARD_KERNEL,
+    PAPER_KERNEL,
+    SparseSuccessModel,
+    SuccessModel,
+    add_experiences,
+    fit_ard_hyperparameters,
+    fit_sparse_success_model,
+    fit_success_model,
+)
+from execmodel.formats.errors import InputError
+from execmodel.formats.model_file import read_model, write_model
+
+HALF = np.array([0.015, 0.07, 0.0115])
+
+
+def true_success(params: np.ndarray) -> np.ndarray:
+    """P(success) of a grasp: a smooth band in x and z, independent of y."""
+    x, z = params[:, 0], params[:, 2]
+    return 0.9 * np.exp(-0.5 * ((x + 0.04) / 0.015) ** 2) * np.exp(-0.5 * (z / 0.006) ** 2)
+
+
+def experiences(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(n, 3)`` grasps around a handle (metres) and their 0/1 outcomes drawn from
+    :func:`true_success`."""
+    rng = np.random.default_rng(seed)
+    params = np.column_stack(
+        [rng.uniform(-0.1, 0.0, n), rng.uniform(-0.07, 0.07, n), rng.uniform(-0.012, 0.012, n)]
+    )
+    return params, (rng.random(n) < true_success(params)).astype(float)
+
+
+@pytest.fixture(scope="module")
+def fitted() -> SuccessModel:
+    params, success = experiences(250, 0)
+    model = fit_success_model(params, success, rng=np.random.default_rng(1))
+    assert isinstance(model, SuccessModel)
+    return model
+
+
+def test_the_ard_fit_finds_which_parameters_matter(fitted) -> None:
+    lx, ly, lz = fitted.length_scale
+    assert fitted.kernel == ARD_KERNEL
+    # y does not change the outcome: its length scale is many times those of x and z, which
+    # are near the widths of the true bands (15 mm and 6 mm).
+    assert ly > 5 * lx and ly > 5 * lz
+    assert 0.005 < lx < 0.05 and 0.002 < lz < 0.02
+    # The outcomes are Bernoulli draws: the fitted noise variance is far from 0.
+    assert 0.05 < fitted.jitter < 0.25
+    assert fitted.prior_mean == pytest.approx(fitted.train_success.mean())
+    assert fitted.at_bounds() == []
+
+
+def test_ard_predictions_are_calibrated_probabilities(fitted) -> None:
+    points, _ = experiences(4000, 9)
+    predicted, truth = fitted.predict(points), true_success(points)
+    assert np.all((predicted >= 0) & (predicted <= 1))
+    # Within 0.1 of the true probability on average; the paper's kernel, which interpolates its
+    # 0/1 labels, is further off on the same data.
+    assert np.mean(np.abs(predicted - truth)) < 0.1
+    paper = fit_success_model(fitted.train_params, fitted.train_success, kernel=PAPER_KERNEL)
+    assert np.mean(np.abs(paper.predict(points) - truth)) > np.mean(np.abs(predicted - truth))
+
+
+def test_the_ard_fit_is_seeded() -> None:
+    params, success = experiences(80, 3)
+    first, second, other = (
+        fit_ard_hyperparameters(params, success, np.random.default_rng(seed)) for seed in (1, 1, 2)
+    )
+    assert first == second
+    assert other[3] == first[3]  # the prior mean draws nothing; the extra start differs
+    assert (
+        fit_success_model(params, success).length_scale
+        == fit_success_model(params, success).length_scale
+    )
+
+
+def test_an_unknown_kernel_is_refused() -> None:
+    params, success = experiences(50, 1)
+    with pytest.raises(ValueError, match="unknown kernel 'matern'"):
+        fit_success_model(params, success, kernel="matern")
+
+
+def test_an_ard_model_file_round_trips_bit_for_bit(fitted, tmp_path) -> None:
+    n = len(fitted.train_success)
+    model = learn_model(
+        HANDLE_GRASP, fitted.train_params, np.tile(HALF, (n, 1)), fitted.train_success > 0, [""] * n
+    )
+    write_model(tmp_path / "m.json", model, {})
+    document = json.loads((tmp_path / "m.json").read_text())
+    assert document["version"] == 3
+    assert document["success_model"]["kernel"] == "constant * ard_rbf + white"
+    assert len(document["success_model"]["length_scale"]) == 3
+    f = read_model(tmp_path / "m.json").model.success_model
+    points, _ = experiences(200, 5)
+    assert f.kernel == ARD_KERNEL and f.length_scale == model.success_model.length_scale
+    assert f.predict(points).tolist() == model.success_model.predict(points).tolist()
+    # Retraining keeps the kernel.
+    retrained = retrain_model(model, points[:5], points[5:10])
+    assert retrained.success_model.kernel == ARD_KERNEL
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "problem"),
+    [
+        ("length_scale", [0.01, 0.02], "expected 3 numbers"),
+        ("length_scale", [0.01, -1.0, 0.02], "expected 3 numbers"),
+        ("prior_mean", 1.5, "success probability"),
+        ("noise_variance", 0.0, "positive"),
+        ("kernel", "constant * rbf", r"expected 'constant \* ard_rbf \+ white'"),
+        ("jitter", 1e-6, "unknown"),
+    ],
+)
+def test_a_bad_ard_hyperparameter_names_its_key(fitted, tmp_path, key, value, problem) -> None:
+    n = len(fitted.train_success)
+    model = learn_model(
+        HANDLE_GRASP, fitted.train_params, np.tile(HALF, (n, 1)), fitted.train_success > 0, [""] * n
+    )
+    write_model(tmp_path / "m.json", model, {})
+    document = json.loads((tmp_path / "m.json").read_text())
+    document["success_model"][key] = value
+    (tmp_path / "m.json").write_text(json.dumps(document))
+    with pytest.raises(InputError, match=problem) as error:
+        read_model(tmp_path / "m.json")
+    assert key in str(error.value)
+
+
+def test_the_sparse_ard_model_with_every_row_as_inducing_point_is_the_exact_one(fitted) -> None:
+    params, success = fitted.train_params, fitted.train_success
+    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, fitted.prior_mean)
+    sparse = fit_sparse_success_model(
+        params, success, hyperparameters=hyper, inducing_params=params, kernel=ARD_KERNEL
+    )
+    points, _ = experiences(300, 4)
+    # Equal up to the inducing points' own jitter (1e-6 of the constant on K_mm).
+    np.testing.assert_allclose(sparse.predict(points), fitted.predict(points), atol=2e-5)
+    np.testing.assert_allclose(sparse.predict_std(points), fitted.predict_std(points), atol=1e-4)
+
+
+def test_adding_experiences_to_a_sparse_ard_model_is_fitting_on_all(fitted) -> None:
+    params, success = experiences(600, 6)
+    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, 0.3)
+    inducing = params[:80]
+    whole = fit_sparse_success_model(
+        params, success, hyperparameters=hyper, inducing_params=inducing, kernel=ARD_KERNEL
+    )
+    part = fit_sparse_success_model(
+        params[:400],
+        success[:400],
+        hyperparameters=hyper,
+        inducing_params=inducing,
+        kernel=ARD_KERNEL,
+    )
+    grown = add_experiences(part, params[400:], success[400:])
+    points, _ = experiences(200, 7)
+    assert grown.kernel == ARD_KERNEL and grown.prior_mean == 0.3
+    np.testing.assert_allclose(grown.predict(points), whole.predict(points), atol=1e-9)
+
+
+def test_above_the_limit_f_is_a_sparse_ard_model(monkeypatch) -> None:
+    for name, value in [
+        ("EXACT_LIMIT", 300),
+        ("HYPERPARAMETER_ROWS", 200),
+        ("ARD_HYPERPARAMETER_ROWS", 150),
+        ("INDUCING_POINTS", 60),
+    ]:
+        monkeypatch.setattr(sm, name, value)
+    params, success = experiences(900, 8)
+    model = fit_success_model(params, success)
+    assert isinstance(model, SparseSuccessModel) and model.kernel == ARD_KERNEL
+    assert len(model.length_scale) == 3 and model.jitter > 0.05
+    assert model.prior_mean == pytest.approx(success.mean())
+    points, _ = experiences(2000, 9)
+    assert np.mean(np.abs(model.predict(points) - true_success(points))) < 0.1
+
+
+def test_hyperparameters_are_fitted_on_a_subsample_above_its_size(monkeypatch) -> None:
+    params, success = experiences(300, 2)
+    monkeypatch.setattr(sm, "ARD_HYPERPARAMETER_ROWS", 100)
+    small = fit_ard_hyperparameters(params, success, np.random.default_rng(0))
+    monkeypatch.setattr(sm, "ARD_HYPERPARAMETER_ROWS", 300)
+    full = fit_ard_hyperparameters(params, success, np.random.default_rng(0))
+    assert small != full
+    assert small[3] == full[3] == pytest.approx(success.mean())  # the prior mean of every row
+
+
+def test_proposals_are_the_best_by_f_of_their_candidates(fitted) -> None:
+    n = 200
+    required, expected = (np.zeros((n, len(HANDLE_GRASP.relations)), dtype=bool),) * 2
+    common = (HANDLE_GRASP, fitted, np.tile(HALF, (n, 1)), HANDLE_GRASP.thresholds(None))
+    one = sample_parameters(*common, required, expected, np.random.default_rng(0), candidates=1)
+    best = sample_parameters(*common, required, expected, np.random.default_rng(0))
+    assert one.accepted.all() and best.accepted.all()
+    truth_one, truth_best = true_success(one.params), true_success(best.params)
+    assert truth_best.mean() > truth_one.mean() + 0.05
+    assert truth_best.mean() > 0.75
+
+
+def test_data_warnings_name_what_is_scarce_and_what_to_do() -> None:
+    assert data_warnings(14, 86) == []
+    (line,) = data_warnings(4, 96)
+    assert line.startswith("only 4 successes to learn from") and "record more attempts" in line
+    (line,) = data_warnings(3, 2)
+    assert "3 successes and 2 failures" in line
+
+
+def test_learn_warns_about_few_successes_and_not_on_the_sample_logs(tmp_path) -> None:
+    sample = Path(__file__).parent.parent / "sample_logs" / "handle_grasps.parquet"
+    quiet = run(tmp_path, "learn", sample, "-o", "model.json")
+    assert quiet.returncode == 0, quiet.stderr
+    assert "Warning" not in quiet.stdout + quiet.stderr
+    assert run(tmp_path, "simulate", "-o", "few.parquet", "--episodes", "30").returncode == 0
+    few = run(tmp_path, "learn", "few.parquet", "-o", "few.json")
+    assert few.returncode == 0, few.stderr
+    assert "Warning: only" in few.stdout + few.stderr
+    assert "record more attempts" in few.stdout + few.stderr
+
+
+def test_learn_refuses_an_unknown_kernel_in_one_line(tmp_path) -> None:
+    sample = Path(__file__).parent.parent / "sample_logs" / "handle_grasps.parquet"
+    result = run(tmp_path, "learn", sample, "-o", "model.json", "--kernel", "matern")
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "execmodel: error: --kernel: kernel must be 'ard' or 'paper', not 'matern'"
+    ]
+    assert not (tmp_path / "model.json").exists()
