@@ -1,5 +1,8 @@
 """The sparse success model: its agreement with the exact GP, its model file, its determinism.
 
+These tests are of the paper's kernel (constant × isotropic RBF, version 2 model files), whose
+models must keep working; tests/test_success_model.py has the ARD kernel's sparse form.
+
 The module's sizes (the exact limit, the hyperparameter subsample, M) are made small here so
 that every fit takes a fraction of a second; `benchmarks/learn_scale.py` measures the real ones.
 """
@@ -18,6 +21,7 @@ from execmodel.core import success_model as sm
 from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import learn_model, retrain_model, retrain_work
 from execmodel.core.success_model import (
+    PAPER_KERNEL,
     SparseSuccessModel,
     SuccessModel,
     add_experiences,
@@ -59,7 +63,9 @@ def small_sizes(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def sparse_model(n: int = 800, seed: int = 0):
     params, success = experiences(n, seed)
-    return learn_model(HANDLE_GRASP, params, np.tile(HALF, (n, 1)), success > 0, [""] * n)
+    return learn_model(
+        HANDLE_GRASP, params, np.tile(HALF, (n, 1)), success > 0, [""] * n, kernel=PAPER_KERNEL
+    )
 
 
 def test_sparse_gp_matches_the_exact_gp_with_the_same_hyperparameters() -> None:
@@ -69,7 +75,12 @@ def test_sparse_gp_matches_the_exact_gp_with_the_same_hyperparameters() -> None:
     params, success = experiences(3000, 1)
     exact = SuccessModel(constant, length_scale, jitter, params, success)
     sparse = fit_sparse_success_model(
-        params, success, jitter, np.random.default_rng(0), hyperparameters=(constant, length_scale)
+        params,
+        success,
+        jitter,
+        np.random.default_rng(0),
+        hyperparameters=(constant, length_scale),
+        kernel=PAPER_KERNEL,
     )
     points, _ = experiences(500, 2)
     np.testing.assert_allclose(sparse.predict(points), exact.predict(points), atol=1e-3)
@@ -80,7 +91,12 @@ def test_inducing_points_at_every_row_give_the_exact_mean() -> None:
     params, success = experiences(400, 3)
     exact = SuccessModel(100.0, 0.01, 1e-6, params, success)
     sparse = fit_sparse_success_model(
-        params, success, 1e-6, hyperparameters=(100.0, 0.01), inducing_params=params
+        params,
+        success,
+        1e-6,
+        hyperparameters=(100.0, 0.01),
+        inducing_params=params,
+        kernel=PAPER_KERNEL,
     )
     points, _ = experiences(300, 4)
     np.testing.assert_allclose(sparse.predict(points), exact.predict(points), atol=1e-5)
@@ -90,7 +106,7 @@ def test_inducing_points_at_every_row_give_the_exact_mean() -> None:
 def test_above_the_limit_the_model_is_sparse_and_reports_its_progress() -> None:
     params, success = experiences(1000, 5)
     done: list[int] = []
-    model = fit_success_model(params, success, progress=done.append)
+    model = fit_success_model(params, success, progress=done.append, kernel=PAPER_KERNEL)
     assert isinstance(model, SparseSuccessModel)
     assert (model.n_experiences, model.n_successes) == (1000, int(success.sum()))
     assert len(model.weights) == 60 and len(model.successes) == 50
@@ -129,7 +145,12 @@ def test_at_bounds_names_each_hyperparameter_at_a_bound(
     params, success = experiences(50, 9)
     exact = SuccessModel(constant, length_scale, 1e-6, params, success)
     sparse = fit_sparse_success_model(
-        params, success, 1e-6, hyperparameters=(1.0, 0.05), inducing_params=params[:10]
+        params,
+        success,
+        1e-6,
+        hyperparameters=(1.0, 0.05),
+        inducing_params=params[:10],
+        kernel=PAPER_KERNEL,
     )
     sparse = replace(sparse, constant=constant, length_scale=length_scale)
     assert exact.at_bounds() == words
@@ -170,7 +191,7 @@ def test_the_same_experiences_give_the_same_bytes(tmp_path: Path) -> None:
 @pytest.mark.usefixtures("small_sizes")
 def test_adding_experiences_equals_fitting_them_all() -> None:
     params, success = experiences(1000, 7)
-    old = fit_success_model(params[:900], success[:900])
+    old = fit_success_model(params[:900], success[:900], kernel=PAPER_KERNEL)
     added = add_experiences(old, params[900:], success[900:])
     whole = fit_sparse_success_model(
         params,
@@ -178,6 +199,7 @@ def test_adding_experiences_equals_fitting_them_all() -> None:
         old.jitter,
         hyperparameters=(old.constant, old.length_scale),
         inducing_params=old.inducing_params,
+        kernel=PAPER_KERNEL,
     )
     points, _ = experiences(300, 8)
     np.testing.assert_allclose(added.predict(points), whole.predict(points), atol=1e-6)
@@ -292,11 +314,12 @@ def test_a_negative_factor_diagonal_exits_2_through_the_command_line(
 @pytest.mark.usefixtures("small_sizes")
 def test_a_points_prediction_does_not_depend_on_the_other_points() -> None:
     """Bit for bit, so that corrections and --jobs chunks do not change F's value of a point."""
-    exact = sm.fit_success_model(*experiences(200, 5))
+    exact = sm.fit_success_model(*experiences(200, 5), kernel=PAPER_KERNEL)
+    ard = sm.fit_success_model(*experiences(200, 5))
     sparse = sparse_model(800).success_model
     assert isinstance(sparse, sm.SparseSuccessModel)
     points, _ = experiences(3000, 6)  # more rows than one pointwise block
-    for model in (exact, sparse):
+    for model in (exact, ard, sparse):
         together = model.predict(points)
         alone = np.concatenate([model.predict(points[i : i + 1]) for i in range(0, 3000, 7)])
         np.testing.assert_array_equal(together[::7], alone)
@@ -309,7 +332,9 @@ def test_an_exact_model_with_hyperparameters_out_of_range_is_an_input_error(
     tmp_path: Path, key: str, value: float
 ) -> None:
     params, success = experiences(60, 3)
-    model = learn_model(HANDLE_GRASP, params, np.tile(HALF, (60, 1)), success > 0, [""] * 60)
+    model = learn_model(
+        HANDLE_GRASP, params, np.tile(HALF, (60, 1)), success > 0, [""] * 60, kernel=PAPER_KERNEL
+    )
     write_model(tmp_path / "m.json", model, {})
     document = json.loads((tmp_path / "m.json").read_text())
     document["success_model"][key] = value
