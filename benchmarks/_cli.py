@@ -13,6 +13,10 @@ PAPER_PRECONDITIONS = (
     "above=0,below=0,centered_along_x=0,centered_along_z=1"
 )
 
+#: The options of `learn` in the reproductions of the paper's experiments: its kernel (constant
+#: × isotropic RBF, no noise term), so that F, and the corrections and proposals it ranks, are
+#: the published ones. benchmarks/success_model.py measures the default kernel against it.
+KERNEL = ("--kernel", "paper")
 
 #: Commands that write nothing, so take no --force.
 READ_ONLY = ("evaluate", "info")

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+from _cli import KERNEL, PAPER_PRECONDITIONS, execmodel  # noqa: E402
 
 #: Rows of Table II: name -> options of `correct` (None: the model of all real experiences).
 ROWS = {
@@ -40,7 +40,9 @@ def run(episodes: int, grasps: int, seeds: list[int], work: Path) -> dict[str, l
     for seed in seeds:
         log, model = work / f"session{seed}.parquet", work / f"model{seed}.json"
         execmodel("simulate", "-o", str(log), "--episodes", str(episodes), "--seed", str(seed))
-        execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
+        execmodel(
+            "learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model), *KERNEL
+        )
         fresh = ("--episodes", str(grasps), "--seed", str(seed), "--handles-seed", str(1000 + seed))
         for name, options in ROWS.items():
             corrected, policy = None, model

@@ -23,7 +23,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+from _cli import KERNEL, PAPER_PRECONDITIONS, execmodel  # noqa: E402
 from execmodel.core import world  # noqa: E402
 
 METHODS = {"centre": (), "paper": ("--method", "paper")}
@@ -54,7 +54,9 @@ def run(episodes: int, seeds: list[int], executions: int, work: Path) -> list[di
         session = execmodel(
             "simulate", "-o", str(log), "--episodes", str(episodes), "--seed", str(seed)
         )
-        execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
+        execmodel(
+            "learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model), *KERNEL
+        )
         for method, options in METHODS.items():
             out = work / f"corrections{seed}_{method}.parquet"
             summary = execmodel("correct", str(log), "-m", str(model), "-o", str(out), *options)

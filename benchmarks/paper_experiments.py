@@ -26,7 +26,7 @@ sys.path.insert(0, str(HERE))
 import closed_loop  # noqa: E402
 import corrections  # noqa: E402
 import tuning  # noqa: E402
-from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+from _cli import KERNEL, PAPER_PRECONDITIONS, execmodel  # noqa: E402
 
 DOCS = HERE.parent / "docs"
 
@@ -56,7 +56,7 @@ def mean_curve(path: Path) -> dict[float, tuple[float, float, int]]:
 def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
     log, model = work / "experiment1.parquet", work / "model.json"
     session = execmodel("simulate", "-o", str(log), "--episodes", "100", "--seed", "1")
-    execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
+    execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model), *KERNEL)
     diagnoses = work / "diagnoses.parquet"
     started = time.perf_counter()
     execmodel("diagnose", str(log), "-m", str(model), "-o", str(diagnoses))

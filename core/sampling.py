@@ -1,11 +1,12 @@
 """Sampling action parameters from an execution model, for execution.
 
-Each round draws :data:`CANDIDATES` candidates per handle, each around a successful training
-experience picked at random, keeps those that satisfy the preconditions R_q for the handle at
-hand, and proposes the one F rates highest; a handle none of whose candidates satisfies R_q
-gets another round. Drawing around past successes alone (the published implementation's rule,
-one candidate) copies old grasps, good and lucky ones alike; ranking several by F keeps those
-where F, which has learned from the failures too, expects success.
+With F of the ARD kernel, each round draws :data:`CANDIDATES` candidates per handle, each
+around a successful training experience picked at random, keeps those that satisfy the
+preconditions R_q for the handle at hand, and proposes the one F rates highest; a handle none
+of whose candidates satisfies R_q gets another round. Drawing around past successes alone (the
+published implementation's rule, one candidate, which F of the paper's kernel keeps) copies
+old grasps, good and lucky ones alike; ranking several by F keeps those where F, which has
+learned from the failures too, expects success.
 
 The spread of the draws around a success: for F with the ARD kernel, :data:`SPREAD_FRACTION`
 of its length scale along each parameter (F changes little within a length scale, so the
@@ -78,7 +79,7 @@ def sample_parameters(
     expected: np.ndarray,
     rng: np.random.Generator,
     max_attempts: int = MAX_ATTEMPTS,
-    candidates: int = CANDIDATES,
+    candidates: int | None = None,
 ) -> Proposals:
     """One proposal per handle: the best by F of ``candidates`` draws that satisfy R_q
     (vectorized over the handles).
@@ -91,14 +92,17 @@ def sample_parameters(
         ``(N, n_relations)`` preconditions R_q for each handle's mode.
     rng : numpy.random.Generator
         every draw: the successes picked, then the normal steps around them.
-    candidates : int
-        draws per handle and round (1: the published rule, the first draw that satisfies R_q).
+    candidates : int, optional
+        draws per handle and round (1: the published rule, the first draw that satisfies R_q);
+        default :data:`CANDIDATES` for the ARD kernel, 1 for the paper's (its reproduction).
     """
     half_sizes = np.asarray(half_sizes, dtype=float)
     n, n_params = half_sizes.shape
     successes = model.successes
     if len(successes) == 0:
         raise ValueError("the success model has no successful experience to sample around")
+    if candidates is None:
+        candidates = CANDIDATES if model.kernel == ARD_KERNEL else 1
     if candidates < 1:
         raise ValueError("candidates must be at least 1")
     spread = draw_spread(model, successes)  # computed once
