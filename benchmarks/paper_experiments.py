@@ -275,8 +275,21 @@ def write(experiment1, facts, tuned, fixed, loop, seeds) -> None:
         f"{kappa[1]} successful grasps per seed.",
         "",
     ]
-    (DOCS / "experiments.md").write_text("\n".join(text))
+    (DOCS / "experiments.md").write_text("\n".join(text) + kept_success_model_section())
     print(f"Wrote {DOCS / 'experiments.md'}")
+
+
+#: The heading of docs/experiments.md's section on F, measured by benchmarks/success_model.py
+#: (not by this script, which keeps that section as it is).
+SUCCESS_MODEL_HEADING = "## The success model F"
+
+
+def kept_success_model_section() -> str:
+    """docs/experiments.md's section on F as it stands (empty when it has none)."""
+    path = DOCS / "experiments.md"
+    current = path.read_text() if path.exists() else ""
+    at = current.find(SUCCESS_MODEL_HEADING)
+    return "" if at < 0 else "\n" + current[at:]
 
 
 if __name__ == "__main__":
