@@ -8,7 +8,7 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
     hyperparameters (the constant, the P length scales and the noise variance σ²) maximise the
     marginal likelihood, from :data:`ARD_RESTARTS` + 1 starts (the extra ones drawn from a
     seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS` experiences (a seeded
-    subsample: that keeps ``learn`` near 5 s at 2,000 experiences); the posterior then takes
+    subsample: 2.8 CPU seconds at 2,000 experiences); the posterior then takes
     every experience. The length scales are searched in units of each parameter's spread over
     the training set, so metres, radians and seconds get bounds that mean the same. F(x) is the
     posterior mean clipped to [0, 1].
@@ -19,13 +19,16 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
     badly calibrated (docs/experiments.md). Kept to reproduce the paper.
 
 Why GP regression with a noise term rather than GP classification
-(``GaussianProcessClassifier``): measured by ``benchmarks/success_model.py`` on held-out
-sessions, both rank grasps alike (AUC within 0.01 of each other at 300 and 2,000 experiences),
-but the regression is as well or better calibrated (its expected calibration error is 0.01-0.03),
-fits in a few seconds where the Laplace classifier takes several times longer, and its mean is
-a weighted sum of kernel values, k(x, X) α: a point's F has the same bits whatever other points
-share the call (corrections and chunked predictions rely on that), which the classifier's
-probit-averaged probability is not.
+(``GaussianProcessClassifier``, Laplace approximation, the same per-parameter RBF): measured by
+``benchmarks/success_model.py`` on held-out sessions of a world noisier than the one these
+settings were chosen on, the classifier ranks no better (AUC 0.807 against 0.800 at 100
+experiences, 0.819 against 0.859 at 300) and is no better calibrated (expected calibration
+error 0.033-0.037 for both; the regression's is 0.017 at 2,000), takes ten times the CPU at
+300 experiences, and its probability at a point is averaged over a latent variance computed
+with the other points of the call. The regression's mean is a weighted sum of kernel values,
+k(x, X) α: a point's F has the same bits whatever other points share the call, which
+corrections and chunked predictions rely on. The paper's kernel on the same sessions: AUC
+0.735, 0.646 and 0.550 at 100, 300 and 2,000 experiences, calibration error 0.12-0.36.
 
 Up to :data:`EXACT_LIMIT` experiences F is the exact GP. Above it, F is a sparse GP with the same
 kernel: the hyperparameters are fitted by the exact marginal likelihood on a seeded subsample of
