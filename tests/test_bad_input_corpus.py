@@ -763,11 +763,15 @@ def _make_inputs(root: Path) -> None:
             lambda i, row, change=change: change(row) if i == 1 else None,
         )
     text = model_bytes.decode()
-    digits = text.replace('"version": 1', '"version": 1' + "0" * 5000, 1)
+    version = f'"version": {json.loads(text)["version"]}'
+    assert version in text
+    digits = text.replace(version, version + "0" * 5000, 1)
     (inp / "model_digits.json").write_text(digits)
     document = json.loads(text)
     (inp / "model_unknown_key.json").write_text(json.dumps({**document, "colour": "red"}))
-    document["success_model"].update(length_scale=1e12, jitter=1e-300)
+    # Hyperparameters that make the kernel matrix singular (the ARD kernel's noise variance is
+    # its diagonal), refused as out of their range.
+    document["success_model"].update(length_scale=[1e12, 1e12, 1e12], noise_variance=1e-300)
     (inp / "model_singular.json").write_text(json.dumps(document))
 
 

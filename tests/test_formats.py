@@ -29,6 +29,7 @@ from execmodel.formats.experiences import (
     write_parquet,
 )
 from execmodel.formats.model_file import (
+    ARD_FORMAT_VERSION,
     FORMAT,
     FORMAT_VERSION,
     ModelFile,
@@ -385,7 +386,9 @@ def test_model_round_trip_with_several_modes(tmp_path: Path, model: ExecutionMod
 def test_model_file_is_versioned_json(model_path: Path) -> None:
     document = json.loads(model_path.read_text())
     assert document["format"] == FORMAT == "execmodel-model"
-    assert document["version"] == FORMAT_VERSION == 1
+    # Version 3: F of the ARD kernel (the paper's kernel keeps writing version 1).
+    assert document["version"] == ARD_FORMAT_VERSION == 3 and FORMAT_VERSION == 1
+    assert document["success_model"]["kernel"] == "constant * ard_rbf + white"
     assert isinstance(document["provenance"], dict)
 
 

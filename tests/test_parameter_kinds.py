@@ -494,9 +494,11 @@ def test_f_over_mixed_units_is_fitted_on_scaled_parameters() -> None:
         scaled.predict_std(query), plain.predict_std(query / np.array(scales)), rtol=1e-9
     )
     np.testing.assert_array_equal(scaled.successes, params[success >= 0.5])
-    sparse = fit_sparse_success_model(params, success, scales=scales, hyperparameters=(1.0, 2.0))
+    sparse = fit_sparse_success_model(
+        params, success, scales=scales, hyperparameters=(1.0, 2.0), kernel="paper"
+    )
     plain_sparse = fit_sparse_success_model(
-        params / np.array(scales), success, hyperparameters=(1.0, 2.0)
+        params / np.array(scales), success, hyperparameters=(1.0, 2.0), kernel="paper"
     )
     np.testing.assert_allclose(
         sparse.predict(query), plain_sparse.predict(query / np.array(scales)), atol=1e-9
