@@ -26,7 +26,7 @@ sys.path.insert(0, str(HERE))
 import closed_loop  # noqa: E402
 import corrections  # noqa: E402
 import tuning  # noqa: E402
-from _cli import PAPER_PRECONDITIONS, execmodel  # noqa: E402
+from _cli import KERNEL, PAPER_PRECONDITIONS, execmodel  # noqa: E402
 
 DOCS = HERE.parent / "docs"
 
@@ -56,7 +56,7 @@ def mean_curve(path: Path) -> dict[float, tuple[float, float, int]]:
 def fig3(work: Path, quick: bool) -> tuple[list[str], dict]:
     log, model = work / "experiment1.parquet", work / "model.json"
     session = execmodel("simulate", "-o", str(log), "--episodes", "100", "--seed", "1")
-    execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model))
+    execmodel("learn", str(log), "--preconditions", PAPER_PRECONDITIONS, "-o", str(model), *KERNEL)
     diagnoses = work / "diagnoses.parquet"
     started = time.perf_counter()
     execmodel("diagnose", str(log), "-m", str(model), "-o", str(diagnoses))
@@ -275,8 +275,21 @@ def write(experiment1, facts, tuned, fixed, loop, seeds) -> None:
         f"{kappa[1]} successful grasps per seed.",
         "",
     ]
-    (DOCS / "experiments.md").write_text("\n".join(text))
+    (DOCS / "experiments.md").write_text("\n".join(text) + kept_success_model_section())
     print(f"Wrote {DOCS / 'experiments.md'}")
+
+
+#: The heading of docs/experiments.md's section on F, measured by benchmarks/success_model.py
+#: (not by this script, which keeps that section as it is).
+SUCCESS_MODEL_HEADING = "## The success model F"
+
+
+def kept_success_model_section() -> str:
+    """docs/experiments.md's section on F as it stands (empty when it has none)."""
+    path = DOCS / "experiments.md"
+    current = path.read_text() if path.exists() else ""
+    at = current.find(SUCCESS_MODEL_HEADING)
+    return "" if at < 0 else "\n" + current[at:]
 
 
 if __name__ == "__main__":

@@ -265,6 +265,7 @@ def learn(
     preconditions: opt.PreconditionsOption = None,
     profile: opt.ProfileOption = None,
     action: opt.ActionOption = None,
+    kernel: opt.KernelOption = "ard",
     salvage: opt.SalvageFlag = False,
     force: opt.ForceFlag = False,
     quiet: opt.QuietFlag = False,
@@ -285,7 +286,7 @@ def learn(
 
     library = chosen or library_of(loaded.experiences)
     given = parse_preconditions_option(preconditions, library)
-    learned = learn_model(loaded.experiences, library, given, execution())
+    learned = learn_model(loaded.experiences, library, given, execution(), kernel=kernel)
     report.show(terminal_report.left_out(learned.left_out, library.action))
     write_model(output, learned.model, provenance(loaded.files, "learn"))
     report.show(terminal_report.learned(learned, output, given is not None))

@@ -68,7 +68,7 @@ PreconditionsOption = Annotated[
     str | None,
     typer.Option(
         help="Preconditions instead of the learned ones: name=0|1,... or a TOML file.",
-        metavar="TEXT",
+        metavar="NAME=0|1,...|FILE.toml",
     ),
 ]
 ActionOption = Annotated[
@@ -183,7 +183,15 @@ MethodOption = Annotated[
     typer.Option(
         help="'centre': moved parameters to the middle of the region where the preconditions "
         "hold; 'paper': Algorithm 2 (gamma steps away from x_f, best F).",
-        metavar="TEXT",
+        metavar="centre|paper",
+    ),
+]
+KernelOption = Annotated[
+    str,
+    typer.Option(
+        help="F's kernel: 'ard', a length scale per parameter and a noise term (calibrated); "
+        "'paper', the published constant × RBF with no noise term (to reproduce the paper).",
+        metavar="ard|paper",
     ),
 ]
 MinSuccessOption = Annotated[

@@ -111,19 +111,20 @@ def learned(learned, output: Path, given: bool) -> Items:
     for mode, pre in sorted(model.preconditions.items()):
         for name, value in pre.values.items():
             table.add_row(mode or "(default)", name, "1" if value else "0")
+    from execmodel.core.success_model import describe_kernel
+
     f = model.success_model
     sparse = f"sparse ({len(f.weights)} inducing points) " if hasattr(f, "weights") else ""
     items = [
         table,
-        f"Success model: {sparse}GP, constant × RBF (constant {f.constant:.3g}, "
-        f"length scale {f.length_scale:.3g} m); Σ anchor "
+        f"Success model: {sparse}GP, {describe_kernel(f)}; Σ anchor "
         + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
         + f" mm. Wrote {output}",
     ]
     bounds = f.at_bounds()
     if bounds:
         items.append(f"[yellow]Warning: the success model's {', '.join(bounds)}")
-    return items
+    return items + [f"[yellow]Warning: {line}" for line in learned.warnings]
 
 
 def diagnosed(found, rows, library: RelationLibrary, output: Path) -> Items:
