@@ -29,16 +29,13 @@ from execmodel.formats.errors import InputError, bad_input_errors, bad_input_lin
 from . import options as opt
 from . import report
 from .wiring import (
-    action_of,
     begin,
     counts_sources,
     emit_json,
     execution,
-    foxglove_base_of,
     load_logs,
     model_and_logs,
     row_output,
-    search_options,
     target,
 )
 
@@ -119,10 +116,11 @@ def simulate(
         target(output, "session", [model_path], force)
     from execmodel.core.actions import DEFAULT_ACTION
     from execmodel.core.workflows import simulated_session
+    from execmodel.formats.library_file import action_option
     from execmodel.formats.model_file import read_usable_model
     from execmodel.formats.outputs import write_sessions
 
-    library = action_of(action)
+    library = action_option(action)
     model = None if model_path is None else read_usable_model(model_path).model
     name = library.action if library else (model.action if model else DEFAULT_ACTION)
     experiences, others = simulated_session(
@@ -247,7 +245,9 @@ def extract(
     Example: execmodel extract /data/hsr/2026-12-13/ -o experiences.parquet
     """
     begin(quiet)
-    library = action_of(action)
+    from execmodel.formats.library_file import action_option
+
+    library = action_option(action)
     name = library.action if library else None
     loaded = load_logs(logs, profile, salvage, execution(jobs, scheduler), name)
     row_output(output, loaded.files, as_json, force=force, kind="experiences")
@@ -276,7 +276,9 @@ def learn(
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
     begin(quiet)
-    chosen = action_of(action)
+    from execmodel.formats.library_file import action_option
+
+    chosen = action_option(action)
     loaded = load_logs(logs, profile, salvage, action=chosen.action if chosen else None)
     target(output, "model", loaded.files, force)
     from execmodel.core.workflows import learn as learn_model
@@ -319,20 +321,20 @@ def diagnose(
     Example: execmodel diagnose experiences.parquet -m model.json -o diagnoses.parquet
     """
     begin(quiet)
-    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where)
     row_output(output, [*loaded.files, model_path], as_json, plot, force)
-    options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
+    from execmodel.core.workflows import SearchOptions
     from execmodel.core.workflows import diagnose as diagnose_logs
     from execmodel.formats.profile import chosen_profile
     from execmodel.formats.results import write_diagnosis_outputs
 
+    options = SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     model = model_file.model
     found = diagnose_logs(model, loaded.experiences, options, seed, where)
     report.show(terminal_report.left_out(found.left_out, model.action))
     frame = chosen_profile(profile).frame
-    rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame, links)
+    rows = write_diagnosis_outputs(output, plot, found, model_file, seed, frame, foxglove_base)
     report.show(terminal_report.diagnosed(found, rows, model.library, output))
     emit_json(as_json, summaries.diagnosed(found, rows, model.library, output, loaded.skipped))
 
@@ -364,7 +366,6 @@ def correct(
     Example: execmodel correct experiences.parquet -m model.json -o corrections.parquet
     """
     begin(quiet)
-    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     model_file, loaded = model_and_logs(model_path, logs, profile, salvage, where, usable=True)
     inputs = [*loaded.files, model_path, diagnoses_path]
@@ -378,7 +379,7 @@ def correct(
     given = diagnoses_file_reader(diagnoses_path, model_file, force)
     done = correct_logs(model, loaded.experiences, correction, seed, given, alpha, where)
     report.show(terminal_report.left_out(done.left_out, model.action))
-    write_correction_outputs(output, plot, done, chosen_profile(profile).frame, links)
+    write_correction_outputs(output, plot, done, chosen_profile(profile).frame, foxglove_base)
     report.show(terminal_report.corrected(done, output))
     emit_json(as_json, summaries.corrected(done, output, loaded.skipped))
 
@@ -432,7 +433,9 @@ def sweep(
     from execmodel.formats.results import write_sweep
 
     chosen = parse_values(values)
-    options = search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
+    from execmodel.core.workflows import SearchOptions
+
+    options = SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
     swept = sweep_logs(
         model_file.model, loaded.experiences, options, parameter, chosen, repeats, seed, execution()
     )
@@ -481,10 +484,11 @@ def tune(
     inputs = [*loaded.files, model_path]
     target(output, "model", inputs, force)
     settings = TuneSettings(objective, min_precision, folds, per_parameter)
-    options = search_options(runs, None, samples, 1.0, expansion, max_expansions)
+    from execmodel.core.workflows import SearchOptions
     from execmodel.core.workflows import tune as tune_search
     from execmodel.formats.results import write_tuned_model
 
+    options = SearchOptions(runs, None, samples, 1.0, expansion, max_expansions)
     tuning = (settings.min_precision, settings.folds, settings.per_parameter)
     data, tuned, model = tune_search(
         model_file.model, loaded.experiences, options, seed, *tuning, execution()
@@ -628,10 +632,11 @@ def run(
     begin(quiet)
     if model_path is not None and preconditions is not None:
         raise InputError(None, "--model and --preconditions: give one (a model has its own)")
-    links = foxglove_base_of(foxglove_base)
     where = execution(jobs, scheduler)
     loaded = load_logs(logs, profile, salvage, where)
-    night = _Night(preconditions, model_path, seed, force, profile, where, links, verify_against)
+    night = _Night(
+        preconditions, model_path, seed, force, profile, where, foxglove_base, verify_against
+    )
     actions = sorted(set(loaded.experiences.action.tolist()))
     if model_path is not None or len(actions) < 2:
         targets = night.checked(output_dir, loaded, plot)
@@ -733,11 +738,10 @@ def report_command(
     Example: execmodel report nightly/diagnoses.parquet nightly/corrections.parquet -o report.html
     """
     begin(quiet)
-    links = foxglove_base_of(foxglove_base)
     from execmodel.formats.html_report import results_page, write_page
 
     target(output, "report", [diagnoses, corrections], force)
-    write_page(output, results_page(diagnoses, corrections, seed, links))
+    write_page(output, results_page(diagnoses, corrections, seed, foxglove_base))
     report.show([f"Wrote {output}"])
 
 

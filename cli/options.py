@@ -88,11 +88,21 @@ PlotOption = Annotated[
     Path | None,
     typer.Option(metavar="FIG.png", help="Also draw the failures around the handle box (PNG)."),
 ]
+
+
+def _foxglove_base(text: str | None) -> str | None:
+    """Checked as it is parsed, before any work: an http(s) URL (formats.foxglove)."""
+    from execmodel.formats.foxglove import check_base
+
+    return check_base(text)
+
+
 FoxgloveOption = Annotated[
     str | None,
     typer.Option(
         "--foxglove-base",
         metavar="URL",
+        callback=_foxglove_base,
         help="Where the recordings are served (https://...): each row gets a foxglove_url "
         "that opens its recording in Foxglove at the attempt's time.",
     ),

@@ -16,8 +16,6 @@ from . import report
 
 if TYPE_CHECKING:  # imported where used: a command that fails on its input imports none
     from execmodel.core.execution import Execution
-    from execmodel.core.relations import RelationLibrary
-    from execmodel.core.workflows import SearchOptions
     from execmodel.formats.logs import LogsRead
     from execmodel.formats.model_file import ModelFile
 
@@ -32,13 +30,6 @@ def execution(jobs: int = 1, scheduler: str | None = None) -> Execution:
     from execmodel.core.execution import Execution, Workers
 
     return Execution(Workers(jobs=jobs, scheduler=scheduler), report.progress)
-
-
-def action_of(text: str | None) -> RelationLibrary | None:
-    """``--action``: a built-in library or a TOML one (None when not given)."""
-    from execmodel.formats.library_file import action_option
-
-    return action_option(text)
 
 
 def load_logs(
@@ -127,21 +118,7 @@ def counts_sources(model_file: ModelFile | None) -> Callable[[Sequence[str]], bo
     return lambda sources: learned_from(model_file, [Path(s) for s in sources])
 
 
-def search_options(runs, alpha, samples, sigma_ratio, expansion, max_expansions) -> SearchOptions:
-    """``diagnose``'s search options as given (None: the model's tuned value, else the paper's)."""
-    from execmodel.core.workflows import SearchOptions
-
-    return SearchOptions(runs, alpha, samples, sigma_ratio, expansion, max_expansions)
-
-
 def emit_json(enabled: bool, summary: dict) -> None:
     """``--json``: the summary on stdout, one line, keys sorted."""
     if enabled:
         sys.stdout.write(json.dumps(summary, sort_keys=True) + "\n")
-
-
-def foxglove_base_of(text: str | None) -> str | None:
-    """``--foxglove-base``: checked before any work (an http(s) URL), or None."""
-    from execmodel.formats.foxglove import check_base
-
-    return check_base(text)
