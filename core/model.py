@@ -9,7 +9,7 @@ import numpy as np
 
 from .actions import action_library
 from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
-from .relations import RelationLibrary
+from .relations import RelationLibrary, allowed_extent
 from .success_model import (
     AnySuccessModel,
     SparseSuccessModel,
@@ -98,17 +98,32 @@ class ExecutionModel:
         raise KeyError(f"the model has no preconditions for mode {mode!r} (it has {known})")
 
 
-def sigma_anchor(library, half_sizes: np.ndarray | None = None) -> tuple[float, ...]:
-    """Σ anchor per parameter, in its unit: a position's is 10% of the mean box size along its
-    axis over the data (metres), an angle's or a scalar's the one its library declares
-    (``Parameter.sigma_anchor``; none declared is a ValueError naming the parameter).
+def sigma_anchor(
+    library, half_sizes: np.ndarray | None = None, extents: np.ndarray | None = None
+) -> tuple[float, ...]:
+    """Σ anchor per parameter, in its unit: a position's is 10% of the mean over the data of
+    the extent its relations work at (metres), an angle's or a scalar's the one its library
+    declares (``Parameter.sigma_anchor``; none declared is a ValueError naming the parameter).
 
-    ``half_sizes`` is ``(N, P)``: half the box size along each parameter's axis.
+    A position's extent in a row is the box's size along its axis (the paper's anchor) or,
+    where the row's preconditions confine the position to a narrower band than the box, that
+    band's width (``extents``, :func:`precondition_extents`). A handle is thinner than the 5 cm
+    reach band in front of it, so its anchor is the box's; an object 10 cm deep is not, and a
+    search that starts at a tenth of its depth along x crosses the reach band's ends from most
+    of the attempts inside it on its first round, blaming them for failures of y, z or the yaw.
+
+    ``half_sizes`` is ``(N, P)``: half the box size along each parameter's axis; ``extents``
+    ``(N, P)`` or None (the boxes alone), ``inf`` where nothing confines a position.
     ``sigma_anchor(half_sizes)`` alone treats every column as a position.
     """
     if half_sizes is None:  # the columns of a position-only library
         library, half_sizes = None, library
     sizes = 2.0 * np.asarray(half_sizes, dtype=float)
+    if extents is not None:
+        # Only a band narrower than the box counts, so the anchor of a position that nothing
+        # confines more tightly stays the paper's, bit for bit.
+        extents = np.asarray(extents, dtype=float)
+        sizes = np.where((extents > 0) & (extents < sizes), extents, sizes)
     from_boxes = SIGMA_ANCHOR_FRACTION * sizes.mean(axis=0)
     if library is None or library.positions_only:
         return tuple(float(v) for v in from_boxes)
@@ -123,6 +138,39 @@ def sigma_anchor(library, half_sizes: np.ndarray | None = None) -> tuple[float, 
         else:
             anchors.append(float(parameter.sigma_anchor))
     return tuple(anchors)
+
+
+def precondition_extents(
+    library: RelationLibrary,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    preconditions: Mapping[str, PreconditionSet],
+    modes: Sequence[str],
+) -> np.ndarray:
+    """``(N, P)`` the width of the band each row's preconditions (those of its mode) leave
+    each position, metres (:func:`.relations.allowed_extent`); ``inf`` where nothing bounds it
+    on both sides, in a mode without preconditions, and for the other kinds."""
+    half_sizes = np.asarray(half_sizes, dtype=float)
+    extents = np.full(half_sizes.shape, np.inf)
+    modes = np.asarray(list(modes), dtype=object)
+    for mode in dict.fromkeys(modes.tolist()):
+        if mode not in preconditions:
+            continue
+        rows = np.flatnonzero(modes == mode)
+        required, expected = preconditions[mode].masks(library)
+        shape = (len(rows), len(required))
+        for p, parameter in enumerate(library.parameters):
+            if parameter.kind != "position":
+                continue
+            extents[rows, p] = allowed_extent(
+                library,
+                p,
+                half_sizes[rows],
+                thresholds,
+                np.broadcast_to(required, shape),
+                np.broadcast_to(expected, shape),
+            )
+    return extents
 
 
 def success_scales(library: RelationLibrary, anchors: Sequence[float]) -> tuple[float, ...] | None:
@@ -183,10 +231,11 @@ def learn_model(
         raise ValueError(f"every box has zero size along {axes}: Σ anchor would be 0")
     values = library.thresholds(thresholds)
     params = library.wrap_angles(params)
-    anchors = sigma_anchor(library, half_sizes)
     if preconditions is None:
         relation_values = library.evaluate(params, half_sizes, values)
         preconditions = learn_preconditions(library, relation_values, success, modes)
+    extents = precondition_extents(library, half_sizes, values, preconditions, modes)
+    anchors = sigma_anchor(library, half_sizes, extents)
     return ExecutionModel(
         action=library.action,
         thresholds=values,

@@ -811,3 +811,20 @@ def axis_segments(
         values = library.evaluate(points, half_sizes, thresholds)
         violations[:, s] = mask & (values != expected)
     return AxisSegments(edges=edges, violations=violations)
+
+
+def allowed_extent(
+    library: RelationLibrary,
+    parameter: int,
+    half_sizes: np.ndarray,
+    thresholds: Mapping[str, float],
+    required: np.ndarray,
+    expected: np.ndarray,
+) -> np.ndarray:
+    """``(N,)`` the length of the set where the preconditions on ``parameter`` hold, per row,
+    in its unit: the sum of its inside segments (:func:`axis_segments`); ``inf`` where the set
+    is unbounded, 0 where it is empty. Arguments as :func:`axis_segments`."""
+    segments = axis_segments(library, parameter, half_sizes, thresholds, required, expected)
+    with np.errstate(invalid="ignore"):  # inf - inf of a line without cuts, never inside alone
+        lengths = np.diff(segments.edges, axis=1)
+    return np.where(segments.inside, lengths, 0.0).sum(axis=1)
