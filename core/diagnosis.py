@@ -27,9 +27,12 @@ run:
 2. per parameter, the number N_φ of outside coordinates in that round is drawn from
    Binomial(k_max, P(outside)), jointly conditioned on at least one N_φ > 0, and split over the
    outside segments (multinomial);
-3. when all of a parameter's outside coordinates fall in segments that violate the same relations,
-   no conflict can arise: D gains those relations and X_φ is the smallest-magnitude update of the
-   N_φ coordinates, drawn directly as an order statistic of the truncated normal;
+3. when no two relations that a parameter's occupied segments violate, both diagnosed true, share a
+   disjoint group, no conflict can arise whatever the order of the coordinates: D gains every
+   relation those segments violate and X_φ is the smallest-magnitude update of the N_φ
+   coordinates, the nearest of each segment's drawn directly as an order statistic of its
+   truncated normal (an angle a quarter turn off, whose samples fall on both sides of the
+   perpendicular band's edge, is one of these);
 4. otherwise the coordinates are drawn in a random order (a truncated normal per segment) and D
    and X are updated sample by sample exactly as Algorithm 1 does. If D ends empty, the search
    continues from the next round.
@@ -611,20 +614,13 @@ def _split_over_segments(
     return per_segment
 
 
-def _pattern_codes(violations: np.ndarray) -> np.ndarray:
-    """Integer code of each segment's violated-relation set, ``(..., S)``, from
-    ``(..., S, n_rel)`` bool."""
-    weights = 1 << np.arange(violations.shape[-1], dtype=np.int64)
-    return violations.astype(np.int64) @ weights
-
-
 @dataclass(frozen=True)
 class _Rounds:
     """What every search round of every failure of a chunk looks like, computed once.
 
     Per parameter p: ``segments[p]`` (its line cut where its relations change), ``masses[p]``
-    ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside),
-    ``codes[p]`` ``(N, S)`` the violation pattern of each segment. ``log_inside`` ``(F,
+    ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside).
+    ``log_inside`` ``(F,
     n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(N, n_rounds)``:
     log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(N, n_rounds, P)``:
     the sum of ``log_inside`` over parameters p and after.
@@ -633,7 +629,6 @@ class _Rounds:
     sigma: np.ndarray  # (n_rounds, P) Σ of each round
     segments: list
     masses: list
-    codes: list
     log_inside: np.ndarray
     log_round_ok: np.ndarray
     log_inside_from: np.ndarray
@@ -642,7 +637,7 @@ class _Rounds:
 def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
     n_failures, n_params = batch.params.shape
     sigma_rounds = search.sigma_per_round()
-    segments, masses, codes = [], [], []
+    segments, masses = [], []
     log_inside = np.zeros((n_failures, len(sigma_rounds), n_params))
     periods = batch.library.periods
     for p in range(n_params):
@@ -664,12 +659,10 @@ def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
             )
         segments.append(seg)
         masses.append(np.where(inside, 0.0, mass))  # only outside segments are ever drawn
-        codes.append(_pattern_codes(seg.violations))
     return _Rounds(
         sigma=sigma_rounds,
         segments=segments,
         masses=masses,
-        codes=codes,
         log_inside=log_inside,
         log_round_ok=search.samples * log_inside.sum(axis=2),
         log_inside_from=np.cumsum(log_inside[:, :, ::-1], axis=2)[:, :, ::-1],
@@ -749,9 +742,10 @@ def _draw_round(
     """Steps 2 to 4 for runs of failures ``f`` in their productive ``rounds``: D and X.
 
     2. The number of outside coordinates per parameter, split over the outside segments.
-    3. One violation pattern on a parameter: no conflict is possible, X_φ is the nearest of
-       the coordinates (an order statistic of the truncated normal).
-    4. Several patterns: the coordinates in a random order, replayed for the exact updates.
+    3. No two relations the occupied segments violate can clash in a disjoint group: D gains
+       them all, X_φ is the nearest of the coordinates (an order statistic of the truncated
+       normal per segment).
+    4. A clash is possible: the coordinates in a random order, replayed for the exact updates.
     """
     params, n_params = batch.params, batch.params.shape[1]
     counts = _draw_outside_counts(
@@ -763,6 +757,7 @@ def _draw_round(
     )
     d_set = np.zeros((len(f), len(batch.library.relations)), dtype=bool)
     x_set = np.full((len(f), n_params), np.nan)
+    groups = batch.library.group_matrix().astype(np.int8)
     sequences = []  # (run, segment, parameter) of coordinates that need step 4
     for p in range(n_params):
         with_p = np.flatnonzero(counts[:, p] > 0)
@@ -775,19 +770,21 @@ def _draw_round(
         underflowed = weights.sum(axis=1, keepdims=True) == 0
         weights = np.where(underflowed, ~segments.inside[fp], weights)
         per_segment = _split_over_segments(counts[with_p, p], weights, pool, fp)
-        code = rounds_of.codes[p][fp]
         occupied = per_segment > 0
-        lowest = np.where(occupied, code, np.iinfo(np.int64).max).min(axis=1)
-        single = lowest == np.where(occupied, code, -1).max(axis=1)
+        # D gains every relation its occupied segments violate unless two of them, both
+        # diagnosed true, share a disjoint group: only then can the order matter.
+        union = np.any(occupied[:, :, None] & segments.violations[fp], axis=1)
+        true_union = (union & ~batch.expected[fp]).astype(np.int8)
+        order_free = ~np.any(true_union @ groups.T >= 2, axis=1)
 
-        rows = with_p[single]  # 3.
+        rows = with_p[order_free]  # 3.
         if len(rows):
-            occ = occupied[single]
+            occ = occupied[order_free]
             r_idx, s_idx = np.nonzero(occ)
             fr = f[rows][r_idx]
             sigma = rounds_of.sigma[rounds[rows][r_idx], p]
             edges = segments.edges[fr]
-            count = per_segment[single][r_idx, s_idx]
+            count = per_segment[order_free][r_idx, s_idx]
             period = batch.library.parameters[p].period
             if period is None:
                 lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
@@ -801,11 +798,11 @@ def _draw_round(
             best[r_idx, s_idx] = nearest
             pick = np.argmin(np.abs(best), axis=1)
             x_set[rows, p] = best[np.arange(len(rows)), pick]
-            d_set[rows] |= segments.violations[f[rows], pick]
-        rows = with_p[~single]  # 4.
+            d_set[rows] |= union[order_free]
+        rows = with_p[~order_free]  # 4.
         if len(rows):
-            r_idx, s_idx = np.nonzero(per_segment[~single])
-            reps = per_segment[~single][r_idx, s_idx]
+            r_idx, s_idx = np.nonzero(per_segment[~order_free])
+            reps = per_segment[~order_free][r_idx, s_idx]
             sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
     if sequences:
         _replay_sequences(batch, rounds_of, sequences, f, rounds, d_set, x_set, pool)
