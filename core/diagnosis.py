@@ -219,6 +219,20 @@ _WRAP_SIGMAS = 8.0
 _BISECTIONS = 64
 
 
+def _copies_reach(sigma: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(uniform, reach)``, elementwise for ``sigma``: whether the wrapped normal is taken as
+    uniform, and else the largest |k| of the normal's copies (shifted by k periods) summed.
+
+    A point of the window and the centre are less than a period apart, so copy k is at least
+    (|k| - 1) periods from every point: the copies up to floor(8 Σ / period) + 1 hold all
+    the mass within 8 Σ of the centre, those beyond (a period farther than the nearest copy,
+    e^-650 of its mass at Σ = 5° on a half turn) are left out.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    uniform = sigma > period
+    return uniform, np.where(uniform, 0.0, np.floor(_WRAP_SIGMAS * sigma / period) + 1.0)
+
+
 def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
     """Mass of ``[lo, hi]`` (in the window, lo <= hi) under the normal N(centre, sigma²)
     wrapped onto the circle of ``period``: elementwise, broadcast.
@@ -230,8 +244,7 @@ def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     total = np.zeros(lo.shape)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -257,8 +270,7 @@ def _wrapped_segment_masses(
     """
     sigma = np.asarray(sigma, dtype=float)
     centre = np.asarray(centre, dtype=float)
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     n, n_edges = edges.shape
     total = np.zeros((n, len(sigma), n_edges - 1))
@@ -311,8 +323,7 @@ def _all_copies(lo, hi, centre, sigma, period: float):
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     total = np.zeros(lo.shape)
     best = np.full(lo.shape, -1.0)

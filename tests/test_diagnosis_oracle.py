@@ -316,7 +316,13 @@ SCENARIOS: dict[str, Scenario] = {
     "conflict_z": Scenario(x=(CENTRED_X, 0.0, 0.0), sigma=(0.003, 0.012, 0.02)),
     "conflict_z_near_front": Scenario(x=(FRONT - 0.005, 0.0, 0.0), sigma=(0.003, 0.012, 0.02)),
     "conflict_y": Scenario(x=(CENTRED_X, 0.0, 0.0), sigma=(0.003, 0.1, 0.002)),
-    # 6. Small k_max: order effects and round skipping.
+    # 6. A handle 16 cm high, the gripper 6.5 cm above its centre (centered_along_z already
+    #    violated): some rounds also reach above its top. Two patterns on one side of z whose
+    #    relations cannot clash, drawn without a replay.
+    "tall_off_centre": Scenario(
+        x=(CENTRED_X, 0.0, 0.065), half=(0.015, 0.06, 0.08), sigma=(0.003, 0.012, 0.005)
+    ),
+    # 7. Small k_max: order effects and round skipping.
     "conflict_y_k2": Scenario(x=(CENTRED_X, 0.0, 0.0), sigma=(0.003, 0.1, 0.002), samples=2),
     "near_edges_k1": Scenario(
         x=(FRONT - 0.005, HALF[1] - 0.01, HALF[2] - 0.002), samples=1, runs=2000
@@ -648,6 +654,9 @@ def test_scenario_expectations(source: str) -> None:
     assert not (z.found[:, column("above")] & z.found[:, column("below")]).any()
     neither = 1 - z.found[:, [column("above"), column("below")]].any(axis=1).mean()
     assert 0.2 < neither < 0.5
+    tall = runs("tall_off_centre")
+    assert tall.found[:, column("centered_along_z")].all() and not tall.exhausted.any()
+    assert 0.1 < tall.found[:, column("above")].mean() < 0.5
     # Conflicts on y can empty D: the search continues with the next round.
     assert 0.2 < (runs("conflict_y").expansions > 0).mean() < 0.5
     assert (runs("conflict_y_k2").expansions > 0).mean() > 0.2

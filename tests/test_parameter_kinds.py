@@ -316,7 +316,7 @@ def plain_yaw_runs(batch, sigma, k_max, runs, rng) -> tuple[np.ndarray, np.ndarr
     [
         (0.15, {"parallel_along_z": True}, 0.05),
         (-HALF_PI + 0.02, {"perpendicular_along_z": True}, 0.1),  # both sides, across ±π/2
-        (1.45, {"perpendicular_along_z": True, "parallel_along_z": False}, 0.6),  # step 4
+        (1.45, {"perpendicular_along_z": True, "parallel_along_z": False}, 0.6),  # two patterns
     ],
 )
 def test_the_fast_diagnosis_of_a_yaw_matches_a_plain_algorithm_1(yaw, required, sigma) -> None:
