@@ -18,7 +18,8 @@ from .success_model import (
     fit_work,
 )
 
-#: Σ anchor: this fraction of the mean detected box size, per axis (the paper's 10%).
+#: Σ anchor: this fraction of the mean detected box size, per axis (the paper's 10%), or of the
+#: band the preconditions leave a position where it is narrower than the box.
 SIGMA_ANCHOR_FRACTION = 0.1
 
 

@@ -123,7 +123,8 @@ class Parameter:
     sigma_anchor : float or None
         an angle's or a scalar's Σ anchor, in its unit (5° for a yaw, 0.1 s for a duration): the
         initial standard deviation of the diagnosis search and the scale F measures it in. None
-        for a position, whose anchor is 10% of the mean box size along its axis.
+        for a position, whose anchor is 10% of the mean box size along its axis, or of the
+        band the preconditions leave it where that is narrower (:func:`.model.sigma_anchor`).
     """
 
     name: str

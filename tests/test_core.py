@@ -319,8 +319,12 @@ def test_learn_and_retrain_model() -> None:
     success = params[:, 0] > -0.045
     model = learn_model(HANDLE_GRASP, params, half, success, [""] * 40)
     assert model.preconditions[""].values["in_front_of_x"] is True
-    assert model.sigma_anchor == pytest.approx(sigma_anchor(half))
-    assert model.sigma_anchor == pytest.approx(SIGMA)
+    # Every success is within eps of the centre along y: centered_along_y is learned, and the
+    # 10 cm band it leaves y, narrower than the 12 cm handle, anchors Σ_y; x and z keep 10% of
+    # the box (a 5 cm reach band, a 2 cm high handle).
+    assert model.preconditions[""].values["centered_along_y"] is True
+    assert model.sigma_anchor == pytest.approx((SIGMA[0], 0.01, SIGMA[2]))
+    assert sigma_anchor(half) == pytest.approx(SIGMA)
     new = retrain_model(model, params[~success][:3], params[success][:2])
     # The three failures are already in the training set: only the two corrections are added.
     assert len(new.success_model.train_success) == 40 + 2
