@@ -225,8 +225,8 @@ def _copies_reach(sigma: np.ndarray, period: float) -> tuple[np.ndarray, np.ndar
 
     A point of the window and the centre are less than a period apart, so copy k is at least
     (|k| - 1) periods from every point: the copies up to floor(8 Σ / period) + 1 hold all
-    the mass within 8 Σ of the centre, those beyond (a period farther than the nearest copy,
-    e^-650 of its mass at Σ = 5° on a half turn) are left out.
+    the mass within 8 Σ of the centre; those beyond, a period or more from every point of the
+    window (a mass under e^-640 at Σ = 5° on a half turn), are left out.
     """
     sigma = np.asarray(sigma, dtype=float)
     uniform = sigma > period
@@ -631,10 +631,10 @@ class _Rounds:
 
     Per parameter p: ``segments[p]`` (its line cut where its relations change), ``masses[p]``
     ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside).
-    ``log_inside`` ``(F,
-    n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(N, n_rounds)``:
-    log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(N, n_rounds, P)``:
-    the sum of ``log_inside`` over parameters p and after.
+    ``log_inside`` ``(F, n_rounds, P)``: log P(a coordinate falls inside R on p);
+    ``log_round_ok`` ``(N, n_rounds)``: log P(a round of k_max samples violates nothing);
+    ``log_inside_from`` ``(N, n_rounds, P)``: the sum of ``log_inside`` over parameters p and
+    after.
     """
 
     sigma: np.ndarray  # (n_rounds, P) Σ of each round
