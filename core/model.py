@@ -148,17 +148,20 @@ def precondition_extents(
     preconditions: Mapping[str, PreconditionSet],
     modes: Sequence[str],
 ) -> np.ndarray:
-    """``(N, P)`` the width of the band each row's preconditions (those of its mode) leave
-    each position, metres (:func:`.relations.allowed_extent`); ``inf`` where nothing bounds it
-    on both sides, in a mode without preconditions, and for the other kinds."""
+    """``(N, P)`` the width of the band each row's preconditions leave each position, metres
+    (:func:`.relations.allowed_extent`): those of its mode, or of the default mode for a mode
+    without its own, as diagnosis takes them (:meth:`ExecutionModel.preconditions_for`);
+    ``inf`` where nothing bounds it on both sides, where no preconditions apply, and for the
+    other kinds."""
     half_sizes = np.asarray(half_sizes, dtype=float)
     extents = np.full(half_sizes.shape, np.inf)
     modes = np.asarray(list(modes), dtype=object)
     for mode in dict.fromkeys(modes.tolist()):
-        if mode not in preconditions:
+        chosen = preconditions.get(mode, preconditions.get(DEFAULT_MODE))
+        if chosen is None:
             continue
         rows = np.flatnonzero(modes == mode)
-        required, expected = preconditions[mode].masks(library)
+        required, expected = chosen.masks(library)
         shape = (len(rows), len(required))
         for p, parameter in enumerate(library.parameters):
             if parameter.kind != "position":

@@ -91,3 +91,14 @@ def test_learning_anchors_the_search_on_the_bands_of_the_preconditions() -> None
     assert 0.0049 < model.sigma_anchor[0] <= 0.005  # the 5 cm reach band, or a thinner box
     assert model.sigma_anchor[0] < 0.6 * boxes[0] and model.sigma_anchor[1] == boxes[1]
     assert model.sigma_anchor[2] < boxes[2] and model.sigma_anchor[3] == YAW_SIGMA_ANCHOR
+
+
+def test_a_mode_without_preconditions_of_its_own_takes_the_default_modes_bands() -> None:
+    half = np.tile(OBJECT_HALF, (2, 1))
+    thresholds = GRASP_OBJECT.thresholds()
+    own = precondition_extents(GRASP_OBJECT, half, thresholds, PAPER, ["", ""])
+    fallback = precondition_extents(GRASP_OBJECT, half, thresholds, PAPER, ["left", "right"])
+    np.testing.assert_array_equal(fallback, own)
+    assert own[0] == pytest.approx((0.05, 0.06, 0.1, np.inf))  # y: the box, the yaw: no band
+    none = precondition_extents(GRASP_OBJECT, half, thresholds, {}, ["left", "right"])
+    assert np.isinf(none).all()
