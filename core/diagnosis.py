@@ -27,9 +27,12 @@ run:
 2. per parameter, the number N_φ of outside coordinates in that round is drawn from
    Binomial(k_max, P(outside)), jointly conditioned on at least one N_φ > 0, and split over the
    outside segments (multinomial);
-3. when all of a parameter's outside coordinates fall in segments that violate the same relations,
-   no conflict can arise: D gains those relations and X_φ is the smallest-magnitude update of the
-   N_φ coordinates, drawn directly as an order statistic of the truncated normal;
+3. when no two relations that a parameter's occupied segments violate, both diagnosed true, share a
+   disjoint group, no conflict can arise whatever the order of the coordinates: D gains every
+   relation those segments violate and X_φ is the smallest-magnitude update of the N_φ
+   coordinates, the nearest of each segment's drawn directly as an order statistic of its
+   truncated normal (an angle a quarter turn off, whose samples fall on both sides of the
+   perpendicular band's edge, is one of these);
 4. otherwise the coordinates are drawn in a random order (a truncated normal per segment) and D
    and X are updated sample by sample exactly as Algorithm 1 does. If D ends empty, the search
    continues from the next round.
@@ -216,6 +219,20 @@ _WRAP_SIGMAS = 8.0
 _BISECTIONS = 64
 
 
+def _copies_reach(sigma: np.ndarray, period: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(uniform, reach)``, elementwise for ``sigma``: whether the wrapped normal is taken as
+    uniform, and else the largest |k| of the normal's copies (shifted by k periods) summed.
+
+    A point of the window and the centre are less than a period apart, so copy k is at least
+    (|k| - 1) periods from every point: the copies up to floor(8 Σ / period) + 1 hold all
+    the mass within 8 Σ of the centre; those beyond, a period or more from every point of the
+    window (a mass under e^-640 at Σ = 5° on a half turn), are left out.
+    """
+    sigma = np.asarray(sigma, dtype=float)
+    uniform = sigma > period
+    return uniform, np.where(uniform, 0.0, np.floor(_WRAP_SIGMAS * sigma / period) + 1.0)
+
+
 def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
     """Mass of ``[lo, hi]`` (in the window, lo <= hi) under the normal N(centre, sigma²)
     wrapped onto the circle of ``period``: elementwise, broadcast.
@@ -227,8 +244,7 @@ def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     total = np.zeros(lo.shape)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -254,8 +270,7 @@ def _wrapped_segment_masses(
     """
     sigma = np.asarray(sigma, dtype=float)
     centre = np.asarray(centre, dtype=float)
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     n, n_edges = edges.shape
     total = np.zeros((n, len(sigma), n_edges - 1))
@@ -308,8 +323,7 @@ def _all_copies(lo, hi, centre, sigma, period: float):
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
-    uniform = sigma > period
-    reach = np.where(uniform, 0.0, np.ceil(_WRAP_SIGMAS * sigma / period) + 1.0)
+    uniform, reach = _copies_reach(sigma, period)
     top = int(reach.max(initial=0.0))
     total = np.zeros(lo.shape)
     best = np.full(lo.shape, -1.0)
@@ -611,29 +625,21 @@ def _split_over_segments(
     return per_segment
 
 
-def _pattern_codes(violations: np.ndarray) -> np.ndarray:
-    """Integer code of each segment's violated-relation set, ``(..., S)``, from
-    ``(..., S, n_rel)`` bool."""
-    weights = 1 << np.arange(violations.shape[-1], dtype=np.int64)
-    return violations.astype(np.int64) @ weights
-
-
 @dataclass(frozen=True)
 class _Rounds:
     """What every search round of every failure of a chunk looks like, computed once.
 
     Per parameter p: ``segments[p]`` (its line cut where its relations change), ``masses[p]``
-    ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside),
-    ``codes[p]`` ``(N, S)`` the violation pattern of each segment. ``log_inside`` ``(F,
-    n_rounds, P)``: log P(a coordinate falls inside R on p); ``log_round_ok`` ``(N, n_rounds)``:
-    log P(a round of k_max samples violates nothing); ``log_inside_from`` ``(N, n_rounds, P)``:
-    the sum of ``log_inside`` over parameters p and after.
+    ``(N, n_rounds, S)`` the Gaussian mass of each outside segment in each round (0 inside).
+    ``log_inside`` ``(F, n_rounds, P)``: log P(a coordinate falls inside R on p);
+    ``log_round_ok`` ``(N, n_rounds)``: log P(a round of k_max samples violates nothing);
+    ``log_inside_from`` ``(N, n_rounds, P)``: the sum of ``log_inside`` over parameters p and
+    after.
     """
 
     sigma: np.ndarray  # (n_rounds, P) Σ of each round
     segments: list
     masses: list
-    codes: list
     log_inside: np.ndarray
     log_round_ok: np.ndarray
     log_inside_from: np.ndarray
@@ -642,7 +648,7 @@ class _Rounds:
 def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
     n_failures, n_params = batch.params.shape
     sigma_rounds = search.sigma_per_round()
-    segments, masses, codes = [], [], []
+    segments, masses = [], []
     log_inside = np.zeros((n_failures, len(sigma_rounds), n_params))
     periods = batch.library.periods
     for p in range(n_params):
@@ -664,12 +670,10 @@ def _rounds(batch: FailureBatch, search: SearchParams) -> _Rounds:
             )
         segments.append(seg)
         masses.append(np.where(inside, 0.0, mass))  # only outside segments are ever drawn
-        codes.append(_pattern_codes(seg.violations))
     return _Rounds(
         sigma=sigma_rounds,
         segments=segments,
         masses=masses,
-        codes=codes,
         log_inside=log_inside,
         log_round_ok=search.samples * log_inside.sum(axis=2),
         log_inside_from=np.cumsum(log_inside[:, :, ::-1], axis=2)[:, :, ::-1],
@@ -749,9 +753,10 @@ def _draw_round(
     """Steps 2 to 4 for runs of failures ``f`` in their productive ``rounds``: D and X.
 
     2. The number of outside coordinates per parameter, split over the outside segments.
-    3. One violation pattern on a parameter: no conflict is possible, X_φ is the nearest of
-       the coordinates (an order statistic of the truncated normal).
-    4. Several patterns: the coordinates in a random order, replayed for the exact updates.
+    3. No two relations the occupied segments violate can clash in a disjoint group: D gains
+       them all, X_φ is the nearest of the coordinates (an order statistic of the truncated
+       normal per segment).
+    4. A clash is possible: the coordinates in a random order, replayed for the exact updates.
     """
     params, n_params = batch.params, batch.params.shape[1]
     counts = _draw_outside_counts(
@@ -763,6 +768,7 @@ def _draw_round(
     )
     d_set = np.zeros((len(f), len(batch.library.relations)), dtype=bool)
     x_set = np.full((len(f), n_params), np.nan)
+    groups = batch.library.group_matrix().astype(np.int8)
     sequences = []  # (run, segment, parameter) of coordinates that need step 4
     for p in range(n_params):
         with_p = np.flatnonzero(counts[:, p] > 0)
@@ -775,19 +781,21 @@ def _draw_round(
         underflowed = weights.sum(axis=1, keepdims=True) == 0
         weights = np.where(underflowed, ~segments.inside[fp], weights)
         per_segment = _split_over_segments(counts[with_p, p], weights, pool, fp)
-        code = rounds_of.codes[p][fp]
         occupied = per_segment > 0
-        lowest = np.where(occupied, code, np.iinfo(np.int64).max).min(axis=1)
-        single = lowest == np.where(occupied, code, -1).max(axis=1)
+        # D gains every relation its occupied segments violate unless two of them, both
+        # diagnosed true, share a disjoint group: only then can the order matter.
+        union = np.any(occupied[:, :, None] & segments.violations[fp], axis=1)
+        true_union = (union & ~batch.expected[fp]).astype(np.int8)
+        order_free = ~np.any(true_union @ groups.T >= 2, axis=1)
 
-        rows = with_p[single]  # 3.
+        rows = with_p[order_free]  # 3.
         if len(rows):
-            occ = occupied[single]
+            occ = occupied[order_free]
             r_idx, s_idx = np.nonzero(occ)
             fr = f[rows][r_idx]
             sigma = rounds_of.sigma[rounds[rows][r_idx], p]
             edges = segments.edges[fr]
-            count = per_segment[single][r_idx, s_idx]
+            count = per_segment[order_free][r_idx, s_idx]
             period = batch.library.parameters[p].period
             if period is None:
                 lo = (edges[np.arange(len(fr)), s_idx] - params[fr, p]) / sigma
@@ -801,11 +809,11 @@ def _draw_round(
             best[r_idx, s_idx] = nearest
             pick = np.argmin(np.abs(best), axis=1)
             x_set[rows, p] = best[np.arange(len(rows)), pick]
-            d_set[rows] |= segments.violations[f[rows], pick]
-        rows = with_p[~single]  # 4.
+            d_set[rows] |= union[order_free]
+        rows = with_p[~order_free]  # 4.
         if len(rows):
-            r_idx, s_idx = np.nonzero(per_segment[~single])
-            reps = per_segment[~single][r_idx, s_idx]
+            r_idx, s_idx = np.nonzero(per_segment[~order_free])
+            reps = per_segment[~order_free][r_idx, s_idx]
             sequences.append((np.repeat(rows[r_idx], reps), np.repeat(s_idx, reps), p))
     if sequences:
         _replay_sequences(batch, rounds_of, sequences, f, rounds, d_set, x_set, pool)
