@@ -1,17 +1,23 @@
-"""Session-wide set-up: slow inputs are made in the background while other tests run.
+"""Session-wide set-up: slow inputs are made once per run, in the background, while tests run.
 
 Some test modules read a folder of recordings that takes seconds to write: ``write_all`` of a
 fixture writer in ``tests/fixtures/`` (independent writers, nothing of ``execmodel``), see
 :data:`WRITERS`. When a module that reads one is collected, the folder is written by a process
-of its own from the start of the session, on the core that the tests, which mostly run one at a
-time, leave idle; the module's fixture takes the finished folder (the ``fixture_files``
-fixture), a copy of its own when another collected module reads it too. The files are those the
-writer's ``write_all`` makes in the test process: ``python tests/fixtures/hsr_fixtures.py DIR``
-is the same call.
+of its own from the start of the session; the module's fixture takes a copy of the finished
+folder (the ``fixture_files`` fixture). The files are those the writer's ``write_all`` makes in
+the test process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call.
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
 against (about 10 s of pure Python): ``python tests/test_diagnosis_oracle.py OUT.npz`` makes them
-with the module's own seeds, and the module runs last, so that they are ready by then.
+with the module's own seeds, and the module runs after a few slow ones (:data:`FIRST`), so that
+they are ready by then.
+
+The suite runs in parallel (pytest-xdist, ``-n auto --dist loadfile`` in pyproject.toml: each
+module runs whole in one worker, so its module-scoped fixtures are made once). Every worker
+collects every test, so the background work is claimed by whichever worker makes its folder
+first, inside the folder the workers share (the parent of their ``--basetemp``); the others
+wait for the ``returncode`` file that the owner writes when the process ends. A run in one
+process (``-n 0``) does the same in a temporary folder of its own.
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -38,65 +46,140 @@ WRITERS = {
 
 ORACLE_MODULE = "test_diagnosis_oracle.py"
 
-#: Background work by name: its process and its temporary folder (removed at the end).
-_BACKGROUND: dict[str, tuple[subprocess.Popen[str], Path]] = {}
-_FINISHED: list[Path] = []  # the folders of background work already taken
-#: Finished fixture folders by writer: the writer's standard output, the folder, and how many
-#: collected modules are still to take it (the last one is handed the files themselves).
-_WRITTEN: dict[str, tuple[str, Path]] = {}
-_READERS: dict[str, int] = {}
+#: The slowest modules, slowest first (as ``--durations`` summed per module shows), then the
+#: oracle's: they run before the others, so that the workers end on short modules and together;
+#: the oracle module after a few of them, so that its samples, made in the background from the
+#: start, are ready. A new module that takes more than a few seconds goes in this list.
+FIRST = (
+    "test_info.py",
+    "test_containers.py",
+    "test_success_model_scale.py",
+    "test_bad_input_corpus.py",
+    "test_scale.py",
+    ORACLE_MODULE,
+    "test_formats.py",
+    "test_reports.py",
+    "test_robot_bags.py",
+    "test_readme.py",
+    "test_tf_rules.py",
+    "test_subprocess.py",
+)
+
+#: The shared folder's name inside the controller's basetemp, when running under xdist.
+SHARED_NAME = "execmodel-background"
+#: Seconds a worker waits for background work another worker owns before it gives up (the
+#: slowest, the fixture writers, take seconds; this only keeps a broken run from hanging).
+WAIT_SECONDS = 900.0
+
+#: The folder for this run's background work, and whether this process removes it at the end.
+_SHARED: list[tuple[Path, bool]] = []
+#: Background work this process started: its process, and the thread that writes its
+#: ``returncode`` file when it ends.
+_OWNED: dict[str, tuple[subprocess.Popen[bytes], threading.Thread]] = {}
+
+
+def _is_xdist_worker(config: pytest.Config) -> bool:
+    return hasattr(config, "workerinput")
+
+
+def _shared_folder(config: pytest.Config) -> Path:
+    """Where this run's background work lives: shared by all xdist workers, or a temporary
+    folder of this process's own."""
+    if not _SHARED:
+        if _is_xdist_worker(config) and config.option.basetemp:
+            folder = Path(config.option.basetemp).parent / SHARED_NAME
+            folder.mkdir(parents=True, exist_ok=True)
+            _SHARED.append((folder, False))  # the controller removes it
+        else:
+            _SHARED.append((Path(tempfile.mkdtemp(prefix="execmodel-background-")), True))
+    return _SHARED[0][0]
 
 
 def pytest_collection_modifyitems(session: pytest.Session, config, items: list) -> None:
-    """The oracle module last: its samples are being made meanwhile."""
-    items.sort(key=lambda item: Path(str(item.fspath)).name == ORACLE_MODULE)
+    """The modules of :data:`FIRST` first, in its order; the others after them, as collected
+    (xdist hands the modules out in this order: ``--no-loadscope-reorder``)."""
+    rank = {name: k for k, name in enumerate(FIRST)}
+    items.sort(key=lambda item: rank.get(Path(str(item.fspath)).name, len(FIRST)))
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
     collected = {Path(str(item.fspath)).name for item in session.items}
+    if not collected:
+        return  # the xdist controller, which collects nothing itself
+    shared = _shared_folder(session.config)
     if ORACLE_MODULE in collected:
-        _start("oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
+        _start(shared, "oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
     for writer, modules in WRITERS.items():
-        readers = len(collected.intersection(modules))
-        if readers:
-            _READERS[writer] = readers
-            _start(writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
+        if collected.intersection(modules):
+            _start(shared, writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
 
 
-def _start(name: str, script: str, output: Callable[[Path], Path]) -> None:
-    """``python tests/SCRIPT OUTPUT`` in the background, OUTPUT inside a new temporary folder."""
-    folder = Path(tempfile.mkdtemp(prefix=f"execmodel-{name}-"))
-    process = subprocess.Popen(
-        [sys.executable, str(HERE / script), str(output(folder))],
-        cwd=HERE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    _BACKGROUND[name] = (process, folder)
+def _start(shared: Path, name: str, script: str, output: Callable[[Path], Path]) -> None:
+    """``python tests/SCRIPT OUTPUT`` in the background, OUTPUT inside ``shared/name``, unless
+    another worker has already claimed ``name`` (made that folder)."""
+    folder = shared / name
+    try:
+        folder.mkdir()
+    except FileExistsError:
+        return
+    with open(folder / "stdout", "wb") as out, open(folder / "stderr", "wb") as err:
+        process = subprocess.Popen(
+            [sys.executable, str(HERE / script), str(output(folder))],
+            cwd=HERE,
+            stdout=out,
+            stderr=err,
+        )
+    announce = threading.Thread(target=_announce, args=(process, folder), daemon=True)
+    announce.start()
+    _OWNED[name] = (process, announce)
+
+
+def _announce(process: subprocess.Popen[bytes], folder: Path) -> None:
+    """Write the process's exit code into ``folder/returncode`` when it ends (renamed into
+    place, so that a reader never sees half of it)."""
+    code = process.wait()
+    part = folder / "returncode.part"
+    part.write_text(str(code))
+    part.rename(folder / "returncode")
 
 
 def _finished(name: str) -> tuple[str, Path] | None:
-    """Background work ``name`` once done: its standard output and its folder; None when it
-    was not started."""
-    started = _BACKGROUND.pop(name, None)
-    if started is None:
+    """Background work ``name`` once done (by whichever process owns it): its standard output
+    and its folder; None when no process started it."""
+    if not _SHARED:
         return None
-    process, folder = started
-    _FINISHED.append(folder)
-    out, err = process.communicate()
-    assert process.returncode == 0, err
-    return out, folder
+    folder = _SHARED[0][0] / name
+    if not folder.is_dir():
+        return None
+    deadline = time.monotonic() + WAIT_SECONDS
+    while not (folder / "returncode").exists():
+        assert time.monotonic() < deadline, f"background {name} not done in {WAIT_SECONDS} s"
+        time.sleep(0.05)
+    code = int((folder / "returncode").read_text())
+    assert code == 0, (folder / "stderr").read_text()
+    return (folder / "stdout").read_text(), folder
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
-    for process, folder in _BACKGROUND.values():
-        if process.poll() is None:
+    config = session.config
+    for process, announce in _OWNED.values():
+        # A worker waits for the work it started: another worker may still need it. A run of
+        # its own stops work nobody took (a -x failure, or a module not run after all).
+        if not _is_xdist_worker(config) and process.poll() is None:
             process.kill()
-        process.communicate()
-        shutil.rmtree(folder, ignore_errors=True)
-    for folder in _FINISHED:
-        shutil.rmtree(folder, ignore_errors=True)
+        announce.join(WAIT_SECONDS)
+    _OWNED.clear()
+    for folder, own in _SHARED:
+        if own:
+            shutil.rmtree(folder, ignore_errors=True)
+    _SHARED.clear()
+    if not _is_xdist_worker(config):
+        # Under xdist this is the controller, and its basetemp holds the folder its workers
+        # shared (pytest keeps the last few basetemps; the recordings need not stay in them).
+        factory = getattr(config, "_tmp_path_factory", None)
+        basetemp = getattr(factory, "_basetemp", None)
+        if basetemp is not None:
+            shutil.rmtree(Path(basetemp) / SHARED_NAME, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")
@@ -118,25 +201,16 @@ def fixture_files():
 
 
 def _fixture_files(writer, root: Path) -> dict[str, Path]:
-    """``writer.write_all(root).paths``: the folder the background process wrote, moved into
-    ``root`` (empty) for the last module that reads it and copied for the others, or, without
-    one, written here and now."""
+    """``writer.write_all(root).paths``: the folder the background process wrote, copied into
+    ``root`` (empty; the tests may change their copy), or, without one, written here and now."""
     name = writer.__name__.rpartition(".")[2]  # fixtures.hsr_fixtures: hsr_fixtures
-    if name not in _WRITTEN:
-        done = _finished(name)
-        if done is None:
-            return dict(writer.write_all(root).paths)
-        _WRITTEN[name] = done
-    out, folder = _WRITTEN[name]
-    _READERS[name] -= 1
-    last = _READERS[name] <= 0
-    if last:
-        del _WRITTEN[name]  # a module that reads it after all the counted ones writes its own
+    done = _finished(name)
+    if done is None:
+        return dict(writer.write_all(root).paths)
+    out, folder = done
     files = folder / "files"
     for entry in files.iterdir():
-        if last:
-            shutil.move(entry, root / entry.name)
-        elif entry.is_dir():
+        if entry.is_dir():
             shutil.copytree(entry, root / entry.name, symlinks=True)
         else:
             shutil.copy2(entry, root / entry.name, follow_symlinks=False)

@@ -134,13 +134,19 @@ def test_in_a_folder_the_wal_and_shm_are_no_logs(inputs: Inputs) -> None:
     assert "-wal" not in result.stderr and "notes.txt" not in result.stderr, result.stderr
 
 
-def test_the_copy_of_a_wal_bag_lives_while_it_is_read(inputs: Inputs) -> None:
+def test_the_copy_of_a_wal_bag_lives_while_it_is_read(
+    inputs: Inputs, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The database and its log are read from a checkpointed copy in the temporary folder,
     removed when the recording is closed."""
     import tempfile
 
     from execmodel.formats.logs import group_recordings
     from execmodel.formats.recording import read_recording_experiences
+
+    # A temporary folder of this test's own: other tests, run at the same time in other
+    # processes, make copies of their bags in the shared one.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
 
     def copies() -> set[str]:
         return {p.name for p in Path(tempfile.gettempdir()).glob("execmodel-bag-*")}
