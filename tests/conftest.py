@@ -9,7 +9,7 @@ the test process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
 against (about 10 s of pure Python): ``python tests/test_diagnosis_oracle.py OUT.npz`` makes them
-with the module's own seeds, and the module runs after a few slow ones (:data:`FIRST`), so that
+with the module's own seeds, and the module runs after the slow ones (:data:`FIRST`), so that
 they are ready by then.
 
 The suite runs in parallel (pytest-xdist, ``-n auto --dist loadfile`` in pyproject.toml: each
@@ -22,6 +22,7 @@ process (``-n 0``) does the same in a temporary folder of its own.
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -35,6 +36,14 @@ import pytest
 
 HERE = Path(__file__).parent
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # The workers are the parallelism: a worker whose BLAS starts a thread per core as well
+    # oversubscribes the cores, and OpenBLAS's threads spin while they wait for one (the
+    # Gaussian-process tests took three times the CPU). Set before numpy is first imported,
+    # and inherited by the commands the tests run as processes.
+    for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_variable, "1")
+
 #: Fixture writer (a module of tests/fixtures/) -> the test modules that read the folder its
 #: ``write_all`` makes.
 WRITERS = {
@@ -46,23 +55,29 @@ WRITERS = {
 
 ORACLE_MODULE = "test_diagnosis_oracle.py"
 
-#: The slowest modules, slowest first (as ``--durations`` summed per module shows), then the
-#: oracle's: they run before the others, so that the workers end on short modules and together;
-#: the oracle module after a few of them, so that its samples, made in the background from the
-#: start, are ready. A new module that takes more than a few seconds goes in this list.
+#: The slowest modules, slowest first (CPU seconds per module, measured in a parallel run):
+#: they run before the others, so that the workers end on short modules, and together. Two
+#: exceptions: the bad-input corpus, whose pipe cases have a short timeout, once the fixture
+#: writers are done, and the oracle module last of these, so that its samples, made in the
+#: background from the start, are ready. A new module that takes more than a few seconds goes
+#: in here.
 FIRST = (
-    "test_info.py",
     "test_containers.py",
-    "test_success_model_scale.py",
-    "test_bad_input_corpus.py",
-    "test_scale.py",
-    ORACLE_MODULE,
-    "test_formats.py",
-    "test_reports.py",
+    "test_info.py",
     "test_robot_bags.py",
+    "test_success_model_scale.py",
+    "test_scale.py",
+    "test_reports.py",
+    "test_cli.py",
+    "test_workflows.py",
+    "test_bad_input_corpus.py",
+    "test_outcomes.py",
     "test_readme.py",
+    "test_fuzz.py",
     "test_tf_rules.py",
     "test_subprocess.py",
+    "test_killed_writes.py",
+    ORACLE_MODULE,
 )
 
 #: The shared folder's name inside the controller's basetemp, when running under xdist.
