@@ -93,6 +93,15 @@ _SHARED: list[tuple[Path, bool]] = []
 _OWNED: dict[str, tuple[subprocess.Popen[bytes], threading.Thread]] = {}
 
 
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int | None:
+    """``-n auto`` (in addopts) on one named module: no workers. Starting them and collecting
+    in each costs more than a module gains from them; the whole suite gets one per core."""
+    modules = {arg.split("::")[0] for arg in config.args}
+    if len(modules) == 1 and next(iter(modules)).endswith(".py"):
+        return 0
+    return None  # xdist's own count: one worker per core
+
+
 def _is_xdist_worker(config: pytest.Config) -> bool:
     return hasattr(config, "workerinput")
 
