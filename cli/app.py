@@ -18,6 +18,7 @@ import typer
 from execmodel.core.settings import (
     CorrectionParams,
     GateThresholds,
+    LearnSettings,
     SearchParams,
     SimulationSettings,
     SweepSettings,
@@ -265,7 +266,7 @@ def learn(
     preconditions: opt.PreconditionsOption = None,
     profile: opt.ProfileOption = None,
     action: opt.ActionOption = None,
-    kernel: opt.KernelOption = "ard",
+    kernel: opt.KernelOption = LearnSettings.kernel,
     salvage: opt.SalvageFlag = False,
     force: opt.ForceFlag = False,
     quiet: opt.QuietFlag = False,
@@ -276,6 +277,7 @@ def learn(
     Example: execmodel learn experiences.parquet --preconditions paper.toml -o model.json
     """
     begin(quiet)
+    LearnSettings(kernel=kernel)
     from execmodel.formats.library_file import action_option
 
     chosen = action_option(action)
@@ -645,13 +647,7 @@ def run(
     # Logs of several actions: one model per action, each in a folder named after it.
     if plot is not None:
         raise InputError(None, "--plot draws one action's failures: run each action on its own")
-    from dataclasses import replace
-
-    from execmodel.core.workflows import of_action
-
-    logs_of = {
-        a: replace(loaded, experiences=of_action(loaded.experiences, a).rows) for a in actions
-    }
+    logs_of = {action: loaded.of_action(action) for action in actions}
     # Every folder's outputs are checked before any work.
     targets = {a: night.checked(output_dir / a, rows, None) for a, rows in logs_of.items()}
     done = {a: night.run(output_dir / a, rows, targets[a]) for a, rows in logs_of.items()}

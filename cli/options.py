@@ -196,6 +196,8 @@ MethodOption = Annotated[
         metavar="centre|paper",
     ),
 ]
+
+
 KernelOption = Annotated[
     str,
     typer.Option(

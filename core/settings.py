@@ -205,6 +205,19 @@ class TuneSettings(Validated):
     }
 
 
+#: F's kernels (core.success_model): a length scale per parameter and a noise term; the paper's.
+KERNELS = ("ard", "paper")
+
+
+@dataclass(frozen=True)
+class LearnSettings(Validated):
+    """How ``learn`` fits F: its kernel, one of :data:`KERNELS`."""
+
+    kernel: str = "ard"
+
+    constraints: ClassVar[dict] = {"kernel": OneOf(KERNELS)}
+
+
 @dataclass(frozen=True)
 class SimulationSettings(Validated):
     """A simulated session: its number of attempts."""

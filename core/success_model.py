@@ -54,14 +54,15 @@ from functools import cached_property
 
 import numpy as np
 
+from .settings import KERNELS
+
 # scikit-learn and scipy.linalg are imported where a GP is built or evaluated, not at module
 # import: they cost about half a second, and commands that never evaluate F (diagnose) should
 # not pay for them.
 
 #: The kernels F can have (``learn --kernel``): per-parameter length scales and a noise term,
 #: or the published implementation's.
-ARD_KERNEL, PAPER_KERNEL = "ard", "paper"
-KERNELS = (ARD_KERNEL, PAPER_KERNEL)
+ARD_KERNEL, PAPER_KERNEL = KERNELS  # declared with the other settings' bounds
 DEFAULT_KERNEL = ARD_KERNEL
 
 #: The ARD kernel's search ranges. The constant and the noise variance are in squared success

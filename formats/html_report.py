@@ -286,33 +286,26 @@ def _mcap_columns(path: Path, kind: str) -> dict[str, list]:
     from .output_markers import DIAGNOSES_TOPIC, EXPERIENCES_TOPIC
 
     topic = DIAGNOSES_TOPIC if kind == "diagnoses" else EXPERIENCES_TOPIC
-    rows = []
-    for i, (_, data) in enumerate(_read_topic(path, topic)):
-        try:
-            row = json.loads(data)
-        except ValueError:
-            raise InputError(path, f"message {i} on {topic}: not valid JSON") from None
-        if not isinstance(row, dict):
-            raise InputError(path, f"message {i} on {topic}: expected a JSON object")
-        rows.append(row)
-    return _columns_of_rows(rows)
+    messages = enumerate(_read_topic(path, topic))
+    return _columns_of_rows([_object(path, f"message {i} on {topic}", d) for i, (_, d) in messages])
+
+
+def _object(path: Path, where: str, text: str | bytes) -> dict:
+    """One JSON object of a results file; anything else is bad input naming ``where``."""
+    try:
+        row = json.loads(text)
+    except ValueError:
+        raise InputError(path, f"{where}: not valid JSON") from None
+    if not isinstance(row, dict):
+        raise InputError(path, f"{where}: expected a JSON object")
+    return row
 
 
 def _jsonl_columns(path: Path) -> dict[str, list]:
     from .files import read_regular_text
 
-    rows = []
-    for number, line in enumerate(read_regular_text(path).splitlines(), start=1):
-        if not line.strip():
-            continue
-        try:
-            row = json.loads(line)
-        except ValueError:
-            raise InputError(path, f"line {number}: not valid JSON") from None
-        if not isinstance(row, dict):
-            raise InputError(path, f"line {number}: expected a JSON object")
-        rows.append(row)
-    return _columns_of_rows(rows)
+    lines = enumerate(read_regular_text(path).splitlines(), start=1)
+    return _columns_of_rows([_object(path, f"line {n}", line) for n, line in lines if line.strip()])
 
 
 def _csv_columns(path: Path) -> dict[str, list]:

@@ -67,6 +67,14 @@ class LogsRead:
 
         return skipped_attempts(self.reports)
 
+    def of_action(self, action: str) -> LogsRead:
+        """The same logs with the rows of ``action`` alone."""
+        from dataclasses import replace
+
+        from execmodel.core.workflows import of_action
+
+        return replace(self, experiences=of_action(self.experiences, action).rows)
+
     def __iter__(self):
         """Unpacks as ``experiences, files, reports``."""
         return iter((self.experiences, self.files, self.reports))

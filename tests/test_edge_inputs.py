@@ -31,6 +31,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, job, only_json_line, run_all
+from execmodel.formats.times import iso_time
 from fixtures.recording_copies import mcap_start, shifted_mcap, start_stamp
 from mcap.writer import Writer as McapWriter
 
@@ -401,7 +402,8 @@ def test_wrong_value_in_mcap_names_file_topic_and_log_time(runs: Runs, defect: s
     line = runs.error(f"extract_{defect}")
     topic, log_time = runs.errors[defect]
     assert line.startswith("execmodel: error: "), line
-    for part in (f"{defect}.mcap", topic, "log time", str(log_time)):
+    # The time as ISO 8601, as `info` and the tables show it (not raw nanoseconds).
+    for part in (f"{defect}.mcap", topic, f"at {iso_time(log_time)}"):
         assert part in line, (part, line)
     assert not runs.path(f"{defect}.parquet").exists()
 

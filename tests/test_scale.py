@@ -86,7 +86,7 @@ def test_the_nightly_job_with_jobs_2_writes_the_bytes_of_one_process(work: Path)
         result = run(work, *args, "-o", f"night-{jobs}", "--jobs", jobs, "--force")
         assert result.returncode == 0, result.stderr
         outputs[jobs] = {p.name: p.read_bytes() for p in sorted((work / f"night-{jobs}").iterdir())}
-    assert outputs["1"] == outputs["2"] and len(outputs["1"]) == 4
+    assert outputs["1"] == outputs["2"] and len(outputs["1"]) == 5  # with report.html
 
 
 def test_a_days_failures_get_the_same_rows_alone_as_with_the_week(work: Path) -> None:

@@ -239,6 +239,6 @@ def test_learn_refuses_an_unknown_kernel_in_one_line(tmp_path) -> None:
     result = run(tmp_path, "learn", sample, "-o", "model.json", "--kernel", "matern")
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        "execmodel: error: --kernel: kernel must be 'ard' or 'paper', not 'matern'"
+        "execmodel: error: --kernel: kernel must be one of ard, paper"
     ]
     assert not (tmp_path / "model.json").exists()
