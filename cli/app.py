@@ -160,11 +160,11 @@ def sample(
     from execmodel.formats.outputs import write_experiences
 
     handles = read_handles(handles_path)
-    commanded, accepted = propose(model, handles, seed)
-    write_experiences(output, proposal_experiences(handles, commanded, accepted), "proposals")
-    proposals = int(accepted.sum())
-    report.show(terminal_report.sampled(len(handles), proposals, output))
-    emit_json(as_json, summaries.sampled(len(handles), proposals, output))
+    commanded, extra, accepted = propose(model, handles, seed)
+    rows = proposal_experiences(handles, commanded, accepted, extra)
+    write_experiences(output, rows, "proposals")
+    report.show(terminal_report.sampled(len(handles), len(rows), output))
+    emit_json(as_json, summaries.sampled(len(handles), len(rows), output))
 
 
 def predict(

@@ -681,11 +681,42 @@ def _auc(scores: np.ndarray, experiences: Experiences) -> float | None:
     return float(roc_auc_score(labels, np.asarray(scores)[known]))
 
 
-def sample(model: ExecutionModel, handles: Experiences, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``sample``: grasps the model proposes for the handles' detected boxes (their modes), from
-    ``seed``; absolute ``(N, 3)`` and accepted ``(N,)``."""
+def sample(
+    model: ExecutionModel, handles: Experiences, seed: int
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """``sample``: what the model proposes for the handles' detected objects, from ``seed``:
+    the gripper ``(N, 3)``, the action's other columns (an angle's gripper column, a scalar's)
+    and accepted ``(N,)``. The preconditions are those of each handle's mode."""
     rng = np.random.default_rng(seed)
-    return propose_grasps(model, handles.boxes, rng, modes=handles.mode)
+    library = model.library
+    if library.positions_only:
+        commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)
+        return commanded, {}, accepted
+    from .relations import half_sizes_of
+    from .sampling import sample_parameters
+
+    halves = half_sizes_of(handles.boxes)
+    zeros = np.zeros(len(handles))
+    half = np.stack(
+        [halves[:, p.axis] if p.kind == "position" else zeros for p in library.parameters], axis=1
+    )
+    try:
+        modes = library.modes_of(handles).tolist()
+        gripper, extra = library.raw_of(np.zeros((len(handles), library.n_parameters)), handles)
+    except KeyError as error:
+        source = str(handles.source[0]) if len(handles) else None
+        raise DataError(
+            source, f"cannot propose {model.action} parameters: {error.args[0]}"
+        ) from None
+    required, expected = precondition_masks(model, modes)
+    try:
+        proposals = sample_parameters(
+            library, model.success_model, half, model.thresholds, required, expected, rng
+        )
+    except ValueError as error:
+        raise DataError(None, f"cannot sample from the model: {error}") from None
+    gripper, extra = library.raw_of(np.nan_to_num(proposals.params), handles)
+    return gripper, extra, proposals.accepted
 
 
 def propose_grasps(

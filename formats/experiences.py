@@ -533,15 +533,22 @@ def synthetic_experiences(
 
 
 def proposal_experiences(
-    handles: Experiences, commanded: np.ndarray, accepted: np.ndarray
+    handles: Experiences,
+    commanded: np.ndarray,
+    accepted: np.ndarray,
+    extra: Mapping[str, np.ndarray] | None = None,
 ) -> Experiences:
-    """Proposed grasps in the experience schema, outcome unknown, one per accepted handle."""
+    """Proposed grasps in the experience schema, outcome unknown, one per accepted handle;
+    ``extra``: the action's proposed columns besides the gripper (an object grasp's
+    ``gripper_yaw``, a pull's ``distance`` and ``duration``)."""
     rows = handles.take(accepted)
     n = len(rows)
     unknown = np.zeros(n, dtype=bool)
+    proposed = {name: np.asarray(column)[accepted] for name, column in (extra or {}).items()}
     return replace(
         rows,
         gripper=commanded[accepted],
+        extra={**rows.extra, **proposed},
         success=unknown,
         labelled=unknown,
         failure_relations=(None,) * n,

@@ -403,5 +403,12 @@ def read_handles(path: Path, profile: TopicProfile | None = None) -> Experiences
     from .experiences import read_handle_table
 
     if sniff_format(path) == "parquet":
-        return read_handle_table(path)
+        import pyarrow.parquet as pq
+
+        try:
+            detections_alone = "gripper_x" not in pq.read_schema(path).names
+        except (OSError, ValueError):  # not a readable table: the reader says so
+            detections_alone = False
+        if detections_alone:
+            return read_handle_table(path)
     return read_logs([path], profile).experiences

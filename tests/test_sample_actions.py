@@ -1,0 +1,61 @@
+"""`sample` for every action: proposals for object grasps (a yaw) and pulls (a distance and a
+duration) are written in their action's table, and the model's own preconditions hold for each
+of them (read back by `predict`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from inprocess import run
+
+
+def _ok(folder: Path, *args: str):
+    done = run(folder, *args)
+    assert done.returncode == 0, done.stderr
+    return done
+
+
+@pytest.mark.parametrize(
+    ("action", "columns"), [("grasp_object", {"gripper_yaw"}), ("pull", {"distance", "duration"})]
+)
+def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, action, columns):
+    _ok(
+        tmp_path,
+        "simulate",
+        "--action",
+        action,
+        "-o",
+        "s.parquet",
+        "--episodes",
+        "300",
+        "--seed",
+        "4",
+    )
+    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    summary = json.loads(
+        _ok(
+            tmp_path,
+            "sample",
+            "-m",
+            "m.json",
+            "--handles",
+            "s.parquet",
+            "-o",
+            "p.parquet",
+            "--json",
+        ).stdout
+    )
+    assert summary["proposals"] > 0.9 * summary["handles"]
+    table = pq.read_table(tmp_path / "p.parquet")
+    assert columns <= set(table.column_names) and table.num_rows == summary["proposals"]
+    assert set(table["action"].to_pylist()) == {action}
+    assert table["success"].null_count == table.num_rows  # outcome unknown
+    scored = json.loads(
+        _ok(
+            tmp_path, "predict", "p.parquet", "-m", "m.json", "-o", "scores.parquet", "--json"
+        ).stdout
+    )
+    assert scored["preconditions_hold"] == table.num_rows
