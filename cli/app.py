@@ -225,7 +225,7 @@ def evaluate(
     records = read_diagnoses_file(diagnoses_path, library)
     ids = records.episode_id.tolist()
     result = evaluate_logged(loaded.experiences, library, ids, records.relations)
-    report.show(terminal_report.evaluated(result))
+    report.show(terminal_report.evaluated(result, dict(library.cause_phrases)))
     emit_json(as_json, summaries.evaluated(result, loaded.skipped))
 
 

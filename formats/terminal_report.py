@@ -151,7 +151,8 @@ def corrected(done, output: Path) -> Items:
     table = _table(title, "outcome", "failures", right=["failures"])
     table.add_row("corrected from the failed grasp", str(corrections.how.count("local")))
     table.add_row(
-        "corrected from the nearest point of R", str(corrections.how.count("from_violation"))
+        "corrected from the nearest grasp where the preconditions hold",
+        str(corrections.how.count("from_violation")),
     )
     for reason, count in Counter(r for r in corrections.reason if r).most_common():
         table.add_row(f"not corrected: {reason}", str(count))
@@ -184,9 +185,11 @@ def simulated(experiences, episodes: int, outputs: list[Path]) -> Items:
 
 
 def with_layouts(outputs: list[Path]) -> str:
-    """The outputs' names, each MCAP file's Foxglove layout after it."""
-    from .outputs import written_files
+    """The outputs' names, each MCAP file's Foxglove layout after it (``-``: stdout)."""
+    from .outputs import STDOUT, written_files
 
+    if [str(output) for output in outputs] == [STDOUT]:
+        return "the rows to stdout (JSON Lines)"
     return ", ".join(str(f) for output in outputs for f in written_files(output) or [output])
 
 
@@ -197,17 +200,21 @@ def sampled(handles: int, proposals: int, output: Path) -> Items:
 
 def extracted(n: int, output: Path) -> Items:
     """``extract``: the experiences written."""
-    return [f"Extracted {n} experiences. Wrote {output}"]
+    return [f"Extracted {n} experiences. Wrote {with_layouts([output])}"]
 
 
-def evaluated(result: Evaluation) -> Items:
-    """``evaluate``: recall per cause and false positives."""
-    counted = ("failures", "ground truth", "correct", "recall")
-    title = f"Diagnoses against ground truth ({result.failures} failures)"
-    table = _table(title, "cause", *counted, right=counted)
+def evaluated(result: Evaluation, phrases: Mapping[str, str]) -> Items:
+    """``evaluate``: recall per cause and false positives, counted by relation (a failure may
+    have several); each cause by the words ``diagnose`` uses (``phrases``)."""
+    counted = ("failures", "relations in truth", "found", "recall")
+    title = (
+        f"Diagnoses against ground truth ({result.failures} failures), counted by relation: "
+        "a failure may have several"
+    )
+    table = _table(title, "the gripper was", *counted, right=counted)
     for cause, counts in result.by_category.items():
         table.add_row(
-            cause.replace("_", " "),
+            phrases.get(cause, cause.replace("_", " ")),
             str(counts.failures),
             str(counts.ground_truth),
             str(counts.correct),
@@ -332,7 +339,8 @@ def ran(summary: dict, folder: Path, phrases: Mapping[str, str]) -> Items:
         table,
         f"Diagnosed {summary['diagnosed']} of {summary['failures']} failures, corrected "
         f"{summary['corrected']}; the retrained model learned from "
-        f"{summary['training_experiences']} experiences. Wrote {folder}",
+        f"{summary['training_experiences']} experiences. Wrote {folder}"
+        + "".join(f", {o}" for o in summary["outputs"] if o.endswith(".png")),
     ]
     if any(summary["skipped"].values()):
         items.append(f"[yellow]Skipped {skipped_words(summary['skipped'])}")
@@ -349,7 +357,7 @@ def predicted(scores, output: Path) -> Items:
     line = f"Scored {n} experiences; the preconditions hold for {holding}"
     if auc is not None:
         line += f"; AUC of F against the known outcomes {auc:.3f}"
-    return [f"{line}. Wrote {output}"]
+    return [f"{line}. Wrote {with_layouts([output])}"]
 
 
 def _score(value: float | None, share: bool = False) -> str:
