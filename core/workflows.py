@@ -628,16 +628,47 @@ def simulated_session(
         ).take(session.proposed)
         others = [o for o, kept in zip(session.others, session.proposed, strict=True) if kept]
         return rows, others
-    if model is not None:
+    if model is not None and action != "grasp_object":
         raise DataError(None, f"the simulated {action} world runs the random policy only")
     if action == "grasp_object":
         from . import world_object as simulated
+
+        def object_policy(boxes, yaw, rng):
+            detected = _detected(boxes, {"object_yaw": np.asarray(yaw, dtype=float)}, action)
+            gripper, extra, accepted = _proposed(model, detected, rng)
+            return gripper, extra["gripper_yaw"], accepted
+
+        policy = None if model is None else object_policy
+        session = simulated.simulate_session(episodes, seed, objects_seed, policy)
     elif action == "pull":
         from . import world_pull as simulated
+
+        session = simulated.simulate_session(episodes, seed, objects_seed)
     else:
         raise DataError(None, f"no simulated world for the {action} action")
-    session = simulated.simulate_session(episodes, seed, objects_seed)
     return simulated.session_experiences(session, start_ns, period, prefix), []
+
+
+def _detected(boxes: np.ndarray, extra: Mapping[str, np.ndarray], action: str) -> Experiences:
+    """Detected objects as experiences without a grasp or an outcome (what a policy sees)."""
+    n = len(boxes)
+    nothing = np.zeros(n, dtype=bool)
+    return Experiences(
+        episode_id=np.array([f"detected-{i}" for i in range(n)], dtype=object),
+        stamp=np.zeros(n, dtype="datetime64[ns]"),
+        action=np.full(n, action, dtype=object),
+        object_type=np.full(n, "", dtype=object),
+        gripper=np.zeros((n, 3)),
+        boxes=np.asarray(boxes, dtype=float),
+        success=nothing,
+        labelled=nothing,
+        mode=np.full(n, "", dtype=object),
+        failure_relations=(None,) * n,
+        synthetic=nothing,
+        source_episode_id=np.full(n, None, dtype=object),
+        source=np.full(n, "", dtype=object),
+        extra=dict(extra),
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -687,7 +718,13 @@ def sample(
     """``sample``: what the model proposes for the handles' detected objects, from ``seed``:
     the gripper ``(N, 3)``, the action's other columns (an angle's gripper column, a scalar's)
     and accepted ``(N,)``. The preconditions are those of each handle's mode."""
-    rng = np.random.default_rng(seed)
+    return _proposed(model, handles, np.random.default_rng(seed))
+
+
+def _proposed(
+    model: ExecutionModel, handles: Experiences, rng: np.random.Generator
+) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+    """:func:`sample`'s proposals, from ``rng``."""
     library = model.library
     if library.positions_only:
         commanded, accepted = propose_grasps(model, handles.boxes, rng, modes=handles.mode)

@@ -59,3 +59,17 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
         ).stdout
     )
     assert scored["preconditions_hold"] == table.num_rows
+
+
+def test_an_object_grasp_model_drives_the_simulated_world(tmp_path: Path):
+    """`simulate --policy MODEL` for object grasps: the model's proposals (a yaw included)
+    succeed far more often than the random policy on the same objects."""
+    _ok(tmp_path, "simulate", "--action", "grasp_object", "-o", "s.parquet", "--episodes", "300")
+    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    counts = {}
+    for policy in ("random", "m.json"):
+        args = ("simulate", "--action", "grasp_object", "--episodes", "300", "--seed", "9")
+        done = _ok(tmp_path, *args, "--policy", policy, "-o", f"{policy}.parquet", "--json")
+        summary = json.loads(done.stdout)
+        counts[policy] = summary["successes"] / summary["episodes"]
+    assert counts["m.json"] > counts["random"] + 0.2, counts
