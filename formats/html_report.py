@@ -266,19 +266,10 @@ def read_result_columns(path: Path, kind: str) -> dict[str, list]:
 
 
 def _parquet_columns(path: Path) -> dict[str, list]:
-    import pyarrow as pa
 
     from .experiences import read_parquet_table
-    from .tables import timestamp_ns
 
-    table = read_parquet_table(path, "Parquet results table")
-    columns = {}
-    for name in table.column_names:
-        column = table.column(name)
-        if pa.types.is_timestamp(column.type):
-            column = timestamp_ns(column)
-        columns[name] = column.to_pylist()
-    return columns
+    return columns_of_table(read_parquet_table(path, "Parquet results table"))
 
 
 def _mcap_columns(path: Path, kind: str) -> dict[str, list]:
