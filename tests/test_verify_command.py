@@ -91,14 +91,14 @@ def test_models_of_different_actions_are_bad_input(night: Path):
 
 
 def test_run_verify_against_names_the_model_by_its_verdict(night: Path):
-    args = ("run", "tuesday.parquet", "-m", "current.json", "--verify-against", "current.json")
+    args = ("run", "monday.parquet", "-m", "current.json", "--verify-against", "current.json")
     done = _ok(night, *args, "-o", "night", "--json")
     summary = json.loads(done.stdout)
     verdict = summary["verification"]
     name = "retrained.promoted.json" if verdict["promote"] else "retrained.refused.json"
     written = sorted(p.name for p in (night / "night").iterdir())
     assert name in written and "retrained.json" not in written
-    assert verdict["left_out"]["held_out"] == 120  # a fifth of 600 attempts
+    assert verdict["left_out"]["held_out"] == 60  # a fifth of 300 attempts
     assert (
         str(night / "night" / name) in summary["outputs"] or f"night/{name}" in summary["outputs"]
     )
