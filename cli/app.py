@@ -809,8 +809,8 @@ for _command in (
     simulate,
     sample,
 ):
-    app.command()(_command)
-app.command("report")(report_command)
+    app.command(help=terminal_report.help_text(_command.__doc__))(_command)
+app.command("report", help=terminal_report.help_text(report_command.__doc__))(report_command)
 
 
 def main() -> None:

@@ -399,3 +399,10 @@ def verified(verdict, left_out: int) -> Items:
     if verdict.promote:
         return [*items, "[green]Promote: the new model is no worse on the held-out attempts."]
     return [*items, "[red]Do not promote:", *(f"[red]  - {r}" for r in verdict.reasons)]
+
+
+def help_text(doc: str) -> str:
+    """A command's docstring as its ``--help``: the example kept on its own lines (click
+    rewraps a paragraph unless it starts with a ``\\b`` line, and breaks a long command at its
+    hyphens)."""
+    return doc.replace("\n\n    Example:", "\n\n    \b\n    Example:")
