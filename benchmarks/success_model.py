@@ -41,6 +41,7 @@ from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.relations import centres_of
 from execmodel.core.settings import CorrectionParams
 from execmodel.core.success_model import fit_success_model
+from execmodel.core.verification import calibration_error
 from execmodel.core.workflows import correct, learn, propose_grasps
 from sklearn.metrics import brier_score_loss, roc_auc_score
 
@@ -63,18 +64,6 @@ def session(n: int, seed: int, handles_seed: int | None = None, policy=None) -> 
 def relative(s: world.Session) -> tuple[np.ndarray, np.ndarray]:
     """``(N, 3)`` commanded grasps relative to the detected box centre (metres), ``(N,)`` 0/1."""
     return s.commanded - centres_of(s.handles.detected_boxes), s.outcomes.success.astype(float)
-
-
-def calibration_error(predicted: np.ndarray, outcome: np.ndarray, bins: int = 10) -> float:
-    """Expected calibration error over ``bins`` equal bins of [0, 1]."""
-    which = np.minimum((predicted * bins).astype(int), bins - 1)
-    total = 0.0
-    for b in range(bins):
-        members = which == b
-        if members.any():
-            gap = abs(predicted[members].mean() - outcome[members].mean())
-            total += members.sum() * gap
-    return total / len(predicted)
 
 
 def classifier(params: np.ndarray, success: np.ndarray, seed: int):
