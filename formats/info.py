@@ -20,6 +20,7 @@ from .inputs import expand_inputs
 from .log_formats import LOG_FORMAT, ROSBAG2, is_bag_folder, sniff_format
 from .output_markers import kind_by_columns, output_kind, table_columns
 from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .times import iso_time
 
 
 def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict[str, Any]:
@@ -357,7 +358,7 @@ def _recording_format(path: Path, kinds: dict[Path, str]) -> str:
 
 def _iso(ns: int) -> str:
     """A stamp (ns) as ISO 8601 UTC, to the millisecond."""
-    return str(np.datetime64(int(ns), "ns").astype("datetime64[ms]")) + "Z"
+    return iso_time(ns, "ms")
 
 
 def _time_range(stamps_ns: np.ndarray) -> dict[str, str]:
