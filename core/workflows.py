@@ -556,11 +556,11 @@ def nightly(
     are held out of learning and retraining; every failure is still diagnosed and corrected,
     and the retrained model is verified against ``verify_against`` on the held-out attempts.
     """
-    held_keys = frozenset()
-    if verify_against is not None:
+    training, held_keys = experiences, frozenset()
+    if verify_against is not None:  # stream keys are a pass over every row: only when asked
         held_keys = held_out_keys(experiences, VERIFY_HOLDOUT, seed)
-    held = rows_with_keys(experiences, held_keys)
-    training = experiences.take(np.flatnonzero(~held))
+        held = rows_with_keys(experiences, held_keys)
+        training = experiences.take(~held)
     learned = None
     if model is None:
         learned = learn(training, library, preconditions, execution)
@@ -580,10 +580,10 @@ def nightly(
     retrained = retrain_model(
         model, failures.params[ok], corrections.corrected[ok], failures_learned=known
     )
-    verdict = None
-    if verify_against is not None:
-        checked = experiences.take(np.flatnonzero(held))
-        verdict = verify(retrained, verify_against, checked, thresholds, None, execution)
+    if verify_against is None:
+        return Nightly(model, found, corrected, retrained, learned)
+    checked = experiences.take(held)
+    verdict = verify(retrained, verify_against, checked, thresholds, None, execution)
     return Nightly(model, found, corrected, retrained, learned, verdict, int(held.sum()))
 
 
@@ -739,7 +739,9 @@ def _proposed(
     )
     try:
         modes = library.modes_of(handles).tolist()
-        gripper, extra = library.raw_of(np.zeros((len(handles), library.n_parameters)), handles)
+        # The columns the proposals are written from (an angle's object column), checked
+        # before any draw; the values are made again from the proposals below.
+        library.raw_of(np.zeros((len(handles), library.n_parameters)), handles)
     except KeyError as error:
         source = str(handles.source[0]) if len(handles) else None
         raise DataError(
