@@ -204,7 +204,7 @@ def nightly(done, experiences: int, skipped, targets: Mapping[str, Path]) -> dic
 
     relations = relation_names(done.model.library, done.diagnosed.diagnoses.relations)
     corrections = done.corrected.corrections
-    return {
+    summary = {
         "experiences": experiences,
         "failures": len(done.diagnosed.failures),
         "diagnosed": int(done.diagnosed.diagnoses.found.sum()),
@@ -215,11 +215,10 @@ def nightly(done, experiences: int, skipped, targets: Mapping[str, Path]) -> dic
         "training_experiences": done.retrained.success_model.n_experiences,
         "skipped": dict(skipped),
         "outputs": [str(t) for t in targets.values()],
-    } | (
-        {}
-        if done.verdict is None
-        else {"verification": verified(done.verdict, {"held_out": done.held_out}, {})}
-    )
+    }
+    if done.verdict is not None:  # run --verify-against
+        summary["verification"] = verified(done.verdict, {"held_out": done.held_out}, {})
+    return summary
 
 
 def actions(libraries) -> dict[str, Any]:
