@@ -211,8 +211,12 @@ def _recording(
 
 
 def _described_recording(path: Path, kinds, recording, group, profile) -> dict[str, Any]:
-    """A recording's description: topics, frames, transform tree, attempts."""
-    from .recording import read_recording_experiences
+    """A recording's description: topics, frames, transform tree, attempts.
+
+    The attempts are extracted once, and the frames and the transform tree are taken from
+    what the extraction read; only what it did not read (the messages, when reading them
+    failed; the transforms, when no attempt needed one) is read here."""
+    from .recording import ReadTrace, read_recording_experiences
 
     out: dict[str, Any] = {
         "path": str(path),
@@ -221,53 +225,68 @@ def _described_recording(path: Path, kinds, recording, group, profile) -> dict[s
         "files": [str(p) for p in group],
         **_topics(recording, group),
     }
-    frames: dict[str, Counter] = {}
-    topics = [profile.goal_topic, profile.detections_topic]
-
-    def frame_of(topic: str, time: int, message: Any) -> None:
-        header = getattr(message, "header", None)
-        if isinstance(message, dict):
-            header = message.get("header")
-        frame = (
-            getattr(header, "frame_id", None)
-            if not isinstance(header, dict)
-            else header.get("frame_id")
-        )
-        frames.setdefault(topic, Counter())[str(frame)] += 1
-
+    trace = ReadTrace()
     problems: list[str] = []
     try:
-        recording.read(topics, frame_of, salvage=True)
-        out["frames"] = {topic: dict(c) for topic, c in frames.items()}
-        out["transforms"] = _transforms(recording, profile, problems)
-        experiences, report = read_recording_experiences(recording, profile, salvage=True)
-        out["attempts"] = len(experiences)
-        out["failures"] = int(experiences.failed.sum())
-        out["skipped"] = report.skipped()
+        experiences, report = read_recording_experiences(recording, profile, True, trace)
+        counts = {
+            "attempts": len(experiences),
+            "failures": int(experiences.failed.sum()),
+            "skipped": report.skipped(),
+        }
         if report.salvage:
-            out["damage"] = report.salvage
+            counts["damage"] = report.salvage
     except InputError as error:
-        out["attempts"] = None
         problems.append(error.problem)
+        counts = {"attempts": None}
+    if trace.streams is not None:  # else reading the messages failed: nothing more to say
+        out["frames"] = _frames(trace.streams, [profile.goal_topic, profile.detections_topic])
+        tree_problems: list[str] = []
+        out["transforms"] = _transforms(recording, profile, tree_problems, trace.collector)
+        problems[:0] = tree_problems  # the tree's problem first, as tf2 would say it
+    out.update(counts)
     if problems:
         out["problem"] = "; ".join(dict.fromkeys(problems))  # the tree's problem once
     return out
 
 
-def _transforms(recording, profile: TopicProfile, problems: list[str]) -> dict[str, Any]:
-    """The recording's transform tree, read in full (one streamed pass over the TF topics,
-    keeping per edge its first and last samples and per static edge its changes): each frame's
-    parent, static or moving, whether it reaches the profile frame; the static edges that
-    changed; the samples dropped; a tree tf2 would not keep goes to ``problems``."""
+def _frames(streams, topics: list[str]) -> dict[str, dict[str, int]]:
+    """The header frames of each topic's messages and their counts, topics in the order of
+    their first message."""
+    frames: dict[str, Counter] = {}
+    present = [t for t in topics if streams[t].times]
+    for topic in sorted(present, key=lambda t: streams[t].times[0]):
+        for message in streams[topic].messages:
+            header = getattr(message, "header", None)
+            if isinstance(message, dict):
+                header = message.get("header")
+            frame = (
+                getattr(header, "frame_id", None)
+                if not isinstance(header, dict)
+                else header.get("frame_id")
+            )
+            frames.setdefault(topic, Counter())[str(frame)] += 1
+    return {topic: dict(c) for topic, c in frames.items()}
+
+
+def _transforms(
+    recording, profile: TopicProfile, problems: list[str], collector=None
+) -> dict[str, Any]:
+    """The recording's transform tree: from ``collector`` when the extraction read the TF
+    topics (it keeps per edge its first and last samples and per static edge its changes),
+    else read in full here (one streamed pass): each frame's parent, static or moving,
+    whether it reaches the profile frame; the static edges that changed; the samples dropped;
+    a tree tf2 would not keep goes to ``problems``."""
     from .recording import _read_transforms
     from .transforms import TransformCollector, normalise_frame
 
-    none = np.array([], dtype=np.int64)
-    collector = TransformCollector(none)
-    try:
-        _read_transforms(recording, profile, none, True, collector)
-    except InputError as error:  # a tree tf2 would not keep, or a sample that is no transform
-        problems.append(error.problem)
+    if collector is None:
+        none = np.array([], dtype=np.int64)
+        collector = TransformCollector(none)
+        try:
+            _read_transforms(recording, profile, none, True, collector)
+        except InputError as error:  # a tree tf2 would not keep, or a sample that is no transform
+            problems.append(error.problem)
     tree = collector.summary(profile.frame)
     return {
         "topics": list(profile.tf_topics),

@@ -160,10 +160,16 @@ class FieldError(Exception):
     """A message lacks a field the profile needs, or holds a non-finite number there."""
 
 
+_PATHS: dict[str, tuple[str, ...]] = {}  # dotted path -> its names, split once
+
+
 def get_field(message: Any, path: str) -> Any:
     """A field by dotted path, from decoded ROS objects or JSON dicts alike."""
     value = message
-    for name in path.split("."):
+    names = _PATHS.get(path)
+    if names is None:
+        names = _PATHS[path] = tuple(path.split("."))
+    for name in names:
         try:
             value = value[name] if isinstance(value, dict) else getattr(value, name)
         except (KeyError, AttributeError, TypeError):
@@ -473,17 +479,30 @@ _CORNER_SIGNS = np.array(
 )
 
 
+@dataclass
+class ReadTrace:
+    """What one extraction read, kept for a description of the recording (``info``) so that
+    it is not read again: the decoded messages per topic (None until they were read) and the
+    collector of the transform pass (None when no transform was read)."""
+
+    streams: dict[str, _Stream] | None = None
+    collector: TransformCollector | None = None
+
+
 def read_recording_experiences(
     recording: Recording,
     profile: TopicProfile = HSR_HANDLE_GRASP,
     salvage: bool = False,
+    trace: ReadTrace | None = None,
 ) -> tuple[Experiences, ExtractionReport]:
     """Experiences of one recording; episode ids are ``<name>-<start>-<goal index>``
     (:meth:`Recording.episode_prefix`).
 
     Errors name the offending file, topic and log time; with ``salvage``, damaged chunks and
-    attempts whose frames cannot be transformed are skipped and counted instead.
+    attempts whose frames cannot be transformed are skipped and counted instead. ``trace``,
+    when given, is filled with what was read, even when an error is raised.
     """
+    trace = ReadTrace() if trace is None else trace
     needs = _needs(recording, profile)
     topics = [
         profile.detections_topic,
@@ -500,6 +519,7 @@ def read_recording_experiences(
         notes.append(note)
     for stream in streams.values():
         stream.sort()
+    trace.streams = streams
     for topic, key in (
         (profile.goal_topic, "goal_topic"),
         (profile.detections_topic, "detections_topic"),
@@ -525,7 +545,7 @@ def read_recording_experiences(
     if not attempts and not damaged:
         raise InputError(recording.source, _all_skipped(profile, skipped))
     attempts, untransformable, note, dropped = _to_profile_frame(
-        recording, profile, attempts, salvage
+        recording, profile, attempts, salvage, trace
     )
     if note:
         notes.append(note)
@@ -765,7 +785,11 @@ def _relations(path: Path, time: int, text: Any) -> tuple[str, ...]:
 
 
 def _to_profile_frame(
-    recording: Recording, profile: TopicProfile, attempts: list[_Attempt], salvage: bool
+    recording: Recording,
+    profile: TopicProfile,
+    attempts: list[_Attempt],
+    salvage: bool,
+    trace: ReadTrace,
 ) -> tuple[list[_Attempt], int, str, tuple[int, str]]:
     """The attempts with grippers and corners in the profile frame.
 
@@ -782,7 +806,10 @@ def _to_profile_frame(
     ]
     if not queries:
         return attempts, 0, "", (0, "")
-    buffer, note, collector = _read_transforms(recording, profile, np.array(queries), salvage)
+    trace.collector = TransformCollector(np.array(queries))
+    buffer, note, collector = _read_transforms(
+        recording, profile, np.array(queries), salvage, trace.collector
+    )
     dropped = (sum(collector.dropped.values()), collector.dropped_why)
     problems: dict[int, tuple[str, str]] = {}  # attempt position -> (topic, why)
     for kind, topic in (("goal", profile.goal_topic), ("box", profile.detections_topic)):
@@ -820,6 +847,34 @@ def _to_profile_frame(
     return kept, len(problems), note, dropped
 
 
+def _plain_transform(transform: Any, log_time: int) -> tuple | None:
+    """The fields of a decoded ROS 2 TransformStamped read directly, when every one is there
+    and of its type (floats, integer stamps in range); else None, and the general reading
+    (dicts, ROS 1 stamps) decides, with its errors. Most samples of a recording take this
+    path: a recording's TF is most of its messages."""
+    try:
+        stamp = transform.header.stamp
+        sec, nanosec = stamp.sec, stamp.nanosec
+        t = transform.transform.translation
+        q = transform.transform.rotation
+        translation, rotation = (t.x, t.y, t.z), (q.x, q.y, q.z, q.w)
+        parent, child = transform.header.frame_id, transform.child_frame_id
+    except AttributeError:
+        return None
+    if not (
+        type(sec) is int
+        and type(nanosec) is int
+        and 0 <= sec < MAX_STAMP_SECONDS
+        and 0 <= nanosec < 10**9
+        and all(type(v) is float for v in (*translation, *rotation))
+        and type(parent) is str
+        and type(child) is str
+    ):
+        return None
+    stamp_value = sec * 10**9 + nanosec
+    return parent, child, stamp_value if stamp_value else log_time, translation, rotation
+
+
 def _read_transforms(
     recording: Recording,
     profile: TopicProfile,
@@ -848,20 +903,26 @@ def _read_transforms(
             raise FieldError(f"field {path!r} is not numeric")
         return tuple(float(x) for x in raw)
 
+    def fields(transform: Any, time: int) -> tuple:
+        """``(parent, child, stamp, translation, quaternion)`` of one TransformStamped."""
+        plain = _plain_transform(transform, time)
+        if plain is not None:
+            return plain
+        return (
+            str(get_field(transform, "header.frame_id")),
+            str(get_field(transform, "child_frame_id")),
+            stamp_ns(get_field(transform, "header"), time),
+            numbers(transform, "transform.translation", "xyz"),
+            numbers(transform, "transform.rotation", "xyzw"),
+        )
+
     def collect(topic: str, time: int, message: Any) -> None:
         if message is LOST:
             return
         static = topic in static_topics
         try:
             for transform in get_field(message, "transforms"):
-                collector.add(
-                    str(get_field(transform, "header.frame_id")),
-                    str(get_field(transform, "child_frame_id")),
-                    stamp_ns(get_field(transform, "header"), time),
-                    numbers(transform, "transform.translation", "xyz"),
-                    numbers(transform, "transform.rotation", "xyzw"),
-                    static,
-                )
+                collector.add(*fields(transform, time), static)
         except FieldError as error:
             raise InputError(
                 recording.file_of(topic), f"{topic} at {iso_time(time)}: {error}"

@@ -12,6 +12,7 @@ the topics asked for are read, so camera images are never decoded.
 from __future__ import annotations
 
 import contextlib
+import functools
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
@@ -295,48 +296,76 @@ def _copy(source: Path, target: Path) -> None:
 def _decoders(path: Path, connections, ros1: bool, distro: str | None) -> dict[int, Any]:
     """``connection id -> decode(raw bytes)`` for the wanted connections."""
     from rosbags.interfaces import MessageDefinitionFormat
-    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
-    stored = get_typestore(Stores.EMPTY)  # the recording's own definitions
-    known = None  # the distribution's definitions, for connections without their own
+    recorded = [c for c in connections if c.msgdef.format != MessageDefinitionFormat.NONE]
+    try:  # the recording's own definitions
+        stored = _recorded_store(tuple(_definition(c) for c in recorded))
+    except _DefinitionError as failed:
+        connection = recorded[failed.index]
+        raise InputError(path, _definition_problem(connection, failed.error)) from None
     decoders: dict[int, Any] = {}
     for connection in connections:
-        definition = connection.msgdef
-        try:
-            if definition.format == MessageDefinitionFormat.NONE:
-                if known is None:
-                    known = _known_types(ros1, distro)
-                store = known
-            else:
-                if definition.format == MessageDefinitionFormat.MSG:
-                    types = get_types_from_msg(definition.data, connection.msgtype)
-                else:
-                    types = {}
-                    for block in definition.data.split("=" * 80 + "\n"):
-                        idl = block.split("\n", 1)[1] if block.startswith("IDL: ") else block
-                        if idl.strip():
-                            types.update(get_types_from_idl(idl))
-                stored.register(types)
-                store = stored
-            if connection.msgtype not in store.types:
-                raise KeyError(connection.msgtype)
-        except KeyError:
-            raise InputError(
-                path,
-                f"{connection.topic}: no definition of {connection.msgtype} in the bag, and it is "
-                "not a standard message type",
-            ) from None
-        except Exception as error:  # noqa: BLE001 - a definition that does not parse
-            raise InputError(
-                path,
-                f"{connection.topic}: cannot parse the definition of {connection.msgtype}: "
-                f"{type(error).__name__}",
-            ) from None
+        # the distribution's definitions, for connections without their own
+        store = stored if connection in recorded else _known_types(ros1, distro)
+        if connection.msgtype not in store.types:
+            raise InputError(path, _definition_problem(connection, KeyError()))
         deserialize = store.deserialize_ros1 if ros1 else store.deserialize_cdr
         decoders[connection.id] = lambda raw, d=deserialize, t=connection.msgtype: d(raw, t)
     return decoders
 
 
+def _definition(connection) -> tuple[str, bool, str]:
+    """``(type, whether MSG (else IDL), text)`` of a connection's recorded definition."""
+    from rosbags.interfaces import MessageDefinitionFormat
+
+    definition = connection.msgdef
+    return connection.msgtype, definition.format == MessageDefinitionFormat.MSG, definition.data
+
+
+def _definition_problem(connection, error: Exception) -> str:
+    if isinstance(error, KeyError):
+        return (
+            f"{connection.topic}: no definition of {connection.msgtype} in the bag, and it is "
+            "not a standard message type"
+        )
+    return (
+        f"{connection.topic}: cannot parse the definition of {connection.msgtype}: "
+        f"{type(error).__name__}"
+    )
+
+
+class _DefinitionError(Exception):
+    """The definition at ``index`` did not parse or register (``error``)."""
+
+    def __init__(self, index: int, error: Exception) -> None:
+        self.index, self.error = index, error
+
+
+@functools.lru_cache(maxsize=16)
+def _recorded_store(definitions: tuple[tuple[str, bool, str], ...]):
+    """A typestore of a recording's own definitions (:func:`_definition` of each connection),
+    registered in order. Made once per set of definitions: parsing them and generating their
+    code is most of the cost of opening a short bag, and a session's bags share them."""
+    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+    store = get_typestore(Stores.EMPTY)
+    for index, (msgtype, is_msg, data) in enumerate(definitions):
+        try:
+            if is_msg:
+                types = get_types_from_msg(data, msgtype)
+            else:
+                types = {}
+                for block in data.split("=" * 80 + "\n"):
+                    idl = block.split("\n", 1)[1] if block.startswith("IDL: ") else block
+                    if idl.strip():
+                        types.update(get_types_from_idl(idl))
+            store.register(types)
+        except Exception as error:  # noqa: BLE001 - a definition that does not parse
+            raise _DefinitionError(index, error) from None
+    return store
+
+
+@functools.lru_cache(maxsize=4)
 def _known_types(ros1: bool, distro: str | None):
     """rosbags' definitions of the recording's ROS distribution (Humble when unknown), with the
     ROS 2 ``vision_msgs`` detections registered."""
