@@ -93,6 +93,7 @@ def correct_failures(
     correction: CorrectionParams,
     streams: FailureStreams,
     successes: np.ndarray | None = None,
+    frame: tuple[str, ...] | None = None,
 ) -> Corrections:
     """Correct failed parameterisations.
 
@@ -117,6 +118,10 @@ def correct_failures(
     successes : ndarray, optional
         ``(S, P)`` the model's successful experiences, relative to their box centres;
         ``method="centre"`` aims at their median on an axis whose interval is open on one side.
+    frame : tuple of str, optional
+        F's frame (``success_model.FRAMES``): ``predict_success`` is then called with the
+        points and the half sizes of their failures' boxes, and ``successes`` are F's inputs
+        in that frame (each failure's median taken on its own box).
     """
     library, params = batch.library, batch.params
     n_failures, n_params = params.shape
@@ -136,7 +141,7 @@ def correct_failures(
         start[:, axis] = _onto_arc(params[:, axis], lows[:, axis], highs[:, axis], periods[axis])
 
     if correction.method == "centre":
-        targets = _centres(lows, highs, params, successes)
+        targets = _centres(lows, highs, params, successes, batch.half_sizes, frame)
         for axis in angles:
             targets[:, axis] = _arc_middles(
                 lows[:, axis], highs[:, axis], params[:, axis], periods[axis]
@@ -154,8 +159,11 @@ def correct_failures(
 
     scores = np.full(n_failures * s_max, -np.inf)
     chosen = usable.reshape(-1)
-    if chosen.any():
+    if chosen.any() and frame is None:
         scores[chosen] = predict_success(flat[chosen])
+    elif chosen.any():
+        halves = np.repeat(batch.half_sizes, s_max, axis=0)[chosen]
+        scores[chosen] = predict_success(flat[chosen], halves)
     scores = scores.reshape(n_failures, s_max)
     best = np.argmax(scores, axis=1)
     rows = np.arange(n_failures)
@@ -297,10 +305,18 @@ def _arc_middles(lows, highs, params, period) -> np.ndarray:
 
 
 def _centres(
-    lows: np.ndarray, highs: np.ndarray, params: np.ndarray, successes: np.ndarray | None
+    lows: np.ndarray,
+    highs: np.ndarray,
+    params: np.ndarray,
+    successes: np.ndarray | None,
+    half_sizes: np.ndarray | None = None,
+    frame: tuple[str, ...] | None = None,
 ) -> np.ndarray:
     """``(N, P)``: the middle of each interval; on an interval open on one side, the median of
-    the successes inside it (the finite end otherwise); unbounded: the parameter itself."""
+    the successes inside it (the finite end otherwise); unbounded: the parameter itself. With
+    F's ``frame``, the successes are F's inputs, put on each failure's box (``half_sizes``)."""
+    from .success_model import from_inputs
+
     with np.errstate(invalid="ignore"):  # -inf + inf of an unbounded axis: replaced below
         centres = (lows + highs) / 2
     for axis in range(params.shape[1]):
@@ -310,6 +326,8 @@ def _centres(
             inside = np.empty(0)
             if successes is not None and len(successes):
                 coordinate = successes[:, axis]
+                if frame is not None:
+                    coordinate = from_inputs(successes, half_sizes[i], frame)[:, axis]
                 inside = coordinate[(coordinate > lo[i]) & (coordinate < hi[i])]
             end = lo[i] if np.isfinite(lo[i]) else hi[i]
             centres[i, axis] = float(np.median(inside)) if len(inside) else end

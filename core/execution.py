@@ -218,20 +218,20 @@ def correct_chunk(work: tuple) -> Corrections:
 
     batch, diagnosed, falsifying, model, correction, streams, successes = work
     return correct_failures(
-        batch, diagnosed, falsifying, model.predict, correction, streams, successes
+        batch, diagnosed, falsifying, model.predict, correction, streams, successes, model.frame
     )
 
 
-def predict_chunk(work: tuple[AnySuccessModel, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """F and its standard deviation, ``PREDICT_BLOCK`` rows at a time (see there)."""
-    model, params = work
-    blocks = [
-        params[start : start + PREDICT_BLOCK] for start in range(0, len(params), PREDICT_BLOCK)
-    ]
+def predict_chunk(work: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """F and its standard deviation, ``PREDICT_BLOCK`` rows at a time (see there): ``work`` is
+    ``(model, params, half_sizes)``, the half sizes of the params' boxes."""
+    model, params, half_sizes = work
+    starts = range(0, len(params), PREDICT_BLOCK)
+    blocks = [(params[s : s + PREDICT_BLOCK], half_sizes[s : s + PREDICT_BLOCK]) for s in starts]
     if not blocks:
         return np.zeros(0), np.zeros(0)
-    mean = np.concatenate([model.predict(block) for block in blocks])
-    return mean, np.concatenate([model.predict_std(block) for block in blocks])
+    mean = np.concatenate([model.predict(p, h) for p, h in blocks])
+    return mean, np.concatenate([model.predict_std(p, h) for p, h in blocks])
 
 
 def diagnose_in_chunks(
@@ -280,14 +280,16 @@ def correct_in_chunks(
 
 
 def predict_in_chunks(
-    execution: Execution, model: AnySuccessModel, params: np.ndarray
+    execution: Execution, model: AnySuccessModel, params: np.ndarray, half_sizes: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """F and its predictive standard deviation at ``(N, P)`` parameters: two ``(N,)``."""
+    """F and its predictive standard deviation at ``(N, P)`` parameters whose boxes have
+    ``(N, P)`` half sizes: two ``(N,)``."""
+    half_sizes = np.broadcast_to(np.asarray(half_sizes, dtype=float), np.shape(params))
     if not execution.parallel or len(params) == 0:
-        return predict_chunk((model, params))
+        return predict_chunk((model, params, half_sizes))
     workers = execution.workers
     chunks = workers.chunks(len(params), EXPERIENCES_PER_CHUNK, multiple=PREDICT_BLOCK)
-    parts = workers.map(predict_chunk, [(model, params[c]) for c in chunks])
+    parts = workers.map(predict_chunk, [(model, params[c], half_sizes[c]) for c in chunks])
     return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
 

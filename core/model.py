@@ -11,13 +11,25 @@ from .actions import action_library
 from .preconditions import DEFAULT_MODE, PreconditionSet, learn_preconditions
 from .relations import RelationLibrary, allowed_extent
 from .success_model import (
+    ARD_KERNEL,
     DEFAULT_KERNEL,
+    FRACTION,
+    NEAR_FACE,
     AnySuccessModel,
     SparseSuccessModel,
     add_experiences,
     fit_success_model,
     fit_work,
+    to_inputs,
 )
+
+#: How the ARD kernel's F measures each parameter of an action (``success_model.FRAMES``);
+#: an action not named here: from the box centre, as its parameters are. The handle grasp:
+#: x from the handle's front face (the fingers reach a fixed distance beyond the face they
+#: meet, whatever the handle's depth), y and z as fractions of the handle's half width and
+#: half height (where on the handle the fingers close, whatever its size). Measured in
+#: docs/experiments.md ("The success model F"): held-out AUC 0.80 → 0.86 at 100 attempts.
+SUCCESS_FRAMES = {"grasp_handle": (NEAR_FACE, FRACTION, FRACTION)}
 
 #: Σ anchor: this fraction of the mean detected box size, per axis (the paper's 10%), or of the
 #: band the preconditions leave a position where it is narrower than the box.
@@ -185,6 +197,16 @@ def success_scales(library: RelationLibrary, anchors: Sequence[float]) -> tuple[
     return None if library.positions_only else tuple(float(a) for a in anchors)
 
 
+def success_frame(library: RelationLibrary, kernel: str) -> tuple[str, ...] | None:
+    """How F of ``kernel`` measures the parameters of ``library`` (:data:`SUCCESS_FRAMES`):
+    None (from the box centre) for the paper's kernel, which the paper fitted on the
+    parameters themselves, and for a library of other parameters than the registered one's."""
+    frame = SUCCESS_FRAMES.get(library.action)
+    if kernel != ARD_KERNEL or frame is None or not library.positions_only:
+        return None
+    return frame if len(frame) == library.n_parameters else None
+
+
 def learn_model(
     library: RelationLibrary,
     params: np.ndarray,
@@ -225,7 +247,8 @@ def learn_model(
         success, or boxes of zero size along a position's axis (the Σ anchor would be 0).
 
     A library whose parameters are not all positions gets an F fitted on the parameters
-    divided by their Σ anchors (:func:`success_scales`).
+    divided by their Σ anchors (:func:`success_scales`); one named in :data:`SUCCESS_FRAMES`
+    an ARD F on its parameters measured from the box (:func:`success_frame`).
     """
     success = np.asarray(success, dtype=bool)
     if len(success) < 2:
@@ -244,16 +267,18 @@ def learn_model(
         preconditions = learn_preconditions(library, relation_values, success, modes)
     extents = precondition_extents(library, half_sizes, values, preconditions, modes)
     anchors = sigma_anchor(library, half_sizes, extents)
+    frame = success_frame(library, kernel)
     return ExecutionModel(
         action=library.action,
         thresholds=values,
         preconditions=dict(preconditions),
         success_model=fit_success_model(
-            params,
+            to_inputs(params, half_sizes, frame),
             np.asarray(success, dtype=float),
             progress=progress,
             scales=success_scales(library, anchors),
             kernel=kernel,
+            frame=frame,
         ),
         sigma_anchor=anchors,
     )
@@ -306,13 +331,28 @@ def _rows_among(rows: np.ndarray, known: np.ndarray) -> np.ndarray:
     return np.isin(as_records(rows), as_records(known))
 
 
-def _retraining_set(
-    model: ExecutionModel, failed_params, synthetic_params, only_corrections: bool
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(N, P)`` parameters and ``(N,)`` 0/1 outcomes an exact F is refitted on."""
+def _inputs_of(model: ExecutionModel, params, half_sizes) -> np.ndarray:
+    """``(K, P)`` F's inputs of parameters relative to the box centre (``to_inputs`` in F's
+    frame: the parameters themselves without one; with one, the half sizes are needed)."""
     n_params = len(model.sigma_anchor)
-    failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
-    synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
+    params = np.asarray(params, dtype=float).reshape(-1, n_params)
+    frame = model.success_model.frame
+    if frame is not None and half_sizes is None:
+        raise ValueError("F measures the parameters from the box: the half sizes are needed")
+    return to_inputs(params, None if frame is None else half_sizes, frame)
+
+
+def _retraining_set(
+    model: ExecutionModel,
+    failed_params,
+    synthetic_params,
+    only_corrections: bool,
+    failed_half_sizes=None,
+    synthetic_half_sizes=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(N, P)`` F's inputs and ``(N,)`` 0/1 outcomes an exact F is refitted on."""
+    failed_params = _inputs_of(model, failed_params, failed_half_sizes)
+    synthetic_params = _inputs_of(model, synthetic_params, synthetic_half_sizes)
     parts_x = [failed_params, synthetic_params]
     parts_y = [np.zeros(len(failed_params)), np.ones(len(synthetic_params))]
     if not only_corrections:
@@ -329,6 +369,8 @@ def retrain_work(
     synthetic_params: np.ndarray,
     only_corrections: bool = False,
     failures_learned: bool = True,
+    failed_half_sizes: np.ndarray | None = None,
+    synthetic_half_sizes: np.ndarray | None = None,
 ) -> int:
     """The rows :func:`retrain_model` reports to its ``progress`` in all, for the same inputs."""
     if isinstance(model.success_model, SparseSuccessModel) and not only_corrections:
@@ -336,7 +378,14 @@ def retrain_work(
         if not failures_learned:
             added += len(np.asarray(failed_params).reshape(-1, len(model.sigma_anchor)))
         return added
-    _, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
+    _, success = _retraining_set(
+        model,
+        failed_params,
+        synthetic_params,
+        only_corrections,
+        failed_half_sizes,
+        synthetic_half_sizes,
+    )
     return fit_work(len(success))
 
 
@@ -347,6 +396,8 @@ def retrain_model(
     only_corrections: bool = False,
     progress: Callable[[int], None] | None = None,
     failures_learned: bool = True,
+    failed_half_sizes: np.ndarray | None = None,
+    synthetic_half_sizes: np.ndarray | None = None,
 ) -> ExecutionModel:
     """A new model whose F is refitted: failed experiences labelled 0, synthetic ones 1.
 
@@ -365,25 +416,40 @@ def retrain_model(
     ----------
     failed_params, synthetic_params : ndarray
         ``(K, P)`` and ``(S, P)`` parameters relative to the box centre, metres.
+    failed_half_sizes, synthetic_half_sizes : ndarray, optional
+        ``(K, P)`` and ``(S, P)`` the half sizes of their boxes: needed when F measures the
+        parameters from the box (``success_model.frame``).
     progress : callable, optional
         called with rows done while F is fitted, ``success_model.fit_work`` of its rows in all.
     """
-    n_params = len(model.sigma_anchor)
-    synthetic_params = np.asarray(synthetic_params, dtype=float).reshape(-1, n_params)
     old = model.success_model
     if isinstance(old, SparseSuccessModel) and not only_corrections:
+        synthetic_params = _inputs_of(model, synthetic_params, synthetic_half_sizes)
         added, labels = synthetic_params, np.ones(len(synthetic_params))
         if not failures_learned:
-            failed_params = np.asarray(failed_params, dtype=float).reshape(-1, n_params)
+            failed_params = _inputs_of(model, failed_params, failed_half_sizes)
             added = np.concatenate([failed_params, synthetic_params])
             labels = np.concatenate([np.zeros(len(failed_params)), labels])
         refitted = add_experiences(old, added, labels)
         if progress is not None:
             progress(len(added))
     else:
-        params, success = _retraining_set(model, failed_params, synthetic_params, only_corrections)
+        params, success = _retraining_set(
+            model,
+            failed_params,
+            synthetic_params,
+            only_corrections,
+            failed_half_sizes,
+            synthetic_half_sizes,
+        )
         refitted = fit_success_model(
-            params, success, old.jitter, progress=progress, scales=old.scales, kernel=old.kernel
+            params,
+            success,
+            old.jitter,
+            progress=progress,
+            scales=old.scales,
+            kernel=old.kernel,
+            frame=old.frame,
         )
     return ExecutionModel(
         action=model.action,

@@ -2,17 +2,21 @@
 
 With F of the ARD kernel, each round draws :data:`CANDIDATES` candidates per handle, each
 around a successful training experience picked at random, keeps those that satisfy the
-preconditions R_q for the handle at hand, and proposes the one F rates highest; a handle none
-of whose candidates satisfies R_q gets another round. Drawing around past successes alone (the
-published implementation's rule, one candidate, which F of the paper's kernel keeps) copies
-old grasps, good and lucky ones alike; ranking several by F keeps those where F, which has
-learned from the failures too, expects success.
+preconditions R_q for the handle at hand, and proposes, of the :data:`SHORTLIST` F rates
+highest, the one whose F less :data:`CAUTION` predictive standard deviations is highest (where
+F is high and sure of it: the highest mean among a thousand draws is partly the GP's noise); a
+handle none of whose candidates satisfies R_q gets another round. Drawing around past
+successes alone (the published implementation's rule, one candidate, which F of the paper's
+kernel keeps) copies old grasps, good and lucky ones alike; ranking several by F keeps those
+where F, which has learned from the failures too, expects success.
 
 The spread of the draws around a success: for F with the ARD kernel, :data:`SPREAD_FRACTION`
 of its length scale along each parameter (F changes little within a length scale, so the
 candidates differ where F can tell them apart); for the paper's kernel, the GP's predictive
 standard deviation there, as published (about 1 mm for its exact F, whose length scale sits at
-its lower bound).
+its lower bound). An F that measures the parameters from the box (``success_model.FRAMES``)
+is drawn around in its own inputs and each draw put on the handle at hand: a success halfway
+to a handle's end is drawn around halfway to this handle's end.
 """
 
 from __future__ import annotations
@@ -24,14 +28,22 @@ import numpy as np
 
 from .batch import FailureBatch
 from .relations import RelationLibrary
-from .success_model import ARD_KERNEL, AnySuccessModel
+from .success_model import ARD_KERNEL, AnySuccessModel, from_inputs
 
 #: Rounds per handle before giving up (a handle whose R_q no draw satisfies).
 MAX_ATTEMPTS = 1000
 
-#: Candidates drawn per handle and round; the one F rates highest among those that satisfy
-#: R_q is proposed.
-CANDIDATES = 100
+#: Candidates drawn per handle and round; of those that satisfy R_q, the :data:`SHORTLIST`
+#: F rates highest are kept, and the one whose F less :data:`CAUTION` predictive standard
+#: deviations is highest is proposed (the ARD kernel). Measured by benchmarks/success_model.py
+#: (models from 300 attempts, the handles' true success probability of the proposals): 100
+#: candidates by F alone 0.76, 1,000 0.78, 1,000 with the caution 0.79.
+CANDIDATES = 1000
+SHORTLIST = 10
+CAUTION = 2.0
+
+#: Draws held at once (candidates × handles of a block), bounding memory on many handles.
+DRAWS_PER_BLOCK = 262144
 
 #: The ARD kernel's draws: this fraction of F's length scale per parameter as their std.
 SPREAD_FRACTION = 0.5
@@ -68,6 +80,41 @@ def draw_spread(model: AnySuccessModel, successes: np.ndarray) -> np.ndarray:
             length_scale = length_scale * np.asarray(model.scales)
         return np.broadcast_to(SPREAD_FRACTION * length_scale, (n_success, n_params))
     return np.repeat(model.predict_std(successes)[:, None], n_params, axis=1)
+
+
+def _best_draws(
+    model, library, rules, successes, spread, half_sizes, handles, candidates, cautious, rng
+) -> tuple[np.ndarray, np.ndarray]:
+    """One round for ``handles``: ``(B, P)`` the chosen draw of each and ``(B,)`` whether any
+    of its ``candidates`` draws satisfies R_q. ``cautious``: among the :data:`SHORTLIST` draws
+    F rates highest, the one whose F less :data:`CAUTION` × its predictive std is highest."""
+    n_handles, n_params = len(handles), successes.shape[1]
+    count = n_handles * candidates
+    pick = rng.integers(0, len(successes), size=count)
+    draws = successes[pick] + spread[pick] * rng.standard_normal((count, n_params))
+    owners = np.repeat(handles, candidates)
+    if model.frame is not None:  # F's inputs onto each handle's box
+        draws = from_inputs(draws, half_sizes[owners], model.frame)
+    draws = library.wrap_angles(draws)  # an angle's draws onto its window (none: as drawn)
+    ok = ~rules.violations(draws, owners).any(axis=1)
+    scores = np.full(count, -np.inf)
+    if candidates > 1 and ok.any():
+        halves = half_sizes[owners[ok]] if model.frame is not None else None
+        scores[ok] = model.predict(draws[ok], halves)  # pointwise: each draw's F its own
+    scores = np.where(ok, scores, -np.inf).reshape(n_handles, candidates)
+    best = np.argmax(scores, axis=1)  # the first valid draw when every score ties
+    if cautious and ok.any():
+        short = np.argsort(-scores, axis=1, kind="stable")[:, :SHORTLIST]
+        short_scores = np.take_along_axis(scores, short, axis=1)
+        valid = np.isfinite(short_scores)
+        rows = (np.arange(n_handles)[:, None] * candidates + short)[valid]
+        halves = half_sizes[owners[rows]] if model.frame is not None else None
+        bound = np.full(short.shape, -np.inf)
+        bound[valid] = short_scores[valid] - CAUTION * model.predict_std(draws[rows], halves)
+        best = short[np.arange(n_handles), np.argmax(bound, axis=1)]
+    found = ok.reshape(n_handles, candidates).any(axis=1)
+    chosen = draws.reshape(n_handles, candidates, n_params)[np.arange(n_handles), best]
+    return chosen, found
 
 
 def sample_parameters(
@@ -113,24 +160,29 @@ def sample_parameters(
     params = np.full((n, n_params), np.nan)
     attempts = np.zeros(n, dtype=np.int64)
     pending = np.arange(n)
+    cautious = candidates > 1 and model.kernel == ARD_KERNEL
+    block = max(1, DRAWS_PER_BLOCK // candidates)
     for _ in range(max_attempts):
         if len(pending) == 0:
             break
-        count = len(pending) * candidates
-        pick = rng.integers(0, len(successes), size=count)
-        draws = successes[pick] + spread[pick] * rng.standard_normal((count, n_params))
-        draws = library.wrap_angles(draws)  # an angle's draws onto its window (none: as drawn)
-        owners = np.repeat(pending, candidates)
-        ok = ~rules.violations(draws, owners).any(axis=1)
-        scores = np.full(count, -np.inf)
-        if candidates > 1 and ok.any():
-            scores[ok] = model.predict(draws[ok])  # pointwise: each draw's F its own
-        scores = np.where(ok, scores, -np.inf).reshape(len(pending), candidates)
-        best = np.argmax(scores, axis=1)  # the first valid draw when every score ties
-        found = ok.reshape(len(pending), candidates).any(axis=1)
-        chosen = draws.reshape(len(pending), candidates, n_params)[np.arange(len(pending)), best]
+        found = np.zeros(len(pending), dtype=bool)
+        for start in range(0, len(pending), block):  # bounded memory: blocks of handles
+            handles = pending[start : start + block]
+            chosen, ok = _best_draws(
+                model,
+                library,
+                rules,
+                successes,
+                spread,
+                half_sizes,
+                handles,
+                candidates,
+                cautious,
+                rng,
+            )
+            params[handles[ok]] = chosen[ok]
+            found[start : start + block] = ok
         attempts[pending] += 1
-        params[pending[found]] = chosen[found]
         pending = pending[~found]
     accepted = ~np.isnan(params).any(axis=1)
     return Proposals(params=params, attempts=attempts, accepted=accepted)

@@ -122,6 +122,59 @@ INDUCING_JITTER = 1e-6
 #: the same model.
 FIT_SEED = 0
 
+#: How F may measure a position parameter (a model's ``frame``, one per parameter): as the
+#: parameter is, from the box centre; from the box's near face along the approach (the
+#: parameter plus the half size: a finger's reach is measured from the face it meets); or as a
+#: fraction of the half size (where on the handle, whatever its size). A frame None is every
+#: parameter from the centre, as models written before frames measured them.
+CENTRE, NEAR_FACE, FRACTION = "centre", "near_face", "fraction"
+FRAMES = (CENTRE, NEAR_FACE, FRACTION)
+
+
+def check_frame(frame, n_params: int) -> tuple[str, ...] | None:
+    """``frame`` as a tuple of :data:`FRAMES`, one per parameter, or None; ValueError otherwise."""
+    if frame is None:
+        return None
+    frame = tuple(str(v) for v in frame)
+    if len(frame) != n_params or not set(frame) <= set(FRAMES):
+        raise ValueError(f"frame must be {n_params} of {', '.join(FRAMES)}, one per parameter")
+    return frame
+
+
+def to_inputs(params: np.ndarray, half_sizes, frame: tuple[str, ...] | None) -> np.ndarray:
+    """F's inputs of ``(N, P)`` parameters relative to the box centre with their ``(N, P)``
+    half sizes, in ``frame`` (:data:`FRAMES`): elementwise, so a row's inputs depend on that row
+    alone. ``frame`` None: the parameters themselves (no half sizes needed)."""
+    params = np.asarray(params, dtype=float)
+    if frame is None:
+        return params
+    if half_sizes is None:
+        raise ValueError("F measures the parameters from the box: its half sizes are needed")
+    half = np.broadcast_to(np.asarray(half_sizes, dtype=float), params.shape)
+    inputs = params.copy()
+    for axis, kind in enumerate(frame):
+        if kind == NEAR_FACE:
+            inputs[:, axis] = params[:, axis] + half[:, axis]
+        elif kind == FRACTION:
+            inputs[:, axis] = params[:, axis] / half[:, axis]
+    return inputs
+
+
+def from_inputs(inputs: np.ndarray, half_sizes, frame: tuple[str, ...] | None) -> np.ndarray:
+    """The parameters relative to the box centre of ``(N, P)`` inputs of F in ``frame`` for
+    boxes of ``(N, P)`` half sizes: the inverse of :func:`to_inputs`."""
+    inputs = np.asarray(inputs, dtype=float)
+    if frame is None:
+        return inputs
+    half = np.broadcast_to(np.asarray(half_sizes, dtype=float), inputs.shape)
+    params = inputs.copy()
+    for axis, kind in enumerate(frame):
+        if kind == NEAR_FACE:
+            params[:, axis] = inputs[:, axis] - half[:, axis]
+        elif kind == FRACTION:
+            params[:, axis] = inputs[:, axis] * half[:, axis]
+    return params
+
 
 def _at_bounds(constant: float, length_scale, kernel: str = PAPER_KERNEL, noise=None) -> list[str]:
     """The hyperparameters that sit at a bound of their search range, in words (the ARD
@@ -150,7 +203,13 @@ def describe_kernel(f) -> str:
             f"constant × RBF, the paper's kernel (constant {f.constant:.3g}, "
             f"length scale {f.length_scale:.3g} m)"
         )
-    if f.scales is None:
+    if f.frame is not None and f.scales is None:
+        words = {CENTRE: "mm", NEAR_FACE: "mm from the near face", FRACTION: "of the half size"}
+        scales = ", ".join(
+            f"{1000 * v:.0f} {words[k]}" if k != FRACTION else f"{v:.2g} {words[k]}"
+            for v, k in zip(f.length_scale, f.frame, strict=True)
+        )
+    elif f.scales is None:
         scales = ", ".join(f"{1000 * v:.0f}" for v in f.length_scale) + " mm"
     else:
         scales = ", ".join(f"{v:.3g}" for v in f.length_scale) + " Σ anchors"
@@ -206,6 +265,10 @@ class SuccessModel:
     prior_mean : float
         the GP's constant prior mean, a success probability: the training set's success rate
         for the ARD kernel, 0 for the paper's.
+    frame : tuple[str, ...] or None
+        how F measures each parameter (:data:`FRAMES`): its inputs are
+        ``to_inputs(params, half_sizes, frame)``, and ``train_params`` (hence
+        :attr:`successes`) hold those inputs; None: the parameters relative to the box centre.
     """
 
     constant: float
@@ -216,6 +279,7 @@ class SuccessModel:
     scales: tuple[float, ...] | None = None
     kernel: str = PAPER_KERNEL
     prior_mean: float = 0.0
+    frame: tuple[str, ...] | None = None
 
     @cached_property
     def _kernel_params(self) -> np.ndarray:
@@ -253,7 +317,8 @@ class SuccessModel:
 
     @property
     def successes(self) -> np.ndarray:
-        """``(S, n_parameters)`` the successful training inputs, metres."""
+        """``(S, n_parameters)`` the successful training inputs, metres (in F's :attr:`frame`
+        when it has one)."""
         return self.train_params[self.train_success >= 0.5]
 
     def at_bounds(self) -> list[str]:
@@ -265,19 +330,20 @@ class SuccessModel:
         """Raise ValueError now if the stored training set does not give a usable GP."""
         self._regressor  # noqa: B018 - fitting is the check
 
-    def predict(self, params: np.ndarray) -> np.ndarray:
+    def predict(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``.
 
         The GP's mean m + k(x, X) α (α = (K + jitter I)⁻¹ (y − m), scikit-learn's ``alpha_``,
         m the prior mean), each point's value independent of the others in the call
-        (:func:`pointwise_mean`).
+        (:func:`pointwise_mean`). ``half_sizes`` ``(K, n_parameters)``: the half sizes of the
+        points' boxes, which a model with a :attr:`frame` needs.
         """
         params = _as_points(params)
         if params.shape[0] == 0:
             return np.zeros(0)
         regressor = self._regressor
         mean = pointwise_mean(
-            _scaled(params, self.scales),
+            _scaled(to_inputs(params, half_sizes, self.frame), self.scales),
             self._kernel_params,
             regressor.alpha_,
             self.constant,
@@ -287,12 +353,13 @@ class SuccessModel:
             mean = mean + self.prior_mean
         return np.clip(mean, 0.0, 1.0)
 
-    def predict_std(self, params: np.ndarray) -> np.ndarray:
+    def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
         params = _as_points(params)
         if params.shape[0] == 0:
             return np.zeros(0)
-        _, std = self._regressor.predict(_scaled(params, self.scales), return_std=True)
+        inputs = to_inputs(params, half_sizes, self.frame)
+        _, std = self._regressor.predict(_scaled(inputs, self.scales), return_std=True)
         return std
 
 
@@ -383,9 +450,10 @@ class SparseSuccessModel:
     scales : tuple[float, ...] or None
         as :attr:`SuccessModel.scales`; the inducing points and successes are in the
         parameters' units.
-    kernel, prior_mean :
+    kernel, prior_mean, frame :
         as :class:`SuccessModel`'s (``prior_mean``: the success rate of the experiences the
-        model was first fitted on, kept when experiences are added).
+        model was first fitted on, kept when experiences are added; with a ``frame``, the
+        inducing points and successes are in F's inputs).
     """
 
     constant: float
@@ -401,6 +469,7 @@ class SparseSuccessModel:
     scales: tuple[float, ...] | None = None
     kernel: str = PAPER_KERNEL
     prior_mean: float = 0.0
+    frame: tuple[str, ...] | None = None
 
     @cached_property
     def _kernel_inducing(self) -> np.ndarray:
@@ -440,12 +509,13 @@ class SparseSuccessModel:
             )
         return variance
 
-    def predict(self, params: np.ndarray) -> np.ndarray:
+    def predict(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``;
-        each point's value independent of the others in the call (:func:`pointwise_mean`)."""
+        each point's value independent of the others in the call (:func:`pointwise_mean`);
+        ``half_sizes`` as :meth:`SuccessModel.predict`'s."""
         params = _as_points(params)
         mean = pointwise_mean(
-            _scaled(params, self.scales),
+            _scaled(to_inputs(params, half_sizes, self.frame), self.scales),
             self._kernel_inducing,
             self.weights,
             self.constant,
@@ -455,9 +525,9 @@ class SparseSuccessModel:
             mean = mean + self.prior_mean
         return np.clip(mean, 0.0, 1.0)
 
-    def predict_std(self, params: np.ndarray) -> np.ndarray:
+    def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
-        variance = self._variance(_as_points(params))
+        variance = self._variance(to_inputs(_as_points(params), half_sizes, self.frame))
         return np.sqrt(np.maximum(variance, 0.0))
 
 
@@ -496,6 +566,7 @@ def fit_success_model(
     progress: Callable[[int], None] | None = None,
     scales: tuple[float, ...] | None = None,
     kernel: str = DEFAULT_KERNEL,
+    frame: tuple[str, ...] | None = None,
 ) -> AnySuccessModel:
     """Fit F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
@@ -518,15 +589,19 @@ def fit_success_model(
         ``params / scales``; None (position-only libraries): the parameters themselves.
     kernel : str
         :data:`ARD_KERNEL` (the default) or :data:`PAPER_KERNEL`.
+    frame : tuple of str, optional
+        the model's :attr:`SuccessModel.frame`: ``params`` are then F's inputs in that frame
+        (:func:`to_inputs` of the parameters and their half sizes), not the parameters.
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
     _check_kernel(kernel)
     scales = _check_scales(scales, params.shape[1])
+    frame = check_frame(frame, params.shape[1])
     if params.shape[0] > EXACT_LIMIT:
         return fit_sparse_success_model(
-            params, success, jitter, rng, progress, scales=scales, kernel=kernel
+            params, success, jitter, rng, progress, scales=scales, kernel=kernel, frame=frame
         )
     if kernel == PAPER_KERNEL:
         constant, length_scale = _fit_hyperparameters(_scaled(params, scales), success, jitter)
@@ -546,6 +621,7 @@ def fit_success_model(
         scales=scales,
         kernel=kernel,
         prior_mean=prior_mean,
+        frame=frame,
     )
 
 
@@ -692,6 +768,7 @@ def fit_sparse_success_model(
     inducing_params: np.ndarray | None = None,
     scales: tuple[float, ...] | None = None,
     kernel: str = DEFAULT_KERNEL,
+    frame: tuple[str, ...] | None = None,
 ) -> SparseSuccessModel:
     """The sparse F on ``(N, n_parameters)`` parameters (metres) and ``(N,)`` 0/1 outcomes.
 
@@ -713,14 +790,16 @@ def fit_sparse_success_model(
     inducing_params : ndarray, optional
         ``(M, n_parameters)`` inducing points instead of :data:`INDUCING_POINTS` chosen by
         :func:`choose_inducing_points` (in the parameters' units).
-    scales, kernel :
-        as :func:`fit_success_model`'s.
+    scales, kernel, frame :
+        as :func:`fit_success_model`'s (with a frame, ``params`` and ``inducing_params`` are
+        F's inputs).
     """
     params = np.asarray(params, dtype=float)
     success = np.asarray(success, dtype=float)
     _check_training_set(params, success)
     _check_kernel(kernel)
     scales = _check_scales(scales, params.shape[1])
+    frame = check_frame(frame, params.shape[1])
     # With scales the kernel sees params / scales; the inducing points (rounded once to the
     # parameters' units, and the fit made on exactly those) and successes stay in those units.
     scaled = _scaled(params, scales)
@@ -780,6 +859,7 @@ def fit_sparse_success_model(
         scales=scales,
         kernel=kernel,
         prior_mean=prior_mean,
+        frame=frame,
     )
 
 
@@ -821,6 +901,7 @@ def _sparse_model(
     scales=None,
     kernel=PAPER_KERNEL,
     prior_mean=0.0,
+    frame=None,
 ) -> SparseSuccessModel:
     """The model from B − I (``gram``, M × M) and L⁻¹ K_mn y / σ² (``projected_targets``)."""
     from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -851,6 +932,7 @@ def _sparse_model(
         scales=scales,
         kernel=kernel,
         prior_mean=float(prior_mean),
+        frame=frame,
     )
 
 
@@ -860,7 +942,8 @@ def add_experiences(
     success: np.ndarray,
     rng: np.random.Generator | None = None,
 ) -> SparseSuccessModel:
-    """The sparse F with ``(K, n_parameters)`` more experiences and their ``(K,)`` outcomes.
+    """The sparse F with ``(K, n_parameters)`` more experiences and their ``(K,)`` outcomes
+    (with a :attr:`~SparseSuccessModel.frame`, ``params`` are F's inputs: :func:`to_inputs`).
 
     The hyperparameters and inducing points are kept; the result is the DTC regression on the
     old experiences and the new ones together (their contributions to B and to L⁻¹ K_mn y / σ²
@@ -905,4 +988,5 @@ def add_experiences(
         scales=model.scales,
         kernel=model.kernel,
         prior_mean=model.prior_mean,
+        frame=model.frame,
     )

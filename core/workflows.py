@@ -486,13 +486,14 @@ def retrain(
         corrected_failures(rows.failed, rows.synthetic, rows.episode_id, rows.source_episode_id)
     )
     known = learned_from(sorted({str(s) for s in failed.source}))
-    failed_params = parameters_of(model.library, failed)[0]
-    synthetic_params = parameters_of(model.library, synthetic)[0]
-    work = retrain_work(model, failed_params, synthetic_params, only_corrections, known)
+    failed_params, failed_half = parameters_of(model.library, failed)
+    synthetic_params, synthetic_half = parameters_of(model.library, synthetic)
+    halves = {"failed_half_sizes": failed_half, "synthetic_half_sizes": synthetic_half}
+    work = retrain_work(model, failed_params, synthetic_params, only_corrections, known, **halves)
     with execution.progress("Refitting the success model", work) as advance:
         try:
             refitted = retrain_model(
-                model, failed_params, synthetic_params, only_corrections, advance, known
+                model, failed_params, synthetic_params, only_corrections, advance, known, **halves
             )
         except ValueError as error:
             raise DataError(None, f"cannot refit the success model: {error}") from None
@@ -578,7 +579,12 @@ def nightly(
     # A model learned here counts these failures already; a given one may not (a sparse F).
     known = learned is not None or learned_from(sorted({str(s) for s in failures.failures.source}))
     retrained = retrain_model(
-        model, failures.params[ok], corrections.corrected[ok], failures_learned=known
+        model,
+        failures.params[ok],
+        corrections.corrected[ok],
+        failures_learned=known,
+        failed_half_sizes=failures.half_sizes[ok],
+        synthetic_half_sizes=failures.half_sizes[ok],  # a correction is on its failure's box
     )
     if verify_against is None:
         return Nightly(model, found, corrected, retrained, learned)
@@ -697,7 +703,7 @@ def score(model: ExecutionModel, experiences: Experiences, execution: Execution 
     required, expected = precondition_masks(model, modes, rows.source)
     values = model.library.evaluate(params, half_sizes, model.thresholds)
     holds = ~np.any(required & (values != expected), axis=1)
-    success, spread = predict_in_chunks(execution, model.success_model, params)
+    success, spread = predict_in_chunks(execution, model.success_model, params, half_sizes)
     return Scores(rows, success, spread, holds, _auc(success, rows), selected.left_out)
 
 

@@ -24,12 +24,14 @@ from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.success_model import (
     ARD_KERNEL,
     CONSTANT_BOUNDS,
+    FRAMES,
     JITTER_BOUNDS,
     LENGTH_SCALE_BOUNDS,
     PAPER_KERNEL,
     AnySuccessModel,
     SparseSuccessModel,
     SuccessModel,
+    check_frame,
 )
 
 from .atomic import write_bytes_atomically
@@ -168,12 +170,14 @@ def _hyperparameters(f: AnySuccessModel) -> dict[str, Any]:
             "length_scale": f.length_scale,
             "jitter": f.jitter,
         }
+    frame = {} if f.frame is None else {"frame": list(f.frame)}
     return {
         "kernel": KERNEL_NAMES[ARD_KERNEL],
         "constant": f.constant,
         "length_scale": list(f.length_scale),
         "noise_variance": f.jitter,
         "prior_mean": f.prior_mean,
+        **frame,
     }
 
 
@@ -378,8 +382,11 @@ def _no_block(path: str, flags: int) -> int:
     return os.open(path, flags | os.O_NONBLOCK)
 
 
-#: What the ARD kernel's files hold instead of the paper kernel's ``jitter``.
-ARD_KEYS = {"noise_variance", "prior_mean"}
+#: What the ARD kernel's files hold instead of the paper kernel's ``jitter``; ``frame`` (how F
+#: measures each parameter, ``core.success_model.FRAMES``; its rows are then F's inputs) only
+#: in files of an F that measures the parameters from the box: a file without it is F on the
+#: parameters relative to the box centre, as every file before frames.
+ARD_KEYS = {"noise_variance", "prior_mean", "frame"}
 
 
 def _is_sparse(document: Mapping[str, Any]) -> bool:
@@ -549,12 +556,21 @@ def _kernel_of(gp: _Reader, n_params: int, ard: bool) -> dict[str, Any]:
     prior_mean = gp.number("prior_mean")
     if not 0 <= prior_mean <= 1:
         raise gp.fail("prior_mean", "expected a success probability in [0, 1]")
+    frame = gp.document.get("frame")
+    if frame is not None:
+        try:
+            frame = check_frame(frame if isinstance(frame, list) else None, n_params)
+        except ValueError:
+            frame = None
+        if frame is None:
+            raise gp.fail("frame", f"expected {n_params} of {', '.join(FRAMES)}")
     return {
         "kernel": ARD_KERNEL,
         "constant": gp.hyperparameter("constant", ARD_VALUE_BOUNDS),
         "length_scale": tuple(float(v) for v in length_scale),
         "jitter": gp.hyperparameter("noise_variance", JITTER_BOUNDS),
         "prior_mean": prior_mean,
+        "frame": frame,
     }
 
 

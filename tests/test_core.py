@@ -325,12 +325,18 @@ def test_learn_and_retrain_model() -> None:
     assert model.preconditions[""].values["centered_along_y"] is True
     assert model.sigma_anchor == pytest.approx((SIGMA[0], 0.01, SIGMA[2]))
     assert sigma_anchor(half) == pytest.approx(SIGMA)
-    new = retrain_model(model, params[~success][:3], params[success][:2])
+    # F measures the handle grasp from the box (success_model.frame): retraining needs the
+    # half sizes of the failures' and corrections' boxes.
+    halves = {"failed_half_sizes": HALF, "synthetic_half_sizes": HALF}
+    new = retrain_model(model, params[~success][:3], params[success][:2], **halves)
     # The three failures are already in the training set: only the two corrections are added.
     assert len(new.success_model.train_success) == 40 + 2
     unseen = np.array([[-0.05, 0.0, 0.0]])
-    assert len(retrain_model(model, unseen, params[success][:2]).success_model.train_success) == 43
-    only = retrain_model(model, params[~success][:3], params[success][:2], only_corrections=True)
+    again = retrain_model(model, unseen, params[success][:2], **halves)
+    assert len(again.success_model.train_success) == 43
+    only = retrain_model(
+        model, params[~success][:3], params[success][:2], only_corrections=True, **halves
+    )
     assert only.success_model.train_success.tolist() == [0, 0, 0, 1, 1]
     assert only.preconditions == model.preconditions
 

@@ -112,10 +112,19 @@ def test_an_ard_model_file_round_trips_bit_for_bit(fitted, tmp_path) -> None:
     f = read_model(tmp_path / "m.json").model.success_model
     points, _ = experiences(200, 5)
     assert f.kernel == ARD_KERNEL and f.length_scale == model.success_model.length_scale
-    assert f.predict(points).tolist() == model.success_model.predict(points).tolist()
-    # Retraining keeps the kernel.
-    retrained = retrain_model(model, points[:5], points[5:10])
+    # F measures the handle grasp from the box: its frame round trips, and it takes the boxes'
+    # half sizes.
+    assert document["success_model"]["frame"] == ["near_face", "fraction", "fraction"]
+    assert f.frame == model.success_model.frame == ("near_face", "fraction", "fraction")
+    half = np.tile(HALF, (len(points), 1))
+    assert f.predict(points, half).tolist() == model.success_model.predict(points, half).tolist()
+    with pytest.raises(ValueError, match="half sizes"):
+        f.predict(points)
+    # Retraining keeps the kernel and the frame.
+    halves = {"failed_half_sizes": half[:5], "synthetic_half_sizes": half[5:10]}
+    retrained = retrain_model(model, points[:5], points[5:10], **halves)
     assert retrained.success_model.kernel == ARD_KERNEL
+    assert retrained.success_model.frame == model.success_model.frame
 
 
 @pytest.mark.parametrize(
