@@ -38,9 +38,10 @@ import numpy as np
 from execmodel.core import world
 from execmodel.core.experiences import simulated_experiences
 from execmodel.core.handle_grasp import HANDLE_GRASP
-from execmodel.core.relations import centres_of
+from execmodel.core.model import success_frame
+from execmodel.core.relations import centres_of, half_sizes_of
 from execmodel.core.settings import CorrectionParams
-from execmodel.core.success_model import fit_success_model
+from execmodel.core.success_model import ARD_KERNEL, fit_success_model, to_inputs
 from execmodel.core.verification import calibration_error
 from execmodel.core.workflows import correct, learn, propose_grasps
 from sklearn.metrics import brier_score_loss, roc_auc_score
@@ -54,16 +55,82 @@ HELD_OUT_WORLD = world.WorldParams(
 TEST_ATTEMPTS = 5000
 TEST_SEED = 901
 FRESH_HANDLES = 200
-KERNELS = ("ard", "paper", "gpc")
+#: "ard": F as ``learn`` fits it (the handle grasp measured from the box: x from the front
+#: face, y and z as fractions of the half size, ``core.model.SUCCESS_FRAMES``); "ard-centre":
+#: the same kernel on the grasp relative to the box centre (F before frames); "paper": the
+#: published kernel; "gpc": a GP classifier on F's inputs.
+KERNELS = ("ard", "ard-centre", "paper", "gpc")
 
 
 def session(n: int, seed: int, handles_seed: int | None = None, policy=None) -> world.Session:
     return world.simulate_session(n, seed, handles_seed, policy, world=HELD_OUT_WORLD)
 
 
-def relative(s: world.Session) -> tuple[np.ndarray, np.ndarray]:
-    """``(N, 3)`` commanded grasps relative to the detected box centre (metres), ``(N,)`` 0/1."""
-    return s.commanded - centres_of(s.handles.detected_boxes), s.outcomes.success.astype(float)
+def relative(s: world.Session) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(N, 3)`` commanded grasps relative to the detected box centre (metres), ``(N, 3)``
+    the detected boxes' half sizes, ``(N,)`` 0/1."""
+    boxes = s.handles.detected_boxes
+    params = s.commanded - centres_of(boxes)
+    return params, half_sizes_of(boxes), s.outcomes.success.astype(float)
+
+
+def _arm_success(true_boxes: np.ndarray, commanded: np.ndarray, w: world.WorldParams):
+    """``(N,)`` the probability that each commanded grasp holds on its true handle: the arm's
+    normal error per axis against the world's bounds (``world.execute_grasps``), no slip."""
+    from scipy.stats import norm
+
+    sx, sy, sz = np.broadcast_to(np.asarray(w.positioning_noise, dtype=float), (3,))
+    min_x, min_y, min_z, max_x, max_y, max_z = true_boxes.T
+    x, y, z = commanded.T
+    px = norm.cdf((min_x - w.palm_clearance - x) / sx) - norm.cdf((min_x - w.finger_reach - x) / sx)
+    py = norm.cdf((max_y - w.finger_margin - y) / sy) - norm.cdf((min_y + w.finger_margin - y) / sy)
+    centre, pad = (
+        (min_z + max_z) / 2,
+        w.finger_pad_tolerance + w.finger_pad_fraction * (max_z - min_z) / 2,
+    )
+    pz = norm.cdf((centre + pad - z) / sz) - norm.cdf((centre - pad - z) / sz)
+    return np.clip(px, 0, None) * np.clip(py, 0, None) * np.clip(pz, 0, None) * (1 - w.slip_rate)
+
+
+def bayes_success(s: world.Session, w: world.WorldParams, draws: int = 4000) -> np.ndarray:
+    """``(N,)`` P(success | the detected box, the commanded grasp): the best any F can know.
+    Monte Carlo over the true handles the detection may have come from (the world's uniform
+    sizes weighted by the log-normal size error; the centre error, outliers included, drawn;
+    the centre's prior is flat over its range), each scored by :func:`_arm_success`."""
+    rng = np.random.default_rng(0)
+    low = np.array([w.handle_depth_range[0], w.handle_width_range[0], w.handle_height_range[0]])
+    high = np.array([w.handle_depth_range[1], w.handle_width_range[1], w.handle_height_range[1]])
+    boxes = s.handles.detected_boxes
+    centres, sizes = centres_of(boxes), boxes[:, 3:] - boxes[:, :3]
+    noise = np.asarray(w.detection_centre_noise, dtype=float)
+    out = np.empty(len(boxes))
+    for i in range(len(boxes)):
+        size = rng.uniform(low, high, size=(draws, 3))
+        log_weight = (-0.5 * (np.log(sizes[i] / size) / w.detection_size_noise) ** 2).sum(axis=1)
+        outlier = rng.random(draws) < w.detection_outlier_rate
+        std = np.where(outlier[:, None], w.detection_outlier_noise, noise)
+        centre = centres[i] - std * rng.standard_normal((draws, 3))
+        weight = np.exp(log_weight - log_weight.max())
+        true = np.hstack([centre - size / 2, centre + size / 2])
+        p = _arm_success(true, np.repeat(s.commanded[i : i + 1], draws, axis=0), w)
+        out[i] = weight @ p / weight.sum()
+    return out
+
+
+def ceiling(test: world.Session) -> list[str]:
+    """The AUC of the world's own success probability on the test session: knowing the true
+    handle (only the arm's noise and slips unknown), and knowing what F may know (the detection)."""
+    outcome = test.outcomes.success
+    oracle = roc_auc_score(
+        outcome, _arm_success(test.handles.true_boxes, test.commanded, HELD_OUT_WORLD)
+    )
+    bayes_auc = roc_auc_score(outcome, bayes_success(test, HELD_OUT_WORLD))
+    line = (
+        f"ceiling: AUC {bayes_auc:.3f} of P(success | detected box, grasp) (the best any F can "
+        f"do), {oracle:.3f} of P(success | true handle, grasp) (the arm's noise alone unknown)"
+    )
+    print(line, flush=True)
+    return [line]
 
 
 def classifier(params: np.ndarray, success: np.ndarray, seed: int):
@@ -84,16 +151,26 @@ def classifier(params: np.ndarray, success: np.ndarray, seed: int):
     return lambda x: model.predict_proba(x / units)[:, 1]
 
 
-def fit(kernel: str, params: np.ndarray, success: np.ndarray, seed: int):
+def fit(kernel: str, params: np.ndarray, half: np.ndarray, success: np.ndarray, seed: int):
+    """``predict(params, half_sizes)`` of F of ``kernel`` fitted on the attempts."""
     if kernel == "gpc":
-        return classifier(params, success, seed)
-    return fit_success_model(params, success, kernel=kernel).predict
+        frame = success_frame(HANDLE_GRASP, ARD_KERNEL)
+        predict = classifier(to_inputs(params, half, frame), success, seed)
+        return lambda p, h: predict(to_inputs(p, h, frame))
+    if kernel == "ard-centre":
+        centre = fit_success_model(params, success, kernel=ARD_KERNEL)
+        return lambda p, h: centre.predict(p)
+    frame = success_frame(HANDLE_GRASP, kernel)
+    f = fit_success_model(to_inputs(params, half, frame), success, kernel=kernel, frame=frame)
+    return f.predict
 
 
 def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
-    test_params, test_success = relative(session(TEST_ATTEMPTS, TEST_SEED))
+    test = session(TEST_ATTEMPTS, TEST_SEED)
+    test_params, test_half, test_success = relative(test)
     lines = [
         f"held-out session: {TEST_ATTEMPTS} attempts, {test_success.mean():.1%} succeed",
+        *ceiling(test),
         "| attempts | F | AUC (mean; per seed) | Brier | ECE (10 bins) | learn CPU s |",
         "|---|---|---|---|---|---|",
     ]
@@ -101,11 +178,11 @@ def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
         for kernel in KERNELS:
             rows = []
             for seed in seeds:
-                params, success = relative(session(n, 100 + seed))
+                params, half, success = relative(session(n, 100 + seed))
                 started = time.process_time()
-                predict = fit(kernel, params, success, seed)
+                predict = fit(kernel, params, half, success, seed)
                 cpu = time.process_time() - started
-                p = predict(test_params)
+                p = predict(test_params, test_half)
                 rows.append(
                     (
                         roc_auc_score(test_success, p),
@@ -179,7 +256,14 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
                 np.random.default_rng([seed, 4]),
                 HELD_OUT_WORLD,
             )
-            sampled.append((kernel, float(np.mean(outcome.success & accepted))))
+            expected = _arm_success(fresh.handles.true_boxes, np.nan_to_num(grasps), HELD_OUT_WORLD)
+            sampled.append(
+                (
+                    kernel,
+                    float(np.mean(outcome.success & accepted)),
+                    float(np.mean(expected * accepted)),
+                )
+            )
         for method, runs in gaps.items():
             r = np.array(runs)
             lines.append(
@@ -189,13 +273,14 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
             print(lines[-1], flush=True)
     lines += [
         f"sample: proposals for {FRESH_HANDLES} fresh handles per seed, executed:",
-        "| F | proposals succeed (mean; per seed) |",
-        "|---|---|",
+        "| F | proposals succeed, executed once (mean; per seed) | true success probability |",
+        "|---|---|---|",
     ]
     for kernel in ("ard", "paper"):
-        mine = [v for k, v in sampled if k == kernel]
-        per_seed = ", ".join(f"{v:.0%}" for v in mine)
-        lines.append(f"| {kernel} | {np.mean(mine):.0%} ({per_seed}) |")
+        mine = [v for k, v, _ in sampled if k == kernel]
+        truth = [e for k, _, e in sampled if k == kernel]
+        per_seed = ", ".join(f"{v:.1%}" for v in mine)
+        lines.append(f"| {kernel} | {np.mean(mine):.1%} ({per_seed}) | {np.mean(truth):.1%} |")
         print(lines[-1], flush=True)
     return lines
 
