@@ -19,6 +19,7 @@ from execmodel.core.handle_grasp import HANDLE_GRASP
 from execmodel.core.model import ExecutionModel, learn_model
 from execmodel.core.preconditions import PreconditionSet
 from execmodel.core.relations import centres_of, half_sizes_of
+from execmodel.core.success_model import from_inputs
 from execmodel.core.world import execute_grasps, random_policy, sample_handles
 from execmodel.formats.atomic import atomic_output
 from execmodel.formats.errors import InputError
@@ -350,11 +351,15 @@ def _assert_same_model(loaded: ExecutionModel, model: ExecutionModel) -> None:
     assert (f.constant, f.length_scale, f.jitter) == (g.constant, g.length_scale, g.jitter)
     np.testing.assert_array_equal(f.train_params, g.train_params)
     np.testing.assert_array_equal(f.train_success, g.train_success)
+    assert f.frame == g.frame
+    # F may measure the grasp from the box (success_model.frame): points on boxes of these
+    # half sizes, the training rows (F's inputs) put back on them.
+    half = np.array([0.015, 0.07, 0.0115])
     points = np.random.default_rng(5).normal(scale=0.1, size=(500, 3))
-    points = np.vstack([points, g.train_params[:20]])
-    predicted = f.predict(points)
-    assert np.array_equal(predicted, g.predict(points))
-    assert np.array_equal(f.predict_std(points), g.predict_std(points))
+    points = np.vstack([points, from_inputs(g.train_params[:20], half, g.frame)])
+    predicted = f.predict(points, half)
+    assert np.array_equal(predicted, g.predict(points, half))
+    assert np.array_equal(f.predict_std(points, half), g.predict_std(points, half))
     assert 0.0 < predicted.max() and predicted.min() >= 0.0 and predicted.max() <= 1.0
 
 

@@ -372,9 +372,12 @@ def test_predict_scores_each_experience_with_the_model(work: Path) -> None:
     grippers = np.column_stack([table[f"gripper_{a}"] for a in "xyz"])
     boxes = np.column_stack([table[f"handle_{e}_{a}"] for e in ("min", "max") for a in "xyz"])
     params = grippers - (boxes[:, :3] + boxes[:, 3:]) / 2
+    halves = (boxes[:, 3:] - boxes[:, :3]) / 2  # F measures the grasp from the box
     model = read_model(work / "model.json").model
     np.testing.assert_allclose(
-        [r["predicted_success"] for r in rows], model.success_model.predict(params), atol=1e-12
+        [r["predicted_success"] for r in rows],
+        model.success_model.predict(params, halves),
+        atol=1e-12,
     )
     assert all(0 <= r["predicted_std"] for r in rows)
     assert [r["success"] for r in rows] == table["success"]
