@@ -60,6 +60,8 @@ FRESH_HANDLES = 200
 #: the same kernel on the grasp relative to the box centre (F before frames); "paper": the
 #: published kernel; "gpc": a GP classifier on F's inputs.
 KERNELS = ("ard", "ard-centre", "paper", "gpc")
+#: The classifier is measured up to this many attempts (its Laplace fit on 2,000 takes minutes).
+GPC_LIMIT = 300
 
 
 def session(n: int, seed: int, handles_seed: int | None = None, policy=None) -> world.Session:
@@ -176,6 +178,8 @@ def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
     ]
     for n in sizes:
         for kernel in KERNELS:
+            if kernel == "gpc" and n > GPC_LIMIT:
+                continue
             rows = []
             for seed in seeds:
                 params, half, success = relative(session(n, 100 + seed))

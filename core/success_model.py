@@ -21,14 +21,15 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
 Why GP regression with a noise term rather than GP classification
 (``GaussianProcessClassifier``, Laplace approximation, the same per-parameter RBF): measured by
 ``benchmarks/success_model.py`` on held-out sessions of a world noisier than the one these
-settings were chosen on, the classifier ranks no better (AUC 0.807 against 0.800 at 100
-experiences, 0.819 against 0.859 at 300) and is no better calibrated (expected calibration
-error 0.033-0.037 for both; the regression's is 0.017 at 2,000), takes ten times the CPU at
-300 experiences, and its probability at a point is averaged over a latent variance computed
-with the other points of the call. The regression's mean is a weighted sum of kernel values,
-k(x, X) α: a point's F has the same bits whatever other points share the call, which
-corrections and chunked predictions rely on. The paper's kernel on the same sessions: AUC
-0.735, 0.646 and 0.550 at 100, 300 and 2,000 experiences, calibration error 0.12-0.36.
+settings were chosen on, the classifier ranks worse (AUC 0.810 against 0.856 at 100
+experiences, 0.853 against 0.893 at 300, on the same inputs) and is no better calibrated
+(expected calibration error 0.035-0.041 for both; the regression's is 0.021 at 2,000),
+takes ten times the CPU at 300 experiences, and its probability at a point is averaged over
+a latent variance computed with the other points of the call. The regression's mean is a
+weighted sum of kernel values, k(x, X) α: a point's F has the same bits whatever other points
+share the call, which corrections and chunked predictions rely on. The paper's kernel on the
+same sessions: AUC 0.735, 0.646 and 0.550 at 100, 300 and 2,000 experiences, calibration error
+0.12-0.36.
 
 Up to :data:`EXACT_LIMIT` experiences F is the exact GP. Above it, F is a sparse GP with the same
 kernel: the hyperparameters are fitted by the exact marginal likelihood on a seeded subsample of
