@@ -103,8 +103,9 @@ def test_a_screenshot_of_the_page_is_not_blank(night, tmp_path) -> None:
     shot = tmp_path / "page.png"
     done = chromium(night[0] / "report.html", f"--screenshot={shot}", "--window-size=900,1400")
     assert done.returncode == 0 and shot.exists(), done.stderr[-2000:]
-    pixels = imread(shot)[..., :3].reshape(-1, 3)
-    assert len(np.unique(pixels, axis=0)) > 50  # text, bars and figures, not one colour
+    pixels = np.round(imread(shot)[..., :3].reshape(-1, 3) * 255).astype(np.int64)
+    colours = np.unique(pixels @ np.array([1 << 16, 1 << 8, 1]))  # one integer per RGB colour
+    assert len(colours) > 50  # text, bars and figures, not one colour
 
 
 def test_the_page_fetches_nothing(night) -> None:

@@ -107,10 +107,15 @@ def sessions():
     return _session(101, 300), _session(102, 600), _session(103, 800)
 
 
-def test_the_gate_refuses_a_model_retrained_on_flipped_outcomes(sessions):
+@pytest.fixture(scope="module")
+def current(sessions):
+    """The model in use: learned from the first session."""
+    return learn(sessions[0], action_library("grasp_handle")).model
+
+
+def test_the_gate_refuses_a_model_retrained_on_flipped_outcomes(sessions, current):
     first, second, held_out = sessions
     library = action_library("grasp_handle")
-    current = learn(first, library).model
     flipped = replace(second, success=~second.success)
     bad = learn(concatenate_rows([first, flipped]), library).model
     verdict = verify(bad, current, held_out)
@@ -120,28 +125,25 @@ def test_the_gate_refuses_a_model_retrained_on_flipped_outcomes(sessions):
     assert verdict.successes == int(held_out.success.sum())
 
 
-def test_the_gate_promotes_a_model_learned_from_more_clean_data(sessions):
+def test_the_gate_promotes_a_model_learned_from_more_clean_data(sessions, current):
     first, second, held_out = sessions
     library = action_library("grasp_handle")
-    current = learn(first, library).model
     better = learn(concatenate_rows([first, second]), library).model
     verdict = verify(better, current, held_out)
     assert verdict.promote, verdict.reasons
     assert verdict.new.auc >= verdict.current.auc - 0.02
 
 
-def test_models_of_different_actions_are_not_compared(sessions):
-    first, _, held_out = sessions
-    handle = learn(first, action_library("grasp_handle")).model
+def test_models_of_different_actions_are_not_compared(sessions, current):
+    _, _, held_out = sessions
     objects = simulated_session("grasp_object", 200, 5, None, None, 0, "o")[0]
     other = learn(objects, action_library("grasp_object")).model
     with pytest.raises(DataError, match="different actions"):
-        verify(other, handle, held_out)
+        verify(other, current, held_out)
 
 
-def test_logs_without_outcomes_are_refused(sessions):
-    first, _, held_out = sessions
-    model = learn(first, action_library("grasp_handle")).model
+def test_logs_without_outcomes_are_refused(sessions, current):
+    _, _, held_out = sessions
     unlabelled = replace(held_out, labelled=np.zeros(len(held_out), dtype=bool))
     with pytest.raises(DataError, match="no recorded grasp_handle attempt with an outcome"):
-        verify(model, model, unlabelled)
+        verify(current, current, unlabelled)
