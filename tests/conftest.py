@@ -8,9 +8,10 @@ folder (the ``fixture_files`` fixture). The files are those the writer's ``write
 the test process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call.
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
-against (about 10 s of pure Python): ``python tests/test_diagnosis_oracle.py OUT.npz`` makes them
-with the module's own seeds, and the module runs after the slow ones (:data:`FIRST`), so that
-they are ready by then.
+against (about 20 s of pure Python): they are committed (``tests/fixtures/oracle_samples.npz``,
+with the key of the code that made them); only when that file is not current are they made by
+``python tests/test_diagnosis_oracle.py OUT.npz`` in the background, and the module runs after
+the slow ones (:data:`FIRST`), so that they are ready by then.
 
 The suite runs in parallel (pytest-xdist, ``-n auto --dist loadfile`` in pyproject.toml: each
 module runs whole in one worker, so its module-scoped fixtures are made once). Every worker
@@ -131,11 +132,20 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     if not collected:
         return  # the xdist controller, which collects nothing itself
     shared = _shared_folder(session.config)
-    if ORACLE_MODULE in collected:
+    if ORACLE_MODULE in collected and _oracle_module().committed_samples() is None:
         _start(shared, "oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
     for writer, modules in WRITERS.items():
         if collected.intersection(modules):
             _start(shared, writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
+
+
+def _oracle_module():
+    """The collected oracle module (it says whether its committed samples are current)."""
+    return next(
+        m
+        for m in list(sys.modules.values())
+        if Path(getattr(m, "__file__", None) or "").name == ORACLE_MODULE
+    )
 
 
 def _start(shared: Path, name: str, script: str, output: Callable[[Path], Path]) -> None:

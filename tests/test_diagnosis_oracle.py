@@ -30,8 +30,10 @@ each run given another run's X).
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import plain_handle_grasp as plain
@@ -877,7 +879,7 @@ def test_wrapper_check_detects_x_from_another_run(name: str) -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# The oracle samples, made ahead in a process of their own.
+# The oracle samples: committed, or made ahead in a process of their own.
 # --------------------------------------------------------------------------------------------
 
 #: Every ``oracle_of`` call of the tests above: (scenario, options, salt).
@@ -887,20 +889,49 @@ ORACLE_CALLS = (
     + [(name, OracleOptions(), 4) for name in SECOND_SAMPLES]
 )
 FIELDS = ("found", "updates", "expansions", "exhausted")
+#: The oracle's samples of ORACLE_CALLS, made by ``python tests/test_diagnosis_oracle.py
+#: tests/fixtures/oracle_samples.npz`` (about 20 s of pure Python), with the key of what made
+#: them (:func:`oracle_key`). While the key is current the suite reads them instead of running
+#: the oracle again; when it is not, the oracle runs in the background as before and
+#: ``test_the_committed_oracle_samples_are_current`` says to make them again.
+COMMITTED_SAMPLES = Path(__file__).parent / "fixtures" / "oracle_samples.npz"
+#: The call the committed file is checked against by running the oracle here (a cheap one).
+SPOT_CHECK = ("comfortable", OracleOptions(), 1)
+
+
+def oracle_key() -> str:
+    """SHA-256 of everything the oracle's samples depend on: this module and the plain
+    relations (their code, scenarios, seeds and options), the product's relation order (the
+    columns of D) and every scenario's search parameters (with the product's defaults)."""
+    digest = hashlib.sha256()
+    for path in (Path(__file__), Path(plain.__file__)):
+        digest.update(path.read_bytes())
+    digest.update(repr(NAMES).encode())
+    for name, options, salt in ORACLE_CALLS:
+        digest.update(repr((name, options, salt, SCENARIOS[name].search())).encode())
+    return digest.hexdigest()
+
+
+def committed_samples() -> Path | None:
+    """The committed samples when they are those of the oracle as it is, else None."""
+    if not COMMITTED_SAMPLES.exists():
+        return None
+    with np.load(COMMITTED_SAMPLES) as saved:
+        return COMMITTED_SAMPLES if str(saved["key"]) == oracle_key() else None
 
 
 def save_oracle_samples(path: str) -> None:
     """``python tests/test_diagnosis_oracle.py OUT.npz``: every oracle sample of the tests."""
-    arrays = {}
+    arrays = {"key": np.array(oracle_key())}
     for i, call in enumerate(ORACLE_CALLS):
         runs = oracle_of(*call)
         arrays |= {f"{i}.{field}": getattr(runs, field) for field in FIELDS}
-    np.savez(path, **arrays)
+    np.savez_compressed(path, **arrays)
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _oracle_samples_made_ahead(oracle_samples) -> None:
-    path = oracle_samples()
+    path = committed_samples() or oracle_samples()
     if path is not None:
         with np.load(path) as saved:
             for i, call in enumerate(ORACLE_CALLS):
@@ -908,6 +939,32 @@ def _oracle_samples_made_ahead(oracle_samples) -> None:
     oracle_of.cache_clear()
     yield
     _PRECOMPUTED.clear()
+
+
+def test_the_committed_oracle_samples_are_current() -> None:
+    """The committed samples are the oracle's: made by this module as it is (its key), and
+    one call run here again gives them bit for bit (the oracle is deterministic, and numpy's
+    streams are those that made the file)."""
+    assert committed_samples() is not None, (
+        "tests/fixtures/oracle_samples.npz is not the oracle's as it is now: make it again with "
+        "python tests/test_diagnosis_oracle.py tests/fixtures/oracle_samples.npz"
+    )
+    name, options, salt = SPOT_CHECK
+    s = SCENARIOS[name]
+    again = oracle_runs(
+        s.params,
+        s.half_sizes,
+        s.required_mask,
+        EXPECTED,
+        s.search(),
+        s.runs,
+        _seed(name, salt),
+        options,
+    )
+    with np.load(COMMITTED_SAMPLES) as saved:
+        i = ORACLE_CALLS.index(SPOT_CHECK)
+        for field in FIELDS:
+            np.testing.assert_array_equal(getattr(again, field), saved[f"{i}.{field}"])
 
 
 if __name__ == "__main__":
