@@ -23,9 +23,10 @@ Then, with models learned by ``core.workflows.learn`` (the ``learn`` command's w
 preconditions) from the 300-attempt sessions: the session's failures corrected by both
 methods (``correct``), each corrected grasp executed --executions times on its true handle,
 and the mean predicted success ``correct`` reports set beside the share that succeeds; and
-``sample``'s proposals for 200 fresh handles per seed executed. Targets: AUC ≥ 0.85 at 100,
-≥ 0.88 at 300 and 2,000, never lower with more data; ECE ≤ 0.06; predicted success within
-0.10–0.15 of the executed share; proposals succeeding ≥ 78%.
+``sample``'s proposals for 200 fresh handles per seed, each executed --executions times on
+its true handle. Targets: AUC ≥ 0.85 at 100, ≥ 0.88 at 300 and 2,000, never lower with more
+data; ECE ≤ 0.06; predicted success within 0.10–0.15 of the executed share; proposals
+succeeding ≥ 78%.
 """
 
 from __future__ import annotations
@@ -254,20 +255,22 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
             grasps, accepted = propose_grasps(
                 model, fresh.handles.detected_boxes, np.random.default_rng([seed, 3])
             )
-            outcome = world.execute_grasps(
-                fresh.handles.true_boxes,
-                np.nan_to_num(grasps),
-                np.random.default_rng([seed, 4]),
-                HELD_OUT_WORLD,
+            # Each proposal executed --executions times on its true handle, as the corrections
+            # are: 200 handles executed once leave a standard error of about 1.7 points.
+            executed = np.mean(
+                [
+                    world.execute_grasps(
+                        fresh.handles.true_boxes,
+                        np.nan_to_num(grasps),
+                        np.random.default_rng([seed, 4, k]),
+                        HELD_OUT_WORLD,
+                    ).success
+                    & accepted
+                    for k in range(executions)
+                ]
             )
             expected = _arm_success(fresh.handles.true_boxes, np.nan_to_num(grasps), HELD_OUT_WORLD)
-            sampled.append(
-                (
-                    kernel,
-                    float(np.mean(outcome.success & accepted)),
-                    float(np.mean(expected * accepted)),
-                )
-            )
+            sampled.append((kernel, float(executed), float(np.mean(expected * accepted))))
         for method, runs in gaps.items():
             r = np.array(runs)
             lines.append(
@@ -277,7 +280,8 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
             print(lines[-1], flush=True)
     lines += [
         f"sample: proposals for {FRESH_HANDLES} fresh handles per seed, executed:",
-        "| F | proposals succeed, executed once (mean; per seed) | true success probability |",
+        f"| F | proposals succeed, each executed {executions} times (mean; per seed) "
+        "| true success probability |",
         "|---|---|---|",
     ]
     for kernel in ("ard", "paper"):

@@ -169,6 +169,9 @@ def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
         else:
             axes.set_yticks([])
         axes.autoscale_view()  # limits fitted to the failures, the corrections and the box
+        # At most 4 ticks an axis: enough on a view 3.6 inches wide, and each tick is text
+        # matplotlib lays out (the ticks were a third of drawing a page's figures).
+        axes.locator_params(nbins=4)
         axes.tick_params(labelsize=7)
         axes.grid(alpha=0.3)
         if name:
