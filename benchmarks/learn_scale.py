@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 from execmodel.core.relations import centres_of
-from execmodel.core.success_model import SuccessModel, fit_success_model
+from execmodel.core.success_model import SuccessModel, fit_success_model, to_inputs
 from execmodel.formats.logs import read_logs
 from execmodel.formats.model_file import read_model
 from sklearn.metrics import roc_auc_score
@@ -45,17 +45,19 @@ def learn(log: Path, model: Path) -> tuple[float, float]:
     return elapsed, peak
 
 
-def labelled(log: Path) -> tuple[np.ndarray, np.ndarray]:
-    """``(N, 3)`` parameters relative to the box centre (metres) and ``(N,)`` bool outcomes."""
+def labelled(log: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(N, 3)`` parameters relative to the box centre (metres), ``(N, 3)`` the boxes' half
+    sizes (metres; F measures the grasp from the box) and ``(N,)`` bool outcomes."""
     experiences = read_logs([log]).experiences
     experiences = experiences.take(experiences.labelled & ~experiences.synthetic)
-    return experiences.gripper - centres_of(experiences.boxes), experiences.success.astype(bool)
+    relative = experiences.gripper - centres_of(experiences.boxes)
+    return relative, experiences.half_sizes, experiences.success.astype(bool)
 
 
 def run(sizes: list[int], test_episodes: int, work: Path) -> None:
     held_out = work / "held_out.parquet"
     simulate(held_out, test_episodes, 99)
-    test_params, test_success = labelled(held_out)
+    test_params, test_halves, test_success = labelled(held_out)
     print(f"held-out session: {len(test_success)} experiences, {test_success.sum()} successes")
     header = ("N", "learn s", "peak MB", "model MB", "kind", "AUC learned", "AUC exact 2k")
     print(" | ".join(header))
@@ -64,11 +66,18 @@ def run(sizes: list[int], test_episodes: int, work: Path) -> None:
         simulate(log, n, 1)
         elapsed, peak = learn(log, model_path)
         f = read_model(model_path).model.success_model
-        params, success = labelled(log)
+        params, halves, success = labelled(log)
         rows = np.random.default_rng(0).choice(len(params), min(SUBSAMPLE, len(params)), False)
-        exact = fit_success_model(params[rows], success[rows].astype(float))
+        # The exact GP in the learned F's inputs (its frame), on a subsample.
+        inputs = to_inputs(params[rows], halves[rows], f.frame)
+        exact = fit_success_model(inputs, success[rows].astype(float))
         assert isinstance(exact, SuccessModel)
-        scores = [roc_auc_score(test_success, m.predict(test_params)) for m in (f, exact)]
+        scores = [
+            roc_auc_score(test_success, f.predict(test_params, test_halves)),
+            roc_auc_score(
+                test_success, exact.predict(to_inputs(test_params, test_halves, f.frame))
+            ),
+        ]
         kind = "exact" if isinstance(f, SuccessModel) else f"sparse M={len(f.weights)}"
         size = model_path.stat().st_size / 1e6
         figures = (f"{n}", f"{elapsed:.1f}", f"{peak:.0f}", f"{size:.1f}", kind)
