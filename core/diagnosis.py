@@ -52,6 +52,10 @@ drawn by inverting the wrapped normal's distribution function restricted to thei
 with the same uniforms from the failure's stream as a position's: in closed form (the
 truncated normal of one copy) when the other copies carry at most 1e-12 of the segment's
 mass, by bisection otherwise.
+
+scipy.special (the normal and binomial distribution functions) is imported in the functions that
+use it: importing it takes about 0.3 s, which every command line paid at start, even one that
+fails on its input before it diagnoses anything.
 """
 
 from __future__ import annotations
@@ -60,7 +64,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import bdtr, log_ndtr, ndtr, ndtri, ndtri_exp
 
 from .batch import FailureBatch
 from .relations import wrap
@@ -204,6 +207,8 @@ def _segment_masses(edges: np.ndarray, centre: np.ndarray, sigma: np.ndarray) ->
     ``centre`` is ``(N,)`` and ``sigma`` ``(n_rounds,)``. Upper-tail segments are computed from the
     survival function so that small masses far from the mean keep their precision.
     """
+    from scipy.special import ndtr  # see the module docstring
+
     z = (edges[:, None, :] - centre[:, None, None]) / sigma[None, :, None]
     below, above = ndtr(z), ndtr(-z)  # once per edge: each inner edge bounds two segments
     return np.where(
@@ -241,6 +246,8 @@ def _wrapped_mass(lo, hi, centre, sigma, period: float) -> np.ndarray:
     the periods summed depend on sigma alone, so an element's value does not depend on the
     others of the call.
     """
+    from scipy.special import ndtr  # see the module docstring
+
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
@@ -268,6 +275,8 @@ def _wrapped_segment_masses(
     for the rounds whose Σ reaches it (elsewhere its term is 0), and the normal's distribution
     function once per edge.
     """
+    from scipy.special import ndtr  # see the module docstring
+
     sigma = np.asarray(sigma, dtype=float)
     centre = np.asarray(centre, dtype=float)
     uniform, reach = _copies_reach(sigma, period)
@@ -320,6 +329,8 @@ def _all_copies(lo, hi, centre, sigma, period: float):
     ``(total, closed, k)`` with ``total`` exactly :func:`_wrapped_mass`, ``closed`` where one
     copy ``k`` (the normal shifted by k periods) carries all but at most
     ``_NEGLIGIBLE_COPIES`` of a positive total, away from the uniform regime."""
+    from scipy.special import ndtr  # see the module docstring
+
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
@@ -357,6 +368,8 @@ def _dominant_copy(lo, hi, centre, sigma, period: float):
     of every other copy) hold at most ``_NEGLIGIBLE_COPIES`` of its mass; only the segments
     that fail this test have all their copies summed. ``total`` is then exact where
     ``closed`` is false, and positive where it is true."""
+    from scipy.special import ndtr  # see the module docstring
+
     lo, hi, centre, sigma = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (lo, hi, centre, sigma))
     )
@@ -425,6 +438,8 @@ def _nearest_of_wrapped(
 def _nearest_z(lo: np.ndarray, hi: np.ndarray, v: np.ndarray) -> np.ndarray:
     """t with P(|Z| <= t | Z in [lo, hi]) = v for Z ~ N(0, 1): the magnitude of the nearest
     in :func:`_nearest_of_truncated` (the same formulas, without its draws)."""
+    from scipy.special import ndtr, ndtri  # see the module docstring
+
     above = lo >= 0
     below = hi <= 0
     one_sided = np.where(above, _truncated_quantile(lo, hi, v), _truncated_quantile(lo, hi, 1 - v))
@@ -487,6 +502,8 @@ def _truncated_quantile(lo: np.ndarray, hi: np.ndarray, u: np.ndarray) -> np.nda
     Segments mostly above zero are mirrored below it, so the CDF is evaluated where it is small
     and ``log_ndtr`` / ``ndtri_exp`` keep full precision far in the tails.
     """
+    from scipy.special import log_ndtr, ndtri_exp  # see the module docstring
+
     mirror = (lo + hi) > 0
     a = np.where(mirror, -hi, lo)
     b = np.where(mirror, -lo, hi)
@@ -509,6 +526,8 @@ def _nearest_of_truncated(
     1 - (1 - G)^count, so G(min) = v = 1 - (1 - u)^(1 / count) for u uniform. ``owner``: the
     failure (pool row) of each element.
     """
+    from scipy.special import ndtr, ndtri  # see the module docstring
+
     u = pool.uniform(owner)
     v = -np.expm1(np.log1p(-u) / count)
     above = lo >= 0
@@ -571,6 +590,8 @@ def _binomial_quantile(u: np.ndarray, n: np.ndarray, q: np.ndarray) -> np.ndarra
     Inversion of scipy's binomial CDF (``bdtr``): from the normal approximation's guess, step
     up or down until the CDF brackets ``u`` (a step or two; the CDF is evaluated, never summed).
     """
+    from scipy.special import bdtr, ndtri  # see the module docstring
+
     n = np.asarray(n, dtype=np.int64)
     q = np.clip(q, 0.0, 1.0)
     spread = np.sqrt(n * q * (1.0 - q))

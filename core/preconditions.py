@@ -6,7 +6,6 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.special import entr
 
 from .relations import RelationLibrary
 
@@ -39,8 +38,10 @@ def relation_entropy(values: np.ndarray) -> np.ndarray:
     values = np.asarray(values, dtype=bool)
     if values.shape[0] == 0:
         return np.zeros(values.shape[1])
+    from scipy.special import entr  # here: importing scipy.special takes 0.3 s at start
+
     p_true = values.mean(axis=0)
-    # entr(p) = -p ln p; scipy.special is cheap to import, unlike scipy.stats.
+    # entr(p) = -p ln p
     return (entr(p_true) + entr(1.0 - p_true)) / np.log(2.0)
 
 
