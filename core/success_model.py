@@ -6,12 +6,13 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
     constant × RBF with one length scale per parameter (automatic relevance determination) plus
     a white-noise term, around a constant prior mean (the training set's success rate). The
     hyperparameters (the constant, the P length scales and the noise variance σ²) maximise the
-    marginal likelihood, from :data:`ARD_RESTARTS` + 1 starts (the extra ones drawn from a
-    seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS` experiences (a seeded
-    subsample: 2.8 CPU seconds at 2,000 experiences); the posterior then takes
-    every experience. The length scales are searched in units of each parameter's spread over
-    the training set, so metres, radians and seconds get bounds that mean the same. F(x) is the
-    posterior mean clipped to [0, 1].
+    marginal likelihood times a one-sided prior against length scales shorter than the training
+    set's spread (:data:`ARD_SHORT_LENGTH_SCALE`), from :data:`ARD_RESTARTS` + 1 starts (the
+    extra ones drawn from a seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS`
+    experiences (a seeded subsample: 2.8 CPU seconds at 2,000 experiences); the posterior then
+    takes every experience. The length scales are searched in units of each parameter's spread
+    over the training set, so metres, radians and seconds get bounds that mean the same. F(x) is
+    the posterior mean clipped to [0, 1].
 ``paper``
     the published implementation's kernel: constant × isotropic RBF with no noise term (only
     :data:`DEFAULT_JITTER` on the diagonal). It interpolates its 0/1 labels: its length scale
@@ -21,8 +22,8 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
 Why GP regression with a noise term rather than GP classification
 (``GaussianProcessClassifier``, Laplace approximation, the same per-parameter RBF): measured by
 ``benchmarks/success_model.py`` on held-out sessions of a world noisier than the one these
-settings were chosen on, the classifier ranks worse (AUC 0.810 against 0.856 at 100
-experiences, 0.853 against 0.893 at 300, on the same inputs) and is no better calibrated
+settings were chosen on, the classifier ranks worse (AUC 0.810 against 0.867 at 100
+experiences, 0.853 against 0.895 at 300, on the same inputs, seeds 1-3) and is no better calibrated
 (expected calibration error 0.035-0.041 for both; the regression's is 0.021 at 2,000),
 takes ten times the CPU at 300 experiences, and its probability at a point is averaged over
 a latent variance computed with the other points of the call. The regression's mean is a
@@ -79,6 +80,21 @@ NOISE_BOUNDS = (1e-3, 1.0)
 #: 0/1 outcomes has local optima (a short length scale with little noise among them).
 ARD_RESTARTS = 1
 ARD_START_RANGES = {"constant": (0.02, 1.0), "length_scale": (0.3, 3.0), "noise": (0.03, 0.2)}
+
+#: The ARD fit maximises the log marginal likelihood minus ½ (log(ℓ / ARD_SHORT_LENGTH_SCALE)
+#: / ARD_SHORT_LENGTH_SCALE_SD)² for each length scale ℓ shorter than ARD_SHORT_LENGTH_SCALE
+#: (in units of the parameter's standard deviation over the training set; nothing for longer
+#: ones). Why: with a few tens of successes (100-300 experiences) the marginal likelihood alone
+#: often chose length scales of a third of the spread or less with little noise, fitting the
+#: few successes, and its held-out AUC varied by seed from 0.69 to 0.91 (benchmarks/
+#: success_model.py). One-sided so that a parameter F should ignore still reaches the top of
+#: ARD_LENGTH_SCALE_BOUNDS (a two-sided prior pulled an irrelevant input to about 1.7 spreads
+#: and cost up to 0.02 AUC at 300). Chosen on training seeds 1-6, confirmed on 7-9: mean AUC
+#: at 100 experiences 0.832 -> 0.856 (seeds 1-6) and 0.821 -> 0.882 (7-9), at 300 0.868 ->
+#: 0.883 and 0.890 -> 0.895, at 2,000 unchanged (0.911, seeds 1-3); calibration error
+#: unchanged or lower.
+ARD_SHORT_LENGTH_SCALE = 1.0
+ARD_SHORT_LENGTH_SCALE_SD = 0.2
 
 #: Experiences the ARD hyperparameters are fitted on (a seeded subsample above it); the
 #: posterior takes every experience. Each likelihood evaluation costs O(rows³) and P + 2
@@ -673,7 +689,8 @@ def fit_ard_hyperparameters(
 
     ``points`` are ``(N, P)`` as the kernel sees them (metres, or ``params / scales``),
     ``success`` ``(N,)`` in {0, 1}. The prior mean is the success rate of the rows; the rest
-    maximise the marginal likelihood of the centred outcomes, on a seeded subsample of at most
+    maximise the marginal likelihood of the centred outcomes with the one-sided penalty on
+    short length scales (:data:`ARD_SHORT_LENGTH_SCALE`), on a seeded subsample of at most
     :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
     drawn from ``rng`` (the best of them kept). The length scales come back ``(P,)`` in the
     units of ``points``.
@@ -717,9 +734,30 @@ def fit_ard_hyperparameters(
     )
 
 
+def _penalised_optimizer(obj_func, initial_theta, bounds):
+    """scikit-learn's L-BFGS-B search of the log hyperparameters (a ``GaussianProcessRegressor``
+    ``optimizer``) on the negative log marginal likelihood plus the penalty on length scales
+    shorter than :data:`ARD_SHORT_LENGTH_SCALE` (θ is log constant, P log length scales, log
+    noise): ``(θ, its penalised objective)``."""
+    from scipy.optimize import minimize
+
+    short = np.zeros(len(initial_theta), dtype=bool)
+    short[1:-1] = True  # the length scales
+
+    def penalised(theta):
+        value, gradient = obj_func(theta, eval_gradient=True)
+        below = np.where(short, np.minimum(theta - np.log(ARD_SHORT_LENGTH_SCALE), 0.0), 0.0)
+        below /= ARD_SHORT_LENGTH_SCALE_SD
+        return value + 0.5 * below @ below, gradient + below / ARD_SHORT_LENGTH_SCALE_SD
+
+    result = minimize(penalised, initial_theta, method="L-BFGS-B", jac=True, bounds=bounds)
+    return result.x, float(result.fun)
+
+
 def _best_start(starts, standard: np.ndarray, centred: np.ndarray):
-    """``(log marginal likelihood, fitted kernel)`` of the best of the fits from ``starts``
-    (``(constant, (P,) length scales, noise)`` each), None when none could be fitted."""
+    """``(penalised log marginal likelihood, fitted kernel)`` of the best of the fits from
+    ``starts`` (``(constant, (P,) length scales, noise)`` each; the penalty
+    :func:`_penalised_optimizer`'s), None when none could be fitted."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -733,11 +771,12 @@ def _best_start(starts, standard: np.ndarray, centred: np.ndarray):
             # A length scale at its top bound is a parameter that does not matter: an optimum.
             warnings.simplefilter("ignore", ConvergenceWarning)
             try:
-                regressor = GaussianProcessRegressor(kernel=kernel, alpha=DEFAULT_JITTER).fit(
-                    standard, centred
-                )
+                regressor = GaussianProcessRegressor(
+                    kernel=kernel, alpha=DEFAULT_JITTER, optimizer=_penalised_optimizer
+                ).fit(standard, centred)
             except np.linalg.LinAlgError:
                 continue
+        # The optimizer's value: the penalised likelihood, the one the starts are ranked by.
         likelihood = regressor.log_marginal_likelihood_value_
         if best is None or likelihood > best[0]:
             best = (likelihood, regressor.kernel_)
