@@ -45,7 +45,8 @@ CAUTION = 2.0
 #: Draws held at once (candidates × handles of a block), bounding memory on many handles.
 DRAWS_PER_BLOCK = 262144
 
-#: The ARD kernel's draws: this fraction of F's length scale per parameter as their std.
+#: The ARD kernel's draws: this fraction of F's length scale per parameter as their std, or
+#: of the successes' own spread along it where that is smaller (see :func:`draw_spread`).
 SPREAD_FRACTION = 0.5
 
 
@@ -71,13 +72,23 @@ class Proposals:
 
 def draw_spread(model: AnySuccessModel, successes: np.ndarray) -> np.ndarray:
     """``(S, P)`` the std of the draws around each of the ``(S, P)`` successes, in each
-    parameter's unit: :data:`SPREAD_FRACTION` of the ARD kernel's length scales, or the paper
-    kernel's predictive std at each success (the same on every axis)."""
+    parameter's unit: for the ARD kernel :data:`SPREAD_FRACTION` of the smaller of its length
+    scale and the successes' standard deviation along each parameter, or the paper kernel's
+    predictive std at each success (the same on every axis).
+
+    The successes' spread bounds the draws along a parameter F cannot tell apart: with a dozen
+    successes F may give a parameter that matters a length scale at its top bound (it then
+    ignores it), and draws half that far from the successes leave the region where grasps
+    worked (`benchmarks/success_model.py`: models from 100 attempts, 0.69 -> 0.76 of the
+    proposals' true success on the default world, seeds 1-6; from 300, unchanged)."""
     n_success, n_params = successes.shape
     if model.kernel == ARD_KERNEL:
         length_scale = np.asarray(model.length_scale, dtype=float)
         if model.scales is not None:  # the kernel's units back to the parameters'
             length_scale = length_scale * np.asarray(model.scales)
+        if n_success > 1:
+            own = np.std(successes, axis=0)
+            length_scale = np.where(own > 0, np.minimum(length_scale, own), length_scale)
         return np.broadcast_to(SPREAD_FRACTION * length_scale, (n_success, n_params))
     return np.repeat(model.predict_std(successes)[:, None], n_params, axis=1)
 
