@@ -334,12 +334,8 @@ def _rows_among(rows: np.ndarray, known: np.ndarray) -> np.ndarray:
 def _inputs_of(model: ExecutionModel, params, half_sizes) -> np.ndarray:
     """``(K, P)`` F's inputs of parameters relative to the box centre (``to_inputs`` in F's
     frame: the parameters themselves without one; with one, the half sizes are needed)."""
-    n_params = len(model.sigma_anchor)
-    params = np.asarray(params, dtype=float).reshape(-1, n_params)
-    frame = model.success_model.frame
-    if frame is not None and half_sizes is None:
-        raise ValueError("F measures the parameters from the box: the half sizes are needed")
-    return to_inputs(params, None if frame is None else half_sizes, frame)
+    params = np.asarray(params, dtype=float).reshape(-1, len(model.sigma_anchor))
+    return to_inputs(params, half_sizes, model.success_model.frame)
 
 
 def _retraining_set(

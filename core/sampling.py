@@ -110,8 +110,8 @@ def _best_draws(
     ok = ~rules.violations(draws, owners).any(axis=1)
     scores = np.full(count, -np.inf)
     if candidates > 1 and ok.any():
-        halves = half_sizes[owners[ok]] if model.frame is not None else None
-        scores[ok] = model.predict(draws[ok], halves)  # pointwise: each draw's F its own
+        # pointwise: each draw's F its own (the half sizes matter only to an F with a frame)
+        scores[ok] = model.predict(draws[ok], half_sizes[owners[ok]])
     scores = np.where(ok, scores, -np.inf).reshape(n_handles, candidates)
     best = np.argmax(scores, axis=1)  # the first valid draw when every score ties
     if cautious and ok.any():
@@ -119,9 +119,9 @@ def _best_draws(
         short_scores = np.take_along_axis(scores, short, axis=1)
         valid = np.isfinite(short_scores)
         rows = (np.arange(n_handles)[:, None] * candidates + short)[valid]
-        halves = half_sizes[owners[rows]] if model.frame is not None else None
         bound = np.full(short.shape, -np.inf)
-        bound[valid] = short_scores[valid] - CAUTION * model.predict_std(draws[rows], halves)
+        spread = model.predict_std(draws[rows], half_sizes[owners[rows]])
+        bound[valid] = short_scores[valid] - CAUTION * spread
         best = short[np.arange(n_handles), np.argmax(bound, axis=1)]
     found = ok.reshape(n_handles, candidates).any(axis=1)
     chosen = draws.reshape(n_handles, candidates, n_params)[np.arange(n_handles), best]

@@ -806,10 +806,9 @@ def _to_profile_frame(
     ]
     if not queries:
         return attempts, 0, "", (0, "")
-    trace.collector = TransformCollector(np.array(queries))
-    buffer, note, collector = _read_transforms(
-        recording, profile, np.array(queries), salvage, trace.collector
-    )
+    stamps = np.array(queries)
+    trace.collector = TransformCollector(stamps)
+    buffer, note, collector = _read_transforms(recording, profile, stamps, salvage, trace.collector)
     dropped = (sum(collector.dropped.values()), collector.dropped_why)
     problems: dict[int, tuple[str, str]] = {}  # attempt position -> (topic, why)
     for kind, topic in (("goal", profile.goal_topic), ("box", profile.detections_topic)):
@@ -864,15 +863,16 @@ def _plain_transform(transform: Any, log_time: int) -> tuple | None:
     if not (
         type(sec) is int
         and type(nanosec) is int
-        and 0 <= sec < MAX_STAMP_SECONDS
-        and 0 <= nanosec < 10**9
         and all(type(v) is float for v in (*translation, *rotation))
         and type(parent) is str
         and type(child) is str
     ):
         return None
-    stamp_value = sec * 10**9 + nanosec
-    return parent, child, stamp_value if stamp_value else log_time, translation, rotation
+    try:
+        stamp = time_ns(sec, nanosec, "header.stamp")
+    except FieldError:  # out of range: the general reading raises it
+        return None
+    return parent, child, stamp or log_time, translation, rotation  # a zero stamp: as stamp_ns
 
 
 def _read_transforms(
