@@ -218,6 +218,24 @@ def experiences_of(s: world.Session):
     )
 
 
+def executed_share(true_boxes, grasps, seed: list[int], executions: int, counted=None) -> float:
+    """The share of ``grasps`` that succeed on their ``true_boxes``, each executed
+    ``executions`` times with fresh arm noise (generator ``[*seed, k]`` for execution k); a
+    grasp outside ``counted`` (``(N,)`` bool, default all) counts as a failure."""
+    counted = np.ones(len(grasps), dtype=bool) if counted is None else counted
+    return float(
+        np.mean(
+            [
+                world.execute_grasps(
+                    true_boxes, grasps, np.random.default_rng([*seed, k]), HELD_OUT_WORLD
+                ).success
+                & counted
+                for k in range(executions)
+            ]
+        )
+    )
+
+
 def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
     """Corrections' predicted against executed success, and proposals' executed success."""
     lines = [
@@ -240,14 +258,7 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
                 index = np.array([int(e.rsplit("-", 1)[1]) for e in ids], dtype=int)
                 true = s.handles.true_boxes[index]
                 grasps = c.corrected[ok] + centres_of(s.handles.detected_boxes[index])
-                executed = np.mean(
-                    [
-                        world.execute_grasps(
-                            true, grasps, np.random.default_rng([seed, 7, k]), HELD_OUT_WORLD
-                        ).success.mean()
-                        for k in range(executions)
-                    ]
-                )
+                executed = executed_share(true, grasps, [seed, 7], executions)
                 gaps.setdefault(method, []).append(
                     (ok.sum(), float(np.mean(c.predicted_success[ok])), executed)
                 )
@@ -257,17 +268,8 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
             )
             # Each proposal executed --executions times on its true handle, as the corrections
             # are: 200 handles executed once leave a standard error of about 1.7 points.
-            executed = np.mean(
-                [
-                    world.execute_grasps(
-                        fresh.handles.true_boxes,
-                        np.nan_to_num(grasps),
-                        np.random.default_rng([seed, 4, k]),
-                        HELD_OUT_WORLD,
-                    ).success
-                    & accepted
-                    for k in range(executions)
-                ]
+            executed = executed_share(
+                fresh.handles.true_boxes, np.nan_to_num(grasps), [seed, 4], executions, accepted
             )
             expected = _arm_success(fresh.handles.true_boxes, np.nan_to_num(grasps), HELD_OUT_WORLD)
             sampled.append((kernel, float(executed), float(np.mean(expected * accepted))))

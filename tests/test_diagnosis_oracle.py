@@ -355,6 +355,12 @@ def oracle_of(
 ) -> RunResults:
     if (name, options, salt) in _PRECOMPUTED:
         return _PRECOMPUTED[name, options, salt]
+    return run_oracle(name, options, salt)
+
+
+def run_oracle(name: str, options: OracleOptions, salt: int) -> RunResults:
+    """The oracle's runs of a scenario, computed now (:func:`oracle_of` takes the samples
+    made ahead when there are any)."""
     s = SCENARIOS[name]
     return oracle_runs(
         s.params,
@@ -949,18 +955,7 @@ def test_the_committed_oracle_samples_are_current() -> None:
         "tests/fixtures/oracle_samples.npz is not the oracle's as it is now: make it again with "
         "python tests/test_diagnosis_oracle.py tests/fixtures/oracle_samples.npz"
     )
-    name, options, salt = SPOT_CHECK
-    s = SCENARIOS[name]
-    again = oracle_runs(
-        s.params,
-        s.half_sizes,
-        s.required_mask,
-        EXPECTED,
-        s.search(),
-        s.runs,
-        _seed(name, salt),
-        options,
-    )
+    again = run_oracle(*SPOT_CHECK)
     with np.load(COMMITTED_SAMPLES) as saved:
         i = ORACLE_CALLS.index(SPOT_CHECK)
         for field in FIELDS:
