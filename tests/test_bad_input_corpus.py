@@ -14,7 +14,6 @@ import hashlib
 import json
 import os
 import subprocess
-import sys
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from execmodel.formats.experiences import (
 from execmodel.formats.files import READ_WHOLE_LIMIT
 from execmodel.formats.mcap_results import write_diagnoses_mcap, write_experiences_mcap
 from fixtures import bad_inputs as B
+from forked_cli import run_forked
 from mcap.writer import CompressionType
 from reliability_helpers import diagnosis_columns, process_env
 
@@ -44,12 +44,6 @@ EPISODES = "30"
 MEMORY_LIMIT = 8 * 2**30
 TIMEOUT = 60.0  # seconds, a normal case
 HANG_TIMEOUT = 30.0  # seconds, a case that may block (pipes): they run beside the others
-BOOT = (
-    "import resource, runpy, sys; "
-    f"resource.setrlimit(resource.RLIMIT_AS, ({MEMORY_LIMIT}, {MEMORY_LIMIT})); "
-    "sys.argv = ['execmodel', *sys.argv[1:]]; "
-    "runpy.run_module('execmodel.cli.app', run_name='__main__', alter_sys=True)"
-)
 
 
 @dataclass(frozen=True)
@@ -594,19 +588,9 @@ def _state(folder: Path) -> dict[str, str]:
 
 
 def run_limited(cwd: Path, args: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
-    """The CLI under the memory limit; a run that outlives ``timeout`` is killed and reported
-    with returncode None."""
-    try:
-        return subprocess.run(
-            [sys.executable, "-c", BOOT, *args],
-            cwd=cwd,
-            env=process_env(),
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
-    except subprocess.TimeoutExpired:
-        return subprocess.CompletedProcess(args, None, "", f"(timed out after {timeout} s)")  # type: ignore[arg-type]
+    """The CLI as a process of its own under the memory limit; a run that outlives
+    ``timeout`` is killed and reported with returncode None."""
+    return run_forked(cwd, args, process_env(), MEMORY_LIMIT, timeout)
 
 
 def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:

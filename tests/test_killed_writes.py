@@ -53,6 +53,16 @@ def _wait_for_new_temporary(target: Path, known: list[Path], process) -> Path:
     raise AssertionError("no temporary file appeared")
 
 
+def _wait_until_written(path: Path, process) -> None:
+    """A temporary file is locked before its first byte; a file seen with none may still be
+    in the instant between its creation and its lock (which the stale age covers)."""
+    deadline = time.monotonic() + 60
+    while path.stat().st_size == 0:
+        assert process.poll() is None, "the write ended before it wrote"
+        assert time.monotonic() < deadline, "nothing was written"
+        time.sleep(0.005)
+
+
 def _kill(process: subprocess.Popen[bytes]) -> None:
     process.send_signal(signal.SIGKILL)
     assert process.wait(timeout=30) == -signal.SIGKILL, "the write ended before it was killed"
@@ -100,6 +110,7 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     monkeypatch.setattr(atomic, "STALE_AFTER_SECONDS", -1.0)
     live = _start(tmp_path, *command)
     held = _wait_for_new_temporary(target, seen, live)
+    _wait_until_written(held, live)
     removed = remove_stale_temporaries(target)
     assert held not in removed and held.exists()
     assert set(removed) <= set(seen)

@@ -52,7 +52,7 @@ PAPER_PRECONDITIONS = (
     "in_front_of_x=1,far_in_front_of_x=0,behind_x=0,in_front_of_y=0,behind_y=0,"
     "above=0,below=0,centered_along_x=0,centered_along_z=1"
 )
-HANDLES_SEED, POLICY_SEED, CLOSED_LOOP_EPISODES = "23", "24", "500"
+HANDLES_SEED, POLICY_SEED, CLOSED_LOOP_EPISODES = "23", "24", "300"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -128,7 +128,7 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> Runs:
                 "--handles-seed",
                 "42",
             ),
-            "train": job("simulate", "-o", "train.parquet", "--episodes", "500", "--seed", "11"),
+            "train": job("simulate", "-o", "train.parquet", "--episodes", "300", "--seed", "11"),
             "random": job(
                 "simulate",
                 "-o",

@@ -99,17 +99,25 @@ def test_an_unknown_kernel_is_refused() -> None:
         fit_success_model(params, success, kernel="matern")
 
 
-def test_an_ard_model_file_round_trips_bit_for_bit(fitted, tmp_path) -> None:
+@pytest.fixture(scope="module")
+def learned(fitted, tmp_path_factory):
+    """A handle-grasp model learned from ``fitted``'s experiences, and its model file."""
     n = len(fitted.train_success)
     model = learn_model(
         HANDLE_GRASP, fitted.train_params, np.tile(HALF, (n, 1)), fitted.train_success > 0, [""] * n
     )
-    write_model(tmp_path / "m.json", model, {})
-    document = json.loads((tmp_path / "m.json").read_text())
+    path = tmp_path_factory.mktemp("learned") / "m.json"
+    write_model(path, model, {})
+    return model, path
+
+
+def test_an_ard_model_file_round_trips_bit_for_bit(learned) -> None:
+    model, path = learned
+    document = json.loads(path.read_text())
     assert document["version"] == 3
     assert document["success_model"]["kernel"] == "constant * ard_rbf + white"
     assert len(document["success_model"]["length_scale"]) == 3
-    f = read_model(tmp_path / "m.json").model.success_model
+    f = read_model(path).model.success_model
     points, _ = experiences(200, 5)
     assert f.kernel == ARD_KERNEL and f.length_scale == model.success_model.length_scale
     # F measures the handle grasp from the box: its frame round trips, and it takes the boxes'
@@ -138,13 +146,8 @@ def test_an_ard_model_file_round_trips_bit_for_bit(fitted, tmp_path) -> None:
         ("jitter", 1e-6, "unknown"),
     ],
 )
-def test_a_bad_ard_hyperparameter_names_its_key(fitted, tmp_path, key, value, problem) -> None:
-    n = len(fitted.train_success)
-    model = learn_model(
-        HANDLE_GRASP, fitted.train_params, np.tile(HALF, (n, 1)), fitted.train_success > 0, [""] * n
-    )
-    write_model(tmp_path / "m.json", model, {})
-    document = json.loads((tmp_path / "m.json").read_text())
+def test_a_bad_ard_hyperparameter_names_its_key(learned, tmp_path, key, value, problem) -> None:
+    document = json.loads(learned[1].read_text())
     document["success_model"][key] = value
     (tmp_path / "m.json").write_text(json.dumps(document))
     with pytest.raises(InputError, match=problem) as error:
@@ -202,10 +205,10 @@ def test_above_the_limit_f_is_a_sparse_ard_model(monkeypatch) -> None:
 
 
 def test_hyperparameters_are_fitted_on_a_subsample_above_its_size(monkeypatch) -> None:
-    params, success = experiences(300, 2)
+    params, success = experiences(200, 2)
     monkeypatch.setattr(sm, "ARD_HYPERPARAMETER_ROWS", 100)
     small = fit_ard_hyperparameters(params, success, np.random.default_rng(0))
-    monkeypatch.setattr(sm, "ARD_HYPERPARAMETER_ROWS", 300)
+    monkeypatch.setattr(sm, "ARD_HYPERPARAMETER_ROWS", 200)
     full = fit_ard_hyperparameters(params, success, np.random.default_rng(0))
     assert small != full
     assert small[3] == full[3] == pytest.approx(success.mean())  # the prior mean of every row

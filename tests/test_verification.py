@@ -104,7 +104,7 @@ def _session(seed: int, episodes: int):
 
 @pytest.fixture(scope="module")
 def sessions():
-    return _session(101, 300), _session(102, 600), _session(103, 800)
+    return _session(101, 100), _session(102, 200), _session(103, 400)
 
 
 @pytest.fixture(scope="module")

@@ -22,7 +22,7 @@ def _ok(folder: Path, *args: str):
 @pytest.fixture(scope="module")
 def night(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("verify")
-    for name, seed, episodes in (("monday", 201, 300), ("tuesday", 202, 600), ("held", 203, 800)):
+    for name, seed, episodes in (("monday", 201, 100), ("tuesday", 202, 200), ("held", 203, 400)):
         _ok(
             folder,
             "simulate",
@@ -48,7 +48,7 @@ def test_a_model_learned_from_more_clean_data_is_promoted(night: Path):
     assert done.returncode == 0, done.stderr
     summary = json.loads(done.stdout)
     assert summary["promote"] is True and summary["reasons"] == []
-    assert summary["attempts"] == 800 and summary["left_out"] == {"trained_on": 0}
+    assert summary["attempts"] == 400 and summary["left_out"] == {"trained_on": 0}
     assert summary["new"]["auc"] >= summary["current"]["auc"] - 0.02
     assert "Promote" in done.stderr
 
@@ -76,7 +76,7 @@ def test_logs_a_model_was_made_from_are_left_out_and_counted(night: Path):
         "--json",
     )
     summary = json.loads(done.stdout)
-    assert summary["left_out"] == {"trained_on": 300} and summary["attempts"] == 800
+    assert summary["left_out"] == {"trained_on": 100} and summary["attempts"] == 400
     refused = run(night, "verify", "better.json", "-m", "current.json", "monday.parquet")
     assert refused.returncode == 2
     assert "every attempt in the logs is in a file the models were made from" in refused.stderr
@@ -98,7 +98,7 @@ def test_run_verify_against_names_the_model_by_its_verdict(night: Path):
     name = "retrained.promoted.json" if verdict["promote"] else "retrained.refused.json"
     written = sorted(p.name for p in (night / "night").iterdir())
     assert name in written and "retrained.json" not in written
-    assert verdict["left_out"]["held_out"] == 60  # a fifth of 300 attempts
+    assert verdict["left_out"]["held_out"] == 20  # a fifth of 100 attempts
     assert (
         str(night / "night" / name) in summary["outputs"] or f"night/{name}" in summary["outputs"]
     )

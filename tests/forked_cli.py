@@ -1,0 +1,113 @@
+"""The command line as a real process, forked from a server that has imported it already.
+
+A case that may block (a pipe) or read a device needs a process of its own: one that can be
+killed when it hangs, under a memory cap, with its own file descriptors and exit code. Started
+with ``python -m execmodel.cli.app``, each such process spends most of its time starting the
+interpreter and importing numpy, typer and the tool. Here a multiprocessing ``forkserver``
+imports the tool once; each command is a process forked from it, which calls the console entry
+point (``execmodel.cli.app:main``) exactly as the ``execmodel`` script does, its stdout and
+stderr being files, its stdin ``/dev/null``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import multiprocessing
+import multiprocessing.forkserver
+import os
+import pkgutil
+import resource
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+_CONTEXT = multiprocessing.get_context("forkserver")
+# The server imports this module, where the child's target lives (and so what it imports).
+_CONTEXT.set_forkserver_preload([__name__])
+_STARTED = threading.Lock()
+
+
+def _import_the_tool() -> None:
+    """Every module of the tool (the command line imports most of them lazily) and what
+    building its command line imports; not the libraries a command imports to compute."""
+    import typer.main
+    from execmodel import cli, core, formats
+
+    for package in (cli, core, formats):
+        for module in pkgutil.iter_modules(package.__path__, f"{package.__name__}."):
+            importlib.import_module(module.name)
+    from execmodel.cli.app import app
+
+    typer.main.get_command(app)
+    for name in ("pydantic", "typer._adapters", "zoneinfo"):  # what typer imports to run one
+        with contextlib.suppress(ImportError):
+            importlib.import_module(name)
+
+
+_import_the_tool()
+
+
+def _start_server() -> None:
+    """Start the fork server with this folder on its path (it is started with the test
+    process's environment, and does not take its ``sys.path``)."""
+    with _STARTED:
+        saved = os.environ.get("PYTHONPATH")
+        here = str(Path(__file__).parent)
+        os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (here, saved) if p)
+        try:
+            multiprocessing.forkserver.ensure_running()
+        finally:
+            if saved is None:
+                del os.environ["PYTHONPATH"]
+            else:
+                os.environ["PYTHONPATH"] = saved
+
+
+def _child(cwd: str, args: list[str], env: dict[str, str], memory: int, out: str, err: str):
+    resource.setrlimit(resource.RLIMIT_AS, (memory, memory))
+    streams = ((0, os.devnull, os.O_RDONLY), (1, out, os.O_WRONLY), (2, err, os.O_WRONLY))
+    for fd, path, flags in streams:
+        opened = os.open(path, flags)
+        os.dup2(opened, fd)
+        os.close(opened)
+    os.chdir(cwd)
+    os.environ.clear()
+    os.environ.update(env)
+    sys.argv = ["execmodel", *args]
+    from execmodel.cli.app import main
+
+    code = 0
+    try:
+        main()
+    except SystemExit as stop:
+        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    os._exit(code)  # as the interpreter's exit would, without the server's exit handlers
+
+
+def run_forked(
+    cwd: Path, args: list[str], env: dict[str, str], memory: int, timeout: float
+) -> subprocess.CompletedProcess[str]:
+    """``execmodel ARGS`` in ``cwd`` as a forked process under an address-space limit of
+    ``memory`` bytes; one that outlives ``timeout`` seconds is killed and reported with
+    returncode None."""
+    _start_server()
+    with tempfile.TemporaryDirectory(prefix="forked-cli-") as folder:
+        out, err = Path(folder, "stdout"), Path(folder, "stderr")
+        out.touch()
+        err.touch()
+        process = _CONTEXT.Process(
+            target=_child, args=(str(cwd), list(args), env, memory, str(out), str(err))
+        )
+        process.start()
+        process.join(timeout)
+        if process.exitcode is None:
+            process.kill()
+            process.join()
+            return subprocess.CompletedProcess(args, None, "", f"(timed out after {timeout} s)")  # type: ignore[arg-type]
+        return subprocess.CompletedProcess(args, process.exitcode, out.read_text(), err.read_text())
