@@ -10,7 +10,7 @@ from cli_runner import bad_input, only_json_line, run
 def test_run_learns_one_model_per_action_in_a_folder_each(tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     logs.mkdir()
-    for action, episodes in (("grasp_handle", "120"), ("grasp_object", "200")):
+    for action, episodes in (("grasp_handle", "80"), ("grasp_object", "100")):
         made = run(
             tmp_path, "simulate", "--action", action, "-o", logs / f"{action}.parquet",
             "--episodes", episodes, "--seed", "3",

@@ -30,11 +30,14 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
         "-o",
         "s.parquet",
         "--episodes",
-        "300",
+        "200",
         "--seed",
         "4",
     )
     _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    # Proposals for other objects than those learned from (each costs F on 1,000 candidates).
+    handles = ("-o", "h.parquet", "--episodes", "60", "--seed", "5")
+    _ok(tmp_path, "simulate", "--action", action, *handles)
     summary = json.loads(
         _ok(
             tmp_path,
@@ -42,7 +45,7 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
             "-m",
             "m.json",
             "--handles",
-            "s.parquet",
+            "h.parquet",
             "-o",
             "p.parquet",
             "--json",

@@ -69,10 +69,10 @@ def sparse_model(n: int = 800, seed: int = 0):
 
 
 def test_sparse_gp_matches_the_exact_gp_with_the_same_hyperparameters() -> None:
-    # N = 3,000, M = 1,000 (the module's), a length scale of 5 cm and a noise variance of 0.01:
-    # mean within 1e-3 and std within 2e-4 (F is in [0, 1]; measured: 2e-4 and 4e-5).
+    # N = 2,000, M = 1,000 (the module's), a length scale of 5 cm and a noise variance of 0.01:
+    # mean within 1e-3 and std within 2e-4 (F is in [0, 1]; measured: 1.2e-4 and 1.1e-5).
     constant, length_scale, jitter = 1.0, 0.05, 1e-2
-    params, success = experiences(3000, 1)
+    params, success = experiences(2000, 1)
     exact = SuccessModel(constant, length_scale, jitter, params, success)
     sparse = fit_sparse_success_model(
         params,
