@@ -5,6 +5,7 @@ temporary file that a live writer holds is never removed. Real processes (``slow
 
 from __future__ import annotations
 
+import os
 import signal
 import stat
 import subprocess
@@ -120,7 +121,12 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     unharmed()
 
     # A later run removes what the killed one left, writes its output, keeps the permissions.
-    time.sleep(max(0.0, atomic.STALE_AFTER_SECONDS + 0.2 - (time.time() - held.stat().st_mtime)))
+    # Aged by their times rather than by waiting (a file the killed runs left, of the
+    # recording or of its layout, is removed once older than STALE_AFTER_SECONDS).
+    aged = time.time() - atomic.STALE_AFTER_SECONDS - 60
+    for output in (target, target.with_name("big.layout.json")):
+        for left in _temporaries(output):
+            os.utime(left, (aged, aged))
     finished = subprocess.run(
         [
             sys.executable,
