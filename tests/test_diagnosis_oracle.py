@@ -901,8 +901,9 @@ FIELDS = ("found", "updates", "expansions", "exhausted")
 #: the oracle again; when it is not, the oracle runs in the background as before and
 #: ``test_the_committed_oracle_samples_are_current`` says to make them again.
 COMMITTED_SAMPLES = Path(__file__).parent / "fixtures" / "oracle_samples.npz"
-#: The call the committed file is checked against by running the oracle here (a cheap one).
-SPOT_CHECK = ("comfortable", OracleOptions(), 1)
+#: The call the committed file is checked against by running the oracle here: a cheap one
+#: (0.1 s; the comfortable scenario takes 2 s) whose search conflicts and expands.
+SPOT_CHECK = ("conflict_y_k2", OracleOptions(), 1)
 
 
 def oracle_key() -> str:
