@@ -39,7 +39,14 @@ def job(*args: str, **env: str) -> Job:
 #: Every command in a process of its own (what a shell sees) rather than in this one.
 SUBPROCESS = os.environ.get("EXECMODEL_TEST_SUBPROCESS") == "1"
 
-_IN_PROCESS = threading.Lock()  # in-process commands share sys.argv, the cwd and os.environ
+#: Held by whatever changes os.environ, sys.argv or the cwd for a while: the in-process commands
+#: share them (and so does the start of ``forked_cli``'s server).
+PROCESS_STATE = threading.Lock()
+
+
+def exit_code(stop: SystemExit) -> int:
+    """The exit code a process ends with on ``stop``, as the interpreter maps it."""
+    return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
 
 
 #: Read when the terminal console is made (at the first report of the process), so a command
@@ -52,7 +59,7 @@ def run_cli(cwd: Path, command: Job) -> subprocess.CompletedProcess[str]:
         return run_process(cwd, command)
     import inprocess
 
-    with _IN_PROCESS:
+    with PROCESS_STATE:
         saved = dict(os.environ)
         try:
             for name in CONTROLLED:

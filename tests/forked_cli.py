@@ -21,13 +21,14 @@ import resource
 import subprocess
 import sys
 import tempfile
-import threading
 from pathlib import Path
+
+from cli_runner import PROCESS_STATE, exit_code
 
 _CONTEXT = multiprocessing.get_context("forkserver")
 # The server imports this module, where the child's target lives (and so what it imports).
 _CONTEXT.set_forkserver_preload([__name__])
-_STARTED = threading.Lock()
+_started = False
 
 
 def _import_the_tool() -> None:
@@ -51,14 +52,18 @@ _import_the_tool()
 
 
 def _start_server() -> None:
-    """Start the fork server with this folder on its path (it is started with the test
+    """Start the fork server, once, with this folder on its path (it is started with the test
     process's environment, and does not take its ``sys.path``)."""
-    with _STARTED:
+    global _started
+    if _started:
+        return
+    with PROCESS_STATE:  # os.environ is the in-process commands' too
         saved = os.environ.get("PYTHONPATH")
         here = str(Path(__file__).parent)
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (here, saved) if p)
         try:
             multiprocessing.forkserver.ensure_running()
+            _started = True
         finally:
             if saved is None:
                 del os.environ["PYTHONPATH"]
@@ -83,7 +88,7 @@ def _child(cwd: str, args: list[str], env: dict[str, str], memory: int, out: str
     try:
         main()
     except SystemExit as stop:
-        code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+        code = exit_code(stop)
     finally:
         sys.stdout.flush()
         sys.stderr.flush()

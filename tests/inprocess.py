@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import typer.main
+from cli_runner import exit_code
 from execmodel.cli.app import app, main
 
 _build_command = typer.main.get_command
@@ -50,7 +51,7 @@ def run(cwd: Path, *args: str) -> Result:
             try:
                 main()
             except SystemExit as stop:
-                code = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+                code = exit_code(stop)
     finally:
         sys.argv = argv
         os.chdir(folder)

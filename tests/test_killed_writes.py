@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from execmodel.formats import atomic
 from execmodel.formats.atomic import remove_stale_temporaries, temporary_name_pattern
+from execmodel.formats.foxglove_layout import layout_path
 from reliability_helpers import process_env
 
 
@@ -124,7 +125,7 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     # Aged by their times rather than by waiting (a file the killed runs left, of the
     # recording or of its layout, is removed once older than STALE_AFTER_SECONDS).
     aged = time.time() - atomic.STALE_AFTER_SECONDS - 60
-    for output in (target, target.with_name("big.layout.json")):
+    for output in (target, layout_path(target)):
         for left in _temporaries(output):
             os.utime(left, (aged, aged))
     finished = subprocess.run(
