@@ -94,15 +94,17 @@ def cause_figures(
     sample) and ``svg`` ("" when none can be drawn)."""
     out = []
     finite = np.isfinite(rows.failed).all(axis=1) if len(rows) else np.zeros(0, dtype=bool)
+    canvas = None
     for k, (cause, count) in enumerate(counts.items()):
         members = np.array([cause in causes for causes in rows.causes], dtype=bool)
         drawable = np.flatnonzero(members & finite)
         if len(drawable) > limit:
             generator = np.random.default_rng([seed, k])
             drawable = np.sort(generator.choice(drawable, size=limit, replace=False))
-        svg = (
-            _cause_svg(rows, library, drawable, COLOURS[k % len(COLOURS)]) if len(drawable) else ""
-        )
+        svg = ""
+        if len(drawable):
+            canvas = canvas or _CauseCanvas(library)
+            svg = canvas.svg(rows, drawable, COLOURS[k % len(COLOURS)])
         out.append(
             {
                 "cause": cause,
@@ -115,70 +117,106 @@ def cause_figures(
     return out
 
 
-def _cause_svg(rows, library, chosen: np.ndarray, colour: str) -> str:
-    """The cause's views of the failures ``chosen`` (indices into ``rows``)."""
-    from matplotlib.patches import Rectangle
+class _CauseCanvas:
+    """The views of a cause's figure, drawn once per page and filled with each cause's
+    failures in turn: the axes, their labels and ticks are made once (making them was a
+    third of drawing a page's figures)."""
 
-    shown = views(library)
-    figure = _figure(3.6 * len(shown), 3.5)
-    factors = np.array([_UNITS.get(p.unit, (1.0, p.unit))[0] for p in library.parameters])
-    failed = rows.failed[chosen] * factors
-    corrected = rows.corrected[chosen] * factors
-    half = rows.half_sizes[chosen] * factors
-    moved = np.isfinite(corrected).all(axis=1)
-    for v, (name, across, up) in enumerate(shown):
-        axes = figure.add_subplot(1, len(shown), v + 1)
-        x = failed[:, across]
-        y = failed[:, up] if up >= 0 else np.zeros(len(chosen))
-        kinds = {library.parameters[across].kind, library.parameters[up].kind if up >= 0 else ""}
-        if kinds == {"position"}:
-            h = np.nanmedian(half[:, [across, up]], axis=0)
-            if np.all(np.isfinite(h)):
-                axes.add_patch(
-                    Rectangle(
-                        (-h[0], -h[1]),
-                        2 * h[0],
-                        2 * h[1],
-                        fill=False,
-                        edgecolor="black",
-                        linewidth=1.2,
-                        label="the object's box (median size)",
+    def __init__(self, library) -> None:
+        self.library = library
+        self.shown = views(library)
+        self.factors = np.array([_UNITS.get(p.unit, (1.0, p.unit))[0] for p in library.parameters])
+        self.figure = _figure(3.6 * len(self.shown), 3.5)
+        for v, (name, across, up) in enumerate(self.shown):
+            axes = self.figure.add_subplot(1, len(self.shown), v + 1)
+            axes.set_xlabel(_label(library.parameters[across]), fontsize=8)
+            if up >= 0:
+                axes.set_ylabel(_label(library.parameters[up]), fontsize=8)
+            else:
+                axes.set_yticks([])
+            # At most 4 ticks an axis: enough on a view 3.6 inches wide, and each tick is text
+            # matplotlib lays out.
+            axes.locator_params(nbins=4)
+            axes.tick_params(labelsize=7)
+            axes.grid(alpha=0.3)
+            if name:
+                # At y = 1: where matplotlib would put it (nothing is drawn above the axes),
+                # without its search for a place, a quarter of drawing a figure.
+                axes.set_title(name, fontsize=9, y=1.0)
+
+    def svg(self, rows, chosen: np.ndarray, colour: str) -> str:
+        """The cause's views of the failures ``chosen`` (indices into ``rows``)."""
+        from matplotlib.patches import Rectangle
+        from matplotlib.transforms import Bbox
+
+        library = self.library
+        failed = rows.failed[chosen] * self.factors
+        corrected = rows.corrected[chosen] * self.factors
+        half = rows.half_sizes[chosen] * self.factors
+        moved = np.isfinite(corrected).all(axis=1)
+        drawn = []
+        for axes, (_, across, up) in zip(self.figure.axes, self.shown, strict=True):
+            # The limits fitted to this cause's artists alone.
+            axes.dataLim.set(Bbox.null())
+            axes.ignore_existing_data_limits = True
+            axes.set_autoscale_on(True)
+            x = failed[:, across]
+            y = failed[:, up] if up >= 0 else np.zeros(len(chosen))
+            kinds = {
+                library.parameters[across].kind,
+                library.parameters[up].kind if up >= 0 else "",
+            }
+            if kinds == {"position"}:
+                h = np.nanmedian(half[:, [across, up]], axis=0)
+                if np.all(np.isfinite(h)):
+                    drawn.append(
+                        axes.add_patch(
+                            Rectangle(
+                                (-h[0], -h[1]),
+                                2 * h[0],
+                                2 * h[1],
+                                fill=False,
+                                edgecolor="black",
+                                linewidth=1.2,
+                                label="the object's box (median size)",
+                            )
+                        )
+                    )
+            if moved.any():
+                cx = corrected[moved, across]
+                cy = corrected[moved, up] if up >= 0 else np.zeros(int(moved.sum()))
+                drawn.append(
+                    axes.quiver(
+                        x[moved],
+                        y[moved],
+                        cx - x[moved],
+                        cy - y[moved],
+                        angles="xy",
+                        scale_units="xy",
+                        scale=1,
+                        width=0.004,
+                        color="#777777",
+                        alpha=0.6,
+                        label="correction",
                     )
                 )
-        if moved.any():
-            cx = corrected[moved, across]
-            cy = corrected[moved, up] if up >= 0 else np.zeros(int(moved.sum()))
-            axes.quiver(
-                x[moved],
-                y[moved],
-                cx - x[moved],
-                cy - y[moved],
-                angles="xy",
-                scale_units="xy",
-                scale=1,
-                width=0.004,
-                color="#777777",
-                alpha=0.6,
-                label="correction",
+                drawn.append(
+                    axes.scatter(cx, cy, s=9, color="#222222", label="corrected grasp", zorder=3)
+                )
+            drawn.append(
+                axes.scatter(x, y, s=12, marker="x", color=colour, label="failed grasp", zorder=4)
             )
-            axes.scatter(cx, cy, s=9, color="#222222", label="corrected grasp", zorder=3)
-        axes.scatter(x, y, s=12, marker="x", color=colour, label="failed grasp", zorder=4)
-        axes.set_xlabel(_label(library.parameters[across]), fontsize=8)
-        if up >= 0:
-            axes.set_ylabel(_label(library.parameters[up]), fontsize=8)
-        else:
-            axes.set_yticks([])
-        axes.autoscale_view()  # limits fitted to the failures, the corrections and the box
-        # At most 4 ticks an axis: enough on a view 3.6 inches wide, and each tick is text
-        # matplotlib lays out (the ticks were a third of drawing a page's figures).
-        axes.locator_params(nbins=4)
-        axes.tick_params(labelsize=7)
-        axes.grid(alpha=0.3)
-        if name:
-            axes.set_title(name, fontsize=9)
-    handles, labels = figure.axes[0].get_legend_handles_labels()
-    figure.legend(handles, labels, fontsize=7, loc="lower center", ncols=len(labels), frameon=False)
-    return _svg(figure)
+            axes.autoscale_view()  # limits fitted to the failures, the corrections and the box
+        handles, labels = self.figure.axes[0].get_legend_handles_labels()
+        legend = self.figure.legend(
+            handles, labels, fontsize=7, loc="lower center", ncols=len(labels), frameon=False
+        )
+        try:
+            return _svg(self.figure)
+        finally:
+            legend.remove()
+            for artist in drawn:
+                artist.remove()
 
 
 def time_figure(rows, counts: Mapping[str, int], phrases: Mapping[str, str]) -> str:

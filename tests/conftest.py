@@ -23,6 +23,7 @@ process (``-n 0``) does the same in a temporary folder of its own.
 
 from __future__ import annotations
 
+import gc
 import os
 import shutil
 import subprocess
@@ -131,12 +132,25 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     collected = {Path(str(item.fspath)).name for item in session.items}
     if not collected:
         return  # the xdist controller, which collects nothing itself
+    _fewer_collections()
     shared = _shared_folder(session.config)
     if ORACLE_MODULE in collected and _oracle_module().committed_samples() is None:
         _start(shared, "oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
     for writer, modules in WRITERS.items():
         if collected.intersection(modules):
             _start(shared, writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
+
+
+def _fewer_collections() -> None:
+    """Fewer cyclic garbage collections in this process from here on: the modules collected
+    so far are frozen out of them, and the youngest generation is collected every 50,000
+    allocations instead of 700. A worker holds some 300,000 objects (numpy, scikit-learn,
+    matplotlib, the test modules) that every full collection walked; collections took 6 of
+    the suite's 130 CPU seconds, 3 with this. Memory is no concern at this scale; the
+    commands the tests run as processes keep Python's defaults."""
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(50_000, 20, 100)
 
 
 def _oracle_module():

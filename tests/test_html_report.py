@@ -83,10 +83,22 @@ def night(tmp_path_factory) -> tuple[Path, dict]:
     return work / "night", json.loads(done.stdout)
 
 
+@pytest.fixture(scope="module")
+def opened(night, tmp_path_factory) -> tuple[str, Path]:
+    """The night's page opened once in Chromium: the DOM after its scripts ran, and a
+    screenshot (one start of the browser for both, a second a start)."""
+    shot = tmp_path_factory.mktemp("chromium") / "page.png"
+    done = chromium(
+        night[0] / "report.html", "--dump-dom", f"--screenshot={shot}", "--window-size=900,1400"
+    )
+    assert done.returncode == 0 and shot.exists(), done.stderr[-2000:]
+    return done.stdout, shot
+
+
 @needs_chromium
-def test_the_page_runs_without_errors_and_counts_what_run_counts(night) -> None:
-    folder, summary = night
-    dom = rendered(folder / "report.html")
+def test_the_page_runs_without_errors_and_counts_what_run_counts(night, opened) -> None:
+    summary = night[1]
+    dom = opened[0]
     assert 'data-ready="1"' in dom  # the table's script ran to its end
     assert not ERRORS.search(dom), ERRORS.findall(dom)
     counts = dict(re.findall(r'<tr data-cause="(\w+)">.*?<td class="count">(\d+)</td>', dom))
@@ -97,13 +109,10 @@ def test_the_page_runs_without_errors_and_counts_what_run_counts(night) -> None:
 
 
 @needs_chromium
-def test_a_screenshot_of_the_page_is_not_blank(night, tmp_path) -> None:
+def test_a_screenshot_of_the_page_is_not_blank(opened) -> None:
     from matplotlib.image import imread
 
-    shot = tmp_path / "page.png"
-    done = chromium(night[0] / "report.html", f"--screenshot={shot}", "--window-size=900,1400")
-    assert done.returncode == 0 and shot.exists(), done.stderr[-2000:]
-    pixels = np.round(imread(shot)[..., :3].reshape(-1, 3) * 255).astype(np.int64)
+    pixels = np.round(imread(opened[1])[..., :3].reshape(-1, 3) * 255).astype(np.int64)
     colours = np.unique(pixels @ np.array([1 << 16, 1 << 8, 1]))  # one integer per RGB colour
     assert len(colours) > 50  # text, bars and figures, not one colour
 
