@@ -28,7 +28,7 @@ from mcap.reader import make_reader
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Bag2Writer
-from rosbags.typesys import get_types_from_msg
+from rosbags.typesys import Stores
 
 ROOT = Path(__file__).resolve().parents[1]
 ATTEMPTS = F.ROS2_ATTEMPTS  # ten attempts: one without an outcome, one with a second outcome
@@ -43,10 +43,12 @@ ROS2_RESULT_MSG = "int8 status\nbool grasped\n"
 
 
 def _typestore(version: int):
-    store = F.ros1_typestore() if version == 1 else F.ros2_typestore()
-    if version == 2:
-        store.register(get_types_from_msg(ROS2_RESULT_MSG, ROS2_RESULT))
-    return store
+    if version == 1:
+        return F.ros1_typestore()
+    # A store of its own: the shared one (F.ros2_typestore) is not to hold this test's type.
+    return F.typestore_of(
+        Stores.ROS2_HUMBLE, {**F.VISION_MSGS_HUMBLE, ROS2_RESULT: ROS2_RESULT_MSG}
+    )
 
 
 def _uuid(i: int):
