@@ -57,28 +57,37 @@ WRITERS = {
 
 ORACLE_MODULE = "test_diagnosis_oracle.py"
 
-#: The slowest modules, slowest first (CPU seconds per module, measured in a parallel run):
-#: they run before the others, so that the workers end on short modules, and together. Two
+#: The slowest modules, slowest first (seconds per module, measured in a parallel run): they
+#: run before the others, so that the workers end on short modules, and together. Two
 #: exceptions: the bad-input corpus, whose pipe cases have a short timeout, once the fixture
 #: writers are done, and the oracle module last of these, so that its samples, made in the
-#: background from the start, are ready. A new module that takes more than a few seconds goes
-#: in here.
+#: background from the start when the committed ones are not current, are ready. A new module
+#: that takes more than a second and a half goes in here.
 FIRST = (
     "test_containers.py",
     "test_info.py",
     "test_robot_bags.py",
-    "test_success_model_scale.py",
     "test_scale.py",
-    "test_reports.py",
-    "test_cli.py",
-    "test_workflows.py",
-    "test_bad_input_corpus.py",
-    "test_outcomes.py",
+    "test_html_report.py",
     "test_readme.py",
+    "test_reports.py",
+    "test_outcomes.py",
+    "test_mcap_reading.py",
     "test_fuzz.py",
-    "test_tf_rules.py",
     "test_subprocess.py",
     "test_killed_writes.py",
+    "test_bad_input_corpus.py",
+    "test_figures.py",
+    "test_verify_command.py",
+    "test_success_model_scale.py",
+    "test_simulation.py",
+    "test_success_model.py",
+    "test_tf_rules.py",
+    "test_cli.py",
+    "test_experiments.py",
+    "test_run_actions.py",
+    "test_sample_actions.py",
+    "test_transforms.py",
     ORACLE_MODULE,
 )
 

@@ -190,7 +190,7 @@ def test_a_client_in_another_folder_than_the_workers_names_its_logs_absolutely(
 
 def test_an_unreachable_scheduler_is_bad_input(work: Path) -> None:
     args = ("-o", "x.parquet", "--scheduler", "tcp://127.0.0.1:9")
-    result = run(work, *COMMANDS["diagnose"], *args, EXECMODEL_CONNECT_TIMEOUT="0.5")
+    result = run(work, *COMMANDS["diagnose"], *args, EXECMODEL_CONNECT_TIMEOUT="0.2")
     assert "--scheduler tcp://127.0.0.1:9: cannot connect" in bad_input(result)
     assert not (work / "x.parquet").exists()
 
@@ -204,7 +204,7 @@ def test_a_malformed_scheduler_address_is_bad_input_at_once(work: Path, address:
 def _fail_slowly_first(item: int) -> int:
     """Chunk 0 fails after a while, chunk 1 at once, the others succeed."""
     if item == 0:
-        time.sleep(0.5)
+        time.sleep(0.25)  # long after chunk 1 has failed in the other process
         raise InputError(f"chunk-{item}", "slow failure")
     if item == 1:
         raise InputError(f"chunk-{item}", "fast failure")
