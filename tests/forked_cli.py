@@ -29,6 +29,9 @@ _CONTEXT = multiprocessing.get_context("forkserver")
 # The server imports this module, where the child's target lives (and so what it imports).
 _CONTEXT.set_forkserver_preload([__name__])
 _started = False
+#: Set in the environment the server starts with: only there does importing this module
+#: import the whole tool (a test process imports what its tests use, when they use it).
+_IN_SERVER = "EXECMODEL_TESTS_FORK_SERVER"
 
 
 def _import_the_tool() -> None:
@@ -48,7 +51,8 @@ def _import_the_tool() -> None:
             importlib.import_module(name)
 
 
-_import_the_tool()
+if os.environ.get(_IN_SERVER):
+    _import_the_tool()
 
 
 def _start_server() -> None:
@@ -61,10 +65,12 @@ def _start_server() -> None:
         saved = os.environ.get("PYTHONPATH")
         here = str(Path(__file__).parent)
         os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (here, saved) if p)
+        os.environ[_IN_SERVER] = "1"
         try:
             multiprocessing.forkserver.ensure_running()
             _started = True
         finally:
+            del os.environ[_IN_SERVER]
             if saved is None:
                 del os.environ["PYTHONPATH"]
             else:
