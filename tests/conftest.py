@@ -2,9 +2,10 @@
 
 Some test modules read a folder of recordings that takes seconds to write: ``write_all`` of a
 fixture writer in ``tests/fixtures/`` (independent writers, nothing of ``execmodel``), see
-:data:`WRITERS`. When a module that reads one is collected, the folder is written by a process
-of its own from the start of the session; the module's fixture takes a copy of the finished
-folder (the ``fixture_files`` fixture). The files are those the writer's ``write_all`` makes in
+:data:`WRITERS`. When a module that reads one is collected, the folder is written in the
+background from the start of the session (``fixtures/background.py``: one process imports the
+writers, and forks one child a writer); the module's fixture takes a copy of the finished folder
+(the ``fixture_files`` fixture). The files are those the writer's ``write_all`` makes in
 the test process: ``python tests/fixtures/hsr_fixtures.py DIR`` is the same call.
 
 Likewise the plain Algorithm 1's samples that ``tests/test_diagnosis_oracle.py`` compares
@@ -26,6 +27,7 @@ from __future__ import annotations
 import gc
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -145,9 +147,16 @@ def pytest_collection_finish(session: pytest.Session) -> None:
     shared = _shared_folder(session.config)
     if ORACLE_MODULE in collected and _oracle_module().committed_samples() is None:
         _start(shared, "oracle", ORACLE_MODULE, lambda folder: folder / "samples.npz")
-    for writer, modules in WRITERS.items():
-        if collected.intersection(modules):
-            _start(shared, writer, f"fixtures/{writer}.py", lambda folder: folder / "files")
+    writers = [
+        writer
+        for writer, modules in WRITERS.items()
+        if collected.intersection(modules) and _claim(shared / writer)
+    ]
+    if writers:  # one process for them all (see fixtures/background.py)
+        command = [sys.executable, str(HERE / "fixtures" / "background.py"), str(shared)]
+        folders = [shared / w for w in writers]
+        logs = (shared / "writers.stdout", shared / "writers.stderr")
+        _launch("writers", [*command, *writers], folders, *logs)
 
 
 def _fewer_collections() -> None:
@@ -171,33 +180,49 @@ def _oracle_module():
     )
 
 
-def _start(shared: Path, name: str, script: str, output: Callable[[Path], Path]) -> None:
-    """``python tests/SCRIPT OUTPUT`` in the background, OUTPUT inside ``shared/name``, unless
-    another worker has already claimed ``name`` (made that folder)."""
-    folder = shared / name
+def _claim(folder: Path) -> bool:
+    """Whether this process takes the background work of ``folder`` (it made the folder;
+    another worker that made it first does the work)."""
     try:
         folder.mkdir()
     except FileExistsError:
-        return
-    with open(folder / "stdout", "wb") as out, open(folder / "stderr", "wb") as err:
+        return False
+    return True
+
+
+def _start(shared: Path, name: str, script: str, output: Callable[[Path], Path]) -> None:
+    """``python tests/SCRIPT OUTPUT`` in the background, OUTPUT inside ``shared/name``, unless
+    another worker has already claimed ``name``."""
+    folder = shared / name
+    if _claim(folder):
+        command = [sys.executable, str(HERE / script), str(output(folder))]
+        _launch(name, command, [folder], folder / "stdout", folder / "stderr")
+
+
+def _launch(name: str, command: list[str], folders: list[Path], out: Path, err: Path) -> None:
+    """Start ``command``, its output in the files ``out`` and ``err``; when it ends, each of
+    ``folders`` that has no ``returncode`` file yet gets one with its exit code (renamed into
+    place, so that a reader never sees half of it), and a copy of ``err`` if it has no
+    ``stderr`` of its own."""
+    with open(out, "wb") as stdout, open(err, "wb") as stderr:
         process = subprocess.Popen(
-            [sys.executable, str(HERE / script), str(output(folder))],
-            cwd=HERE,
-            stdout=out,
-            stderr=err,
+            command, cwd=HERE, stdout=stdout, stderr=stderr, start_new_session=True
         )
-    announce = threading.Thread(target=_announce, args=(process, folder), daemon=True)
-    announce.start()
-    _OWNED[name] = (process, announce)
 
+    def announce() -> None:
+        code = process.wait()
+        for folder in folders:
+            if (folder / "returncode").exists():
+                continue
+            if not (folder / "stderr").exists():
+                shutil.copyfile(err, folder / "stderr")
+            part = folder / "returncode.part"
+            part.write_text(str(code))
+            part.rename(folder / "returncode")
 
-def _announce(process: subprocess.Popen[bytes], folder: Path) -> None:
-    """Write the process's exit code into ``folder/returncode`` when it ends (renamed into
-    place, so that a reader never sees half of it)."""
-    code = process.wait()
-    part = folder / "returncode.part"
-    part.write_text(str(code))
-    part.rename(folder / "returncode")
+    thread = threading.Thread(target=announce, daemon=True)
+    thread.start()
+    _OWNED[name] = (process, thread)
 
 
 def _finished(name: str) -> tuple[str, Path] | None:
@@ -223,7 +248,7 @@ def pytest_sessionfinish(session: pytest.Session) -> None:
         # A worker waits for the work it started: another worker may still need it. A run of
         # its own stops work nobody took (a -x failure, or a module not run after all).
         if not _is_xdist_worker(config) and process.poll() is None:
-            process.kill()
+            os.killpg(process.pid, signal.SIGKILL)  # with the writers it forked
         announce.join(WAIT_SECONDS)
     _OWNED.clear()
     for folder, own in _SHARED:

@@ -1,7 +1,8 @@
 """The command line as a real process, forked from a server that has imported it already.
 
 A case that may block (a pipe) or read a device needs a process of its own: one that can be
-killed when it hangs, under a memory cap, with its own file descriptors and exit code. Started
+killed when it hangs, under a memory cap, with its own file descriptors and exit code; so does
+a write that a test kills. Started
 with ``python -m execmodel.cli.app``, each such process spends most of its time starting the
 interpreter and importing numpy, typer and the tool. Here a multiprocessing ``forkserver``
 imports the tool once; each command is a process forked from it, which calls the console entry
@@ -99,6 +100,31 @@ def _child(cwd: str, args: list[str], env: dict[str, str], memory: int, out: str
         sys.stdout.flush()
         sys.stderr.flush()
     os._exit(code)  # as the interpreter's exit would, without the server's exit handlers
+
+
+class ForkedProcess:
+    """``execmodel ARGS`` forked from the server and left running: what the tests use of
+    ``subprocess.Popen`` (``poll``, ``send_signal``, ``wait``), its output discarded."""
+
+    def __init__(self, cwd: Path, args: list[str], env: dict[str, str]) -> None:
+        _start_server()
+        unlimited = resource.RLIM_INFINITY
+        self._process = _CONTEXT.Process(
+            target=_child, args=(str(cwd), list(args), env, unlimited, os.devnull, os.devnull)
+        )
+        self._process.start()
+
+    def poll(self) -> int | None:
+        return self._process.exitcode
+
+    def send_signal(self, signal: int) -> None:
+        os.kill(self._process.pid, signal)
+
+    def wait(self, timeout: float) -> int:
+        self._process.join(timeout)
+        if self._process.exitcode is None:
+            raise subprocess.TimeoutExpired(str(self._process.pid), timeout)
+        return self._process.exitcode
 
 
 def run_forked(

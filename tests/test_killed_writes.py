@@ -1,6 +1,8 @@
 """Killed writes: ``simulate`` killed with SIGKILL at several moments of a long write leaves the
 older output as it was; a later run removes the temporary file the killed one left, and a
-temporary file that a live writer holds is never removed. Real processes (``slow``).
+temporary file that a live writer holds is never removed. Real processes (``slow``): a new
+interpreter for the kill while it starts, processes forked from one that has imported the tool
+(``forked_cli``) for the kills while it writes.
 """
 
 from __future__ import annotations
@@ -14,9 +16,11 @@ import time
 from pathlib import Path
 
 import pytest
+from cli_runner import run
 from execmodel.formats import atomic
 from execmodel.formats.atomic import remove_stale_temporaries, temporary_name_pattern
 from execmodel.formats.foxglove_layout import layout_path
+from forked_cli import ForkedProcess
 from reliability_helpers import process_env
 
 
@@ -30,6 +34,7 @@ def _force(command: str) -> list[str]:
 
 
 def _start(cwd: Path, *args: str) -> subprocess.Popen[bytes]:
+    """A new interpreter, which imports the tool before it writes anything."""
     return subprocess.Popen(
         [sys.executable, "-m", "execmodel.cli.app", *args],
         cwd=cwd,
@@ -37,6 +42,12 @@ def _start(cwd: Path, *args: str) -> subprocess.Popen[bytes]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
+
+
+def _start_writing(cwd: Path, *args: str) -> ForkedProcess:
+    """A process forked from one that has imported the tool: it starts writing at once (a new
+    interpreter spent half a second importing before it did, for each of the kills)."""
+    return ForkedProcess(cwd, list(args), process_env())
 
 
 def _temporaries(target: Path) -> list[Path]:
@@ -65,7 +76,7 @@ def _wait_until_written(path: Path, process) -> None:
         time.sleep(0.005)
 
 
-def _kill(process: subprocess.Popen[bytes]) -> None:
+def _kill(process: subprocess.Popen[bytes] | ForkedProcess) -> None:
     process.send_signal(signal.SIGKILL)
     assert process.wait(timeout=30) == -signal.SIGKILL, "the write ended before it was killed"
 
@@ -98,7 +109,7 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     # remove what the run before it left (once that is older than STALE_AFTER_SECONDS).
     seen: list[Path] = []
     for delay in (0.0, 0.5):
-        process = _start(tmp_path, *command)
+        process = _start_writing(tmp_path, *command)
         own = _wait_for_new_temporary(target, seen, process)
         time.sleep(delay)
         _kill(process)
@@ -110,7 +121,7 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     # A temporary file that a live writer holds is never removed, however old it looks; the
     # dead runs' files are.
     monkeypatch.setattr(atomic, "STALE_AFTER_SECONDS", -1.0)
-    live = _start(tmp_path, *command)
+    live = _start_writing(tmp_path, *command)
     held = _wait_for_new_temporary(target, seen, live)
     _wait_until_written(held, live)
     removed = remove_stale_temporaries(target)
@@ -128,24 +139,7 @@ def test_a_killed_write_keeps_the_old_output_and_a_later_run_cleans_up(
     for output in (target, layout_path(target)):
         for left in _temporaries(output):
             os.utime(left, (aged, aged))
-    finished = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "execmodel.cli.app",
-            "simulate",
-            "--episodes",
-            "3",
-            "-o",
-            target.name,
-            *_force("simulate"),
-        ],
-        cwd=tmp_path,
-        env=process_env(),
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    finished = run(tmp_path, "simulate", "--episodes", "3", "-o", target.name, *_force("simulate"))
     assert finished.returncode == 0, finished.stderr
     assert _temporaries(target) == []
     assert target.read_bytes().startswith(b"\x89MCAP0\r\n")
