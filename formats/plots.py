@@ -276,17 +276,7 @@ def _position_view(ax, library, params, half_sizes, moved, first, drawn, arrows,
     if len(arrows):
         start = np.clip(params[arrows][:, [a, b]] * mm, low, high)
         end = np.clip(ends, low, high)
-        ax.quiver(
-            *start.T,
-            *(end - start).T,
-            angles="xy",
-            scale_units="xy",
-            scale=1,
-            width=0.004,
-            color="black",
-            alpha=0.55,
-            zorder=3,
-        )
+        correction_arrows(ax, start, end, color="black", alpha=0.55, zorder=3)
         proxy = Line2D([], [], color="black", alpha=0.55, marker=">", markersize=5)
         look.mark("correction: from the failed to the corrected grasp", proxy)
     if beyond:
@@ -306,6 +296,20 @@ def _position_view(ax, library, params, half_sizes, moved, first, drawn, arrows,
     views = {(0, 1): "top view", (0, 2): "side view"}
     ax.set_title(
         views.get((first_axis.axis, second_axis.axis), f"{first_axis.name}, {second_axis.name}")
+    )
+
+
+def correction_arrows(ax, start: np.ndarray, end: np.ndarray, **style):
+    """Arrows from each failed grasp ``start`` to its correction ``end`` (``(N, 2)``, in the
+    view's units), drawn to the axes' scale; ``style``: matplotlib's (colour, alpha, ...)."""
+    return ax.quiver(
+        *start.T,
+        *(end - start).T,
+        angles="xy",
+        scale_units="xy",
+        scale=1,
+        width=0.004,
+        **style,
     )
 
 

@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
+from .plots import correction_arrows
+
 #: A colour per cause, in the order of the counts (matplotlib's tab10, without grey).
 COLOURS = (
     "#1f77b4",
@@ -186,15 +188,10 @@ class _CauseCanvas:
                 cx = corrected[moved, across]
                 cy = corrected[moved, up] if up >= 0 else np.zeros(int(moved.sum()))
                 drawn.append(
-                    axes.quiver(
-                        x[moved],
-                        y[moved],
-                        cx - x[moved],
-                        cy - y[moved],
-                        angles="xy",
-                        scale_units="xy",
-                        scale=1,
-                        width=0.004,
+                    correction_arrows(
+                        axes,
+                        np.column_stack([x[moved], y[moved]]),
+                        np.column_stack([cx, cy]),
                         color="#777777",
                         alpha=0.6,
                         label="correction",
