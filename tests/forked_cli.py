@@ -3,10 +3,10 @@
 A case that may block (a pipe) or read a device needs a process of its own: one that can be
 killed when it hangs, under a memory cap, with its own file descriptors and exit code; so does
 a write that a test kills. Started with ``python -m execmodel.cli.app``, each such process
-spends most of its time starting the interpreter and importing numpy, typer and the tool. Here a multiprocessing ``forkserver``
-imports the tool once; each command is a process forked from it, which calls the console entry
-point (``execmodel.cli.app:main``) exactly as the ``execmodel`` script does, its stdout and
-stderr being files, its stdin ``/dev/null``.
+spends most of its time starting the interpreter and importing numpy, typer and the tool.
+Here a multiprocessing ``forkserver`` imports the tool once; each command is a process forked
+from it, which calls the console entry point (``execmodel.cli.app:main``) exactly as the
+``execmodel`` script does, its stdout and stderr being files, its stdin ``/dev/null``.
 """
 
 from __future__ import annotations
