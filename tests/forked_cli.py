@@ -102,14 +102,23 @@ def _child(cwd: str, args: list[str], env: dict[str, str], memory: int, out: str
 
 
 class ForkedProcess:
-    """``execmodel ARGS`` forked from the server and left running: what the tests use of
-    ``subprocess.Popen`` (``poll``, ``send_signal``, ``wait``), its output discarded."""
+    """``execmodel ARGS`` in ``cwd``, forked from the server and left running, under an
+    address-space limit of ``memory`` bytes (none by default), its stdout and stderr into the
+    files ``out`` and ``err`` (discarded by default): what the tests use of
+    ``subprocess.Popen`` (``poll``, ``send_signal``, ``wait``, ``kill``)."""
 
-    def __init__(self, cwd: Path, args: list[str], env: dict[str, str]) -> None:
+    def __init__(
+        self,
+        cwd: Path,
+        args: list[str],
+        env: dict[str, str],
+        memory: int = resource.RLIM_INFINITY,
+        out: str = os.devnull,
+        err: str = os.devnull,
+    ) -> None:
         _start_server()
-        unlimited = resource.RLIM_INFINITY
         self._process = _CONTEXT.Process(
-            target=_child, args=(str(cwd), list(args), env, unlimited, os.devnull, os.devnull)
+            target=_child, args=(str(cwd), list(args), env, memory, out, err)
         )
         self._process.start()
 
@@ -119,10 +128,13 @@ class ForkedProcess:
     def send_signal(self, signal: int) -> None:
         os.kill(self._process.pid, signal)
 
-    def wait(self, timeout: float) -> int:
+    def kill(self) -> None:
+        self._process.kill()
+
+    def wait(self, timeout: float | None = None) -> int:
         self._process.join(timeout)
         if self._process.exitcode is None:
-            raise subprocess.TimeoutExpired(str(self._process.pid), timeout)
+            raise subprocess.TimeoutExpired(str(self._process.pid), timeout or 0.0)
         return self._process.exitcode
 
 
@@ -132,18 +144,15 @@ def run_forked(
     """``execmodel ARGS`` in ``cwd`` as a forked process under an address-space limit of
     ``memory`` bytes; one that outlives ``timeout`` seconds is killed and reported with
     returncode None."""
-    _start_server()
     with tempfile.TemporaryDirectory(prefix="forked-cli-") as folder:
         out, err = Path(folder, "stdout"), Path(folder, "stderr")
         out.touch()
         err.touch()
-        process = _CONTEXT.Process(
-            target=_child, args=(str(cwd), list(args), env, memory, str(out), str(err))
-        )
-        process.start()
-        process.join(timeout)
-        if process.exitcode is None:
+        process = ForkedProcess(cwd, args, env, memory, str(out), str(err))
+        try:
+            code = process.wait(timeout)
+        except subprocess.TimeoutExpired:
             process.kill()
-            process.join()
+            process.wait()
             return subprocess.CompletedProcess(args, None, "", f"(timed out after {timeout} s)")  # type: ignore[arg-type]
-        return subprocess.CompletedProcess(args, process.exitcode, out.read_text(), err.read_text())
+        return subprocess.CompletedProcess(args, code, out.read_text(), err.read_text())
