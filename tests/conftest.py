@@ -37,6 +37,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from fixtures.background import write_returncode
 
 HERE = Path(__file__).parent
 
@@ -201,9 +202,9 @@ def _start(shared: Path, name: str, script: str, output: Callable[[Path], Path])
 
 def _launch(name: str, command: list[str], folders: list[Path], out: Path, err: Path) -> None:
     """Start ``command``, its output in the files ``out`` and ``err``; when it ends, each of
-    ``folders`` that has no ``returncode`` file yet gets one with its exit code (renamed into
-    place, so that a reader never sees half of it), and a copy of ``err`` if it has no
-    ``stderr`` of its own."""
+    ``folders`` that has no ``returncode`` file yet gets one with its exit code
+    (``fixtures.background.write_returncode``), and a copy of ``err`` if it has no ``stderr``
+    of its own."""
     with open(out, "wb") as stdout, open(err, "wb") as stderr:
         process = subprocess.Popen(
             command, cwd=HERE, stdout=stdout, stderr=stderr, start_new_session=True
@@ -216,9 +217,7 @@ def _launch(name: str, command: list[str], folders: list[Path], out: Path, err: 
                 continue
             if not (folder / "stderr").exists():
                 shutil.copyfile(err, folder / "stderr")
-            part = folder / "returncode.part"
-            part.write_text(str(code))
-            part.rename(folder / "returncode")
+            write_returncode(folder, code)
 
     thread = threading.Thread(target=announce, daemon=True)
     thread.start()
