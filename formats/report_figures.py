@@ -128,6 +128,13 @@ class _CauseCanvas:
         self.library = library
         self.shown = views(library)
         self.factors = np.array([_UNITS.get(p.unit, (1.0, p.unit))[0] for p in library.parameters])
+        # Per view: whether both its parameters are box positions (the box is drawn then).
+        self.boxed = [
+            library.parameters[across].kind == "position"
+            and up >= 0
+            and library.parameters[up].kind == "position"
+            for _, across, up in self.shown
+        ]
         self.figure = _figure(3.6 * len(self.shown), 3.5)
         for v, (name, across, up) in enumerate(self.shown):
             axes = self.figure.add_subplot(1, len(self.shown), v + 1)
@@ -151,24 +158,19 @@ class _CauseCanvas:
         from matplotlib.patches import Rectangle
         from matplotlib.transforms import Bbox
 
-        library = self.library
         failed = rows.failed[chosen] * self.factors
         corrected = rows.corrected[chosen] * self.factors
         half = rows.half_sizes[chosen] * self.factors
         moved = np.isfinite(corrected).all(axis=1)
         drawn = []
-        for axes, (_, across, up) in zip(self.figure.axes, self.shown, strict=True):
-            # The limits fitted to this cause's artists alone.
+        views_drawn = zip(self.figure.axes, self.shown, self.boxed, strict=True)
+        for axes, (_, across, up), boxed in views_drawn:
+            # The limits fitted to this cause's artists alone, as on new axes.
             axes.dataLim.set(Bbox.null())
             axes.ignore_existing_data_limits = True
-            axes.set_autoscale_on(True)
             x = failed[:, across]
             y = failed[:, up] if up >= 0 else np.zeros(len(chosen))
-            kinds = {
-                library.parameters[across].kind,
-                library.parameters[up].kind if up >= 0 else "",
-            }
-            if kinds == {"position"}:
+            if boxed:
                 h = np.nanmedian(half[:, [across, up]], axis=0)
                 if np.all(np.isfinite(h)):
                     drawn.append(
