@@ -148,6 +148,83 @@ CENTRE, NEAR_FACE, FRACTION = "centre", "near_face", "fraction"
 FRAMES = (CENTRE, NEAR_FACE, FRACTION)
 
 
+#: The ARD kernel's prior mean is a trend, not a constant: an additive logistic regression of
+#: the outcomes on the kernel's inputs, each through a cubic B-spline of TREND_KNOTS knots
+#: spread evenly over its training range (scikit-learn's ``SplineTransformer``, constant
+#: beyond the range, and ``LogisticRegression`` with inverse L2 strength TREND_PENALTY); the GP
+#: models what the trend leaves (:class:`SuccessTrend`). Where F has seen few experiences it
+#: falls back to the trend, where each parameter alone makes grasps succeed, instead of the
+#: success rate everywhere; constant extrapolation keeps it from rising away from the data.
+#: Why a spline and not a quadratic: a grasp succeeds on a plateau (the fingers' reach, the
+#: handle's width), which a quadratic's peak misplaces. Measured by benchmarks/success_model.py
+#: (held-out world, seeds 1-9, docs/experiments.md).
+TREND_KNOTS = 4
+TREND_DEGREE = 3
+TREND_PENALTY = 3.0
+
+
+@dataclass(frozen=True)
+class SuccessTrend:
+    """F's prior mean m(x) = 1 / (1 + exp(−(b + Σ_i g_i(x_i)))), x the point as the kernel
+    measures it and g_i the B-spline of degree ``degree`` with ``knots[i]`` (the full knot
+    vector, in the kernel's units) and ``coefficients[i]``, held at its value at the ends of
+    its base interval beyond them; ``intercept`` b.
+
+    Each point's value depends on that point alone, as the GP part of F does
+    (:func:`pointwise_mean`)."""
+
+    knots: tuple[tuple[float, ...], ...]
+    coefficients: tuple[tuple[float, ...], ...]
+    intercept: float
+    degree: int = TREND_DEGREE
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """m(x) of ``(K, P)`` points: ``(K,)`` success probabilities in (0, 1)."""
+        from scipy.interpolate import BSpline
+        from scipy.special import expit
+
+        points = np.asarray(points, dtype=float)
+        logit = np.full(len(points), self.intercept)
+        k = self.degree
+        for axis, (knots, coefficients) in enumerate(
+            zip(self.knots, self.coefficients, strict=True)
+        ):
+            spline = BSpline(np.asarray(knots), np.asarray(coefficients), k, extrapolate=False)
+            logit += spline(np.clip(points[:, axis], knots[k], knots[-k - 1]))
+        return expit(logit)
+
+
+def fit_trend(points: np.ndarray, success: np.ndarray) -> SuccessTrend | None:
+    """The :class:`SuccessTrend` of ``(N, P)`` points (the kernel's inputs) and their ``(N,)``
+    0/1 outcomes: :data:`TREND_KNOTS` knots evenly over each column's range (a column that
+    does not vary: over ±1 around its value), scikit-learn's ``SplineTransformer`` and
+    ``LogisticRegression``. None when the outcomes are all alike (no trend to fit: the prior
+    mean is then their rate)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.preprocessing import SplineTransformer
+
+    points = np.asarray(points, dtype=float)
+    labels = np.asarray(success) >= 0.5
+    if labels.all() or not labels.any():
+        return None
+    low, high = points.min(axis=0), points.max(axis=0)
+    flat = high <= low
+    low, high = np.where(flat, low - 1.0, low), np.where(flat, high + 1.0, high)
+    knots = np.linspace(low, high, TREND_KNOTS)  # (TREND_KNOTS, P)
+    splines = SplineTransformer(
+        knots=knots, degree=TREND_DEGREE, extrapolation="constant", include_bias=True
+    ).fit(points)
+    regression = LogisticRegression(C=TREND_PENALTY, max_iter=1000)
+    regression.fit(splines.transform(points), labels)
+    per_axis = regression.coef_[0].reshape(points.shape[1], -1)
+    return SuccessTrend(
+        knots=tuple(tuple(float(v) for v in b.t) for b in splines.bsplines_),
+        coefficients=tuple(tuple(float(v) for v in row) for row in per_axis),
+        intercept=float(regression.intercept_[0]),
+        degree=TREND_DEGREE,
+    )
+
+
 def check_frame(frame, n_params: int) -> tuple[str, ...] | None:
     """``frame`` as a tuple of :data:`FRAMES`, one per parameter, or None; ValueError otherwise."""
     if frame is None:
@@ -193,12 +270,18 @@ def from_inputs(inputs: np.ndarray, half_sizes, frame: tuple[str, ...] | None) -
     return params
 
 
-def _at_bounds(constant: float, length_scale, kernel: str = PAPER_KERNEL, noise=None) -> list[str]:
+def _at_bounds(
+    constant: float, length_scale, kernel: str = PAPER_KERNEL, noise=None, trend=None
+) -> list[str]:
     """The hyperparameters that sit at a bound of their search range, in words (the ARD
     kernel's constant and noise; its length scales, in units of the data's spread, are not
-    stored in those units, and one at its top is a parameter F rightly ignores)."""
+    stored in those units, and one at its top is a parameter F rightly ignores; with a trend,
+    a constant at its bottom is a GP that adds nothing to the trend, an optimum too)."""
     if kernel == ARD_KERNEL:
-        checked = [("constant", constant, ARD_CONSTANT_BOUNDS), ("noise", noise, NOISE_BOUNDS)]
+        low, high = ARD_CONSTANT_BOUNDS
+        if trend is not None:
+            low = 0.0  # not a bound the warning is about
+        checked = [("constant", constant, (low, high)), ("noise", noise, NOISE_BOUNDS)]
     else:
         checked = [
             ("constant", constant, CONSTANT_BOUNDS),
@@ -230,9 +313,10 @@ def describe_kernel(f) -> str:
         scales = ", ".join(f"{1000 * v:.0f}" for v in f.length_scale) + " mm"
     else:
         scales = ", ".join(f"{v:.3g}" for v in f.length_scale) + " Σ anchors"
+    around = ", around a spline trend per parameter" if f.trend is not None else ""
     return (
-        f"constant × RBF per parameter + noise (constant {f.constant:.3g}, length scales "
-        f"{scales}, noise variance {f.jitter:.3g})"
+        f"constant × RBF per parameter + noise{around} (constant {f.constant:.3g}, length "
+        f"scales {scales}, noise variance {f.jitter:.3g})"
     )
 
 
@@ -281,7 +365,7 @@ class SuccessModel:
         :data:`ARD_KERNEL` or :data:`PAPER_KERNEL`.
     prior_mean : float
         the GP's constant prior mean, a success probability: the training set's success rate
-        for the ARD kernel, 0 for the paper's.
+        for the ARD kernel, 0 for the paper's; used where there is no ``trend``.
     frame : tuple[str, ...] or None
         how F measures each parameter (:data:`FRAMES`): its inputs are
         ``to_inputs(params, half_sizes, frame)``, and ``train_params`` (hence
@@ -297,6 +381,11 @@ class SuccessModel:
     kernel: str = PAPER_KERNEL
     prior_mean: float = 0.0
     frame: tuple[str, ...] | None = None
+    trend: SuccessTrend | None = None
+
+    def prior(self, points: np.ndarray) -> np.ndarray:
+        """The GP's prior mean at ``(K, P)`` points as the kernel measures them: ``(K,)``."""
+        return _prior(self.trend, self.prior_mean, points)
 
     @cached_property
     def _kernel_params(self) -> np.ndarray:
@@ -315,7 +404,8 @@ class SuccessModel:
         )
         regressor = GaussianProcessRegressor(kernel=kernel, alpha=self.jitter, optimizer=None)
         try:
-            return regressor.fit(self._kernel_params, self.train_success - self.prior_mean)
+            targets = self.train_success - self.prior(self._kernel_params)
+            return regressor.fit(self._kernel_params, targets)
         except np.linalg.LinAlgError:
             raise ValueError(
                 "the kernel matrix of the training set is not positive definite (jitter "
@@ -341,7 +431,7 @@ class SuccessModel:
     def at_bounds(self) -> list[str]:
         """The fitted hyperparameters that sit at a bound of their search range (a sign that
         the data cannot fix them: too few successes, or outcomes that change abruptly)."""
-        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter)
+        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter, self.trend)
 
     def check(self) -> None:
         """Raise ValueError now if the stored training set does not give a usable GP."""
@@ -350,25 +440,21 @@ class SuccessModel:
     def predict(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predicted success F(x) in [0, 1] for ``(K, n_parameters)`` parameters: ``(K,)``.
 
-        The GP's mean m + k(x, X) α (α = (K + jitter I)⁻¹ (y − m), scikit-learn's ``alpha_``,
-        m the prior mean), each point's value independent of the others in the call
-        (:func:`pointwise_mean`). ``half_sizes`` ``(K, n_parameters)``: the half sizes of the
-        points' boxes, which a model with a :attr:`frame` needs.
+        The GP's mean m(x) + k(x, X) α (α = (K + jitter I)⁻¹ (y − m(X)), scikit-learn's
+        ``alpha_``, m the prior mean: the trend, or the constant), each point's value
+        independent of the others in the call (:func:`pointwise_mean`). ``half_sizes``
+        ``(K, n_parameters)``: the half sizes of the points' boxes, which a model with a
+        :attr:`frame` needs.
         """
         params = _as_points(params)
         if params.shape[0] == 0:
             return np.zeros(0)
         regressor = self._regressor
+        points = _scaled(to_inputs(params, half_sizes, self.frame), self.scales)
         mean = pointwise_mean(
-            _scaled(to_inputs(params, half_sizes, self.frame), self.scales),
-            self._kernel_params,
-            regressor.alpha_,
-            self.constant,
-            self.length_scale,
+            points, self._kernel_params, regressor.alpha_, self.constant, self.length_scale
         )
-        if self.prior_mean:
-            mean = mean + self.prior_mean
-        return np.clip(mean, 0.0, 1.0)
+        return np.clip(_plus_prior(mean, self.trend, self.prior_mean, points), 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
@@ -467,10 +553,11 @@ class SparseSuccessModel:
     scales : tuple[float, ...] or None
         as :attr:`SuccessModel.scales`; the inducing points and successes are in the
         parameters' units.
-    kernel, prior_mean, frame :
+    kernel, prior_mean, frame, trend :
         as :class:`SuccessModel`'s (``prior_mean``: the success rate of the experiences the
-        model was first fitted on, kept when experiences are added; with a ``frame``, the
-        inducing points and successes are in F's inputs).
+        model was first fitted on, and ``trend`` the one fitted on its hyperparameters'
+        subsample, both kept when experiences are added; with a ``frame``, the inducing points
+        and successes are in F's inputs).
     """
 
     constant: float
@@ -487,6 +574,11 @@ class SparseSuccessModel:
     kernel: str = PAPER_KERNEL
     prior_mean: float = 0.0
     frame: tuple[str, ...] | None = None
+    trend: SuccessTrend | None = None
+
+    def prior(self, points: np.ndarray) -> np.ndarray:
+        """The GP's prior mean at ``(K, P)`` points as the kernel measures them: ``(K,)``."""
+        return _prior(self.trend, self.prior_mean, points)
 
     @cached_property
     def _kernel_inducing(self) -> np.ndarray:
@@ -502,7 +594,7 @@ class SparseSuccessModel:
 
     def at_bounds(self) -> list[str]:
         """The hyperparameters (fitted on the subsample) that sit at a bound of their range."""
-        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter)
+        return _at_bounds(self.constant, self.length_scale, self.kernel, self.jitter, self.trend)
 
     def check(self) -> None:
         """Raise ValueError now if the inducing points do not give a usable GP."""
@@ -531,16 +623,11 @@ class SparseSuccessModel:
         each point's value independent of the others in the call (:func:`pointwise_mean`);
         ``half_sizes`` as :meth:`SuccessModel.predict`'s."""
         params = _as_points(params)
+        points = _scaled(to_inputs(params, half_sizes, self.frame), self.scales)
         mean = pointwise_mean(
-            _scaled(to_inputs(params, half_sizes, self.frame), self.scales),
-            self._kernel_inducing,
-            self.weights,
-            self.constant,
-            self.length_scale,
+            points, self._kernel_inducing, self.weights, self.constant, self.length_scale
         )
-        if self.prior_mean:
-            mean = mean + self.prior_mean
-        return np.clip(mean, 0.0, 1.0)
+        return np.clip(_plus_prior(mean, self.trend, self.prior_mean, points), 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
@@ -550,6 +637,21 @@ class SparseSuccessModel:
 
 #: F: the exact GP or, above :data:`EXACT_LIMIT` experiences, the sparse one.
 AnySuccessModel = SuccessModel | SparseSuccessModel
+
+
+def _prior(trend: SuccessTrend | None, prior_mean: float, points: np.ndarray) -> np.ndarray:
+    """The prior mean at ``(K, P)`` kernel inputs: the trend's, or the constant."""
+    if trend is not None:
+        return trend(points)
+    return np.full(len(points), float(prior_mean))
+
+
+def _plus_prior(mean: np.ndarray, trend, prior_mean: float, points: np.ndarray) -> np.ndarray:
+    """The GP's posterior mean ``mean`` plus its prior mean (a constant 0 adds nothing, so the
+    paper's kernel keeps the bits it had)."""
+    if trend is not None:
+        return mean + trend(points)
+    return mean + prior_mean if prior_mean else mean
 
 
 def _inducing_factor(
@@ -620,13 +722,14 @@ def fit_success_model(
         return fit_sparse_success_model(
             params, success, jitter, rng, progress, scales=scales, kernel=kernel, frame=frame
         )
+    trend = None
     if kernel == PAPER_KERNEL:
         constant, length_scale = _fit_hyperparameters(_scaled(params, scales), success, jitter)
         prior_mean = 0.0
     else:
         rng = np.random.default_rng(FIT_SEED) if rng is None else rng
         fitted = fit_ard_hyperparameters(_scaled(params, scales), success, rng)
-        constant, length_scale, jitter, prior_mean = fitted
+        constant, length_scale, jitter, prior_mean, trend = fitted
     if progress is not None:
         progress(len(params))
     return SuccessModel(
@@ -639,6 +742,7 @@ def fit_success_model(
         kernel=kernel,
         prior_mean=prior_mean,
         frame=frame,
+        trend=trend,
     )
 
 
@@ -684,12 +788,14 @@ def _column_units(points: np.ndarray) -> np.ndarray:
 
 def fit_ard_hyperparameters(
     points: np.ndarray, success: np.ndarray, rng: np.random.Generator
-) -> tuple[float, tuple[float, ...], float, float]:
-    """``(constant, length_scales, noise_variance, prior_mean)`` of the ARD kernel.
+) -> tuple[float, tuple[float, ...], float, float, SuccessTrend | None]:
+    """``(constant, length_scales, noise_variance, prior_mean, trend)`` of the ARD kernel.
 
     ``points`` are ``(N, P)`` as the kernel sees them (metres, or ``params / scales``),
-    ``success`` ``(N,)`` in {0, 1}. The prior mean is the success rate of the rows; the rest
-    maximise the marginal likelihood of the centred outcomes with the one-sided penalty on
+    ``success`` ``(N,)`` in {0, 1}. The prior mean is the success rate of the rows, the trend
+    :func:`fit_trend`'s on the subsample below (None: the outcomes there are all alike, and
+    the prior mean is the constant); the rest maximise the marginal likelihood of the outcomes
+    less the prior mean with the one-sided penalty on
     short length scales (:data:`ARD_SHORT_LENGTH_SCALE`), on a seeded subsample of at most
     :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
     drawn from ``rng`` (the best of them kept). The length scales come back ``(P,)`` in the
@@ -703,7 +809,8 @@ def fit_ard_hyperparameters(
         rows = np.sort(rng.choice(len(points), size=ARD_HYPERPARAMETER_ROWS, replace=False))
     units = _column_units(points[rows])
     standard = points[rows] / units
-    centred = success[rows] - prior_mean
+    trend = fit_trend(points[rows], success[rows])
+    centred = success[rows] - _prior(trend, prior_mean, points[rows])
     n_params = points.shape[1]
     starts = [(0.1, np.ones(n_params), 0.1)]
     for _ in range(ARD_RESTARTS):
@@ -731,6 +838,7 @@ def fit_ard_hyperparameters(
         tuple(float(v) for v in np.broadcast_to(length_scales, (n_params,))),
         float(fitted.k2.noise_level) + DEFAULT_JITTER,
         prior_mean,
+        trend,
     )
 
 
@@ -825,8 +933,8 @@ def fit_sparse_success_model(
     hyperparameters : tuple, optional
         to use instead of fitting them on a subsample of :data:`HYPERPARAMETER_ROWS` rows by
         the exact marginal likelihood: ``(constant, length_scale)`` for the paper's kernel,
-        ``(constant, length_scales, noise_variance, prior_mean)`` for the ARD kernel (as
-        :func:`fit_ard_hyperparameters` returns them).
+        ``(constant, length_scales, noise_variance, prior_mean, trend)`` for the ARD kernel
+        (as :func:`fit_ard_hyperparameters` returns them).
     inducing_params : ndarray, optional
         ``(M, n_parameters)`` inducing points instead of :data:`INDUCING_POINTS` chosen by
         :func:`choose_inducing_points` (in the parameters' units).
@@ -846,14 +954,14 @@ def fit_sparse_success_model(
     rng = np.random.default_rng(FIT_SEED) if rng is None else rng
     report = progress if progress is not None else (lambda rows: None)
     n = len(params)
-    prior_mean = 0.0
+    prior_mean, trend = 0.0, None
     if hyperparameters is None:
         rows = np.sort(rng.choice(n, size=min(HYPERPARAMETER_ROWS, n), replace=False))
         if kernel == PAPER_KERNEL:
             constant, length_scale = _fit_hyperparameters(scaled[rows], success[rows], jitter)
         else:
             fitted = fit_ard_hyperparameters(scaled[rows], success[rows], rng)
-            constant, length_scale, jitter, _ = fitted
+            constant, length_scale, jitter, _, trend = fitted
             # The prior mean of every row, not only the subsample's: the DTC regression is
             # on all of them.
             prior_mean = float(np.mean(success))
@@ -861,7 +969,7 @@ def fit_sparse_success_model(
     elif kernel == PAPER_KERNEL:
         constant, length_scale = (float(v) for v in hyperparameters)
     else:
-        constant, length_scale, jitter, prior_mean = hyperparameters
+        constant, length_scale, jitter, prior_mean, trend = hyperparameters
         constant, jitter, prior_mean = float(constant), float(jitter), float(prior_mean)
         length_scale = tuple(float(v) for v in length_scale)
     if inducing_params is None:
@@ -874,7 +982,7 @@ def fit_sparse_success_model(
     factor = _inducing_factor(kernel_inducing, constant, length_scale, inducing_jitter)
     gram, projected_targets = _accumulate(
         scaled,
-        success - prior_mean,
+        success - _prior(trend, prior_mean, scaled),
         kernel_inducing,
         constant,
         length_scale,
@@ -900,6 +1008,7 @@ def fit_sparse_success_model(
         kernel=kernel,
         prior_mean=prior_mean,
         frame=frame,
+        trend=trend,
     )
 
 
@@ -942,6 +1051,7 @@ def _sparse_model(
     kernel=PAPER_KERNEL,
     prior_mean=0.0,
     frame=None,
+    trend=None,
 ) -> SparseSuccessModel:
     """The model from B − I (``gram``, M × M) and L⁻¹ K_mn y / σ² (``projected_targets``)."""
     from scipy.linalg import cho_solve, cholesky, solve_triangular
@@ -973,6 +1083,7 @@ def _sparse_model(
         kernel=kernel,
         prior_mean=float(prior_mean),
         frame=frame,
+        trend=trend,
     )
 
 
@@ -1000,9 +1111,10 @@ def add_experiences(
     gram = posterior @ posterior.T
     gram[np.diag_indices_from(gram)] -= 1.0
     projected_targets = posterior @ (posterior.T @ (factor.T @ model.weights))
+    scaled = _scaled(params, model.scales)
     new_gram, new_targets = _accumulate(
-        _scaled(params, model.scales),
-        success - model.prior_mean,
+        scaled,
+        success - model.prior(scaled),
         model._kernel_inducing,
         model.constant,
         model.length_scale,
@@ -1029,4 +1141,5 @@ def add_experiences(
         kernel=model.kernel,
         prior_mean=model.prior_mean,
         frame=model.frame,
+        trend=model.trend,
     )

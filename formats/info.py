@@ -110,6 +110,7 @@ def _model(path: Path) -> dict[str, Any]:
                     "length_scale": list(f.length_scale),
                     "noise_variance": f.jitter,
                     "prior_mean": f.prior_mean,
+                    "trend": f.trend is not None,
                 }
             ),
             "constant": f.constant,

@@ -31,6 +31,7 @@ from execmodel.core.success_model import (
     AnySuccessModel,
     SparseSuccessModel,
     SuccessModel,
+    SuccessTrend,
     check_frame,
 )
 
@@ -171,6 +172,7 @@ def _hyperparameters(f: AnySuccessModel) -> dict[str, Any]:
             "jitter": f.jitter,
         }
     frame = {} if f.frame is None else {"frame": list(f.frame)}
+    trend = {} if f.trend is None else {"trend": _trend_document(f.trend)}
     return {
         "kernel": KERNEL_NAMES[ARD_KERNEL],
         "constant": f.constant,
@@ -178,6 +180,16 @@ def _hyperparameters(f: AnySuccessModel) -> dict[str, Any]:
         "noise_variance": f.jitter,
         "prior_mean": f.prior_mean,
         **frame,
+        **trend,
+    }
+
+
+def _trend_document(trend: SuccessTrend) -> dict[str, Any]:
+    return {
+        "degree": trend.degree,
+        "knots": [list(row) for row in trend.knots],
+        "coefficients": [list(row) for row in trend.coefficients],
+        "intercept": trend.intercept,
     }
 
 
@@ -386,7 +398,10 @@ def _no_block(path: str, flags: int) -> int:
 #: measures each parameter, ``core.success_model.FRAMES``; its rows are then F's inputs) only
 #: in files of an F that measures the parameters from the box: a file without it is F on the
 #: parameters relative to the box centre, as every file before frames.
-ARD_KEYS = {"noise_variance", "prior_mean", "frame"}
+ARD_KEYS = {"noise_variance", "prior_mean", "frame", "trend"}
+#: ``trend`` (F's prior mean, ``core.success_model.SuccessTrend``) only in files of an F that
+#: has one: a file without it has the constant ``prior_mean``, as every file before trends.
+TREND_KEYS = {"degree", "knots", "coefficients", "intercept"}
 
 
 def _is_sparse(document: Mapping[str, Any]) -> bool:
@@ -571,7 +586,40 @@ def _kernel_of(gp: _Reader, n_params: int, ard: bool) -> dict[str, Any]:
         "jitter": gp.hyperparameter("noise_variance", JITTER_BOUNDS),
         "prior_mean": prior_mean,
         "frame": frame,
+        "trend": _trend_of(gp.child("trend"), n_params) if "trend" in gp.document else None,
     }
+
+
+def _trend_of(trend: _Reader, n_params: int) -> SuccessTrend:
+    """F's prior-mean trend: a spline per parameter, each of finite numbers, its knots
+    non-decreasing with a base interval of positive length, as many coefficients as its knots
+    and degree make."""
+    unknown = sorted(set(trend.document) - TREND_KEYS)
+    if unknown:
+        known = ", ".join(sorted(TREND_KEYS))
+        raise trend.fail(unknown[0], f"unknown (known: {known})")
+    degree = trend.get("degree", int)
+    if not 1 <= degree <= 5:
+        raise trend.fail("degree", "expected 1 to 5")
+    rows = {}
+    for key in ("knots", "coefficients"):
+        rows[key] = trend.get(key, list)
+        if len(rows[key]) != n_params:
+            raise trend.fail(key, f"expected {n_params} rows, one per parameter")
+        rows[key] = [
+            _Reader(trend.path, {key: row}, trend.prefix).numbers(key, None) for row in rows[key]
+        ]
+    for knots, coefficients in zip(rows["knots"], rows["coefficients"], strict=True):
+        if len(knots) != len(coefficients) + degree + 1:
+            raise trend.fail("coefficients", "expected len(knots) - degree - 1 per row")
+        if np.any(np.diff(knots) < 0) or not knots[-degree - 1] > knots[degree]:
+            raise trend.fail("knots", "expected non-decreasing knots around an interval")
+    return SuccessTrend(
+        knots=tuple(tuple(float(v) for v in row) for row in rows["knots"]),
+        coefficients=tuple(tuple(float(v) for v in row) for row in rows["coefficients"]),
+        intercept=trend.number("intercept"),
+        degree=degree,
+    )
 
 
 def _success_model(gp: _Reader, n_params: int, scales=None, ard=False) -> SuccessModel:

@@ -57,12 +57,20 @@ def fitted() -> SuccessModel:
 
 
 def test_the_ard_fit_finds_which_parameters_matter(fitted) -> None:
-    lx, ly, lz = fitted.length_scale
-    assert fitted.kernel == ARD_KERNEL
-    # y does not change the outcome: its length scale is many times those of x and z, which
-    # are near the widths of the true bands (15 mm and 6 mm).
-    assert ly > 5 * lx and ly > 5 * lz
-    assert 0.005 < lx < 0.05 and 0.002 < lz < 0.02
+    assert fitted.kernel == ARD_KERNEL and fitted.trend is not None
+    # y does not change the outcome: F (trend and GP together) is nearly flat along y through
+    # the bands' centre, and rises and falls across the bands in x (15 mm) and z (6 mm).
+    line = np.linspace(-1, 1, 41)
+    centre = np.array([-0.04, 0.0, 0.0])
+    along = {}
+    for axis, half_range in ((0, 0.05), (1, 0.06), (2, 0.012)):
+        points = np.tile(centre, (len(line), 1))
+        points[:, axis] += half_range * line
+        along[axis] = fitted.predict(points)
+    spread = {axis: values.max() - values.min() for axis, values in along.items()}
+    assert spread[1] < 0.15 and spread[0] > 0.4 and spread[2] > 0.3, spread
+    for axis in (0, 2):  # the peak is at the band's centre, within a fifth of its range
+        assert abs(line[np.argmax(along[axis])]) < 0.2, (axis, along[axis])
     # The outcomes are Bernoulli draws: the fitted noise variance is far from 0.
     assert 0.05 < fitted.jitter < 0.25
     assert fitted.prior_mean == pytest.approx(fitted.train_success.mean())
@@ -91,6 +99,26 @@ def test_the_ard_fit_is_seeded() -> None:
         fit_success_model(params, success).length_scale
         == fit_success_model(params, success).length_scale
     )
+
+
+def test_the_trend_is_scikit_learns_spline_logistic_regression(fitted) -> None:
+    """F's prior mean evaluates the splines it stores as scikit-learn's pipeline does, inside
+    the training range and beyond it (held at the ends there)."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import SplineTransformer
+
+    params, success = fitted.train_params, fitted.train_success
+    knots = np.linspace(params.min(axis=0), params.max(axis=0), sm.TREND_KNOTS)
+    pipeline = make_pipeline(
+        SplineTransformer(knots=knots, degree=sm.TREND_DEGREE, extrapolation="constant"),
+        LogisticRegression(C=sm.TREND_PENALTY, max_iter=1000),
+    ).fit(params, success > 0.5)
+    points, _ = experiences(500, 11)
+    points = points * 1.5  # a third of them outside the training range
+    expected = pipeline.predict_proba(points)[:, 1]
+    np.testing.assert_allclose(fitted.trend(points), expected, atol=1e-9)
+    assert sm.fit_trend(params, np.zeros(len(params))) is None  # no success: no trend
 
 
 def test_an_unknown_kernel_is_refused() -> None:
@@ -144,6 +172,8 @@ def test_an_ard_model_file_round_trips_bit_for_bit(learned) -> None:
         ("noise_variance", 0.0, "positive"),
         ("kernel", "constant * rbf", r"expected 'constant \* ard_rbf \+ white'"),
         ("jitter", 1e-6, "unknown"),
+        ("trend", {"degree": 3, "knots": [[0, 1]], "coefficients": [[1]], "intercept": 0}, "rows"),
+        ("trend", {"slope": 1.0}, "unknown"),
     ],
 )
 def test_a_bad_ard_hyperparameter_names_its_key(learned, tmp_path, key, value, problem) -> None:
@@ -157,7 +187,7 @@ def test_a_bad_ard_hyperparameter_names_its_key(learned, tmp_path, key, value, p
 
 def test_the_sparse_ard_model_with_every_row_as_inducing_point_is_the_exact_one(fitted) -> None:
     params, success = fitted.train_params, fitted.train_success
-    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, fitted.prior_mean)
+    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, fitted.prior_mean, fitted.trend)
     sparse = fit_sparse_success_model(
         params, success, hyperparameters=hyper, inducing_params=params, kernel=ARD_KERNEL
     )
@@ -169,7 +199,7 @@ def test_the_sparse_ard_model_with_every_row_as_inducing_point_is_the_exact_one(
 
 def test_adding_experiences_to_a_sparse_ard_model_is_fitting_on_all(fitted) -> None:
     params, success = experiences(600, 6)
-    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, 0.3)
+    hyper = (fitted.constant, fitted.length_scale, fitted.jitter, 0.3, fitted.trend)
     inducing = params[:80]
     whole = fit_sparse_success_model(
         params, success, hyperparameters=hyper, inducing_params=inducing, kernel=ARD_KERNEL
