@@ -4,7 +4,9 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
 
 ``ard`` (the default)
     constant × RBF with one length scale per parameter (automatic relevance determination) plus
-    a white-noise term, around a constant prior mean (the training set's success rate). The
+    a white-noise term, around a prior mean that is a trend (:data:`TREND_PENALTY`: an additive
+    spline logistic regression of the outcomes; the training set's success rate when its
+    outcomes are all alike, or in files written before trends). The
     hyperparameters (the constant, the P length scales and the noise variance σ²) maximise the
     marginal likelihood times a one-sided prior against length scales shorter than the training
     set's spread (:data:`ARD_SHORT_LENGTH_SCALE`), from :data:`ARD_RESTARTS` + 1 starts (the
