@@ -456,7 +456,7 @@ class SuccessModel:
         mean = pointwise_mean(
             points, self._kernel_params, regressor.alpha_, self.constant, self.length_scale
         )
-        return np.clip(_plus_prior(mean, self.trend, self.prior_mean, points), 0.0, 1.0)
+        return np.clip(_plus_prior(self, mean, points), 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
@@ -629,7 +629,7 @@ class SparseSuccessModel:
         mean = pointwise_mean(
             points, self._kernel_inducing, self.weights, self.constant, self.length_scale
         )
-        return np.clip(_plus_prior(mean, self.trend, self.prior_mean, points), 0.0, 1.0)
+        return np.clip(_plus_prior(self, mean, points), 0.0, 1.0)
 
     def predict_std(self, params: np.ndarray, half_sizes: np.ndarray | None = None) -> np.ndarray:
         """Predictive standard deviation of F at ``(K, n_parameters)`` parameters: ``(K,)``."""
@@ -648,12 +648,12 @@ def _prior(trend: SuccessTrend | None, prior_mean: float, points: np.ndarray) ->
     return np.full(len(points), float(prior_mean))
 
 
-def _plus_prior(mean: np.ndarray, trend, prior_mean: float, points: np.ndarray) -> np.ndarray:
-    """The GP's posterior mean ``mean`` plus its prior mean (a constant 0 adds nothing, so the
-    paper's kernel keeps the bits it had)."""
-    if trend is not None:
-        return mean + trend(points)
-    return mean + prior_mean if prior_mean else mean
+def _plus_prior(model: AnySuccessModel, mean: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """The GP's posterior mean ``mean`` at ``(K, P)`` kernel inputs plus ``model``'s prior
+    mean there (a constant 0 adds nothing, so the paper's kernel keeps the bits it had)."""
+    if model.trend is None and not model.prior_mean:
+        return mean
+    return mean + model.prior(points)
 
 
 def _inducing_factor(

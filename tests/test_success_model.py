@@ -213,7 +213,7 @@ def test_adding_experiences_to_a_sparse_ard_model_is_fitting_on_all(fitted) -> N
     )
     grown = add_experiences(part, params[400:], success[400:])
     points, _ = experiences(200, 7)
-    assert grown.kernel == ARD_KERNEL and grown.prior_mean == 0.3
+    assert grown.kernel == ARD_KERNEL and grown.prior_mean == 0.3 and grown.trend == fitted.trend
     np.testing.assert_allclose(grown.predict(points), whole.predict(points), atol=1e-9)
 
 
