@@ -100,8 +100,8 @@ ARD_SHORT_LENGTH_SCALE_SD = 0.2
 
 #: Experiences the ARD hyperparameters are fitted on (a seeded subsample above it); the
 #: posterior takes every experience. Each likelihood evaluation costs O(rows³) and P + 2
-#: gradient matrices of rows², and a fit takes about 25 of them per start: 600 rows take
-#: about 4 CPU seconds, 1,000 rows 16 (benchmarks/success_model.py).
+#: gradient matrices of rows² (:class:`~.ard_kernel.ArdKernel` writes them), and a fit takes
+#: 40-90 of them per start: 600 rows take about 3 CPU seconds.
 ARD_HYPERPARAMETER_ROWS = 600
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.
@@ -834,11 +834,11 @@ def fit_ard_hyperparameters(
     if best is None:
         raise ValueError("the kernel matrix is not positive definite at any start of the fit")
     fitted = best[1]
-    length_scales = np.atleast_1d(fitted.k1.k2.length_scale) * units
+    length_scales = np.atleast_1d(fitted.length_scale) * units
     return (
-        float(fitted.k1.k1.constant_value),
+        float(fitted.constant),
         tuple(float(v) for v in np.broadcast_to(length_scales, (n_params,))),
-        float(fitted.k2.noise_level) + DEFAULT_JITTER,
+        float(fitted.noise) + DEFAULT_JITTER,
         prior_mean,
         trend,
     )
@@ -870,13 +870,13 @@ def _best_start(starts, standard: np.ndarray, centred: np.ndarray):
     :func:`_penalised_optimizer`'s), None when none could be fitted."""
     from sklearn.exceptions import ConvergenceWarning
     from sklearn.gaussian_process import GaussianProcessRegressor
-    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    from .ard_kernel import ArdKernel
 
     best = None
     for constant, length_scale, noise in starts:
-        kernel = ConstantKernel(constant, ARD_CONSTANT_BOUNDS) * RBF(
-            length_scale, ARD_LENGTH_SCALE_BOUNDS
-        ) + WhiteKernel(noise, NOISE_BOUNDS)
+        bounds = (ARD_CONSTANT_BOUNDS, ARD_LENGTH_SCALE_BOUNDS, NOISE_BOUNDS)
+        kernel = ArdKernel(constant, length_scale, noise, *bounds)
         with warnings.catch_warnings():
             # A length scale at its top bound is a parameter that does not matter: an optimum.
             warnings.simplefilter("ignore", ConvergenceWarning)

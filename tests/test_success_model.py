@@ -121,6 +121,40 @@ def test_the_trend_is_scikit_learns_spline_logistic_regression(fitted) -> None:
     assert sm.fit_trend(params, np.zeros(len(params))) is None  # no success: no trend
 
 
+@pytest.mark.parametrize("n_params", [1, 3])
+def test_the_ard_kernel_has_the_bits_of_scikit_learns_composed_kernel(n_params) -> None:
+    """ArdKernel is ConstantKernel * RBF + WhiteKernel: the same θ, bounds, k(X, X), gradient,
+    k(X, Y) and diagonal bit for bit (one length scale is RBF's isotropic case), and a fit
+    with it ends at the same θ and likelihood."""
+    from execmodel.core.ard_kernel import ArdKernel
+    from sklearn.gaussian_process import GaussianProcessRegressor
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
+
+    rng = np.random.default_rng(n_params)
+    points, other = rng.normal(size=(60, n_params)), rng.normal(size=(7, n_params))
+    scales = rng.uniform(0.5, 2.0, n_params)
+    bounds = (sm.ARD_CONSTANT_BOUNDS, sm.ARD_LENGTH_SCALE_BOUNDS, sm.NOISE_BOUNDS)
+    ours = ArdKernel(0.3, scales, 0.05, *bounds)
+    theirs = ConstantKernel(0.3, bounds[0]) * RBF(scales, bounds[1]) + WhiteKernel(0.05, bounds[2])
+    np.testing.assert_array_equal(ours.theta, theirs.theta)
+    np.testing.assert_array_equal(ours.bounds, theirs.bounds)
+    (kernel, gradient), (expected, expected_gradient) = (
+        k(points, eval_gradient=True) for k in (ours, theirs)
+    )
+    np.testing.assert_array_equal(kernel, expected)
+    np.testing.assert_array_equal(gradient, expected_gradient)
+    np.testing.assert_array_equal(ours(points), theirs(points))
+    np.testing.assert_array_equal(ours(points, other), theirs(points, other))
+    np.testing.assert_array_equal(ours.diag(points), theirs.diag(points))
+    outcomes = (points[:, 0] + rng.normal(0, 0.5, 60) > 0) - 0.5
+    fits = [
+        GaussianProcessRegressor(kernel=k, alpha=sm.DEFAULT_JITTER).fit(points, outcomes)
+        for k in (ours, theirs)
+    ]
+    np.testing.assert_array_equal(fits[0].kernel_.theta, fits[1].kernel_.theta)
+    assert fits[0].log_marginal_likelihood_value_ == fits[1].log_marginal_likelihood_value_
+
+
 def test_an_unknown_kernel_is_refused() -> None:
     params, success = experiences(50, 1)
     with pytest.raises(ValueError, match="unknown kernel 'matern'"):
