@@ -3,13 +3,16 @@
 ``ArdKernel(constant, length_scale, noise)`` is scikit-learn's
 ``ConstantKernel(constant) * RBF(length_scale) + WhiteKernel(noise)``: the same hyperparameters
 in the same order (θ = log constant, P log length scales, log noise), the same bounds, and the
-same bits of k(X, X) and of its gradient in θ. It exists for speed: the marginal likelihood's
-optimiser evaluates the kernel and its ``(N, N, P + 2)`` gradient some fifty times per start on
-the same rows, and the composed kernel recomputes the rows' squared differences per parameter
-at every evaluation and copies the gradient twice (``Product`` and ``Sum`` stack their parts).
-This one keeps the squared differences of the last rows it saw and writes the gradient once,
-which halves a fit's CPU time at 100-300 rows (the likelihood's own O(N³) solve, which
-scikit-learn's ``GaussianProcessRegressor`` does, is what remains).
+same numbers (bit for bit) in k(X, X) and in its gradient in θ. It exists for speed: the
+marginal likelihood's optimiser evaluates the kernel and its ``(N, N, P + 2)`` gradient 40-90
+times per start on the same rows, and the composed kernel recomputes the rows' squared
+differences per parameter at every evaluation and copies the gradient twice (``Product`` and
+``Sum`` stack their parts). This one keeps the squared differences of the last rows it saw and
+writes the gradient once, one parameter after another, and hands it over as an ``(N, N, P +
+2)`` view; scikit-learn's ``GaussianProcessRegressor`` sums it into the likelihood's gradient
+faster that way too, in another order (θ then differs from the composed kernel's in the
+eleventh digit or beyond). A fit of 100 to 600 rows takes 0.3-0.5 of the composed kernel's CPU
+time (``python benchmarks/ard_kernel.py``).
 """
 
 from __future__ import annotations
@@ -59,11 +62,12 @@ class ArdKernel(StationaryKernelMixin, Kernel):
         return Hyperparameter("noise", "numeric", self.noise_bounds)
 
     def _squared_differences(self, points: np.ndarray) -> np.ndarray:
-        """``(N, N, P)`` (x_i - x_j)² per parameter, kept while the same array comes back (the
+        """``(P, N, N)`` (x_i - x_j)² per parameter, kept while the same array comes back (the
         optimiser passes its training rows at every evaluation)."""
         kept = getattr(self, "_kept", None)
         if kept is None or kept[0] is not points:
-            kept = self._kept = (points, (points[:, np.newaxis, :] - points[None, :, :]) ** 2)
+            columns = points.T[:, :, np.newaxis]
+            kept = self._kept = (points, (columns - columns.transpose(0, 2, 1)) ** 2)
         return kept[1]
 
     def __call__(self, X, Y=None, eval_gradient=False):
@@ -88,17 +92,19 @@ class ArdKernel(StationaryKernelMixin, Kernel):
         if not eval_gradient:
             return scaled + white
         n_scales = np.size(self.length_scale)
-        gradient = np.empty((count, count, n_scales + 2))
-        gradient[:, :, 0] = scaled
-        by_scale = gradient[:, :, 1 : 1 + n_scales]
+        # Written one parameter after another (contiguous), handed over as (N, N, P + 2).
+        gradient = np.empty((n_scales + 2, count, count))
+        gradient[0] = scaled
+        by_scale = gradient[1 : 1 + n_scales]
         if length_scale.ndim == 0:
-            by_scale[:, :, 0] = rbf * squareform(distances)
+            by_scale[0] = rbf * squareform(distances)
         else:
-            np.divide(self._squared_differences(points), length_scale**2, out=by_scale)
-            by_scale *= rbf[..., np.newaxis]
+            squares = self._squared_differences(points)
+            np.divide(squares, (length_scale**2)[:, np.newaxis, np.newaxis], out=by_scale)
+            by_scale *= rbf
         by_scale *= self.constant
-        gradient[:, :, -1] = white
-        return scaled + white, gradient
+        gradient[-1] = white
+        return scaled + white, gradient.transpose(1, 2, 0)
 
     def diag(self, X) -> np.ndarray:
         """``(N,)`` k(x, x) = constant + noise."""

@@ -11,7 +11,7 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
     marginal likelihood times a one-sided prior against length scales shorter than the training
     set's spread (:data:`ARD_SHORT_LENGTH_SCALE`), from :data:`ARD_RESTARTS` + 1 starts (the
     extra ones drawn from a seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS`
-    experiences (a seeded subsample: 2.8 CPU seconds at 2,000 experiences); the posterior then
+    experiences (a seeded subsample: 1.5 CPU seconds at 2,000 experiences); the posterior then
     takes every experience. The length scales are searched in units of each parameter's spread
     over the training set, so metres, radians and seconds get bounds that mean the same. F(x) is
     the posterior mean clipped to [0, 1].
@@ -101,7 +101,7 @@ ARD_SHORT_LENGTH_SCALE_SD = 0.2
 #: Experiences the ARD hyperparameters are fitted on (a seeded subsample above it); the
 #: posterior takes every experience. Each likelihood evaluation costs O(rows³) and P + 2
 #: gradient matrices of rows² (:class:`~.ard_kernel.ArdKernel` writes them), and a fit takes
-#: 40-90 of them per start: 600 rows take about 3 CPU seconds.
+#: 40-90 of them per start: 600 rows take about 1.5 CPU seconds.
 ARD_HYPERPARAMETER_ROWS = 600
 
 #: Kernel of the published implementation: constant × RBF, with these initial values and bounds.

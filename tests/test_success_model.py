@@ -125,7 +125,8 @@ def test_the_trend_is_scikit_learns_spline_logistic_regression(fitted) -> None:
 def test_the_ard_kernel_has_the_bits_of_scikit_learns_composed_kernel(n_params) -> None:
     """ArdKernel is ConstantKernel * RBF + WhiteKernel: the same θ, bounds, k(X, X), gradient,
     k(X, Y) and diagonal bit for bit (one length scale is RBF's isotropic case), and a fit
-    with it ends at the same θ and likelihood."""
+    with it ends at the same θ and likelihood (to rounding: the likelihood's gradient sums
+    the same numbers in another order)."""
     from execmodel.core.ard_kernel import ArdKernel
     from sklearn.gaussian_process import GaussianProcessRegressor
     from sklearn.gaussian_process.kernels import RBF, ConstantKernel, WhiteKernel
@@ -151,8 +152,10 @@ def test_the_ard_kernel_has_the_bits_of_scikit_learns_composed_kernel(n_params) 
         GaussianProcessRegressor(kernel=k, alpha=sm.DEFAULT_JITTER).fit(points, outcomes)
         for k in (ours, theirs)
     ]
-    np.testing.assert_array_equal(fits[0].kernel_.theta, fits[1].kernel_.theta)
-    assert fits[0].log_marginal_likelihood_value_ == fits[1].log_marginal_likelihood_value_
+    np.testing.assert_allclose(fits[0].kernel_.theta, fits[1].kernel_.theta, rtol=1e-9)
+    assert fits[0].log_marginal_likelihood_value_ == pytest.approx(
+        fits[1].log_marginal_likelihood_value_, rel=1e-12
+    )
 
 
 def test_an_unknown_kernel_is_refused() -> None:
