@@ -2,7 +2,8 @@
 scored by F do when executed. The ARD kernel (the default) beside the paper's kernel and a GP
 classifier.
 
-    python benchmarks/success_model.py [--sizes 100 300 2000] [--seeds 1 2 3] [--quick]
+    python benchmarks/success_model.py [--sizes 100 300 2000] [--seeds 1 2 3]
+        [--world held-out|arm|detector|noisier] [--test-seed 901]
 
 The world F is measured in is not the one its settings were chosen on: the default simulated
 world (``core.world.WorldParams()``) was used while choosing the kernel, its bounds and the
@@ -26,7 +27,9 @@ and the mean predicted success ``correct`` reports set beside the share that suc
 ``sample``'s proposals for 200 fresh handles per seed, each executed --executions times on
 its true handle. Targets: AUC ≥ 0.85 at 100, ≥ 0.88 at 300 and 2,000, never lower with more
 data; ECE ≤ 0.06; predicted success within 0.10–0.15 of the executed share; proposals
-succeeding ≥ 78%.
+succeeding ≥ 78%. The proposals' bound printed last: the best fixed rule on the detected box,
+its offset chosen with the outcomes (no F proposes better than the detections allow).
+--world measures all of it in a world no setting was chosen on (:data:`WORLDS`).
 """
 
 from __future__ import annotations
@@ -53,6 +56,38 @@ HELD_OUT_WORLD = world.WorldParams(
     detection_size_noise=0.06,
     detection_outlier_rate=0.04,
 )
+#: Worlds no setting of F was chosen on, for ``--world`` (with other seeds: ``--seeds``,
+#: ``--test-seed``): "arm", another arm (positioning errors of 4, 3 and 2.5 mm, 3% slips) on
+#: narrower, flatter handles, its detector between the default and the held-out one;
+#: "detector", a precise arm (2, 2 and 1.5 mm, 1% slips) on wider, shallower handles, with a
+#: detector that errs more in y and z and in size (8%) but has fewer outliers (2%); "noisier",
+#: the held-out world's detector noisier still (12, 6 and 4 mm, 7%, 5% outliers).
+WORLDS = {
+    "held-out": HELD_OUT_WORLD,
+    "arm": world.WorldParams(
+        positioning_noise=(0.004, 0.003, 0.0025),
+        slip_rate=0.03,
+        detection_centre_noise=(0.009, 0.005, 0.003),
+        detection_size_noise=0.06,
+        detection_outlier_rate=0.03,
+        handle_width_range=(0.06, 0.16),
+        handle_height_range=(0.012, 0.028),
+    ),
+    "detector": world.WorldParams(
+        positioning_noise=(0.002, 0.002, 0.0015),
+        slip_rate=0.01,
+        detection_centre_noise=(0.007, 0.006, 0.0035),
+        detection_size_noise=0.08,
+        detection_outlier_rate=0.02,
+        handle_depth_range=(0.015, 0.035),
+        handle_width_range=(0.10, 0.24),
+    ),
+    "noisier": world.WorldParams(
+        detection_centre_noise=(0.012, 0.006, 0.004),
+        detection_size_noise=0.07,
+        detection_outlier_rate=0.05,
+    ),
+}
 TEST_ATTEMPTS = 5000
 TEST_SEED = 901
 FRESH_HANDLES = 200
@@ -236,6 +271,24 @@ def executed_share(true_boxes, grasps, seed: list[int], executions: int, counted
     )
 
 
+def fixed_rule_share(seeds: list[int], executions: int) -> tuple[float, float]:
+    """The proposals' bound: the executed share of the best fixed rule on the detected box
+    (the palm at the box's centre in y and z, ``dx`` in front of its front face, ``dx`` the
+    best of a 1.5 mm grid with the outcomes themselves, an optimistic choice) on the fresh
+    handles of ``seeds``, and its ``dx``."""
+    best = (0.0, 0.0)
+    for dx in np.arange(-0.036, 0.0005, 0.0015):
+        shares = []
+        for seed in seeds:
+            fresh = session(FRESH_HANDLES, 100 + seed, 1000 + seed)
+            boxes = fresh.handles.detected_boxes
+            centres = centres_of(boxes)
+            grasps = np.column_stack([boxes[:, 0] + dx, centres[:, 1], centres[:, 2]])
+            shares.append(executed_share(fresh.handles.true_boxes, grasps, [seed, 4], executions))
+        best = max(best, (float(np.mean(shares)), float(dx)))
+    return best
+
+
 def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
     """Corrections' predicted against executed success, and proposals' executed success."""
     lines = [
@@ -292,17 +345,27 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
         per_seed = ", ".join(f"{v:.1%}" for v in mine)
         lines.append(f"| {kernel} | {np.mean(mine):.1%} ({per_seed}) | {np.mean(truth):.1%} |")
         print(lines[-1], flush=True)
+    share, dx = fixed_rule_share(seeds, executions)
+    lines.append(
+        f"the best fixed rule on the detected box (dx {dx * 1000:.1f} mm, chosen with the "
+        f"outcomes) succeeds {share:.1%} on the same handles"
+    )
+    print(lines[-1], flush=True)
     return lines
 
 
 def main() -> None:
+    global HELD_OUT_WORLD, TEST_SEED  # every session and execution below is in --world
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 2000])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
     parser.add_argument("--executions", type=int, default=10)
     parser.add_argument("--skip-table", action="store_true", help="only the downstream part")
     parser.add_argument("--skip-downstream", action="store_true", help="only the table")
+    parser.add_argument("--world", choices=sorted(WORLDS), default="held-out")
+    parser.add_argument("--test-seed", type=int, default=TEST_SEED)
     args = parser.parse_args()
+    HELD_OUT_WORLD, TEST_SEED = WORLDS[args.world], args.test_seed
     lines = [] if args.skip_table else held_out_table(args.sizes, args.seeds)
     if not args.skip_downstream:
         lines += downstream(300, args.seeds, args.executions)

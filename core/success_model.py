@@ -24,10 +24,12 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
 Why GP regression with a noise term rather than GP classification
 (``GaussianProcessClassifier``, Laplace approximation, the same per-parameter RBF): measured by
 ``benchmarks/success_model.py`` on held-out sessions of a world noisier than the one these
-settings were chosen on, the classifier ranks worse (AUC 0.810 against 0.867 at 100
-experiences, 0.853 against 0.895 at 300, on the same inputs, seeds 1-3) and is no better calibrated
-(expected calibration error 0.035-0.041 for both; the regression's is 0.021 at 2,000),
-takes ten times the CPU at 300 experiences, and its probability at a point is averaged over
+settings were chosen on, the classifier ranks worse (AUC 0.810 against 0.896 at 100
+experiences, 0.853 against 0.902 at 300, on the same inputs, seeds 1-3; 0.790 against 0.875
+and 0.839 against 0.897 in a world no setting was chosen on, ``--world arm``) and is no better
+calibrated (expected calibration error 0.036-0.041 for both; the regression's is 0.025 at
+2,000), takes four to five times the CPU at 300 experiences (on its own kernel; the
+regression's is :class:`~.ard_kernel.ArdKernel`), and its probability at a point is averaged over
 a latent variance computed with the other points of the call. The regression's mean is a
 weighted sum of kernel values, k(x, X) α: a point's F has the same bits whatever other points
 share the call, which corrections and chunked predictions rely on. The paper's kernel on the
