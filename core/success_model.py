@@ -165,6 +165,13 @@ FRAMES = (CENTRE, NEAR_FACE, FRACTION)
 TREND_KNOTS = 4
 TREND_DEGREE = 3
 TREND_PENALTY = 3.0
+#: The trend is fitted on every experience up to this many (a seeded subsample above it), not
+#: on the hyperparameters' subsample: with many experiences the trend is most of F (the GP's
+#: constant then often sits at its lower bound), and one fitted on 600 of 100,000 rows cost
+#: 0.01 of held-out AUC (0.915 against 0.925, default world, seed 1; at 2,000, 0.914 against
+#: 0.915).
+#: A logistic regression on 6 spline features per parameter: about a second at this size.
+TREND_ROWS = 100_000
 
 
 @dataclass(frozen=True)
@@ -791,14 +798,19 @@ def _column_units(points: np.ndarray) -> np.ndarray:
 
 
 def fit_ard_hyperparameters(
-    points: np.ndarray, success: np.ndarray, rng: np.random.Generator
+    points: np.ndarray,
+    success: np.ndarray,
+    rng: np.random.Generator,
+    trend_rows: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[float, tuple[float, ...], float, float, SuccessTrend | None]:
     """``(constant, length_scales, noise_variance, prior_mean, trend)`` of the ARD kernel.
 
     ``points`` are ``(N, P)`` as the kernel sees them (metres, or ``params / scales``),
     ``success`` ``(N,)`` in {0, 1}. The prior mean is the success rate of the rows, the trend
-    :func:`fit_trend`'s on the subsample below (None: the outcomes there are all alike, and
-    the prior mean is the constant); the rest maximise the marginal likelihood of the outcomes
+    :func:`fit_trend`'s on every row, or on ``trend_rows`` (``(points, success)``: a sparse
+    fit's every experience) when given, up to :data:`TREND_ROWS` of them (a seeded subsample
+    above; None: the outcomes are all alike, and the prior mean is the constant); the rest
+    maximise the marginal likelihood of the outcomes
     less the prior mean with the one-sided penalty on
     short length scales (:data:`ARD_SHORT_LENGTH_SCALE`), on a seeded subsample of at most
     :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
@@ -813,7 +825,11 @@ def fit_ard_hyperparameters(
         rows = np.sort(rng.choice(len(points), size=ARD_HYPERPARAMETER_ROWS, replace=False))
     units = _column_units(points[rows])
     standard = points[rows] / units
-    trend = fit_trend(points[rows], success[rows])
+    trend_points, trend_success = (points, success) if trend_rows is None else trend_rows
+    if len(trend_points) > TREND_ROWS:  # drawn only then: the draws below stay the same
+        kept = np.sort(rng.choice(len(trend_points), size=TREND_ROWS, replace=False))
+        trend_points, trend_success = trend_points[kept], trend_success[kept]
+    trend = fit_trend(trend_points, trend_success)
     centred = success[rows] - _prior(trend, prior_mean, points[rows])
     n_params = points.shape[1]
     starts = [(0.1, np.ones(n_params), 0.1)]
@@ -964,7 +980,9 @@ def fit_sparse_success_model(
         if kernel == PAPER_KERNEL:
             constant, length_scale = _fit_hyperparameters(scaled[rows], success[rows], jitter)
         else:
-            fitted = fit_ard_hyperparameters(scaled[rows], success[rows], rng)
+            fitted = fit_ard_hyperparameters(
+                scaled[rows], success[rows], rng, trend_rows=(scaled, success)
+            )
             constant, length_scale, jitter, _, trend = fitted
             # The prior mean of every row, not only the subsample's: the DTC regression is
             # on all of them.

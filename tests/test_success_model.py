@@ -279,6 +279,23 @@ def test_hyperparameters_are_fitted_on_a_subsample_above_its_size(monkeypatch) -
     full = fit_ard_hyperparameters(params, success, np.random.default_rng(0))
     assert small != full
     assert small[3] == full[3] == pytest.approx(success.mean())  # the prior mean of every row
+    assert small[4] == full[4] == sm.fit_trend(params, success)  # the trend of every row too
+
+
+def test_the_trend_of_a_sparse_model_is_of_every_row_up_to_its_limit(monkeypatch) -> None:
+    """The sparse fit's trend is fitted on all its experiences, not on its hyperparameters'
+    subsample; above TREND_ROWS on a seeded subsample of that many."""
+    for name, value in [("EXACT_LIMIT", 300), ("HYPERPARAMETER_ROWS", 200)]:
+        monkeypatch.setattr(sm, name, value)
+    monkeypatch.setattr(sm, "INDUCING_POINTS", 60)
+    params, success = experiences(900, 8)
+    model = fit_success_model(params, success)
+    assert isinstance(model, SparseSuccessModel)
+    assert model.trend == sm.fit_trend(params, success)
+    monkeypatch.setattr(sm, "TREND_ROWS", 400)
+    capped = fit_success_model(params, success)
+    assert capped.trend not in (None, model.trend)
+    assert capped.trend == fit_success_model(params, success).trend  # seeded
 
 
 def test_proposals_are_the_best_by_f_of_their_candidates(fitted) -> None:
