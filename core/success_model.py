@@ -11,7 +11,7 @@ Two kernels, both scikit-learn Gaussian-process regressions on the outcomes:
     marginal likelihood times a one-sided prior against length scales shorter than the training
     set's spread (:data:`ARD_SHORT_LENGTH_SCALE`), from :data:`ARD_RESTARTS` + 1 starts (the
     extra ones drawn from a seeded numpy Generator), on at most :data:`ARD_HYPERPARAMETER_ROWS`
-    experiences (a seeded subsample: 1.5 CPU seconds at 2,000 experiences); the posterior then
+    experiences (a seeded subsample: about 2 CPU seconds at 2,000 experiences); the posterior then
     takes every experience. The length scales are searched in units of each parameter's spread
     over the training set, so metres, radians and seconds get bounds that mean the same. F(x) is
     the posterior mean clipped to [0, 1].
@@ -170,7 +170,7 @@ TREND_PENALTY = 3.0
 #: constant then often sits at its lower bound), and one fitted on 600 of 100,000 rows cost
 #: 0.01 of held-out AUC (0.915 against 0.925, default world, seed 1; at 2,000, 0.914 against
 #: 0.915).
-#: A logistic regression on 6 spline features per parameter: about a second at this size.
+#: A logistic regression on 6 spline features per parameter: about 2 CPU seconds at this size.
 TREND_ROWS = 100_000
 
 
