@@ -27,8 +27,9 @@ and the mean predicted success ``correct`` reports set beside the share that suc
 ``sample``'s proposals for 200 fresh handles per seed, each executed --executions times on
 its true handle. Targets: AUC ≥ 0.85 at 100, ≥ 0.88 at 300 and 2,000, never lower with more
 data; ECE ≤ 0.06; predicted success within 0.10–0.15 of the executed share; proposals
-succeeding ≥ 78%. The proposals' bound printed last: the best fixed rule on the detected box,
-its offset chosen with the outcomes (no F proposes better than the detections allow).
+succeeding ≥ 78%. The proposals' reference printed last: the best fixed rule on the detected
+box, its offset chosen with the outcomes (not a strict bound: a rule could adapt its offset to
+each box).
 --world measures all of it in a world no setting was chosen on (:data:`WORLDS`).
 """
 
@@ -272,7 +273,7 @@ def executed_share(true_boxes, grasps, seed: list[int], executions: int, counted
 
 
 def fixed_rule_share(seeds: list[int], executions: int) -> tuple[float, float]:
-    """The proposals' bound: the executed share of the best fixed rule on the detected box
+    """The proposals' reference: the executed share of the best fixed rule on the detected box
     (the palm at the box's centre in y and z, ``dx`` in front of its front face, ``dx`` the
     best of a 1.5 mm grid with the outcomes themselves, an optimistic choice) on the fresh
     handles of ``seeds``, and its ``dx``."""
