@@ -277,15 +277,15 @@ def fixed_rule_share(seeds: list[int], executions: int) -> tuple[float, float]:
     (the palm at the box's centre in y and z, ``dx`` in front of its front face, ``dx`` the
     best of a 1.5 mm grid with the outcomes themselves, an optimistic choice) on the fresh
     handles of ``seeds``, and its ``dx``."""
+    handles = {seed: session(FRESH_HANDLES, 100 + seed, 1000 + seed).handles for seed in seeds}
     best = (0.0, 0.0)
     for dx in np.arange(-0.036, 0.0005, 0.0015):
         shares = []
-        for seed in seeds:
-            fresh = session(FRESH_HANDLES, 100 + seed, 1000 + seed)
-            boxes = fresh.handles.detected_boxes
+        for seed, fresh in handles.items():
+            boxes = fresh.detected_boxes
             centres = centres_of(boxes)
             grasps = np.column_stack([boxes[:, 0] + dx, centres[:, 1], centres[:, 2]])
-            shares.append(executed_share(fresh.handles.true_boxes, grasps, [seed, 4], executions))
+            shares.append(executed_share(fresh.true_boxes, grasps, [seed, 4], executions))
         best = max(best, (float(np.mean(shares)), float(dx)))
     return best
 

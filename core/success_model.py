@@ -566,9 +566,9 @@ class SparseSuccessModel:
         parameters' units.
     kernel, prior_mean, frame, trend :
         as :class:`SuccessModel`'s (``prior_mean``: the success rate of the experiences the
-        model was first fitted on, and ``trend`` the one fitted on its hyperparameters'
-        subsample, both kept when experiences are added; with a ``frame``, the inducing points
-        and successes are in F's inputs).
+        model was first fitted on, and ``trend`` the one fitted on those experiences (up to
+        :data:`TREND_ROWS`), both kept when experiences are added; with a ``frame``, the
+        inducing points and successes are in F's inputs).
     """
 
     constant: float
@@ -810,10 +810,9 @@ def fit_ard_hyperparameters(
     :func:`fit_trend`'s on every row, or on ``trend_rows`` (``(points, success)``: a sparse
     fit's every experience) when given, up to :data:`TREND_ROWS` of them (a seeded subsample
     above; None: the outcomes are all alike, and the prior mean is the constant); the rest
-    maximise the marginal likelihood of the outcomes
-    less the prior mean with the one-sided penalty on
-    short length scales (:data:`ARD_SHORT_LENGTH_SCALE`), on a seeded subsample of at most
-    :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
+    maximise the marginal likelihood of the outcomes less the prior mean with the one-sided
+    penalty on short length scales (:data:`ARD_SHORT_LENGTH_SCALE`), on a seeded subsample of
+    at most :data:`ARD_HYPERPARAMETER_ROWS` rows, from the first start and :data:`ARD_RESTARTS` more
     drawn from ``rng`` (the best of them kept). The length scales come back ``(P,)`` in the
     units of ``points``.
     """
