@@ -12,6 +12,7 @@ goals and announce goals that are still running, as action servers publish them.
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import json
 import shutil
 import subprocess
@@ -42,7 +43,10 @@ ROS2_RESULT = "grasp_msgs/action/GraspHandle_GetResult_Response"
 ROS2_RESULT_MSG = "int8 status\nbool grasped\n"
 
 
+@functools.cache
 def _typestore(version: int):
+    """Made once per version: a store generates each type's serializer at its first use, most
+    of the time of writing a short recording."""
     if version == 1:
         return F.ros1_typestore()
     # A store of its own: the shared one (F.ros2_typestore) is not to hold this test's type.
