@@ -24,6 +24,7 @@ process (``-n 0``) does the same in a temporary folder of its own.
 
 from __future__ import annotations
 
+import atexit
 import gc
 import os
 import shutil
@@ -48,6 +49,17 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     # and inherited by the commands the tests run as processes.
     for _variable in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(_variable, "1")
+
+    def _end_at_once() -> None:
+        """A worker's results are all with the controller when it exits, and the exit
+        handlers registered after this one (multiprocessing's, logging's) have run: what is
+        left, tearing down the interpreter's modules and objects (some 2 GB of them), took a
+        second at the end of every run, while the controller waited for it."""
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+    atexit.register(_end_at_once)  # registered first, so run last
 
 #: Fixture writer (a module of tests/fixtures/) -> the test modules that read the folder its
 #: ``write_all`` makes.
