@@ -12,6 +12,7 @@ the page's script puts into the document as text, never as markup.
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import math
@@ -434,8 +435,6 @@ def page_html(
 ) -> str:
     """The page's text. ``full_tables``: the files the full results are in (named on the
     page); ``seed`` seeds the samples of the table and the figures."""
-    from jinja2 import Environment, PackageLoader, select_autoescape
-
     from . import report_figures
 
     phrases = {**dict(library.cause_phrases), UNDIAGNOSED: "not diagnosed"}
@@ -443,13 +442,7 @@ def page_html(
     chosen = _sample(len(rows), TABLE_ROWS, seed)
     table = _table_data(rows, library, chosen, phrases)
     recordings = sorted(set(rows.recording))
-    environment = Environment(
-        loader=PackageLoader("execmodel.formats", "templates"),
-        autoescape=select_autoescape(default=True, default_for_string=True),
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
-    template = environment.get_template("report.html.j2")
+    template = _page_template()
     by_recording = []
     if len(recordings) > 1:
         for name in recordings:
@@ -479,6 +472,20 @@ def page_html(
         script=_asset("report.js"),
         style=_asset("report.css"),
     )
+
+
+@functools.cache
+def _page_template():
+    """The page's jinja template, compiled (to Python code, some 20 ms) once a process."""
+    from jinja2 import Environment, PackageLoader, select_autoescape
+
+    environment = Environment(
+        loader=PackageLoader("execmodel.formats", "templates"),
+        autoescape=select_autoescape(default=True, default_for_string=True),
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    return environment.get_template("report.html.j2")
 
 
 def _asset(name: str) -> str:
