@@ -574,16 +574,20 @@ def _mark(case: Case):
     return pytest.param(case, id=case.name, marks=marks)
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
-def _state(folder: Path) -> dict[str, str]:
-    """Every entry under ``folder`` (hidden ones too) -> its SHA-256 ("" for non-files)."""
+def _state(folder: Path, base: Path | None = None) -> dict[str, tuple[int, ...]]:
+    """Every entry under ``folder`` (hidden ones too), named relative to ``base`` (default
+    ``folder``) -> its inode, size, mtime and ctime (() for what is not a regular file). A
+    write, a replacement or any change of a file's metadata moves its ctime or its inode,
+    which no process can set back."""
     out = {}
     for path in sorted(folder.rglob("*")):
         regular = path.is_file() and not path.is_symlink()
-        out[str(path.relative_to(folder))] = _digest(path) if regular else ""
+        status = path.stat() if regular else None
+        out[str(path.relative_to(base or folder))] = (
+            (status.st_ino, status.st_size, status.st_mtime_ns, status.st_ctime_ns)
+            if status
+            else ()
+        )
     return out
 
 
@@ -605,9 +609,9 @@ def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
 class Corpus:
     root: Path
     results: dict[str, subprocess.CompletedProcess[str]]
-    inputs_before: dict[str, str]
-    inputs_after: dict[str, str]
-    outputs_before: dict[str, dict[str, str]]
+    inputs_before: dict[str, tuple[int, ...]]
+    inputs_after: dict[str, tuple[int, ...]]
+    outputs_before: dict[str, dict[str, tuple[int, ...]]]
 
 
 def _make_inputs(root: Path) -> None:
@@ -768,7 +772,7 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> Corpus:
     for name in ("extract_output_is_a_pipe", "simulate_output_is_a_pipe"):
         B.fifo(root / "out" / name / "e.parquet")
     (root / "out" / "existing_output_without_force" / "results.parquet").write_text("not ours\n")
-    inputs_before = _state(root / "in")
+    inputs_before = _state(root / "in", root)  # named as the cases name them: in/...
     outputs_before = {case.name: _state(root / "out" / case.name) for case in CASES}
     workers = max(2, os.cpu_count() or 2)
     # Cases that may block or read a device run as processes under a memory cap and a timeout;
@@ -788,7 +792,13 @@ def corpus(tmp_path_factory: pytest.TempPathFactory) -> Corpus:
             if case.name not in apart
         }
         results |= {name: future.result() for name, future in futures.items()}
-    return Corpus(root, results, inputs_before, _state(root / "in"), outputs_before)
+    return Corpus(root, results, inputs_before, _state(root / "in", root), outputs_before)
+
+
+def test_the_inputs_the_cases_name_are_checked(corpus: Corpus) -> None:
+    """Most cases read a file of the corpus's inputs; each is checked unchanged after them."""
+    named = [c for c in CASES if any(a in corpus.inputs_before for a in c.args)]
+    assert len(named) >= 30, len(named)
 
 
 def test_the_corpus_is_large_enough() -> None:
@@ -829,5 +839,6 @@ def test_bad_input_exits_2_with_one_line_and_leaves_nothing(corpus: Corpus, case
             assert corpus.inputs_after.get(arg) == corpus.inputs_before[arg], arg
 
 
-def test_inputs_are_byte_identical_after_every_case(corpus: Corpus) -> None:
+def test_no_input_is_written_by_any_case(corpus: Corpus) -> None:
+    """Not rewritten either, even with the same bytes: its inode and ctime are the same."""
     assert corpus.inputs_after == corpus.inputs_before
