@@ -53,8 +53,8 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     def _end_at_once() -> None:
         """A worker's results are all with the controller when it exits, and the exit
         handlers registered after this one (multiprocessing's, logging's) have run: what is
-        left, tearing down the interpreter's modules and objects (some 2 GB of them), took a
-        second at the end of every run, while the controller waited for it."""
+        left, tearing down the interpreter's modules and objects (a quarter of a million of
+        them), took a second at the end of every run, while the controller waited for it."""
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
