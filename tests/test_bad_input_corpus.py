@@ -33,6 +33,7 @@ from execmodel.formats.experiences import (
 from execmodel.formats.files import READ_WHOLE_LIMIT
 from execmodel.formats.mcap_results import write_diagnoses_mcap, write_experiences_mcap
 from fixtures import bad_inputs as B
+from fixtures.recording_copies import file_state
 from forked_cli import run_forked
 from mcap.writer import CompressionType
 from reliability_helpers import diagnosis_columns, process_env
@@ -576,18 +577,11 @@ def _mark(case: Case):
 
 def _state(folder: Path, base: Path | None = None) -> dict[str, tuple[int, ...]]:
     """Every entry under ``folder`` (hidden ones too), named relative to ``base`` (default
-    ``folder``) -> its inode, size, mtime and ctime (() for what is not a regular file). A
-    write, a replacement or any change of a file's metadata moves its ctime or its inode,
-    which no process can set back."""
+    ``folder``) -> its ``file_state`` (() for what is not a regular file)."""
     out = {}
     for path in sorted(folder.rglob("*")):
         regular = path.is_file() and not path.is_symlink()
-        status = path.stat() if regular else None
-        out[str(path.relative_to(base or folder))] = (
-            (status.st_ino, status.st_size, status.st_mtime_ns, status.st_ctime_ns)
-            if status
-            else ()
-        )
+        out[str(path.relative_to(base or folder))] = file_state(path) if regular else ()
     return out
 
 
