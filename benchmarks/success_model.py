@@ -101,8 +101,12 @@ KERNELS = ("ard", "ard-centre", "paper", "gpc")
 GPC_LIMIT = 300
 
 
-def session(n: int, seed: int, handles_seed: int | None = None, policy=None) -> world.Session:
-    return world.simulate_session(n, seed, handles_seed, policy, world=HELD_OUT_WORLD)
+def session(
+    n: int, seed: int, w: world.WorldParams, handles_seed: int | None = None
+) -> world.Session:
+    """``n`` random-policy attempts of ``seed`` in world ``w`` (``handles_seed``: the handles'
+    own seed, other handles with the same draws)."""
+    return world.simulate_session(n, seed, handles_seed, world=w)
 
 
 def relative(s: world.Session) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -156,14 +160,12 @@ def bayes_success(s: world.Session, w: world.WorldParams, draws: int = 4000) -> 
     return out
 
 
-def ceiling(test: world.Session) -> list[str]:
+def ceiling(test: world.Session, w: world.WorldParams) -> list[str]:
     """The AUC of the world's own success probability on the test session: knowing the true
     handle (only the arm's noise and slips unknown), and knowing what F may know (the detection)."""
     outcome = test.outcomes.success
-    oracle = roc_auc_score(
-        outcome, _arm_success(test.handles.true_boxes, test.commanded, HELD_OUT_WORLD)
-    )
-    bayes_auc = roc_auc_score(outcome, bayes_success(test, HELD_OUT_WORLD))
+    oracle = roc_auc_score(outcome, _arm_success(test.handles.true_boxes, test.commanded, w))
+    bayes_auc = roc_auc_score(outcome, bayes_success(test, w))
     line = (
         f"ceiling: AUC {bayes_auc:.3f} of P(success | detected box, grasp) (the best any F can "
         f"do), {oracle:.3f} of P(success | true handle, grasp) (the arm's noise alone unknown)"
@@ -204,12 +206,14 @@ def fit(kernel: str, params: np.ndarray, half: np.ndarray, success: np.ndarray, 
     return f.predict
 
 
-def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
-    test = session(TEST_ATTEMPTS, TEST_SEED)
+def held_out_table(
+    sizes: list[int], seeds: list[int], w: world.WorldParams, test_seed: int
+) -> list[str]:
+    test = session(TEST_ATTEMPTS, test_seed, w)
     test_params, test_half, test_success = relative(test)
     lines = [
         f"held-out session: {TEST_ATTEMPTS} attempts, {test_success.mean():.1%} succeed",
-        *ceiling(test),
+        *ceiling(test, w),
         "| attempts | F | AUC (mean; per seed) | Brier | ECE (10 bins) | learn CPU s |",
         "|---|---|---|---|---|---|",
     ]
@@ -219,7 +223,7 @@ def held_out_table(sizes: list[int], seeds: list[int]) -> list[str]:
                 continue
             rows = []
             for seed in seeds:
-                params, half, success = relative(session(n, 100 + seed))
+                params, half, success = relative(session(n, 100 + seed, w))
                 started = time.process_time()
                 predict = fit(kernel, params, half, success, seed)
                 cpu = time.process_time() - started
@@ -254,16 +258,18 @@ def experiences_of(s: world.Session):
     )
 
 
-def executed_share(true_boxes, grasps, seed: list[int], executions: int, counted=None) -> float:
-    """The share of ``grasps`` that succeed on their ``true_boxes``, each executed
-    ``executions`` times with fresh arm noise (generator ``[*seed, k]`` for execution k); a
-    grasp outside ``counted`` (``(N,)`` bool, default all) counts as a failure."""
+def executed_share(
+    true_boxes, grasps, seed: list[int], executions: int, w: world.WorldParams, counted=None
+) -> float:
+    """The share of ``grasps`` that succeed on their ``true_boxes`` in world ``w``, each
+    executed ``executions`` times with fresh arm noise (generator ``[*seed, k]`` for execution
+    k); a grasp outside ``counted`` (``(N,)`` bool, default all) counts as a failure."""
     counted = np.ones(len(grasps), dtype=bool) if counted is None else counted
     return float(
         np.mean(
             [
                 world.execute_grasps(
-                    true_boxes, grasps, np.random.default_rng([*seed, k]), HELD_OUT_WORLD
+                    true_boxes, grasps, np.random.default_rng([*seed, k]), w
                 ).success
                 & counted
                 for k in range(executions)
@@ -272,12 +278,14 @@ def executed_share(true_boxes, grasps, seed: list[int], executions: int, counted
     )
 
 
-def fixed_rule_share(seeds: list[int], executions: int) -> tuple[float, float]:
+def fixed_rule_share(
+    seeds: list[int], executions: int, w: world.WorldParams
+) -> tuple[float, float]:
     """The proposals' reference: the executed share of the best fixed rule on the detected box
     (the palm at the box's centre in y and z, ``dx`` in front of its front face, ``dx`` the
     best of a 1.5 mm grid with the outcomes themselves, an optimistic choice) on the fresh
     handles of ``seeds``, and its ``dx``."""
-    handles = {seed: session(FRESH_HANDLES, 100 + seed, 1000 + seed).handles for seed in seeds}
+    handles = {seed: session(FRESH_HANDLES, 100 + seed, w, 1000 + seed).handles for seed in seeds}
     best = (0.0, 0.0)
     for dx in np.arange(-0.036, 0.0005, 0.0015):
         shares = []
@@ -285,12 +293,12 @@ def fixed_rule_share(seeds: list[int], executions: int) -> tuple[float, float]:
             boxes = fresh.detected_boxes
             centres = centres_of(boxes)
             grasps = np.column_stack([boxes[:, 0] + dx, centres[:, 1], centres[:, 2]])
-            shares.append(executed_share(fresh.true_boxes, grasps, [seed, 4], executions))
+            shares.append(executed_share(fresh.true_boxes, grasps, [seed, 4], executions, w))
         best = max(best, (float(np.mean(shares)), float(dx)))
     return best
 
 
-def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
+def downstream(n: int, seeds: list[int], executions: int, w: world.WorldParams) -> list[str]:
     """Corrections' predicted against executed success, and proposals' executed success."""
     lines = [
         f"models from {n} attempts (learned preconditions), {len(seeds)} seeds:",
@@ -301,7 +309,7 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
     for kernel in ("ard", "paper"):
         gaps = {}
         for seed in seeds:
-            s = session(n, 100 + seed)
+            s = session(n, 100 + seed, w)
             rows = experiences_of(s)
             model = learn(rows, HANDLE_GRASP, kernel=kernel).model
             for method in ("centre", "paper"):
@@ -312,20 +320,20 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
                 index = np.array([int(e.rsplit("-", 1)[1]) for e in ids], dtype=int)
                 true = s.handles.true_boxes[index]
                 grasps = c.corrected[ok] + centres_of(s.handles.detected_boxes[index])
-                executed = executed_share(true, grasps, [seed, 7], executions)
+                executed = executed_share(true, grasps, [seed, 7], executions, w)
                 gaps.setdefault(method, []).append(
                     (ok.sum(), float(np.mean(c.predicted_success[ok])), executed)
                 )
-            fresh = session(FRESH_HANDLES, 100 + seed, 1000 + seed)  # only its handles used
+            fresh = session(FRESH_HANDLES, 100 + seed, w, 1000 + seed)  # only its handles used
             grasps, accepted = propose_grasps(
                 model, fresh.handles.detected_boxes, np.random.default_rng([seed, 3])
             )
             # Each proposal executed --executions times on its true handle, as the corrections
             # are: 200 handles executed once leave a standard error of about 1.7 points.
             executed = executed_share(
-                fresh.handles.true_boxes, np.nan_to_num(grasps), [seed, 4], executions, accepted
+                fresh.handles.true_boxes, np.nan_to_num(grasps), [seed, 4], executions, w, accepted
             )
-            expected = _arm_success(fresh.handles.true_boxes, np.nan_to_num(grasps), HELD_OUT_WORLD)
+            expected = _arm_success(fresh.handles.true_boxes, np.nan_to_num(grasps), w)
             sampled.append((kernel, float(executed), float(np.mean(expected * accepted))))
         for method, runs in gaps.items():
             r = np.array(runs)
@@ -346,7 +354,7 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
         per_seed = ", ".join(f"{v:.1%}" for v in mine)
         lines.append(f"| {kernel} | {np.mean(mine):.1%} ({per_seed}) | {np.mean(truth):.1%} |")
         print(lines[-1], flush=True)
-    share, dx = fixed_rule_share(seeds, executions)
+    share, dx = fixed_rule_share(seeds, executions, w)
     lines.append(
         f"the best fixed rule on the detected box (dx {dx * 1000:.1f} mm, chosen with the "
         f"outcomes) succeeds {share:.1%} on the same handles"
@@ -356,7 +364,6 @@ def downstream(n: int, seeds: list[int], executions: int) -> list[str]:
 
 
 def main() -> None:
-    global HELD_OUT_WORLD, TEST_SEED  # every session and execution below is in --world
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", type=int, nargs="+", default=[100, 300, 2000])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -366,10 +373,10 @@ def main() -> None:
     parser.add_argument("--world", choices=sorted(WORLDS), default="held-out")
     parser.add_argument("--test-seed", type=int, default=TEST_SEED)
     args = parser.parse_args()
-    HELD_OUT_WORLD, TEST_SEED = WORLDS[args.world], args.test_seed
-    lines = [] if args.skip_table else held_out_table(args.sizes, args.seeds)
+    w = WORLDS[args.world]  # every session and execution below is in --world
+    lines = [] if args.skip_table else held_out_table(args.sizes, args.seeds, w, args.test_seed)
     if not args.skip_downstream:
-        lines += downstream(300, args.seeds, args.executions)
+        lines += downstream(300, args.seeds, args.executions, w)
     print("\n".join(lines))
 
 
