@@ -252,12 +252,13 @@ def extract(
     name = library.action if library else None
     loaded = load_logs(logs, profile, salvage, execution(jobs, scheduler), name)
     row_output(output, loaded.files, as_json, force=force, kind="experiences")
+    from execmodel.core.workflows import one_action
     from execmodel.formats.outputs import write_experiences
 
-    write_experiences(output, loaded.experiences, "experiences")
-    e, files, reports = loaded.experiences, loaded.files, loaded.reports
-    report.show(terminal_report.extracted(len(e), output))
-    emit_json(as_json, summaries.extracted(e, files, reports, loaded.skipped, output))
+    kept = one_action(loaded.experiences, name)
+    write_experiences(output, kept.rows, "experiences")
+    report.show(terminal_report.extracted(kept, output))
+    emit_json(as_json, summaries.extracted(kept, loaded, output))
 
 
 def learn(

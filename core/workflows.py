@@ -69,6 +69,23 @@ def of_action(experiences: Experiences, action: str) -> OfAction:
     return OfAction(experiences.take(mine), counts)
 
 
+def one_action(experiences: Experiences, action: str | None) -> OfAction:
+    """The rows of ``action`` (:func:`of_action`), or with None every row when they are of one
+    action: rows of several make no one table (each action has its own columns), a DataError
+    that names them."""
+    if action is not None:
+        return of_action(experiences, action)
+    actions = sorted(set(experiences.action.tolist()))
+    if len(actions) > 1:
+        source = str(experiences.source[0])
+        raise DataError(
+            source,
+            f"the logs hold several actions ({', '.join(actions)}), which have different "
+            "columns: choose one with --action",
+        )
+    return OfAction(experiences)
+
+
 def library_of(experiences: Experiences, default: str = DEFAULT_ACTION) -> RelationLibrary:
     """The relation library of the experiences' action (``default`` when they hold no row);
     an action without a library, or several actions, is a DataError naming them."""

@@ -392,7 +392,7 @@ def read_diagnoses_file(path: str | Path, library=None) -> DiagnosisRecords:
     if sniff_format(path) == "mcap":
         from .mcap_results import read_diagnoses_mcap
 
-        return read_diagnoses_mcap(path)
+        return read_diagnoses_mcap(path, library)
     return read_diagnoses(path, library)
 
 

@@ -31,7 +31,7 @@ from mcap.writer import Writer
 from zstandard import ZstdError
 
 from .atomic import atomic_output
-from .diagnoses import FALSIFYING_COLUMNS, DiagnosisRecords
+from .diagnoses import FALSIFYING_COLUMNS, DiagnosisRecords, falsifying_columns
 from .errors import InputError, one_line
 from .experiences import SCHEMA as EXPERIENCE_SCHEMA
 from .experiences import Experiences, experiences_from_table
@@ -457,25 +457,32 @@ def _error_text(error: BaseException) -> str:
     return one_line(error, 200) or type(error).__name__
 
 
-def read_diagnoses_mcap(path: str | Path) -> DiagnosisRecords:
-    """The diagnoses on DIAGNOSES_TOPIC of an MCAP file, in log-time order."""
+def read_diagnoses_mcap(path: str | Path, library=None) -> DiagnosisRecords:
+    """The diagnoses on DIAGNOSES_TOPIC of an MCAP file, in log-time order, with x_f in the
+    fields of ``library``'s parameters (``falsifying_<name>``; None: the default action's)."""
     path = Path(path)
+    point_fields = (
+        FALSIFYING_COLUMNS if library is None else falsifying_columns(library.parameter_names)
+    )
     rows = [
-        _diagnosis(path, f"message {i} on {DIAGNOSES_TOPIC} (at {iso_time(log_time)})", data)
+        _diagnosis(
+            path, f"message {i} on {DIAGNOSES_TOPIC} (at {iso_time(log_time)})", data, point_fields
+        )
         for i, (log_time, data) in enumerate(_read_topic(path, DIAGNOSES_TOPIC))
     ]
     return DiagnosisRecords(
         episode_id=np.array([r[0] for r in rows], dtype=object),
         relations=tuple(r[1] for r in rows),
         support=tuple(r[2] for r in rows),
-        falsifying=np.array([r[3] for r in rows], dtype=float).reshape(-1, 3),
+        falsifying=np.array([r[3] for r in rows], dtype=float).reshape(-1, len(point_fields)),
         source=str(path),
         model_ids=frozenset(r[4] for r in rows if r[4] is not None),
     )
 
 
-def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
-    """(episode_id, relations, support, x_f) of one diagnosis message, validated."""
+def _diagnosis(path: Path, where: str, data: bytes, point_fields: Sequence[str]) -> tuple:
+    """(episode_id, relations, support, x_f) of one diagnosis message, validated (x_f from
+    ``point_fields``)."""
     try:
         row = json.loads(data, parse_constant=_reject_constant)
     except ValueError as error:  # includes UnicodeDecodeError and JSONDecodeError
@@ -503,7 +510,7 @@ def _diagnosis(path: Path, where: str, data: bytes) -> tuple:
     )
     point = [
         field(name, "a finite number", lambda v: is_json_number(v) and math.isfinite(v))
-        for name in FALSIFYING_COLUMNS
+        for name in point_fields
     ]
     model = row.get("model_id")
     model = model if isinstance(model, str) else None

@@ -144,9 +144,10 @@ def write_session_output(
     ``like``: the path whose ending decides the format (when ``target`` is a temporary file).
     """
     if is_mcap(like or target):
-        from .mcap_session import write_session_mcap
+        from .mcap_session import session_profile, write_session_mcap
 
-        write_session_mcap(target, experiences, other_boxes)
+        profile = session_profile(like or target, experiences)
+        write_session_mcap(target, experiences, other_boxes, profile)
     else:
         write_parquet(experiences_to_table(experiences, kind="simulated"), target)
 
@@ -186,7 +187,11 @@ def write_sessions(
     """A simulated session into every target (Parquet or MCAP by ending, an MCAP with its
     Foxglove layout beside it), all or none."""
     from .atomic import atomic_outputs
+    from .mcap_session import session_profile
 
+    for target in targets:  # a session no recording can hold: refused before any is written
+        if is_mcap(target):
+            session_profile(target, experiences)
     files = [written for target in targets for written in written_files(target)]
     with atomic_outputs(files) as temporaries:
         temporary_of = dict(zip(files, temporaries, strict=True))
@@ -194,8 +199,7 @@ def write_sessions(
             write_session_output(temporary_of[Path(target)], experiences, others, like=target)
             if is_mcap(target):
                 from .foxglove_layout import layout_bytes, layout_path, session_layout
-                from .profile import HSR_HANDLE_GRASP
 
                 # The profile write_session_mcap records the session with.
-                layout = session_layout(HSR_HANDLE_GRASP, experiences.boxes)
+                layout = session_layout(session_profile(target, experiences), experiences.boxes)
                 temporary_of[layout_path(target)].write_bytes(layout_bytes(layout))

@@ -1,4 +1,4 @@
-"""ROS 2 message definitions (``ros2msg`` text) of the topics of the HSR handle-grasp profile.
+"""ROS 2 message definitions (``ros2msg`` text) of the topics of the HSR profiles.
 
 These are the definitions of ROS 2 Humble's ``geometry_msgs``, ``std_msgs`` and ``vision_msgs``
 (fields only; the upstream comments are left out), concatenated with their dependencies the way
@@ -13,6 +13,7 @@ _DEFINITIONS = {
     "builtin_interfaces/Time": "int32 sec\nuint32 nanosec\n",
     "std_msgs/Header": "builtin_interfaces/Time stamp\nstring frame_id\n",
     "std_msgs/String": "string data\n",
+    "std_msgs/Float64": "float64 data\n",
     "geometry_msgs/Point": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/Vector3": "float64 x\nfloat64 y\nfloat64 z\n",
     "geometry_msgs/Quaternion": "float64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n",
@@ -77,3 +78,4 @@ def ros2msg_schema(datatype: str) -> str:
 DETECTIONS_TYPE = "vision_msgs/msg/Detection3DArray"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
 STRING_TYPE = "std_msgs/msg/String"
+FLOAT64_TYPE = "std_msgs/msg/Float64"

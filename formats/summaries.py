@@ -133,13 +133,19 @@ def evaluated(result, skipped: Mapping[str, int]) -> dict[str, Any]:
     }
 
 
-def extracted(experiences, files, reports, skipped, output: Path) -> dict[str, Any]:
+def extracted(kept, read, output: Path) -> dict[str, Any]:
+    """``extract``: ``kept`` the rows written (``core.workflows.OfAction``) of what was
+    ``read`` (``formats.logs.LogsRead``), ``left_out`` the other actions' rows (only when there
+    were some)."""
+    experiences = kept.rows
+    left_out = {"left_out": dict(kept.left_out)} if kept.left_out else {}
     return {
         "experiences": len(experiences),
         "failures": int(experiences.failed.sum()),
-        "skipped": dict(skipped),
-        "salvaged": [r.salvage for r in reports if r.salvage],
-        "files": [str(f) for f in files],
+        **left_out,
+        "skipped": dict(read.skipped),
+        "salvaged": [r.salvage for r in read.reports if r.salvage],
+        "files": [str(f) for f in read.files],
         "output": str(output),
     }
 

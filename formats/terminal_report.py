@@ -73,14 +73,15 @@ def _percent(value: float) -> str:
     return "–" if value != value else f"{100 * value:.1f}%"
 
 
-def left_out(counts: Mapping[str, int], action: str) -> Items:
-    """Rows of other actions than the model's, left out (``counts``: rows per action)."""
+def left_out(counts: Mapping[str, int], action: str, chosen_by: str = "this model is for") -> Items:
+    """Rows of other actions than the chosen one, left out (``counts``: rows per action;
+    ``chosen_by``: what chose ``action``)."""
     if not counts:
         return []
     names = ", ".join(counts)
     return [
         f"[yellow]Left out {sum(counts.values())} rows of other actions ({names}); "
-        f"this model is for {action}"
+        f"{chosen_by} {action}"
     ]
 
 
@@ -198,9 +199,15 @@ def sampled(handles: int, proposals: int, output: Path) -> Items:
     return [f"Proposed grasps for {proposals} of {handles} handles. Wrote {output}"]
 
 
-def extracted(n: int, output: Path) -> Items:
-    """``extract``: the experiences written."""
-    return [f"Extracted {n} experiences. Wrote {with_layouts([output])}"]
+def extracted(kept, output: Path) -> Items:
+    """``extract``: the experiences written (``kept``, ``core.workflows.OfAction``), and the
+    rows of other actions left out."""
+    rows = kept.rows
+    action = str(rows.action[0]) if len(rows) else ""
+    return [
+        *left_out(kept.left_out, action, "--action keeps"),
+        f"Extracted {len(rows)} experiences. Wrote {with_layouts([output])}",
+    ]
 
 
 def evaluated(result: Evaluation, phrases: Mapping[str, str]) -> Items:
