@@ -253,6 +253,8 @@ def read_result_columns(path: Path, kind: str) -> dict[str, list]:
     else:
         raise InputError(path, "not a results file (Parquet, MCAP, .jsonl or .csv)")
     needed = ("episode_id", "stamp", "relations") if kind == "diagnoses" else ("episode_id",)
+    if not columns:  # no rows (an MCAP's or a JSON Lines file's rows name the columns)
+        columns = {name: [] for name in needed}
     for name in needed:
         if name not in columns:
             what = "diagnoses" if kind == "diagnoses" else "corrections"

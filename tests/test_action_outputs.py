@@ -90,3 +90,19 @@ def test_logs_of_two_actions_make_one_table_of_the_action_chosen(tmp_path: Path)
     assert "Left out 10 rows of other actions (grasp_handle)" in done.stderr
     table = pq.read_table(tmp_path / "e.parquet")
     assert set(table["action"].to_pylist()) == {"grasp_object"} and table.num_rows == 10
+
+
+def test_diagnoses_without_a_row_report_in_every_format(tmp_path: Path) -> None:
+    """A session without failures: its diagnoses are empty in every format, and each gives
+    the page Parquet gives (the input's name aside)."""
+    _ok(tmp_path, "simulate", "--episodes", "40", "--seed", "17", "-o", "s.parquet")
+    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    table = pq.read_table(tmp_path / "s.parquet")
+    pq.write_table(table.filter(table["success"]), tmp_path / "ok.parquet")
+    pages = {}
+    for ending in ("parquet", "mcap", "jsonl", "csv"):
+        _ok(tmp_path, "diagnose", "ok.parquet", "-m", "m.json", "-o", f"d.{ending}")
+        _ok(tmp_path, "report", f"d.{ending}", "-o", f"{ending}.html")
+        pages[ending] = (tmp_path / f"{ending}.html").read_text().replace(f"d.{ending}", "D")
+    assert "0 failures" in pages["parquet"]
+    assert all(page == pages["parquet"] for page in pages.values())
