@@ -497,6 +497,13 @@ def retrain(
     rows = of_action(experiences, model.action).rows
     synthetic = rows.take(rows.synthetic)
     if len(synthetic) == 0:
+        others = experiences.take(experiences.synthetic)
+        if len(others):  # corrections, but of another action than the model's
+            actions = ", ".join(sorted(set(others.action.tolist())))
+            raise DataError(
+                str(others.source[0]),
+                f"synthetic experiences of {actions}, not of {model.action} (the model's action)",
+            )
         source = str(rows.source[0]) if len(rows) else None
         raise DataError(source, "no synthetic experiences (write them with `correct`)")
     failed = rows.take(
@@ -629,6 +636,10 @@ def simulated_session(
     experiences (one attempt every 30 s from ``start_ns``) and, for the handle world, the other
     detected boxes of each attempt (the recording's clutter)."""
     period = 30 * 10**9
+    if model is not None and model.action != action:
+        raise DataError(
+            None, f"the policy is a model of {model.action}, not of the simulated {action} world"
+        )
     if action == "grasp_handle":
         from . import world
         from .experiences import simulated_experiences
@@ -651,6 +662,8 @@ def simulated_session(
         ).take(session.proposed)
         others = [o for o, kept in zip(session.others, session.proposed, strict=True) if kept]
         return rows, others
+    if action not in ("grasp_object", "pull"):
+        raise DataError(None, f"no simulated world for the {action} action")
     if model is not None and action != "grasp_object":
         raise DataError(None, f"the simulated {action} world runs the random policy only")
     if action == "grasp_object":
@@ -663,12 +676,10 @@ def simulated_session(
 
         policy = None if model is None else object_policy
         session = simulated.simulate_session(episodes, seed, objects_seed, policy)
-    elif action == "pull":
+    else:
         from . import world_pull as simulated
 
         session = simulated.simulate_session(episodes, seed, objects_seed)
-    else:
-        raise DataError(None, f"no simulated world for the {action} action")
     return simulated.session_experiences(session, start_ns, period, prefix), []
 
 

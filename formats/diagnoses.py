@@ -100,6 +100,19 @@ def diagnoses_table(
     return pa.table({f.name: pa.array(columns[f.name], f.type) for f in schema}, schema=schema)
 
 
+def check_point_columns(path: Path, names: Sequence[str], point_columns: Sequence[str]) -> None:
+    """Diagnoses with x_f columns (``names`` that start ``falsifying_``) beyond
+    ``point_columns`` are another action's: an InputError naming them (a missing one is the
+    caller's to name)."""
+    found = [n for n in names if n.startswith("falsifying_")]
+    if set(found) - set(point_columns):
+        raise InputError(
+            path,
+            f"diagnoses of another action (x_f in {', '.join(found) or 'no column'}; this "
+            f"action's is in {', '.join(point_columns)})",
+        )
+
+
 def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> DiagnosisRecords:
     """The diagnoses of a Parquet table written by ``execmodel diagnose``, validated: episode ids
     are strings, relations lists of names, support lists of numbers, x_f finite numbers (one
@@ -108,6 +121,7 @@ def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> 
     names = _default_parameters() if library is None else library.parameter_names
     point_columns = falsifying_columns(names)
     table = read_parquet_table(path, "Parquet diagnoses table")
+    check_point_columns(path, table.column_names, point_columns)
     for name in ("episode_id", "relations", "support", *point_columns):
         if name not in table.column_names:
             raise InputError(path, f"column {name!r}: missing (not a diagnoses table?)")

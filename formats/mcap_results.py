@@ -31,7 +31,12 @@ from mcap.writer import Writer
 from zstandard import ZstdError
 
 from .atomic import atomic_output
-from .diagnoses import FALSIFYING_COLUMNS, DiagnosisRecords, falsifying_columns
+from .diagnoses import (
+    FALSIFYING_COLUMNS,
+    DiagnosisRecords,
+    check_point_columns,
+    falsifying_columns,
+)
 from .errors import InputError, one_line
 from .experiences import SCHEMA as EXPERIENCE_SCHEMA
 from .experiences import Experiences, experiences_from_table
@@ -508,6 +513,7 @@ def _diagnosis(path: Path, where: str, data: bytes, point_fields: Sequence[str])
         f"a list of numbers, one per relation ({len(names)})",
         lambda v: isinstance(v, list) and len(v) == len(names) and all(map(is_json_number, v)),
     )
+    check_point_columns(path, list(row), point_fields)
     point = [
         field(name, "a finite number", lambda v: is_json_number(v) and math.isfinite(v))
         for name in point_fields

@@ -1,7 +1,8 @@
 """Every action's results in every format the commands write: a simulated pull recorded as a
 ROS 2 MCAP reads back as its table, an object grasp (whose yaw a recorded detection cannot keep
 apart from its box) is refused as a recording, diagnoses in MCAP carry each action's own x_f,
-and logs of two actions make one table only when --action chooses one."""
+and logs of two actions make one table only when --action chooses one. Results, models and
+policies of one action given where another's are expected are bad input that names both."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 from cli_runner import bad_input, only_json_line, run
@@ -106,3 +108,60 @@ def test_diagnoses_without_a_row_report_in_every_format(tmp_path: Path) -> None:
         pages[ending] = (tmp_path / f"{ending}.html").read_text().replace(f"d.{ending}", "D")
     assert "0 failures" in pages["parquet"]
     assert all(page == pages["parquet"] for page in pages.values())
+
+
+@pytest.fixture(scope="module")
+def two_actions(tmp_path_factory) -> Path:
+    """A handle session and its model; an object session, its model, diagnoses (Parquet and
+    MCAP) and corrections."""
+    folder = tmp_path_factory.mktemp("two_actions")
+    _ok(folder, "simulate", "--episodes", "40", "--seed", "17", "-o", "h.parquet")
+    _ok(folder, "learn", "h.parquet", "-o", "hm.json")
+    objects = ("--action", "grasp_object", "--episodes", "40", "--seed", "17")
+    _ok(folder, "simulate", *objects, "-o", "o.parquet")
+    _ok(folder, "learn", "o.parquet", "-o", "om.json")
+    for ending in ("parquet", "mcap"):
+        _ok(folder, "diagnose", "o.parquet", "-m", "om.json", "-o", f"od.{ending}")
+    _ok(folder, "correct", "o.parquet", "-m", "om.json", "-o", "oc.parquet")
+    return folder
+
+
+@pytest.mark.parametrize("ending", ["parquet", "mcap"])
+def test_diagnoses_of_another_action_are_refused(two_actions: Path, ending: str) -> None:
+    diagnoses = f"od.{ending}"
+    for command in (
+        ("evaluate", diagnoses, "--truth", "h.parquet"),
+        ("correct", "h.parquet", "-m", "hm.json", "--diagnoses", diagnoses, "-o", "x.parquet"),
+    ):
+        message = bad_input(run(two_actions, *command))
+        assert message.startswith(f"execmodel: error: {diagnoses}: diagnoses of another action")
+        assert "falsifying_yaw" in message, command
+    assert not (two_actions / "x.parquet").exists()
+
+
+def test_retrain_with_corrections_of_another_action_names_them(two_actions: Path) -> None:
+    retrain = ("retrain", "h.parquet", "oc.parquet", "-m", "hm.json", "-o", "x.json")
+    message = bad_input(run(two_actions, *retrain))
+    assert message == (
+        "execmodel: error: oc.parquet: synthetic experiences of grasp_object, not of "
+        "grasp_handle (the model's action)"
+    )
+
+
+def test_a_policy_of_another_action_than_the_world_is_refused(two_actions: Path) -> None:
+    handles = ("simulate", "--action", "grasp_handle", "--episodes", "10", "-o", "x.parquet")
+    message = bad_input(run(two_actions, *handles, "--policy", "om.json"))
+    assert "a model of grasp_object, not of the simulated grasp_handle world" in message
+    # A model of an action without a simulated world: the same words as with no policy.
+    table = pq.read_table(two_actions / "h.parquet")
+    fridge = table.set_column(
+        table.schema.get_field_index("action"),
+        "action",
+        pa.array(["grasp_fridge_handle"] * table.num_rows),
+    )
+    pq.write_table(fridge, two_actions / "f.parquet")
+    _ok(two_actions, "learn", "f.parquet", "-o", "fm.json")
+    fridge_world = ("simulate", "--episodes", "10", "-o", "x.parquet")
+    for policy in (("--policy", "fm.json"), ("--action", "grasp_fridge_handle")):
+        message = bad_input(run(two_actions, *fridge_world, *policy))
+        assert message.endswith("no simulated world for the grasp_fridge_handle action"), policy
