@@ -237,21 +237,8 @@ def read_result_columns(path: Path, kind: str) -> dict[str, list]:
     file by name: Parquet and MCAP recognised by their leading bytes, JSON Lines by
     ``.jsonl``, CSV by ``.csv``. Stamps become int64 nanoseconds, CSV's ``;``-joined lists
     lists. Anything else is an InputError naming the file."""
-    from .files import open_regular
-
     path = Path(path)
-    with open_regular(path, None) as stream:
-        head = stream.read(8)
-    if head.startswith(b"\x89MCAP"):
-        columns = _mcap_columns(path, kind)
-    elif head.startswith(b"PAR1"):
-        columns = _parquet_columns(path)
-    elif path.suffix.lower() == ".jsonl":
-        columns = _jsonl_columns(path)
-    elif path.suffix.lower() == ".csv":
-        columns = _csv_columns(path)
-    else:
-        raise InputError(path, "not a results file (Parquet, MCAP, .jsonl or .csv)")
+    columns = result_columns(path, kind)
     needed = ("episode_id", "stamp", "relations") if kind == "diagnoses" else ("episode_id",)
     if not columns:  # no rows (an MCAP's or a JSON Lines file's rows name the columns)
         columns = {name: [] for name in needed}
@@ -266,6 +253,25 @@ def read_result_columns(path: Path, kind: str) -> dict[str, list]:
     if "relations" in columns:
         columns["relations"] = [_names(v) for v in columns["relations"]]
     return columns
+
+
+def result_columns(path: Path, kind: str = "diagnoses") -> dict[str, list]:
+    """The columns of a results file as they are (Parquet and MCAP recognised by their leading
+    bytes, JSON Lines by ``.jsonl``, CSV by ``.csv``; an MCAP's topic by ``kind``), or an
+    InputError naming the file."""
+    from .files import open_regular
+
+    with open_regular(path, None) as stream:
+        head = stream.read(8)
+    if head.startswith(b"\x89MCAP"):
+        return _mcap_columns(path, kind)
+    if head.startswith(b"PAR1"):
+        return _parquet_columns(path)
+    if path.suffix.lower() == ".jsonl":
+        return _jsonl_columns(path)
+    if path.suffix.lower() == ".csv":
+        return _csv_columns(path)
+    raise InputError(path, "not a results file (Parquet, MCAP, .jsonl or .csv)")
 
 
 def _parquet_columns(path: Path) -> dict[str, list]:

@@ -9,6 +9,7 @@ read (missing, a pipe, a truncated bag, a folder without logs) as kind ``unreada
 
 from __future__ import annotations
 
+import re
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -38,9 +39,11 @@ def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict
                 split = len(files) > 1 and not is_bag_folder(unit.parent)
                 logs.append(_recording(unit, profile, files) if split else describe(unit, profile))
             return {"path": str(path), "kind": "folder", "logs": logs}
+        if path.suffix.lower() in (".jsonl", ".csv"):
+            return _text_rows(path)
         kind = sniff_format(path) if path.suffix.lower() != ".json" else "json"
         if kind == "json":
-            return _model(path)
+            return _layout(path) if path.name.endswith(".layout.json") else _model(path)
         ours = output_kind(path) or (
             kind_by_columns(table_columns(path)) if kind == "parquet" else None
         )
@@ -48,6 +51,8 @@ def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict
             return _diagnoses(path, kind)
         if ours == "sweep":
             return _sweep(path)
+        if ours == "predictions":
+            return _rows(path, kind, _columns(path))
         if kind == "parquet":
             return _table(path, ours)
         if kind == "mcap" and ours == "synthetic":
@@ -172,7 +177,7 @@ def _diagnoses(path: Path, kind: str) -> dict[str, Any]:
         "diagnosed": len(found),
         "relations": dict(sorted(counts.items())),
     }
-    if kind == "parquet":
+    if kind == "parquet" and len(records.episode_id):  # settings to tell only with rows
         import pyarrow.parquet as pq
 
         table = pq.read_table(path, columns=["model_id", "runs", "alpha", "samples", "seed"])
@@ -181,6 +186,61 @@ def _diagnoses(path: Path, kind: str) -> dict[str, Any]:
             for name in ("model_id", "runs", "alpha", "samples", "seed")
         }
     return out
+
+
+def _columns(path: Path) -> dict[str, list]:
+    from .html_report import result_columns
+
+    return result_columns(path)
+
+
+def _text_rows(path: Path) -> dict[str, Any]:
+    """Results written as JSON Lines or CSV (no marker: their kind is told by their columns)."""
+    return _rows(path, path.suffix.lower().lstrip("."), _columns(path))
+
+
+def _truth(value) -> bool | None:
+    """A cell's boolean (CSV holds text)."""
+    return {"True": True, "true": True, "False": False, "false": False}.get(value, value)
+
+
+def _rows(path: Path, kind: str, columns: dict[str, list]) -> dict[str, Any]:
+    """A results table by its columns: diagnoses, predictions or synthetic experiences."""
+    n = len(next(iter(columns.values()), []))
+    out: dict[str, Any] = {"path": str(path), "format": kind}
+    if "explanation" in columns and "relations" in columns:
+        names = [r if isinstance(r, list) else (r or "").split(";") for r in columns["relations"]]
+        names = [[n for n in r if n] for r in names]
+        counts = Counter(name for r in names for name in r)
+        found = {"failures": n, "diagnosed": sum(bool(r) for r in names)}
+        return {**out, "kind": "diagnoses", **found, "relations": dict(sorted(counts.items()))}
+    synthetic = sum(_truth(v) is True for v in columns.get("synthetic", []))
+    if synthetic:  # corrections (they carry a predicted success too)
+        return {**out, "kind": "synthetic", "rows": n, "synthetic": synthetic}
+    if "predicted_success" in columns:
+        hold = sum(_truth(v) is True for v in columns.get("preconditions_hold", []))
+        scores = [float(v) for v in columns["predicted_success"] if v is not None]
+        mean = float(np.mean(scores)) if scores else None
+        return {**out, "kind": "predictions", "rows": n, "preconditions_hold": hold, "mean": mean}
+    return {**out, "kind": "rows", "rows": n, "synthetic": 0}
+
+
+def _layout(path: Path) -> dict[str, Any]:
+    """A Foxglove layout written beside an MCAP file: the topics its panels show."""
+    import json
+
+    from .files import read_regular_text
+
+    try:
+        layout = json.loads(read_regular_text(path))
+    except ValueError:
+        raise InputError(path, "not valid JSON") from None
+    panels = layout.get("configById") if isinstance(layout, dict) else None
+    if not isinstance(panels, dict):
+        raise InputError(path, 'not a Foxglove layout (no "configById")')
+    found = json.dumps(panels)
+    topics = sorted(set(re.findall(r'"(/[^"\s]+?)(?:\.[a-z_]+)?"', found)))
+    return {"path": str(path), "kind": "layout", "panels": len(panels), "topics": topics}
 
 
 def _sweep(path: Path) -> dict[str, Any]:

@@ -117,7 +117,23 @@ def _describe_sweep(d: dict, out: list) -> None:
     out.append(f"  {d['rows']} rows: {d['values']} values of {swept}")
 
 
+def _describe_predictions(d: dict, out: list) -> None:
+    mean = "" if d["mean"] is None else f", mean F {d['mean']:.3f}"
+    out.append(f"  {d['rows']} rows, preconditions hold for {d['preconditions_hold']}{mean}")
+
+
+def _describe_layout(d: dict, out: list) -> None:
+    out.append(f"  Foxglove layout: {d['panels']} panels, topics {', '.join(d['topics'])}")
+
+
+def _describe_rows(d: dict, out: list) -> None:
+    out.append(f"  {d['rows']} rows, {d['synthetic']} synthetic")
+
+
 def _describe_table(d: dict, out: list) -> None:
+    if "successes" not in d:  # synthetic rows read back from text
+        _describe_rows(d, out)
+        return
     out.append(
         f"  {d['rows']} rows: {d['successes']} successes, {d['failures']} failures "
         f"({d['annotated_failures']} annotated), {d['synthetic']} synthetic"
@@ -129,4 +145,7 @@ _DESCRIBE = {
     "recording": _describe_recording,
     "diagnoses": _describe_diagnoses,
     "sweep": _describe_sweep,
+    "predictions": _describe_predictions,
+    "layout": _describe_layout,
+    "rows": _describe_rows,
 }

@@ -165,3 +165,23 @@ def test_a_policy_of_another_action_than_the_world_is_refused(two_actions: Path)
     for policy in (("--policy", "fm.json"), ("--action", "grasp_fridge_handle")):
         message = bad_input(run(two_actions, *fridge_world, *policy))
         assert message.endswith("no simulated world for the grasp_fridge_handle action"), policy
+
+
+def test_info_describes_every_result_the_commands_write(two_actions: Path) -> None:
+    made = {"hd.jsonl": "diagnose", "hd.csv": "diagnose", "hc.jsonl": "correct"}
+    made |= {"hc.csv": "correct", "hp.parquet": "predict", "hp.csv": "predict"}
+    for output, command in made.items():
+        _ok(two_actions, command, "h.parquet", "-m", "hm.json", "-o", output)
+    _ok(two_actions, "simulate", "--episodes", "5", "-o", "s.mcap")
+    described = only_json_line(_ok(two_actions, "info", *made, "s.layout.json", "--json"))
+    by_path = {d["path"]: d for d in described["files"]}
+    failures = pq.read_table(two_actions / "h.parquet")["success"].to_pylist().count(False)
+    for name in ("hd.jsonl", "hd.csv"):
+        assert by_path[name]["kind"] == "diagnoses" and by_path[name]["failures"] == failures
+    for name in ("hc.jsonl", "hc.csv"):
+        assert by_path[name]["kind"] == "synthetic" and by_path[name]["synthetic"] == failures
+    for name in ("hp.parquet", "hp.csv"):
+        assert by_path[name]["kind"] == "predictions" and by_path[name]["rows"] == 40
+    assert by_path["hp.csv"] == {**by_path["hp.parquet"], "path": "hp.csv", "format": "csv"}
+    layout = by_path["s.layout.json"]
+    assert layout["kind"] == "layout" and "/grasp_handle/goal_pose" in layout["topics"]
