@@ -389,6 +389,12 @@ def read_diagnoses_file(path: str | Path, library=None) -> DiagnosisRecords:
     """Diagnoses written by ``execmodel diagnose``, as Parquet or MCAP (sniffed from the bytes),
     with the columns of ``library``'s parameters (None: the default action's)."""
     path = Path(path)
+    if path.suffix.lower() in (".jsonl", ".csv"):  # written for people and pipelines
+        raise InputError(
+            path,
+            f"diagnoses are read from Parquet or MCAP (diagnose -o D.parquet or D.mcap), "
+            f"not from {path.suffix.lower()}",
+        )
     if sniff_format(path) == "mcap":
         from .mcap_results import read_diagnoses_mcap
 

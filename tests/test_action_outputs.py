@@ -185,3 +185,16 @@ def test_info_describes_every_result_the_commands_write(two_actions: Path) -> No
     assert by_path["hp.csv"] == {**by_path["hp.parquet"], "path": "hp.csv", "format": "csv"}
     layout = by_path["s.layout.json"]
     assert layout["kind"] == "layout" and "/grasp_handle/goal_pose" in layout["topics"]
+
+
+@pytest.mark.parametrize("ending", ["jsonl", "csv"])
+def test_diagnoses_for_people_are_refused_as_inputs_saying_what_is_read(
+    two_actions: Path, ending: str
+) -> None:
+    _ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", f"people.{ending}")
+    correct = ("correct", "h.parquet", "-m", "hm.json", "--diagnoses", f"people.{ending}")
+    message = bad_input(run(two_actions, *correct, "-o", "x.parquet"))
+    assert message == (
+        f"execmodel: error: people.{ending}: diagnoses are read from Parquet or MCAP "
+        f"(diagnose -o D.parquet or D.mcap), not from .{ending}"
+    )
