@@ -585,6 +585,12 @@ def nightly(
     if verify_against is not None:  # stream keys are a pass over every row: only when asked
         held_keys = held_out_keys(experiences, VERIFY_HOLDOUT, seed)
         held = rows_with_keys(experiences, held_keys)
+        if not held.any():  # too few attempts for the seeded share to hold one
+            raise DataError(
+                None,
+                f"no attempt fell in the seeded {VERIFY_HOLDOUT:.0%} held out to verify on "
+                f"(the logs hold {len(experiences)}): too few to verify",
+            )
         training = experiences.take(~held)
     learned = None
     if model is None:

@@ -109,3 +109,24 @@ def test_run_verify_against_names_the_model_by_its_verdict(night: Path):
     (night / "night" / other).write_text("{}")
     _ok(night, *args, "-o", "night", "--force")
     assert not (night / "night" / other).exists()
+
+
+def test_a_night_too_short_to_hold_an_attempt_out_is_refused_before_any_work(night: Path):
+    table = pq.read_table(night / "monday.parquet")
+    pq.write_table(table.slice(0, 1), night / "one.parquet")
+    done = run(
+        night,
+        "run",
+        "one.parquet",
+        "-m",
+        "current.json",
+        "--verify-against",
+        "current.json",
+        "-o",
+        "short",
+    )
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1
+    assert (
+        "no attempt fell in the seeded 20% held out to verify on (the logs hold 1)" in done.stderr
+    )
+    assert not list((night / "short").glob("*"))  # nothing written
