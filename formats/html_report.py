@@ -552,6 +552,14 @@ def results_page(
     found = read_result_columns(diagnoses, "diagnoses")
     fixed = read_result_columns(corrections, "synthetic") if corrections is not None else None
     library = library_of_results(found, fixed)
+    points = {str(c) for c in found if str(c).startswith("falsifying_")}
+    expected = {f"falsifying_{name}" for name in library.parameter_names}
+    if points and points != expected:  # diagnoses of one action, corrections of another
+        raise InputError(
+            diagnoses,
+            f"diagnoses of another action than the corrections' {library.action} (x_f in "
+            f"{', '.join(sorted(points))})",
+        )
     if foxglove_base is not None:
         from .foxglove import foxglove_urls
 

@@ -198,3 +198,14 @@ def test_diagnoses_for_people_are_refused_as_inputs_saying_what_is_read(
         f"execmodel: error: people.{ending}: diagnoses are read from Parquet or MCAP "
         f"(diagnose -o D.parquet or D.mcap), not from .{ending}"
     )
+
+
+def test_a_page_of_diagnoses_and_corrections_of_two_actions_is_refused(two_actions: Path) -> None:
+    _ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", "hd.parquet")
+    message = bad_input(run(two_actions, "report", "hd.parquet", "oc.parquet", "-o", "x.html"))
+    assert message == (
+        "execmodel: error: hd.parquet: diagnoses of another action than the corrections' "
+        "grasp_object (x_f in falsifying_x, falsifying_y, falsifying_z)"
+    )
+    assert not (two_actions / "x.html").exists()
+    _ok(two_actions, "report", "od.parquet", "oc.parquet", "-o", "x.html")  # one action: a page
