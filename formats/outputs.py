@@ -141,7 +141,8 @@ def write_session_output(
 ) -> None:
     """A (simulated) session as a Parquet experience table, or as a ROS 2 MCAP recording.
 
-    ``like``: the path whose ending decides the format (when ``target`` is a temporary file).
+    ``like``: the path whose ending decides the format, and that a problem names (when
+    ``target`` is a temporary file).
     """
     if is_mcap(like or target):
         from .mcap_session import session_profile, write_session_mcap
@@ -189,9 +190,8 @@ def write_sessions(
     from .atomic import atomic_outputs
     from .mcap_session import session_profile
 
-    for target in targets:  # a session no recording can hold: refused before any is written
-        if is_mcap(target):
-            session_profile(target, experiences)
+    # A session no recording can hold is refused before any file is written.
+    profiles = {t: session_profile(t, experiences) for t in targets if is_mcap(t)}
     files = [written for target in targets for written in written_files(target)]
     with atomic_outputs(files) as temporaries:
         temporary_of = dict(zip(files, temporaries, strict=True))
@@ -201,5 +201,5 @@ def write_sessions(
                 from .foxglove_layout import layout_bytes, layout_path, session_layout
 
                 # The profile write_session_mcap records the session with.
-                layout = session_layout(session_profile(target, experiences), experiences.boxes)
+                layout = session_layout(profiles[target], experiences.boxes)
                 temporary_of[layout_path(target)].write_bytes(layout_bytes(layout))
