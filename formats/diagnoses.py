@@ -100,6 +100,19 @@ def diagnoses_table(
     return pa.table({f.name: pa.array(columns[f.name], f.type) for f in schema}, schema=schema)
 
 
+def library_of_points(names: Sequence[str]) -> RelationLibrary:
+    """The registered library whose x_f columns are the ``falsifying_*`` ones among ``names``
+    (the first, in the registry's order: the handle grasp before its fridge twin); the default
+    action's when none is."""
+    from execmodel.core.actions import ACTIONS
+
+    found = {str(n) for n in names if str(n).startswith("falsifying_")}
+    for library in ACTIONS.values():
+        if found == set(falsifying_columns(library.parameter_names)):
+            return library
+    return action_library(DEFAULT_ACTION)
+
+
 def check_point_columns(path: Path, names: Sequence[str], point_columns: Sequence[str]) -> None:
     """Diagnoses with x_f columns (``names`` that start ``falsifying_``) beyond
     ``point_columns`` are another action's: an InputError naming them (a missing one is the
@@ -116,11 +129,12 @@ def check_point_columns(path: Path, names: Sequence[str], point_columns: Sequenc
 def read_diagnoses(path: str | Path, library: RelationLibrary | None = None) -> DiagnosisRecords:
     """The diagnoses of a Parquet table written by ``execmodel diagnose``, validated: episode ids
     are strings, relations lists of names, support lists of numbers, x_f finite numbers (one
-    column per parameter of ``library``; None: of the default action's)."""
+    column per parameter of ``library``; None: of the library its columns name,
+    :func:`library_of_points`)."""
     path = Path(path)
-    names = _default_parameters() if library is None else library.parameter_names
-    point_columns = falsifying_columns(names)
     table = read_parquet_table(path, "Parquet diagnoses table")
+    library = library or library_of_points(table.column_names)
+    point_columns = falsifying_columns(library.parameter_names)
     check_point_columns(path, table.column_names, point_columns)
     for name in ("episode_id", "relations", "support", *point_columns):
         if name not in table.column_names:

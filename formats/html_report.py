@@ -363,18 +363,14 @@ def _names(value) -> list[str]:
 def library_of_results(diagnoses: Mapping[str, Sequence], corrections=None):
     """The relation library the results were made with: the corrections' ``action``, else the
     first registered library whose parameters name the diagnoses' ``falsifying_*`` columns."""
-    from execmodel.core.actions import ACTIONS, DEFAULT_ACTION, action_library
+    from execmodel.core.actions import action_library
+
+    from .diagnoses import library_of_points
 
     actions = [a for a in (corrections or {}).get("action", []) if a]
     if actions:
         return action_library(str(actions[0]))
-    for library in ACTIONS.values():
-        if all(f"falsifying_{name}" in diagnoses for name in library.parameter_names):
-            if len([c for c in diagnoses if str(c).startswith("falsifying_")]) == len(
-                library.parameter_names
-            ):
-                return library
-    return action_library(DEFAULT_ACTION)
+    return library_of_points(list(diagnoses))
 
 
 # --- the page

@@ -11,6 +11,7 @@ depend only on the inputs: no wall-clock time, a fixed library string, messages 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -36,6 +37,7 @@ from .diagnoses import (
     DiagnosisRecords,
     check_point_columns,
     falsifying_columns,
+    library_of_points,
 )
 from .errors import InputError, one_line
 from .experiences import SCHEMA as EXPERIENCE_SCHEMA
@@ -464,8 +466,13 @@ def _error_text(error: BaseException) -> str:
 
 def read_diagnoses_mcap(path: str | Path, library=None) -> DiagnosisRecords:
     """The diagnoses on DIAGNOSES_TOPIC of an MCAP file, in log-time order, with x_f in the
-    fields of ``library``'s parameters (``falsifying_<name>``; None: the default action's)."""
+    fields of ``library``'s parameters (``falsifying_<name>``; None: of the library the first
+    message's fields name, ``diagnoses.library_of_points``)."""
     path = Path(path)
+    messages = _read_topic(path, DIAGNOSES_TOPIC)
+    if library is None:
+        with contextlib.suppress(ValueError, TypeError):  # the reading below says why
+            library = library_of_points(list(json.loads(messages[0][1]))) if messages else None
     point_fields = (
         FALSIFYING_COLUMNS if library is None else falsifying_columns(library.parameter_names)
     )
@@ -473,7 +480,7 @@ def read_diagnoses_mcap(path: str | Path, library=None) -> DiagnosisRecords:
         _diagnosis(
             path, f"message {i} on {DIAGNOSES_TOPIC} (at {iso_time(log_time)})", data, point_fields
         )
-        for i, (log_time, data) in enumerate(_read_topic(path, DIAGNOSES_TOPIC))
+        for i, (log_time, data) in enumerate(messages)
     ]
     return DiagnosisRecords(
         episode_id=np.array([r[0] for r in rows], dtype=object),

@@ -173,7 +173,8 @@ def test_info_describes_every_result_the_commands_write(two_actions: Path) -> No
     for output, command in made.items():
         _ok(two_actions, command, "h.parquet", "-m", "hm.json", "-o", output)
     _ok(two_actions, "simulate", "--episodes", "5", "-o", "s.mcap")
-    described = only_json_line(_ok(two_actions, "info", *made, "s.layout.json", "--json"))
+    objects = ("od.parquet", "od.mcap")  # another action's: told by their x_f columns
+    described = only_json_line(_ok(two_actions, "info", *made, *objects, "s.layout.json", "--json"))
     by_path = {d["path"]: d for d in described["files"]}
     failures = pq.read_table(two_actions / "h.parquet")["success"].to_pylist().count(False)
     for name in ("hd.jsonl", "hd.csv"):
@@ -183,6 +184,8 @@ def test_info_describes_every_result_the_commands_write(two_actions: Path) -> No
     for name in ("hp.parquet", "hp.csv"):
         assert by_path[name]["kind"] == "predictions" and by_path[name]["rows"] == 40
     assert by_path["hp.csv"] == {**by_path["hp.parquet"], "path": "hp.csv", "format": "csv"}
+    for name in objects:
+        assert by_path[name]["kind"] == "diagnoses" and by_path[name]["failures"] > 0
     layout = by_path["s.layout.json"]
     assert layout["kind"] == "layout" and "/grasp_handle/goal_pose" in layout["topics"]
 
