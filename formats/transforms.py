@@ -27,9 +27,10 @@ The tree is the one tf2 would keep, checked once, when the buffer is built
   all-zero quaternion is one of them).
 - **A static edge republished with a new value** (a new camera calibration) takes the new value
   from the new sample's stamp on (its header stamp, or its log time when that is zero); the
-  first value also holds before it was published, as a latched static transform does. A
-  republished value equal to the one in force is merged into it, so memory grows with the
-  number of changes, not of messages.
+  first value also holds before it was published, as a latched static transform does. Every
+  publication is kept until the buffer is made (a value republished, then a change stamped
+  before it but logged after it: the republished value rules again from its stamp), so memory
+  grows with the publications on ``/tf_static`` (a latched topic: a few per node start).
 
 Quaternions and slerp come from :mod:`scipy.spatial.transform`; stamps are integer nanoseconds.
 """
@@ -372,8 +373,8 @@ class TransformCollector:
 
     def __init__(self, queries: np.ndarray) -> None:
         self._queries = sorted({int(q) for q in queries})
-        # (parent, child) -> [[stamp, value], ...] sorted by stamp, no two neighbours equal.
-        self._static: dict[Edge, list[list]] = {}
+        # (parent, child) -> {stamp: value}, every publication (a stamp twice: the later one).
+        self._static: dict[Edge, dict[int, Value]] = {}
         # (parent, child) -> {bucket: [(stamp, t, q) earliest, (stamp, t, q) latest]}
         self._dynamic: dict[Edge, dict[int, list]] = {}
         self._samples: Counter[Edge] = Counter()  # samples kept per edge, counted only
@@ -411,30 +412,25 @@ class TransformCollector:
         if kept is None:
             buckets[bucket] = [sample, sample]
             return True
-        if stamp < kept[0][0]:
+        # A stamp published twice: the later message, at either end of the bucket.
+        if stamp <= kept[0][0]:
             kept[0] = sample
         if stamp >= kept[1][0]:
             kept[1] = sample
         return True
 
     def _add_static(self, edge: Edge, stamp: int, value: Value) -> None:
-        """A static value from ``stamp`` on; only changes of value are kept."""
-        changes = self._static.setdefault(edge, [])
-        i = bisect.bisect_right([c[0] for c in changes], stamp)  # changes[:i] are at or before
-        if i and changes[i - 1][0] == stamp:  # the same stamp published twice: the later one
-            changes[i - 1][1] = value
-            i -= 1
-        elif changes and changes[max(i - 1, 0)][1] == value:  # the value already in force
-            if i == 0:
-                changes[0][0] = stamp  # published earlier than seen so far
-            return
-        else:
-            changes.insert(i, [stamp, value])
-        # Merge with the neighbours that now hold the same value.
-        if i + 1 < len(changes) and changes[i + 1][1] == changes[i][1]:
-            del changes[i + 1]
-        if i > 0 and changes[i - 1][1] == changes[i][1]:
-            del changes[i]
+        """A static value from ``stamp`` on (the same stamp published twice: the later one)."""
+        self._static.setdefault(edge, {})[stamp] = value
+
+    def _static_changes(self, edge: Edge) -> list[tuple[int, Value]]:
+        """An edge's static values in stamp order, each where it starts to differ from the one
+        before: ``(stamp, value)``, the first also in force before its stamp."""
+        changes: list[tuple[int, Value]] = []
+        for stamp, value in sorted(self._static[edge].items()):
+            if not changes or changes[-1][1] != value:
+                changes.append((stamp, value))
+        return changes
 
     @property
     def dropped_why(self) -> str:
@@ -461,7 +457,7 @@ class TransformCollector:
         if edge in self._dynamic:
             kept = self._dynamic[edge].values()
             return min(k[0][0] for k in kept), max(k[1][0] for k in kept)
-        changes = self._static[edge]
+        changes = self._static_changes(edge)
         return changes[0][0], changes[-1][0]
 
     def check(self) -> None:
@@ -516,14 +512,14 @@ class TransformCollector:
                 translations=np.array([by_stamp[s][1] for s in stamps], dtype=float),
                 rotations=Rotation.from_quat(np.array([by_stamp[s][2] for s in stamps])),
             )
-        static = {
-            edge: EdgeSamples(
+        static = {}
+        for edge in self._static:
+            changes = self._static_changes(edge)
+            static[edge] = EdgeSamples(
                 stamps=np.array([c[0] for c in changes], dtype=np.int64),
                 translations=np.array([c[1][0] for c in changes], dtype=float),
                 rotations=Rotation.from_quat(np.array([c[1][1] for c in changes], dtype=float)),
             )
-            for edge, changes in self._static.items()
-        }
         return TransformBuffer(static, dynamic, tolerance_ns)
 
     def summary(self, frame: str) -> TreeSummary:
@@ -571,10 +567,11 @@ class TransformCollector:
             ordered.append(link)
             stack += below.get(link.frame, [])[::-1]
         links = ordered + sorted(set(links) - set(ordered), key=lambda k: (k.frame, k.parent))
+        by_edge = {edge: self._static_changes(edge) for edge in sorted(self._static)}
         changes = tuple(
-            StaticChange(parent, child, tuple(c[0] for c in self._static[(parent, child)]))
-            for parent, child in sorted(self._static)
-            if len(self._static[(parent, child)]) > 1
+            StaticChange(parent, child, tuple(c[0] for c in found))
+            for (parent, child), found in by_edge.items()
+            if len(found) > 1
         )
         try:
             self.check()

@@ -172,13 +172,16 @@ def test_keeping_only_bracketing_samples_changes_no_lookup(sample_times, query_t
     np.testing.assert_allclose(a.apply(points), b.apply(points), atol=1e-12)
 
 
-@pytest.mark.parametrize("published_twice", [False, True])
-def test_a_stamp_published_twice_takes_the_later_message(published_twice: bool) -> None:
+@pytest.mark.parametrize("published_twice", [None, 0, S])
+def test_a_stamp_published_twice_takes_the_later_message(published_twice: int | None) -> None:
+    """Samples at -1 s, 0 (x = 0), 1 s (x = 1) and 2 s around the query at 0.5 s, the two
+    bracketing ones each published first with x = 5 in turn: the later message is the sample,
+    below the query as above it (each shares its bucket of samples with another)."""
     collector = TransformCollector(np.array([S // 2]))
-    collector.add("a", "b", 0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=False)
-    if published_twice:
-        collector.add("a", "b", S, (5.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=False)
-    collector.add("a", "b", S, (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=False)
+    for stamp, x in ((-S, -1.0), (0, 0.0), (S, 1.0), (2 * S, 2.0)):
+        if published_twice == stamp:
+            collector.add("a", "b", stamp, (5.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=False)
+        collector.add("a", "b", stamp, (x, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), static=False)
     np.testing.assert_allclose(moved(collector.buffer(0), "a", "b", S // 2, (0, 0, 0)), (0.5, 0, 0))
 
 
@@ -271,14 +274,16 @@ def test_a_republished_static_transform_applies_from_its_stamp() -> None:
 @settings(max_examples=60, deadline=None)
 @given(st.data())
 def test_static_values_in_any_order_give_the_value_in_force(data) -> None:
-    """Distinct static values delivered in any order: each stamp gets the value published last
-    at or before it (the first value before them all); equal stamps: the later message."""
+    """Static values (republished ones among them) delivered in any order: each stamp gets the
+    value published last at or before it (the first value before them all); equal stamps: the
+    later message."""
     stamps = data.draw(st.lists(st.integers(0, 100), min_size=1, max_size=8))
+    values = data.draw(st.lists(st.integers(0, 2), min_size=len(stamps), max_size=len(stamps)))
     order = data.draw(st.permutations(range(len(stamps))))
     queries = data.draw(st.lists(st.integers(-10, 110), min_size=1, max_size=10))
     collector = TransformCollector(np.array(queries) * S)
-    for k in order:  # value k: a translation of k metres along x
-        collector.add("a", "b", stamps[k] * S, (float(k), 0.0, 0.0), UNIT, static=True)
+    for k in order:  # publication k: a translation of values[k] metres along x
+        collector.add("a", "b", stamps[k] * S, (float(values[k]), 0.0, 0.0), UNIT, static=True)
     buffer = collector.buffer(0)
     for q in queries:
         at_or_before = [j for j in order if stamps[j] <= q]  # in delivery order: the last wins
@@ -288,7 +293,8 @@ def test_static_values_in_any_order_give_the_value_in_force(data) -> None:
         else:
             earliest = min(stamps)
             value = [j for j in order if stamps[j] == earliest][-1]
-        np.testing.assert_allclose(moved(buffer, "a", "b", q * S, (0, 0, 0)), (value, 0, 0))
+        expected = (values[value], 0, 0)
+        np.testing.assert_allclose(moved(buffer, "a", "b", q * S, (0, 0, 0)), expected)
 
 
 # --------------------------------------------------------------------------------------------
