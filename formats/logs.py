@@ -68,12 +68,14 @@ class LogsRead:
         return skipped_attempts(self.reports)
 
     def of_action(self, action: str) -> LogsRead:
-        """The same logs with the rows of ``action`` alone."""
+        """The same logs with the rows of ``action`` alone, and the reports of the recordings
+        of ``action`` (what they skipped is theirs)."""
         from dataclasses import replace
 
         from execmodel.core.workflows import of_action
 
-        return replace(self, experiences=of_action(self.experiences, action).rows)
+        reports = [r for r in self.reports if r.action == action]
+        return replace(self, experiences=of_action(self.experiences, action).rows, reports=reports)
 
     def __iter__(self):
         """Unpacks as ``experiences, files, reports``."""

@@ -130,6 +130,8 @@ class ExtractionReport:
     unknown_outcomes: tuple[tuple[str, int], ...] = ()
     #: Goals without a message on a quantity topic of theirs (a pull's distance or duration).
     skipped_without_quantity: int = 0
+    #: The action its attempts are of (the profile's it was read with).
+    action: str = ""
 
     def skipped(self) -> dict[str, int]:
         """Attempts skipped, per reason (every reason, zero included, but ``without_quantity``
@@ -562,6 +564,7 @@ def read_recording_experiences(
         dropped_transforms=dropped[0],
         dropped_transforms_why=dropped[1],
         skipped_without_quantity=skipped["quantity"],
+        action=profile.action,
     )
     return _experiences(recording, profile, attempts, needs), report
 

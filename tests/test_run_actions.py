@@ -38,3 +38,25 @@ def test_run_learns_one_model_per_action_in_a_folder_each(tmp_path: Path) -> Non
     assert "falsifying_yaw" in columns and "sigma_yaw" in columns
     refused = run(tmp_path, "run", logs, "-o", tmp_path / "n2", "--plot", tmp_path / "f.png")
     assert "--plot" in bad_input(refused)
+
+
+def test_each_actions_night_counts_the_skips_of_its_own_recordings(tmp_path: Path) -> None:
+    """What one action's recordings skipped is not another's (``run`` reports per action
+    what ``LogsRead.of_action`` keeps), and the night's total is every recording's."""
+    from dataclasses import replace
+
+    from execmodel.formats.logs import read_logs
+
+    for action in ("grasp_handle", "pull"):
+        made = run(
+            tmp_path, "simulate", "--action", action, "--episodes", "6", "-o", f"{action}.mcap"
+        )
+        assert made.returncode == 0, made.stderr
+    read = read_logs([tmp_path / "grasp_handle.mcap", tmp_path / "pull.mcap"])
+    assert [r.action for r in read.reports] == ["grasp_handle", "pull"]
+    handle, pull = read.reports
+    read = replace(read, reports=[replace(handle, skipped_unknown_outcome=2), pull])
+    assert read.skipped["unknown_outcome"] == 2
+    assert read.of_action("grasp_handle").skipped["unknown_outcome"] == 2
+    assert read.of_action("pull").skipped["unknown_outcome"] == 0
+    assert len(read.of_action("pull").experiences) == 6
