@@ -472,7 +472,8 @@ def rotation_about(rotations: Any, axis: int) -> np.ndarray:
 
     with warnings.catch_warnings():  # gimbal lock: the first angle is still the one asked for
         warnings.simplefilter("ignore", UserWarning)
-        return np.atleast_2d(rotations.as_euler(_ABOUT_AXIS[axis]))[:, 0]
+        angles = np.atleast_2d(rotations.as_euler(_ABOUT_AXIS[axis]))[:, 0]
+    return np.where(angles <= -np.pi, np.pi, angles)  # scipy gives [-π, π]: -π is π here
 
 
 #: Unit-box corners: every sign combination of the half sizes.

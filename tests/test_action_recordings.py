@@ -399,3 +399,16 @@ def test_a_user_profile_of_an_action_starts_from_its_built_in_profile(tmp_path) 
     path.write_text('quantity_topics = ["/a"]\n')
     with pytest.raises(InputError, match="quantity_topics"):
         read_profile(path)
+
+
+@pytest.mark.parametrize(
+    ("quaternion", "yaw"),
+    [((0, 0, -1, 0), math.pi), ((0, 0, 1, 0), math.pi), ((0, 0, 0, 1), 0.0), ((0, 0, 0, -1), 0.0)],
+)
+def test_a_yaw_is_read_in_the_half_open_turn(quaternion, yaw) -> None:
+    """Half a turn is π whichever way the quaternion says it: yaws are in (-π, π]."""
+    from execmodel.formats.recording import rotation_about
+    from scipy.spatial.transform import Rotation
+
+    read = rotation_about(Rotation.from_quat([quaternion]), 2)
+    assert read.tolist() == [yaw]
