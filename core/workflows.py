@@ -75,20 +75,12 @@ def one_action(experiences: Experiences, action: str | None) -> OfAction:
     that names them."""
     if action is not None:
         return of_action(experiences, action)
-    actions = sorted(set(experiences.action.tolist()))
-    if len(actions) > 1:
-        source = str(experiences.source[0])
-        raise DataError(
-            source,
-            f"the logs hold several actions ({', '.join(actions)}), which have different "
-            "columns: choose one with --action",
-        )
+    _actions_of(experiences)
     return OfAction(experiences)
 
 
-def library_of(experiences: Experiences, default: str = DEFAULT_ACTION) -> RelationLibrary:
-    """The relation library of the experiences' action (``default`` when they hold no row);
-    an action without a library, or several actions, is a DataError naming them."""
+def _actions_of(experiences: Experiences) -> list[str]:
+    """The experiences' action (none without rows); several are a DataError naming them."""
     actions = sorted(set(experiences.action.tolist()))
     if len(actions) > 1:
         source = str(experiences.source[0])
@@ -96,6 +88,13 @@ def library_of(experiences: Experiences, default: str = DEFAULT_ACTION) -> Relat
             source,
             f"the logs hold several actions ({', '.join(actions)}): choose one with --action",
         )
+    return actions
+
+
+def library_of(experiences: Experiences, default: str = DEFAULT_ACTION) -> RelationLibrary:
+    """The relation library of the experiences' action (``default`` when they hold no row);
+    an action without a library, or several actions, is a DataError naming them."""
+    actions = _actions_of(experiences)
     name = actions[0] if actions else default
     try:
         return action_library(name)
