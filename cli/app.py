@@ -553,9 +553,9 @@ def info(
     """
     begin(quiet)
     from execmodel.formats.info import describe, unreadable
-    from execmodel.formats.profile import chosen_profile
+    from execmodel.formats.profile import recording_profile
 
-    described = [describe(path, chosen_profile(profile)) for path in paths]
+    described = [describe(path, recording_profile(profile, None)) for path in paths]
     report.show(terminal_report.described(described), to_stdout=not as_json)
     emit_json(as_json, {"files": described})
     failed = unreadable(described)

@@ -20,13 +20,15 @@ from .errors import InputError
 from .inputs import expand_inputs
 from .log_formats import LOG_FORMAT, ROSBAG2, is_bag_folder, sniff_format
 from .output_markers import kind_by_columns, output_kind, table_columns
-from .profile import HSR_HANDLE_GRASP, TopicProfile
+from .profile import HSR_HANDLE_GRASP, TopicProfile, profile_for_topics
 from .times import iso_time
 
 
-def describe(path: str | Path, profile: TopicProfile = HSR_HANDLE_GRASP) -> dict[str, Any]:
+def describe(path: str | Path, profile: TopicProfile | None = None) -> dict[str, Any]:
     """A description of the file or folder at ``path``; never raises InputError (a path it
-    cannot read is kind ``unreadable``, with its ``problem``)."""
+    cannot read is kind ``unreadable``, with its ``problem``). A recording is read through
+    ``profile``, or (None) through the built-in profile whose goal topic it holds, as
+    ``extract`` reads it."""
     path = Path(path)
     try:
         if not path.exists():
@@ -257,7 +259,7 @@ def _sweep(path: Path) -> dict[str, Any]:
 
 
 def _recording(
-    path: Path, profile: TopicProfile, files: list[Path] | None = None
+    path: Path, profile: TopicProfile | None, files: list[Path] | None = None
 ) -> dict[str, Any]:
     """A recording's description: of the file or bag folder ``path``, or of ``files`` read
     together (a split bag)."""
@@ -268,6 +270,8 @@ def _recording(
     kinds = {p: sniff_format(p) for p in files}
     (recording, group), *_ = group_recordings(files, kinds)
     with recording:  # released at the end (a staged copy of a bag)
+        if profile is None:  # as the readers choose it (formats.logs.read_unit)
+            profile = profile_for_topics(recording.topic_types()) or HSR_HANDLE_GRASP
         return _described_recording(path, kinds, recording, group, profile)
 
 

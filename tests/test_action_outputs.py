@@ -44,6 +44,10 @@ def test_a_pull_session_recorded_as_mcap_reads_back_as_its_table(tmp_path: Path)
         np.testing.assert_allclose(read[name].to_numpy(), table[name].to_numpy(), atol=1e-12)
     layout = json.loads((tmp_path / "s.layout.json").read_text())
     assert "/pull/goal_pose" in json.dumps(layout) and "/grasp_handle/" not in json.dumps(layout)
+    # info reads it as extract does: through the profile of the goal topic it holds.
+    (described,) = only_json_line(_ok(tmp_path, "info", "s.mcap", "--json"))["files"]
+    assert described["attempts"] == 30 and "problem" not in described
+    assert described["failures"] == table["success"].to_pylist().count(False)
 
 
 def test_an_object_grasp_session_is_refused_as_a_recording_and_nothing_is_written(
