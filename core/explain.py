@@ -111,7 +111,8 @@ def explain_diagnosis(
         if relation.name.startswith("centered_"):
             nearest = 0.0  # the distance from the centre is what a person reads
             if not expected[j]:  # diagnosed as centred: inside the handle along that axis
-                template = f"{relation.phrase} ({{d}} from its centre)"
+                phrase = relation.phrase.replace("{", "{{").replace("}", "}}")  # text, not fields
+                template = f"{phrase} ({{d}} from its centre)"
         if not template:
             parts.append(describe(library, relation.name, not expected[j]))
             continue

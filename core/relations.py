@@ -288,6 +288,18 @@ class Relation:
     close: str = ""
 
 
+def _check_phrase(relation: str, field_name: str, template: str) -> None:
+    """A ``beyond`` or ``close`` phrase takes the distance as ``{d}`` and no other field (the
+    explanation fills it with words such as "12.5 mm"); LibraryError otherwise."""
+    try:
+        template.format(d="1 mm")
+    except (KeyError, IndexError, ValueError, AttributeError):
+        raise LibraryError(
+            f"{relation}: {field_name} {template!r} is not a phrase whose only field is {{d}} "
+            "(the distance; write a brace as {{ or }})"
+        ) from None
+
+
 @dataclass(frozen=True)
 class RelationLibrary:
     """The relations of one action, with M, the disjoint groups, the default thresholds, the
@@ -351,6 +363,8 @@ class RelationLibrary:
                     )
                 if bound.threshold is not None and bound.threshold not in self.default_thresholds:
                     raise LibraryError(f"{relation.name}: unknown threshold {bound.threshold!r}")
+            for field_name in ("beyond", "close"):
+                _check_phrase(relation.name, field_name, getattr(relation, field_name))
         by_name = {r.name: r for r in self.relations}
         for group in self.disjoint_groups:
             if len({by_name[name].parameter for name in group}) != 1:

@@ -39,7 +39,7 @@ from .model import (
     retrain_work,
 )
 from .preconditions import DEFAULT_MODE, PreconditionSet
-from .relations import RelationLibrary
+from .relations import RelationLibrary, centres_of
 from .settings import SearchParams, SettingError
 from .streams import FailureStreams
 from .success_model import DEFAULT_KERNEL, fit_work
@@ -187,8 +187,8 @@ def absolute_points(library: RelationLibrary, params: np.ndarray, rows: Experien
 
 def relative_points(library: RelationLibrary, points: np.ndarray, rows: Experiences) -> np.ndarray:
     """The inverse of :func:`absolute_points`: ``(N, P)`` parameters of absolute points."""
-    if library.positions_only:
-        return library.box_relative(points, rows.boxes)
+    if library.positions_only:  # each parameter's absolute coordinate, less the box centre's
+        return np.asarray(points, dtype=float) - centres_of(rows.boxes)[:, list(library.axes)]
     points = np.asarray(points, dtype=float)
     gripper = np.array(rows.gripper, dtype=float)
     extra = dict(rows.extra)
@@ -804,23 +804,27 @@ def propose_grasps(
     modes: Sequence[str] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Grasps the model proposes for detected boxes: absolute ``(N, 3)`` and accepted ``(N,)``."""
-    from .relations import centres_of, half_sizes_of
     from .sampling import sample_parameters
 
-    if not model.library.positions_only:
+    library = model.library
+    if not library.positions_only or sorted(library.axes) != [0, 1, 2]:
         raise DataError(
-            None, f"proposals are drawn for actions of positions only, not {model.action}"
+            None,
+            "proposals are drawn for actions of a position along each of x, y and z only, "
+            f"not {model.action}",
         )
-    half = half_sizes_of(boxes)
+    half = library.box_half_sizes(boxes)  # in the library's order of the axes
     modes = [DEFAULT_MODE] * len(boxes) if modes is None else list(modes)
     required, expected = precondition_masks(model, modes)
     try:
         proposals = sample_parameters(
-            model.library, model.success_model, half, model.thresholds, required, expected, rng
+            library, model.success_model, half, model.thresholds, required, expected, rng
         )
     except ValueError as error:
         raise DataError(None, f"cannot sample from the model: {error}") from None
-    return proposals.params + centres_of(boxes), proposals.accepted
+    grasps = np.empty((len(boxes), 3))
+    grasps[:, list(library.axes)] = library.box_absolute(proposals.params, boxes)
+    return grasps, proposals.accepted
 
 
 # --------------------------------------------------------------------------------------------

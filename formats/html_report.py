@@ -369,7 +369,7 @@ def library_of_results(diagnoses: Mapping[str, Sequence], corrections=None):
 
     actions = [a for a in (corrections or {}).get("action", []) if a]
     if actions:
-        return action_library(str(actions[0]))
+        return action_library(str(actions[0]))  # UnknownAction for a library not built in
     return library_of_points(list(diagnoses))
 
 
@@ -547,15 +547,24 @@ def results_page(
     and their stamps."""
     found = read_result_columns(diagnoses, "diagnoses")
     fixed = read_result_columns(corrections, "synthetic") if corrections is not None else None
-    library = library_of_results(found, fixed)
+    from execmodel.core.actions import UnknownAction
+
+    try:
+        library = library_of_results(found, fixed)
+    except UnknownAction as error:
+        raise InputError(
+            corrections, f"{error.args[0]}: report draws built-in actions only"
+        ) from None
     points = {str(c) for c in found if str(c).startswith("falsifying_")}
     expected = {f"falsifying_{name}" for name in library.parameter_names}
-    if points and points != expected:  # diagnoses of one action, corrections of another
-        raise InputError(
-            diagnoses,
-            f"diagnoses of another action than the corrections' {library.action} (x_f in "
-            f"{', '.join(sorted(points))})",
-        )
+    if points and points != expected:
+        words = ", ".join(sorted(points))
+        if fixed is None:
+            problem = f"x_f in {words}: the diagnoses of no built-in action (report draws those)"
+        else:
+            action = library.action
+            problem = f"diagnoses of another action than the corrections' {action} (x_f in {words})"
+        raise InputError(diagnoses, problem)
     if foxglove_base is not None:
         from .foxglove import foxglove_urls
 

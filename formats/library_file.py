@@ -43,6 +43,9 @@ POSITIVE = {
     ("RelationLibrary", "default_thresholds"),
 }
 
+#: The range those positive numbers must lie in (in the parameter's units).
+POSITIVE_RANGE = (1e-9, 1e9)
+
 #: Fields whose strings must not be empty.
 NAMES = {
     ("RelationLibrary", "action"),
@@ -265,6 +268,10 @@ def _decode(raw: Any, hint: Any, key: str, context: Mapping[str, Any], owner: st
         if not math.isfinite(number) or (positive and number <= 0):
             what = "a positive finite number" if positive else "a finite number"
             raise LibraryDocumentError(key, f"expected {what}, found {raw!r:.40}")
+        if positive and not POSITIVE_RANGE[0] <= number <= POSITIVE_RANGE[1]:
+            # A Σ anchor of 1e-300 overflows 1/Σ; no length, angle or duration is that small.
+            low, high = POSITIVE_RANGE
+            raise LibraryDocumentError(key, f"expected {low:g} to {high:g}, found {raw!r:.40}")
         return number
     if hint in _TYPE_WORDS:
         if not isinstance(raw, hint) or (hint is int and isinstance(raw, bool)):

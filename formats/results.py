@@ -33,7 +33,7 @@ def write_diagnoses(
     from .scenes import attempt_scenes
 
     library = failures.batch.library
-    falsifying = np.array(rows.falsifying, dtype=float)[:, positions_of(library)]
+    falsifying = scene_points(library, rows.falsifying, failures.failures.gripper)
     falsifying[[not found for found in rows.relations]] = np.nan  # no x_f to draw
     scenes = attempt_scenes(failures.failures, frame, list(rows.explanation), falsifying)
     table = with_links(rows.table(), foxglove_base, failures.failures.source.tolist())
@@ -64,7 +64,7 @@ def write_corrections(
     ]
     found = np.asarray(corrected.diagnosed, dtype=bool).any(axis=1)
     falsifying = absolute_points(library, corrected.falsifying, failures)
-    points = np.where(found[:, None], falsifying, np.nan)[:, positions_of(library)]
+    points = scene_points(library, np.where(found[:, None], falsifying, np.nan), failures.gripper)
     scenes = attempt_scenes(failures, frame, labels, points, gripper)
     write_synthetic_output(target, table, scenes, frame)
 
@@ -161,6 +161,21 @@ def corrections_table(corrected: Corrected):
 def positions_of(library: RelationLibrary) -> list[int]:
     """The columns of the parameters that are positions: what a 3D scene draws."""
     return [p for p, parameter in enumerate(library.parameters) if parameter.kind == "position"]
+
+
+def scene_points(library: RelationLibrary, points: np.ndarray, gripper: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` what a 3D scene draws of ``(N, P)`` absolute parameter values: the attempt's
+    ``(N, 3)`` gripper with each position parameter's axis set to its value (NaN, nothing
+    drawn, for a library without positions or a row of NaN)."""
+    points = np.asarray(points, dtype=float)
+    positions = positions_of(library)
+    if not positions:
+        return np.full((len(points), 3), np.nan)
+    drawn = np.array(gripper, dtype=float)
+    for p in positions:
+        drawn[:, library.parameters[p].axis] = points[:, p]
+    drawn[np.isnan(points[:, positions]).any(axis=1)] = np.nan
+    return drawn
 
 
 def write_predictions(target: Path, scores: Scores) -> None:

@@ -10,6 +10,7 @@ rich is imported by the first function that draws a table.
 from __future__ import annotations
 
 import io
+import math
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -291,7 +292,11 @@ def swept(parameter: str, swept, output: Path, plot: Path | None) -> Items:
         wrong = sum(c.false_positives for c in counts) / len(counts)
         truth = counts[0].ground_truth
         table.add_row(
-            f"{value:g}", f"{correct:.1f}", f"{wrong:.1f}", str(truth), _percent(correct / truth)
+            f"{value:g}",
+            f"{correct:.1f}",
+            f"{wrong:.1f}",
+            str(truth),
+            _percent(correct / truth if truth else math.nan),  # no annotated relation: no recall
         )
     return [table, f"Wrote {output}" + (f", {plot}" if plot else "")]
 
