@@ -120,8 +120,8 @@ def learned(learned, output: Path, given: bool) -> Items:
     items = [
         table,
         f"Success model: {sparse}GP, {describe_kernel(f)}; Σ anchor "
-        + ", ".join(f"{1000 * s:.1f}" for s in model.sigma_anchor)
-        + f" mm. Wrote {output}",
+        + _per_parameter(model.library, model.sigma_anchor)
+        + f". Wrote {output}",
     ]
     bounds = f.at_bounds()
     if bounds:
@@ -301,14 +301,31 @@ def swept(parameter: str, swept, output: Path, plot: Path | None) -> Items:
     return [table, f"Wrote {output}" + (f", {plot}" if plot else "")]
 
 
+def _per_parameter(library, values) -> str:
+    """One value per parameter in its display unit: "4.9, 11.0, 4.1 mm" when all are metres,
+    else each with its own ("4.9 mm, 5.0°, 0.15 s")."""
+    units = [p.unit for p in library.parameters]
+    if all(unit == "m" for unit in units):
+        return ", ".join(f"{1000 * v:.1f}" for v in values) + " mm"
+    words = {
+        "m": lambda v: f"{1000 * v:.1f} mm",
+        "rad": lambda v: f"{math.degrees(v):.1f}°",
+        "s": lambda v: f"{v:.3g} s",
+    }
+    return ", ".join(
+        words.get(unit, lambda v, u=unit: f"{v:g} {u}")(float(v))
+        for unit, v in zip(units, values, strict=True)
+    )
+
+
 def tuned(result, model, failures: int, output: Path) -> Items:
     """``tune``: the chosen settings, and their cross-validated score."""
     ratios = ", ".join(f"{r:g}" for r in result.ratios)
-    sigmas = ", ".join(f"{1000 * s:.1f}" for s in model.search.sigma)
+    sigmas = _per_parameter(model.library, model.search.sigma)
     cv = result.cross_validated
     return [
         f"Tuned on {failures} annotated failures ({result.objective}, {result.folds}-fold): "
-        f"Σ = {sigmas} mm ({ratios} × anchor), α = {result.alpha:g}",
+        f"Σ = {sigmas} ({ratios} × anchor), α = {result.alpha:g}",
         f"Held-out (cross-validated): recall {_percent(cv.recall)}, precision "
         f"{_percent(cv.precision)}, F1 {cv.f1:.3f}",
         f"Wrote {output}",

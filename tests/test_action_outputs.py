@@ -216,3 +216,11 @@ def test_a_page_of_diagnoses_and_corrections_of_two_actions_is_refused(two_actio
     )
     assert not (two_actions / "x.html").exists()
     _ok(two_actions, "report", "od.parquet", "oc.parquet", "-o", "x.html")  # one action: a page
+
+
+def test_sigma_anchors_are_shown_each_in_its_unit(tmp_path: Path) -> None:
+    """A pull's anchors: three positions in mm, the distance in mm, the duration in s."""
+    _ok(tmp_path, "simulate", "--action", "pull", "--episodes", "60", "-o", "p.parquet")
+    learned = _ok(tmp_path, "learn", "p.parquet", "-o", "m.json").stderr
+    anchors = learned.split("Σ anchor ", 1)[1].split(". Wrote", 1)[0]
+    assert [word.split()[-1] for word in anchors.split(", ")] == ["mm"] * 4 + ["s"], anchors
