@@ -154,7 +154,7 @@ def logged_failures(experiences: Experiences, model: ExecutionModel) -> LoggedFa
     """The labelled, non-synthetic failures among ``experiences`` (of the model's action)."""
     failures = experiences.take(experiences.failed & ~experiences.synthetic)
     library = model.library
-    modes = library.modes_of(failures).tolist()
+    modes = modes_of(library, failures)
     required, expected = precondition_masks(model, modes, failures.source)
     params, half_sizes = parameters_of(library, failures)
     batch = FailureBatch(library, params, half_sizes, model.thresholds, required, expected)
@@ -167,8 +167,21 @@ def parameters_of(library: RelationLibrary, rows: Experiences) -> tuple[np.ndarr
     try:
         return library.parameters_of(rows)
     except KeyError as error:
-        source = str(rows.source[0]) if len(rows) else None
-        raise DataError(source, f"{error.args[0]} (the {library.action} action needs it)") from None
+        raise _missing_column(library, rows, error) from None
+
+
+def modes_of(library: RelationLibrary, rows: Experiences) -> list[str]:
+    """Each row's mode by the library's rule; a column the rule needs that the rows lack is a
+    DataError naming the file of the first row."""
+    try:
+        return library.modes_of(rows).tolist()
+    except KeyError as error:
+        raise _missing_column(library, rows, error) from None
+
+
+def _missing_column(library: RelationLibrary, rows: Experiences, error: KeyError) -> DataError:
+    source = str(rows.source[0]) if len(rows) else None
+    return DataError(source, f"{error.args[0]} (the {library.action} action needs it)")
 
 
 def absolute_points(library: RelationLibrary, params: np.ndarray, rows: Experiences) -> np.ndarray:
@@ -325,7 +338,7 @@ def learn(
                 params,
                 half_sizes,
                 labelled.success,
-                library.modes_of(labelled).tolist(),
+                modes_of(library, labelled),
                 preconditions=preconditions,
                 progress=advance,
                 kernel=kernel,
@@ -732,7 +745,7 @@ def score(model: ExecutionModel, experiences: Experiences, execution: Execution 
     selected = of_action(experiences, model.action)
     rows = selected.rows
     params, half_sizes = parameters_of(model.library, rows)
-    modes = model.library.modes_of(rows).tolist()
+    modes = modes_of(model.library, rows)
     required, expected = precondition_masks(model, modes, rows.source)
     values = model.library.evaluate(params, half_sizes, model.thresholds)
     holds = ~np.any(required & (values != expected), axis=1)
@@ -777,7 +790,7 @@ def _proposed(
         [halves[:, p.axis] if p.kind == "position" else zeros for p in library.parameters], axis=1
     )
     try:
-        modes = library.modes_of(handles).tolist()
+        modes = modes_of(library, handles)
         # The columns the proposals are written from (an angle's object column), checked
         # before any draw; the values are made again from the proposals below.
         library.raw_of(np.zeros((len(handles), library.n_parameters)), handles)
@@ -1033,7 +1046,7 @@ def verify(
     params, half_sizes = parameters_of(current.library, rows)
     values = current.library.evaluate(params, half_sizes, current.thresholds)
     names = [relation.name for relation in current.library.relations]
-    modes = current.library.modes_of(rows).tolist()
+    modes = modes_of(current.library, rows)
     lost = lost_preconditions(new_sets, current_sets, names, values, modes, outcome)
     newly = rejected(by_new.success, by_new.holds) & ~rejected(by_current.success, by_current.holds)
     newly_rejected = float(newly[outcome].mean()) if outcome.any() else float("nan")

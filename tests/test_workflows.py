@@ -174,3 +174,17 @@ def _concat(a: Experiences, b: Experiences) -> Experiences:
     merged = concatenate_rows([a, b])
     ids = np.array([f"e{i}" for i in range(len(merged))], dtype=object)
     return replace(merged, episode_id=ids)
+
+
+def test_a_column_the_mode_rule_needs_is_a_data_error_naming_the_file() -> None:
+    """A pull's modes come from its distance: rows without it are bad data, not a KeyError."""
+    from execmodel.core import world_pull
+    from execmodel.core.pull import PULL
+
+    session = world_pull.simulate_session(5, 1, None)
+    rows = world_pull.session_experiences(session, 0, 10**9, "p")
+    rows = replace(rows, extra={}, source=np.full(len(rows), "p.parquet", dtype=object))
+    with pytest.raises(DataError) as raised:
+        W.modes_of(PULL, rows)
+    assert raised.value.source == "p.parquet" and "'distance'" in raised.value.problem
+    assert "the pull action needs it" in raised.value.problem
