@@ -71,11 +71,20 @@ def of_action(experiences: Experiences, action: str) -> OfAction:
 
 def one_action(experiences: Experiences, action: str | None) -> OfAction:
     """The rows of ``action`` (:func:`of_action`), or with None every row when they are of one
-    action: rows of several make no one table (each action has its own columns), a DataError
-    that names them."""
+    built-in action: rows of several make no one table (each action has its own columns), and
+    rows of an action no library is registered for lost its columns when they were read; both
+    are a DataError that names them."""
     if action is not None:
         return of_action(experiences, action)
-    _actions_of(experiences)
+    from .actions import ACTIONS
+
+    actions = _actions_of(experiences)
+    if actions and actions[0] not in ACTIONS:  # its own columns are known from its library only
+        raise DataError(
+            str(experiences.source[0]),
+            f"the rows are of {actions[0]}, not a built-in action: give its library with "
+            "--action FILE.toml (its columns are read by it)",
+        )
     return OfAction(experiences)
 
 

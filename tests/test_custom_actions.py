@@ -113,3 +113,19 @@ def test_a_sweep_of_failures_annotated_with_no_relation_has_no_recall(tmp_path: 
     sweep = ("sweep", "s.parquet", "-m", "m.json", "--parameter", "samples", "--values", "50")
     done = _ok(tmp_path, *sweep, "--runs", "3", "-o", "sw.parquet")
     assert "–" in done.stderr and pq.read_table(tmp_path / "sw.parquet").num_rows > 0
+
+
+def test_extract_of_a_users_action_asks_for_its_library(custom: Path) -> None:
+    """Without the library a user's action's own columns are unknown: refused, not dropped. As a
+    process: in this one, learning from the library's file has registered it."""
+    refused = run_process(custom, job("extract", "press_zx.parquet", "-o", "e.parquet"))
+    assert bad_input(refused) == (
+        "execmodel: error: press_zx.parquet: the rows are of press_zx, not a built-in action: "
+        "give its library with --action FILE.toml (its columns are read by it)"
+    )
+    library = str(LIBRARIES / "press_zx.toml")
+    kept = run_process(
+        custom, job("extract", "press_zx.parquet", "-o", "e.parquet", "--action", library)
+    )
+    assert kept.returncode == 0, kept.stderr
+    assert set(pq.read_table(custom / "e.parquet")["action"].to_pylist()) == {"press_zx"}
