@@ -366,8 +366,9 @@ class TransformCollector:
     The stamps to be looked up split time into buckets (q_{j-1}, q_j]. Of the samples of one
     edge in one bucket only the earliest (the sample after q_{j-1}) and the latest (the sample
     at or before q_j) can bracket a query, so only those two are kept; the first and last
-    samples of the edge are among them, for the tolerance check. A static edge keeps its
-    changes of value only. Samples tf2 would ignore are counted in :attr:`dropped` (reason key
+    samples of the edge are among them, for the tolerance check. A static edge keeps every
+    publication (one per stamp, the later message), reduced to its changes of value when the
+    buffer is made. Samples tf2 would ignore are counted in :attr:`dropped` (reason key
     of :data:`DROP_REASONS` -> count) and kept nowhere.
     """
 
