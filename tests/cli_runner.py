@@ -98,6 +98,14 @@ def run_all(cwd: Path, jobs: dict[str, Job]) -> dict[str, subprocess.CompletedPr
         return {name: future.result() for name, future in futures.items()}
 
 
+def ok(cwd: Path, *args: str | Path, **env: str) -> subprocess.CompletedProcess[str]:
+    """``execmodel ARGS...`` in ``cwd`` (as :func:`run`), which must exit 0 (else its stderr
+    is the failure); its result."""
+    done = run(cwd, *args, **env)
+    assert done.returncode == 0, done.stderr
+    return done
+
+
 def only_json_line(result: subprocess.CompletedProcess[str]) -> dict:
     """The command succeeded and its stdout is exactly one JSON object on one line."""
     assert result.returncode == 0, result.stderr

@@ -13,17 +13,11 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from cli_runner import bad_input, only_json_line, run
-
-
-def _ok(folder: Path, *args: str):
-    done = run(folder, *args)
-    assert done.returncode == 0, done.stderr
-    return done
+from cli_runner import bad_input, ok, only_json_line, run
 
 
 def test_a_pull_session_recorded_as_mcap_reads_back_as_its_table(tmp_path: Path) -> None:
-    _ok(
+    ok(
         tmp_path,
         "simulate",
         "--action",
@@ -35,7 +29,7 @@ def test_a_pull_session_recorded_as_mcap_reads_back_as_its_table(tmp_path: Path)
         "-o",
         "s.parquet",
     )
-    _ok(tmp_path, "extract", "s.mcap", "-o", "e.parquet")
+    ok(tmp_path, "extract", "s.mcap", "-o", "e.parquet")
     table, read = pq.read_table(tmp_path / "s.parquet"), pq.read_table(tmp_path / "e.parquet")
     assert read.column_names == table.column_names and read.num_rows == table.num_rows == 30
     for name in ("action", "success", "failure_relations", "mode", "distance", "duration"):
@@ -45,7 +39,7 @@ def test_a_pull_session_recorded_as_mcap_reads_back_as_its_table(tmp_path: Path)
     layout = json.loads((tmp_path / "s.layout.json").read_text())
     assert "/pull/goal_pose" in json.dumps(layout) and "/grasp_handle/" not in json.dumps(layout)
     # info reads it as extract does: through the profile of the goal topic it holds.
-    (described,) = only_json_line(_ok(tmp_path, "info", "s.mcap", "--json"))["files"]
+    (described,) = only_json_line(ok(tmp_path, "info", "s.mcap", "--json"))["files"]
     assert described["attempts"] == 30 and "problem" not in described
     assert described["failures"] == table["success"].to_pylist().count(False)
 
@@ -61,7 +55,7 @@ def test_an_object_grasp_session_is_refused_as_a_recording_and_nothing_is_writte
 
 @pytest.mark.parametrize("action", ["grasp_object", "pull"])
 def test_diagnoses_in_mcap_correct_as_those_in_parquet(tmp_path: Path, action: str) -> None:
-    _ok(
+    ok(
         tmp_path,
         "simulate",
         "--action",
@@ -73,11 +67,11 @@ def test_diagnoses_in_mcap_correct_as_those_in_parquet(tmp_path: Path, action: s
         "-o",
         "s.parquet",
     )
-    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
     for ending in ("parquet", "mcap"):
-        _ok(tmp_path, "diagnose", "s.parquet", "-m", "m.json", "-o", f"d.{ending}")
+        ok(tmp_path, "diagnose", "s.parquet", "-m", "m.json", "-o", f"d.{ending}")
         corrected = ("correct", "s.parquet", "-m", "m.json", "--diagnoses", f"d.{ending}")
-        _ok(tmp_path, *corrected, "-o", f"c-{ending}.parquet")
+        ok(tmp_path, *corrected, "-o", f"c-{ending}.parquet")
     assert (tmp_path / "c-mcap.parquet").read_bytes() == (
         tmp_path / "c-parquet.parquet"
     ).read_bytes()
@@ -85,13 +79,13 @@ def test_diagnoses_in_mcap_correct_as_those_in_parquet(tmp_path: Path, action: s
 
 def test_logs_of_two_actions_make_one_table_of_the_action_chosen(tmp_path: Path) -> None:
     (tmp_path / "logs").mkdir()
-    _ok(tmp_path, "simulate", "--episodes", "10", "--seed", "1", "-o", "logs/h.parquet")
+    ok(tmp_path, "simulate", "--episodes", "10", "--seed", "1", "-o", "logs/h.parquet")
     objects = ("simulate", "--action", "grasp_object", "--episodes", "10", "--seed", "2")
-    _ok(tmp_path, *objects, "-o", "logs/o.parquet")
+    ok(tmp_path, *objects, "-o", "logs/o.parquet")
     message = bad_input(run(tmp_path, "extract", "logs", "-o", "e.parquet"))
     assert "grasp_handle, grasp_object" in message and "--action" in message
     assert not (tmp_path / "e.parquet").exists()
-    done = _ok(tmp_path, "extract", "logs", "-o", "e.parquet", "--action", "grasp_object", "--json")
+    done = ok(tmp_path, "extract", "logs", "-o", "e.parquet", "--action", "grasp_object", "--json")
     assert only_json_line(done)["left_out"] == {"grasp_handle": 10}
     assert "Left out 10 rows of other actions (grasp_handle)" in done.stderr
     table = pq.read_table(tmp_path / "e.parquet")
@@ -101,14 +95,14 @@ def test_logs_of_two_actions_make_one_table_of_the_action_chosen(tmp_path: Path)
 def test_diagnoses_without_a_row_report_in_every_format(tmp_path: Path) -> None:
     """A session without failures: its diagnoses are empty in every format, and each gives
     the page Parquet gives (the input's name aside)."""
-    _ok(tmp_path, "simulate", "--episodes", "40", "--seed", "17", "-o", "s.parquet")
-    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    ok(tmp_path, "simulate", "--episodes", "40", "--seed", "17", "-o", "s.parquet")
+    ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
     table = pq.read_table(tmp_path / "s.parquet")
     pq.write_table(table.filter(table["success"]), tmp_path / "ok.parquet")
     pages = {}
     for ending in ("parquet", "mcap", "jsonl", "csv"):
-        _ok(tmp_path, "diagnose", "ok.parquet", "-m", "m.json", "-o", f"d.{ending}")
-        _ok(tmp_path, "report", f"d.{ending}", "-o", f"{ending}.html")
+        ok(tmp_path, "diagnose", "ok.parquet", "-m", "m.json", "-o", f"d.{ending}")
+        ok(tmp_path, "report", f"d.{ending}", "-o", f"{ending}.html")
         pages[ending] = (tmp_path / f"{ending}.html").read_text().replace(f"d.{ending}", "D")
     assert "0 failures" in pages["parquet"]
     assert all(page == pages["parquet"] for page in pages.values())
@@ -119,14 +113,14 @@ def two_actions(tmp_path_factory) -> Path:
     """A handle session and its model; an object session, its model, diagnoses (Parquet and
     MCAP) and corrections."""
     folder = tmp_path_factory.mktemp("two_actions")
-    _ok(folder, "simulate", "--episodes", "40", "--seed", "17", "-o", "h.parquet")
-    _ok(folder, "learn", "h.parquet", "-o", "hm.json")
+    ok(folder, "simulate", "--episodes", "40", "--seed", "17", "-o", "h.parquet")
+    ok(folder, "learn", "h.parquet", "-o", "hm.json")
     objects = ("--action", "grasp_object", "--episodes", "40", "--seed", "17")
-    _ok(folder, "simulate", *objects, "-o", "o.parquet")
-    _ok(folder, "learn", "o.parquet", "-o", "om.json")
+    ok(folder, "simulate", *objects, "-o", "o.parquet")
+    ok(folder, "learn", "o.parquet", "-o", "om.json")
     for ending in ("parquet", "mcap"):
-        _ok(folder, "diagnose", "o.parquet", "-m", "om.json", "-o", f"od.{ending}")
-    _ok(folder, "correct", "o.parquet", "-m", "om.json", "-o", "oc.parquet")
+        ok(folder, "diagnose", "o.parquet", "-m", "om.json", "-o", f"od.{ending}")
+    ok(folder, "correct", "o.parquet", "-m", "om.json", "-o", "oc.parquet")
     return folder
 
 
@@ -164,7 +158,7 @@ def test_a_policy_of_another_action_than_the_world_is_refused(two_actions: Path)
         pa.array(["grasp_fridge_handle"] * table.num_rows),
     )
     pq.write_table(fridge, two_actions / "f.parquet")
-    _ok(two_actions, "learn", "f.parquet", "-o", "fm.json")
+    ok(two_actions, "learn", "f.parquet", "-o", "fm.json")
     fridge_world = ("simulate", "--episodes", "10", "-o", "x.parquet")
     for policy in (("--policy", "fm.json"), ("--action", "grasp_fridge_handle")):
         message = bad_input(run(two_actions, *fridge_world, *policy))
@@ -175,10 +169,10 @@ def test_info_describes_every_result_the_commands_write(two_actions: Path) -> No
     made = {"hd.jsonl": "diagnose", "hd.csv": "diagnose", "hc.jsonl": "correct"}
     made |= {"hc.csv": "correct", "hp.parquet": "predict", "hp.csv": "predict"}
     for output, command in made.items():
-        _ok(two_actions, command, "h.parquet", "-m", "hm.json", "-o", output)
-    _ok(two_actions, "simulate", "--episodes", "5", "-o", "s.mcap")
+        ok(two_actions, command, "h.parquet", "-m", "hm.json", "-o", output)
+    ok(two_actions, "simulate", "--episodes", "5", "-o", "s.mcap")
     objects = ("od.parquet", "od.mcap")  # another action's: told by their x_f columns
-    described = only_json_line(_ok(two_actions, "info", *made, *objects, "s.layout.json", "--json"))
+    described = only_json_line(ok(two_actions, "info", *made, *objects, "s.layout.json", "--json"))
     by_path = {d["path"]: d for d in described["files"]}
     failures = pq.read_table(two_actions / "h.parquet")["success"].to_pylist().count(False)
     for name in ("hd.jsonl", "hd.csv"):
@@ -198,7 +192,7 @@ def test_info_describes_every_result_the_commands_write(two_actions: Path) -> No
 def test_diagnoses_for_people_are_refused_as_inputs_saying_what_is_read(
     two_actions: Path, ending: str
 ) -> None:
-    _ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", f"people.{ending}")
+    ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", f"people.{ending}")
     correct = ("correct", "h.parquet", "-m", "hm.json", "--diagnoses", f"people.{ending}")
     message = bad_input(run(two_actions, *correct, "-o", "x.parquet"))
     assert message == (
@@ -208,19 +202,19 @@ def test_diagnoses_for_people_are_refused_as_inputs_saying_what_is_read(
 
 
 def test_a_page_of_diagnoses_and_corrections_of_two_actions_is_refused(two_actions: Path) -> None:
-    _ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", "hd.parquet")
+    ok(two_actions, "diagnose", "h.parquet", "-m", "hm.json", "-o", "hd.parquet")
     message = bad_input(run(two_actions, "report", "hd.parquet", "oc.parquet", "-o", "x.html"))
     assert message == (
         "execmodel: error: hd.parquet: diagnoses of another action than the corrections' "
         "grasp_object (x_f in falsifying_x, falsifying_y, falsifying_z)"
     )
     assert not (two_actions / "x.html").exists()
-    _ok(two_actions, "report", "od.parquet", "oc.parquet", "-o", "x.html")  # one action: a page
+    ok(two_actions, "report", "od.parquet", "oc.parquet", "-o", "x.html")  # one action: a page
 
 
 def test_sigma_anchors_are_shown_each_in_its_unit(tmp_path: Path) -> None:
     """A pull's anchors: three positions in mm, the distance in mm, the duration in s."""
-    _ok(tmp_path, "simulate", "--action", "pull", "--episodes", "60", "-o", "p.parquet")
-    learned = _ok(tmp_path, "learn", "p.parquet", "-o", "m.json").stderr
+    ok(tmp_path, "simulate", "--action", "pull", "--episodes", "60", "-o", "p.parquet")
+    learned = ok(tmp_path, "learn", "p.parquet", "-o", "m.json").stderr
     anchors = learned.split("Σ anchor ", 1)[1].split(". Wrote", 1)[0]
     assert [word.split()[-1] for word in anchors.split(", ")] == ["mm"] * 4 + ["s"], anchors

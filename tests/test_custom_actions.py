@@ -11,16 +11,10 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from cli_runner import bad_input, job, only_json_line, run, run_process
+from cli_runner import bad_input, job, ok, only_json_line, run, run_process
 
 LIBRARIES = Path(__file__).parent / "fixtures" / "libraries"
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs"
-
-
-def _ok(folder: Path, *args: str):
-    done = run(folder, *args)
-    assert done.returncode == 0, done.stderr
-    return done
 
 
 def _as_action(source: Path, target: Path, action: str) -> None:
@@ -35,7 +29,7 @@ def _as_action(source: Path, target: Path, action: str) -> None:
 def custom(tmp_path_factory) -> Path:
     """A simulated handle session as the rows of each library, and a model of each."""
     folder = tmp_path_factory.mktemp("custom")
-    _ok(folder, "simulate", "--episodes", "120", "--seed", "5", "-o", "h.parquet")
+    ok(folder, "simulate", "--episodes", "120", "--seed", "5", "-o", "h.parquet")
     preconditions = {
         "grasp_zyx": str(SAMPLE / "paper_preconditions.toml"),
         "press_zx": "above=0,below=0,in_reach=1",
@@ -44,35 +38,35 @@ def custom(tmp_path_factory) -> Path:
         _as_action(folder / "h.parquet", folder / f"{action}.parquet", action)
         library = str(LIBRARIES / f"{action}.toml")
         learn = ("learn", f"{action}.parquet", "--action", library, "--preconditions", chosen)
-        _ok(folder, *learn, "-o", f"{action}.json")
+        ok(folder, *learn, "-o", f"{action}.json")
     return folder
 
 
 def test_proposals_of_positions_in_another_order_hold_the_preconditions(custom: Path) -> None:
     sample = ("sample", "-m", "grasp_zyx.json", "--handles", "grasp_zyx.parquet")
-    proposed = only_json_line(_ok(custom, *sample, "-o", "p.parquet", "--json"))
+    proposed = only_json_line(ok(custom, *sample, "-o", "p.parquet", "--json"))
     assert proposed["proposals"] > 100
     predict = ("predict", "p.parquet", "-m", "grasp_zyx.json", "-o", "s.parquet", "--json")
-    assert only_json_line(_ok(custom, *predict))["preconditions_hold"] == proposed["proposals"]
+    assert only_json_line(ok(custom, *predict))["preconditions_hold"] == proposed["proposals"]
 
 
 def test_two_positions_correct_from_their_diagnoses_and_draw_their_scenes(custom: Path) -> None:
     model = ("-m", "press_zx.json")
     for ending in ("parquet", "mcap"):
-        _ok(custom, "diagnose", "press_zx.parquet", *model, "-o", f"d.{ending}")
+        ok(custom, "diagnose", "press_zx.parquet", *model, "-o", f"d.{ending}")
         fixed = ("correct", "press_zx.parquet", *model, "--diagnoses", f"d.{ending}")
-        _ok(custom, *fixed, "-o", f"c-{ending}.parquet")
+        ok(custom, *fixed, "-o", f"c-{ending}.parquet")
     assert (custom / "c-mcap.parquet").read_bytes() == (custom / "c-parquet.parquet").read_bytes()
-    _ok(custom, "correct", "press_zx.parquet", *model, "-o", "c.mcap")
-    described = only_json_line(_ok(custom, "info", "d.mcap", "c.mcap", "--json"))["files"]
+    ok(custom, "correct", "press_zx.parquet", *model, "-o", "c.mcap")
+    described = only_json_line(ok(custom, "info", "d.mcap", "c.mcap", "--json"))["files"]
     assert [d["kind"] for d in described] == ["diagnoses", "synthetic"]
 
 
 def test_report_says_what_it_cannot_draw(custom: Path) -> None:
     if not (custom / "c-parquet.parquet").exists():
-        _ok(custom, "diagnose", "press_zx.parquet", "-m", "press_zx.json", "-o", "d.parquet")
+        ok(custom, "diagnose", "press_zx.parquet", "-m", "press_zx.json", "-o", "d.parquet")
         fixed = ("--diagnoses", "d.parquet", "-o", "c-parquet.parquet")
-        _ok(custom, "correct", "press_zx.parquet", "-m", "press_zx.json", *fixed)
+        ok(custom, "correct", "press_zx.parquet", "-m", "press_zx.json", *fixed)
     # As processes: in this one, learning from a library's file has registered it.
     alone = bad_input(run_process(custom, job("report", "d.parquet", "-o", "r.html")))
     assert alone.endswith("d.parquet: x_f in falsifying_depth, falsifying_height: the diagnoses of "
@@ -109,9 +103,9 @@ def test_a_sweep_of_failures_annotated_with_no_relation_has_no_recall(tmp_path: 
     index = table.schema.get_field_index("failure_relations")
     column = pa.array(none, table.schema.field("failure_relations").type)
     pq.write_table(table.set_column(index, "failure_relations", column), tmp_path / "s.parquet")
-    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
     sweep = ("sweep", "s.parquet", "-m", "m.json", "--parameter", "samples", "--values", "50")
-    done = _ok(tmp_path, *sweep, "--runs", "3", "-o", "sw.parquet")
+    done = ok(tmp_path, *sweep, "--runs", "3", "-o", "sw.parquet")
     assert "–" in done.stderr and pq.read_table(tmp_path / "sw.parquet").num_rows > 0
 
 

@@ -9,20 +9,14 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
-from inprocess import run
-
-
-def _ok(folder: Path, *args: str):
-    done = run(folder, *args)
-    assert done.returncode == 0, done.stderr
-    return done
+from cli_runner import ok
 
 
 @pytest.mark.parametrize(
     ("action", "columns"), [("grasp_object", {"gripper_yaw"}), ("pull", {"distance", "duration"})]
 )
 def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, action, columns):
-    _ok(
+    ok(
         tmp_path,
         "simulate",
         "--action",
@@ -34,12 +28,12 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
         "--seed",
         "4",
     )
-    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
     # Proposals for other objects than those learned from (each costs F on 1,000 candidates).
     handles = ("-o", "h.parquet", "--episodes", "60", "--seed", "5")
-    _ok(tmp_path, "simulate", "--action", action, *handles)
+    ok(tmp_path, "simulate", "--action", action, *handles)
     summary = json.loads(
-        _ok(
+        ok(
             tmp_path,
             "sample",
             "-m",
@@ -57,7 +51,7 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
     assert set(table["action"].to_pylist()) == {action}
     assert table["success"].null_count == table.num_rows  # outcome unknown
     scored = json.loads(
-        _ok(
+        ok(
             tmp_path, "predict", "p.parquet", "-m", "m.json", "-o", "scores.parquet", "--json"
         ).stdout
     )
@@ -67,12 +61,12 @@ def test_proposals_of_other_actions_hold_their_preconditions(tmp_path: Path, act
 def test_an_object_grasp_model_drives_the_simulated_world(tmp_path: Path):
     """`simulate --policy MODEL` for object grasps: the model's proposals (a yaw included)
     succeed far more often than the random policy on the same objects."""
-    _ok(tmp_path, "simulate", "--action", "grasp_object", "-o", "s.parquet", "--episodes", "300")
-    _ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
+    ok(tmp_path, "simulate", "--action", "grasp_object", "-o", "s.parquet", "--episodes", "300")
+    ok(tmp_path, "learn", "s.parquet", "-o", "m.json")
     counts = {}
     for policy in ("random", "m.json"):
         args = ("simulate", "--action", "grasp_object", "--episodes", "300", "--seed", "9")
-        done = _ok(tmp_path, *args, "--policy", policy, "-o", f"{policy}.parquet", "--json")
+        done = ok(tmp_path, *args, "--policy", policy, "-o", f"{policy}.parquet", "--json")
         summary = json.loads(done.stdout)
         counts[policy] = summary["successes"] / summary["episodes"]
     assert counts["m.json"] > counts["random"] + 0.2, counts

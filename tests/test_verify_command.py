@@ -10,20 +10,14 @@ from pathlib import Path
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
-from inprocess import run
-
-
-def _ok(folder: Path, *args: str):
-    done = run(folder, *args)
-    assert done.returncode == 0, done.stderr
-    return done
+from cli_runner import ok, run
 
 
 @pytest.fixture(scope="module")
 def night(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("verify")
     for name, seed, episodes in (("monday", 201, 100), ("tuesday", 202, 200), ("held", 203, 400)):
-        _ok(
+        ok(
             folder,
             "simulate",
             "-o",
@@ -37,9 +31,9 @@ def night(tmp_path_factory) -> Path:
     index = table.schema.get_field_index("success")
     flipped = table.set_column(index, "success", pc.invert(table["success"]))
     pq.write_table(flipped, folder / "flipped.parquet")
-    _ok(folder, "learn", "monday.parquet", "-o", "current.json")
-    _ok(folder, "learn", "monday.parquet", "tuesday.parquet", "-o", "better.json")
-    _ok(folder, "learn", "monday.parquet", "flipped.parquet", "-o", "worse.json")
+    ok(folder, "learn", "monday.parquet", "-o", "current.json")
+    ok(folder, "learn", "monday.parquet", "tuesday.parquet", "-o", "better.json")
+    ok(folder, "learn", "monday.parquet", "flipped.parquet", "-o", "worse.json")
     return folder
 
 
@@ -83,8 +77,8 @@ def test_logs_a_model_was_made_from_are_left_out_and_counted(night: Path):
 
 
 def test_models_of_different_actions_are_bad_input(night: Path):
-    _ok(night, "simulate", "--action", "grasp_object", "-o", "objects.parquet", "--episodes", "200")
-    _ok(night, "learn", "objects.parquet", "-o", "objects.json")
+    ok(night, "simulate", "--action", "grasp_object", "-o", "objects.parquet", "--episodes", "200")
+    ok(night, "learn", "objects.parquet", "-o", "objects.json")
     done = run(night, "verify", "objects.json", "-m", "current.json", "held.parquet")
     assert done.returncode == 2
     assert "different actions" in done.stderr and len(done.stderr.strip().splitlines()) == 1
@@ -92,7 +86,7 @@ def test_models_of_different_actions_are_bad_input(night: Path):
 
 def test_run_verify_against_names_the_model_by_its_verdict(night: Path):
     args = ("run", "monday.parquet", "-m", "current.json", "--verify-against", "current.json")
-    done = _ok(night, *args, "-o", "night", "--json")
+    done = ok(night, *args, "-o", "night", "--json")
     summary = json.loads(done.stdout)
     verdict = summary["verification"]
     name = "retrained.promoted.json" if verdict["promote"] else "retrained.refused.json"
@@ -107,7 +101,7 @@ def test_run_verify_against_names_the_model_by_its_verdict(night: Path):
     # The other verdict's file from an earlier night does not stay beside it.
     other = "retrained.refused.json" if verdict["promote"] else "retrained.promoted.json"
     (night / "night" / other).write_text("{}")
-    _ok(night, *args, "-o", "night", "--force")
+    ok(night, *args, "-o", "night", "--force")
     assert not (night / "night" / other).exists()
 
 
