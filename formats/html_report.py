@@ -251,7 +251,7 @@ def read_result_columns(path: Path, kind: str) -> dict[str, list]:
     except (TypeError, ValueError) as error:
         raise InputError(path, f"column 'stamp': not a time ({error})") from None
     if "relations" in columns:
-        columns["relations"] = [_names(v) for v in columns["relations"]]
+        columns["relations"] = [names_of(v) for v in columns["relations"]]
     return columns
 
 
@@ -352,7 +352,9 @@ def _stamp_ns(value) -> int:
     raise TypeError(f"{value!r}")
 
 
-def _names(value) -> list[str]:
+def names_of(value) -> list[str]:
+    """A cell of relation names as a list: a list as it is, CSV's ``;``-joined text split,
+    None empty."""
     if value is None:
         return []
     if isinstance(value, str):
@@ -555,8 +557,10 @@ def results_page(
         raise InputError(
             corrections, f"{error.args[0]}: report draws built-in actions only"
         ) from None
+    from .diagnoses import falsifying_columns
+
     points = {str(c) for c in found if str(c).startswith("falsifying_")}
-    expected = {f"falsifying_{name}" for name in library.parameter_names}
+    expected = set(falsifying_columns(library.parameter_names))
     if points and points != expected:
         words = ", ".join(sorted(points))
         if fixed is None:

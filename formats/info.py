@@ -211,8 +211,9 @@ def _rows(path: Path, kind: str, columns: dict[str, list]) -> dict[str, Any]:
     n = len(next(iter(columns.values()), []))
     out: dict[str, Any] = {"path": str(path), "format": kind}
     if "explanation" in columns and "relations" in columns:
-        names = [r if isinstance(r, list) else (r or "").split(";") for r in columns["relations"]]
-        names = [[n for n in r if n] for r in names]
+        from .html_report import names_of
+
+        names = [names_of(r) for r in columns["relations"]]
         counts = Counter(name for r in names for name in r)
         found = {"failures": n, "diagnosed": sum(bool(r) for r in names)}
         return {**out, "kind": "diagnoses", **found, "relations": dict(sorted(counts.items()))}

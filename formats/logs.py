@@ -389,7 +389,8 @@ def group_recordings(
 
 def read_diagnoses_file(path: str | Path, library=None) -> DiagnosisRecords:
     """Diagnoses written by ``execmodel diagnose``, as Parquet or MCAP (sniffed from the bytes),
-    with the columns of ``library``'s parameters (None: the default action's)."""
+    with the columns of ``library``'s parameters (None: of the library their x_f columns name,
+    ``diagnoses.library_of_points``)."""
     path = Path(path)
     if path.suffix.lower() in (".jsonl", ".csv"):  # written for people and pipelines
         raise InputError(

@@ -138,8 +138,10 @@ def write_session_output(
     experiences: Experiences,
     other_boxes: list[np.ndarray] | None = None,
     like: Path | None = None,
+    profile=None,
 ) -> None:
-    """A (simulated) session as a Parquet experience table, or as a ROS 2 MCAP recording.
+    """A (simulated) session as a Parquet experience table, or as a ROS 2 MCAP recording on
+    the topics of ``profile`` (None: ``mcap_session.session_profile``'s, naming ``like``).
 
     ``like``: the path whose ending decides the format, and that a problem names (when
     ``target`` is a temporary file).
@@ -147,7 +149,7 @@ def write_session_output(
     if is_mcap(like or target):
         from .mcap_session import session_profile, write_session_mcap
 
-        profile = session_profile(like or target, experiences)
+        profile = profile or session_profile(like or target, experiences)
         write_session_mcap(target, experiences, other_boxes, profile)
     else:
         write_parquet(experiences_to_table(experiences, kind="simulated"), target)
@@ -196,10 +198,11 @@ def write_sessions(
     with atomic_outputs(files) as temporaries:
         temporary_of = dict(zip(files, temporaries, strict=True))
         for target in targets:
-            write_session_output(temporary_of[Path(target)], experiences, others, like=target)
+            profile = profiles.get(target)
+            write_session_output(temporary_of[Path(target)], experiences, others, target, profile)
             if is_mcap(target):
                 from .foxglove_layout import layout_bytes, layout_path, session_layout
 
                 # The profile write_session_mcap records the session with.
-                layout = session_layout(profiles[target], experiences.boxes)
+                layout = session_layout(profile, experiences.boxes)
                 temporary_of[layout_path(target)].write_bytes(layout_bytes(layout))
